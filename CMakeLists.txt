@@ -1,0 +1,41 @@
+cmake_minimum_required(VERSION 3.20)
+project(ptframes VERSION 0.1.0 LANGUAGES CXX)
+
+# The core must stay valid C++17: the Blender modifier (C++17) includes its headers.
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+
+option(PTF_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(PTF_BUILD_BENCHMARKS "Build the Google Benchmark programs" ON)
+option(PTF_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+
+if(PTF_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
+find_package(OpenSubdivCPU REQUIRED)      # cmake/FindOpenSubdivCPU.cmake: Debian's config file is broken
+find_package(OpenMesh REQUIRED)           # no version file in Debian's package
+find_package(embree 3 REQUIRED)
+find_package(TBB REQUIRED)
+find_package(ZLIB REQUIRED)               # crc32 for the bind-data checksum
+
+add_subdirectory(core)
+
+if(PTF_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  add_subdirectory(tests)
+endif()
+if(PTF_BUILD_BENCHMARKS)
+  find_package(benchmark REQUIRED)
+  add_subdirectory(benchmarks)
+endif()

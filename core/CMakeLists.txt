@@ -1,0 +1,25 @@
+# ptframes core library: binding and Poly Translation Frame deformation, no Blender dependency.
+add_library(ptframes_core STATIC
+  src/atomic_file.cpp
+  src/bind.cpp
+  src/bind_io.cpp
+  src/bind_table.cpp
+  src/cage.cpp
+  src/deformer.cpp
+  src/error.cpp
+  src/frame.cpp
+  src/limit_surface.cpp
+  src/mesh_io.cpp
+)
+add_library(ptframes::core ALIAS ptframes_core)
+target_include_directories(ptframes_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
+                                         PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_compile_features(ptframes_core PUBLIC cxx_std_17)
+target_compile_options(ptframes_core PRIVATE -Wall -Wextra -Wno-unused-parameter)
+target_link_libraries(ptframes_core
+  PUBLIC TBB::tbb
+  PRIVATE OpenSubdiv::osdCPU OpenMeshCore embree ZLIB::ZLIB)
+
+add_executable(ptf cli/ptf.cpp)
+target_link_libraries(ptf PRIVATE ptframes::core)
+target_compile_options(ptf PRIVATE -Wall -Wextra)

@@ -1,0 +1,235 @@
+// ptf — command-line front end of the ptframes core.
+//
+//   ptf bind   --affector CAGE.obj --mesh SKIN.obj [--frame-type T] [--translation-weights F]
+//              [--rotation-weights F] [--max-distance D] [--quiet] -o BIND.ptfb
+//   ptf deform BIND.ptfb --affector POSED.obj [--mesh SKIN_INPUT.obj] [--translation-weights F]
+//              [--rotation-weights F] [--strength S] -o OUT.obj
+//   ptf info   BIND.ptfb
+//
+// Exit status 0 on success, 1 on bad input (one "error: ..." line on stderr), 2 on bad usage.
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <map>
+#include <new>
+#include <string>
+#include <vector>
+
+#include "ptframes/mesh_io.h"
+#include "ptframes/ptframes.h"
+
+namespace {
+
+const char* kUsage =
+    "usage:\n"
+    "  ptf bind   --affector CAGE.obj --mesh SKIN.obj [--frame-type poly|limit|poly-translation]\n"
+    "             [--translation-weights FILE] [--rotation-weights FILE] [--max-distance D]\n"
+    "             [--boundary edge-only|edge-and-corner] [--quiet] -o BIND.ptfb\n"
+    "  ptf deform BIND.ptfb --affector POSED_CAGE.obj [--mesh SKIN_INPUT.obj]\n"
+    "             [--translation-weights FILE] [--rotation-weights FILE] [--strength S] -o OUT.obj\n"
+    "  ptf info   BIND.ptfb\n";
+
+struct UsageError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+/// Parses "--name value" pairs and positionals; flags listed in `switches` take no value.
+struct Args {
+  std::map<std::string, std::string> named;
+  std::vector<std::string> positional;
+  Args(int argc, char** argv, int first, const std::vector<std::string>& valued,
+       const std::vector<std::string>& switches) {
+    for (int i = first; i < argc; ++i) {
+      const std::string a = argv[i];
+      if (a.size() > 1 && a[0] == '-') {
+        bool is_switch = false, is_valued = false;
+        for (const auto& s : switches) is_switch |= (a == s);
+        for (const auto& s : valued) is_valued |= (a == s);
+        if (is_switch) {
+          named[a] = "1";
+        } else if (is_valued) {
+          if (i + 1 >= argc) throw UsageError("option " + a + " needs a value");
+          named[a] = argv[++i];
+        } else {
+          throw UsageError("unknown option " + a);
+        }
+      } else {
+        positional.push_back(a);
+      }
+    }
+  }
+  bool has(const std::string& k) const { return named.count(k) > 0; }
+  std::string get(const std::string& k) const {
+    auto it = named.find(k);
+    if (it == named.end()) throw UsageError("missing " + k);
+    return it->second;
+  }
+};
+
+double parse_number(const std::string& s, const char* what) {
+  char* end = nullptr;
+  const double x = std::strtod(s.c_str(), &end);
+  if (s.empty() || *end != '\0' || std::isnan(x))
+    throw ptf::Error(ptf::ErrorCode::Parse, std::string(what) + " '" + s + "' is not a number");
+  return x;
+}
+
+/// Progress on stderr, only when it is a terminal; at most 5 updates a second.
+class ProgressBar {
+ public:
+  explicit ProgressBar(bool enabled) : enabled_(enabled && isatty(STDERR_FILENO)) {}
+  bool operator()(double fraction) {
+    if (!enabled_) return true;
+    const auto now = std::chrono::steady_clock::now();
+    if (fraction < 1.0 && now - last_ < std::chrono::milliseconds(200)) return true;
+    last_ = now;
+    const int width = 40, filled = static_cast<int>(fraction * width + 0.5);
+    std::fprintf(stderr, "\rbinding [%.*s%*s] %3d%%", filled,
+                 "########################################", width - filled, "",
+                 static_cast<int>(fraction * 100 + 0.5));
+    if (fraction >= 1.0) std::fprintf(stderr, "\n");
+    std::fflush(stderr);
+    return true;
+  }
+
+ private:
+  bool enabled_;
+  std::chrono::steady_clock::time_point last_{};
+};
+
+ptf::BoundaryInterpolation parse_boundary(const std::string& s) {
+  if (s == "edge-only") return ptf::BoundaryInterpolation::EdgeOnly;
+  if (s == "edge-and-corner") return ptf::BoundaryInterpolation::EdgeAndCorner;
+  throw ptf::Error(ptf::ErrorCode::Parse,
+                   "unknown boundary rule '" + s + "' (expected edge-only or edge-and-corner)");
+}
+
+int cmd_bind(int argc, char** argv) {
+  Args a(argc, argv, 2,
+         {"--affector", "--mesh", "--frame-type", "--translation-weights", "--rotation-weights",
+          "--max-distance", "--boundary", "-o", "--output"},
+         {"--quiet"});
+  if (!a.positional.empty()) throw UsageError("unexpected argument " + a.positional[0]);
+  const std::string out = a.has("-o") ? a.get("-o") : a.get("--output");
+  const ptf::BoundaryInterpolation boundary =
+      a.has("--boundary") ? parse_boundary(a.get("--boundary"))
+                          : ptf::BoundaryInterpolation::EdgeOnly;
+  const ptf::Cage cage = ptf::read_obj_cage(a.get("--affector"), boundary);
+  const ptf::PolyMesh skin = ptf::read_obj(a.get("--mesh"));
+  ptf::BindOptions opt;
+  if (a.has("--frame-type"))
+    opt.default_weights = ptf::frame_type_weights(ptf::parse_frame_type(a.get("--frame-type").c_str()));
+  std::vector<float> tw, rw;
+  if (a.has("--translation-weights"))
+    tw = ptf::read_weights(a.get("--translation-weights"), skin.vertex_count());
+  if (a.has("--rotation-weights"))
+    rw = ptf::read_weights(a.get("--rotation-weights"), skin.vertex_count());
+  opt.translation_weights = tw;
+  opt.rotation_weights = rw;
+  if (a.has("--max-distance")) opt.max_distance = parse_number(a.get("--max-distance"), "max distance");
+  ProgressBar bar(!a.has("--quiet"));
+  opt.progress = [&](double f) { return bar(f); };
+  const ptf::BindTable table = ptf::bind_to_limit_surface(cage, skin.positions, opt);
+  ptf::save_bind_table(table, out);
+  return 0;
+}
+
+int cmd_deform(int argc, char** argv) {
+  Args a(argc, argv, 2,
+         {"--affector", "--mesh", "--translation-weights", "--rotation-weights", "--strength", "-o",
+          "--output"},
+         {});
+  if (a.positional.size() != 1) throw UsageError("deform takes one bind file");
+  const std::string out = a.has("-o") ? a.get("-o") : a.get("--output");
+  auto table = std::make_shared<const ptf::BindTable>(ptf::load_bind_table(a.positional[0]));
+  const ptf::Cage posed = ptf::read_obj_cage(a.get("--affector"), table->rest_cage().topology.boundary);
+  ptf::check_same_topology(table->rest_cage().topology, posed.topology);
+  ptf::PolyMesh skin;
+  if (a.has("--mesh")) {
+    skin = ptf::read_obj(a.get("--mesh"));
+    if (skin.vertex_count() != table->skin_vertex_count())
+      throw ptf::Error(ptf::ErrorCode::SizeMismatch,
+                       "skin vertices changed from " + std::to_string(table->skin_vertex_count()) +
+                           " to " + std::to_string(skin.vertex_count()));
+  } else {
+    skin.positions = table->rest_skin();
+  }
+  std::vector<float> tw, rw;
+  const size_t n = table->skin_vertex_count();
+  if (a.has("--translation-weights")) tw = ptf::read_weights(a.get("--translation-weights"), n);
+  if (a.has("--rotation-weights")) rw = ptf::read_weights(a.get("--rotation-weights"), n);
+  ptf::DeformInputs in;
+  in.cage_positions = posed.positions;
+  in.skin_positions = skin.positions;
+  in.translation_weights = tw;
+  in.rotation_weights = rw;
+  if (a.has("--strength")) in.strength = float(parse_number(a.get("--strength"), "strength"));
+  const ptf::Deformer deformer(table);
+  ptf::PolyMesh result = skin;
+  deformer.deform(in, result.positions);
+  ptf::write_obj(out, result);
+  return 0;
+}
+
+int cmd_info(int argc, char** argv) {
+  Args a(argc, argv, 2, {}, {});
+  if (a.positional.size() != 1) throw UsageError("info takes one bind file");
+  const ptf::BindTable t = ptf::load_bind_table(a.positional[0]);
+  size_t poly = 0, limit = 0, poly_translation = 0, mixed = 0;
+  for (size_t i = 0; i < t.skin_vertex_count(); ++i) {
+    const float tw = t.translation_weights()[i], rw = t.rotation_weights()[i];
+    if (tw == 1 && rw == 1) ++poly;
+    else if (tw == 0 && rw == 0) ++limit;
+    else if (tw == 1 && rw == 0) ++poly_translation;
+    else ++mixed;
+  }
+  const ptf::CageTopology& c = t.rest_cage().topology;
+  std::printf(
+      "{\n"
+      "  \"format_version\": %u,\n"
+      "  \"skin_vertices\": %zu,\n"
+      "  \"bound_vertices\": %zu,\n"
+      "  \"unbound_vertices\": %zu,\n"
+      "  \"affector\": {\"vertices\": %d, \"faces\": %d, \"creases\": %zu, \"corners\": %zu, "
+      "\"boundary\": \"%s\", \"isolation_level\": %d},\n"
+      "  \"frame_types\": {\"poly\": %zu, \"limit\": %zu, \"poly_translation\": %zu, \"mixed\": %zu}\n"
+      "}\n",
+      ptf::kBindFormatVersion, t.skin_vertex_count(), t.skin_vertex_count() - t.unbound_count(),
+      t.unbound_count(), c.vertex_count, c.face_count(), c.edge_sharpness.size(),
+      c.vertex_sharpness.size(),
+      c.boundary == ptf::BoundaryInterpolation::EdgeOnly ? "edge-only" : "edge-and-corner",
+      t.surface_options().isolation_level, poly, limit, poly_translation, mixed);
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2 || !std::strcmp(argv[1], "-h") || !std::strcmp(argv[1], "--help")) {
+    std::fputs(kUsage, argc < 2 ? stderr : stdout);
+    return argc < 2 ? 2 : 0;
+  }
+  const std::string cmd = argv[1];
+  try {
+    if (cmd == "bind") return cmd_bind(argc, argv);
+    if (cmd == "deform") return cmd_deform(argc, argv);
+    if (cmd == "info") return cmd_info(argc, argv);
+    throw UsageError("unknown command '" + cmd + "'");
+  } catch (const UsageError& e) {
+    std::fprintf(stderr, "error: %s\n%s", e.what(), kUsage);
+    return 2;
+  } catch (const ptf::Error& e) {
+    std::fprintf(stderr, "error: %s\n", e.what());
+    return 1;
+  } catch (const std::bad_alloc&) {
+    std::fprintf(stderr, "error: out of memory\n");
+    return 1;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "error: %s\n", e.what());
+    return 1;
+  }
+}

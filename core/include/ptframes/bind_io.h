@@ -1,0 +1,33 @@
+// ptframes — the bind-data format: one versioned, checksummed binary blob. The CLI's .ptfb files and
+// the Blender modifier's .blend data are this blob.
+//
+// Layout (little-endian): header {magic "PTFB", u32 format version, u32 header size, u32 flags,
+// u64 payload size, u32 CRC-32 of the payload, u32 reserved} then the payload: counts, options,
+// rest cage (topology, sharpness, positions), rest skin, per-vertex locations and weights.
+// Per skin vertex the payload holds 32 bytes (location 12, rest position 12, weights 8).
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "ptframes/bind_table.h"
+
+namespace ptf {
+
+/// Current format version written by serialize_bind_table. Readers accept versions 1..this.
+constexpr uint32_t kBindFormatVersion = 1;
+
+std::vector<uint8_t> serialize_bind_table(const BindTable& table);
+
+/// Parses and validates a blob. Throws ptf::Error: BindDataTruncated, BindDataCorrupt (magic,
+/// checksum, inconsistent sizes or values), BindDataVersion (written by a newer ptframes).
+///   data, size  the blob
+BindTable deserialize_bind_table(const uint8_t* data, size_t size);
+
+/// File variants. save writes to a temporary file in the same folder and renames it over `path`, so
+/// an interrupted or failed save leaves no partial file. Throw ptf::Error(Io) on I/O failure.
+void save_bind_table(const BindTable& table, const std::string& path);
+BindTable load_bind_table(const std::string& path);
+
+}  // namespace ptf

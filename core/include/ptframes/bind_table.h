@@ -1,0 +1,97 @@
+// ptframes — binding a skin to the limit surface of an affector cage.
+//
+// bind_to_limit_surface() is the factory; BindTable is the immutable table it builds: for every skin
+// vertex the closest point of the limit surface (ptex face, u, v), plus everything needed to deform
+// later without the original inputs (rest cage, bind-time skin, default frame weights). Deforming is
+// evaluating the table (deformer.h); the table serializes to the versioned format of bind_io.h.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <limits>
+#include <vector>
+
+#include "ptframes/cage.h"
+#include "ptframes/frame.h"
+#include "ptframes/limit_surface.h"
+#include "ptframes/span.h"
+
+namespace ptf {
+
+struct BindOptions {
+  /// Limit surface evaluation (isolation depth).
+  LimitSurfaceOptions surface;
+  /// Grid cells per ptex-face side of the tessellation that seeds the closest-point search.
+  int tessellation_rate = 4;
+  /// Newton iterations per ptex face visited while refining a closest point.
+  int max_newton_iterations = 40;
+  /// Skin vertices farther than this from the limit surface stay unbound (they pass through
+  /// unchanged and are counted in BindTable::unbound_count()); infinity binds every vertex.
+  double max_distance = std::numeric_limits<double>::infinity();
+  /// Frame weights of vertices without per-vertex weights (default: POLY_TRANSLATION).
+  FrameWeights default_weights = frame_type_weights(FrameType::PolyTranslation);
+  /// Optional per-vertex translation weights t (#N values in [0,1]); empty: default_weights.
+  Span<const float> translation_weights;
+  /// Optional per-vertex rotation weights r (#N values in [0,1]); empty: default_weights.
+  Span<const float> rotation_weights;
+  /// Called with the fraction done (0..1) a few times a second; return false to cancel
+  /// (bind_to_limit_surface then throws ptf::Error(Cancelled)).
+  std::function<bool(double fraction)> progress;
+};
+
+/// One skin vertex's bound location. ptex_face is -1 for an unbound vertex.
+struct BoundLocation {
+  int32_t ptex_face = -1;
+  float u = 0.0f;
+  float v = 0.0f;
+};
+
+class BindTable {
+ public:
+  BindTable() = default;
+
+  /// Assembles a table from its parts, validating every invariant (sizes, ranges, finiteness,
+  /// topology). Used by the deserializer; throws ptf::Error.
+  BindTable(Cage rest_cage, LimitSurfaceOptions surface, std::vector<float> rest_skin,
+            std::vector<BoundLocation> locations, std::vector<float> translation_weights,
+            std::vector<float> rotation_weights);
+
+  const Cage& rest_cage() const { return rest_cage_; }
+  const LimitSurfaceOptions& surface_options() const { return surface_; }
+  size_t skin_vertex_count() const { return locations_.size(); }
+  /// #N*3 skin positions at bind time.
+  const std::vector<float>& rest_skin() const { return rest_skin_; }
+  /// #N bound locations, in skin order.
+  const std::vector<BoundLocation>& locations() const { return locations_; }
+  /// #N default translation / rotation weights (from the bind options).
+  const std::vector<float>& translation_weights() const { return translation_weights_; }
+  const std::vector<float>& rotation_weights() const { return rotation_weights_; }
+  size_t unbound_count() const;
+
+  bool operator==(const BindTable& o) const;
+
+ private:
+  Cage rest_cage_;
+  LimitSurfaceOptions surface_;
+  std::vector<float> rest_skin_;
+  std::vector<BoundLocation> locations_;
+  std::vector<float> translation_weights_;
+  std::vector<float> rotation_weights_;
+};
+
+/// Binds every skin vertex to the closest point of the cage's limit surface: a tessellation of the
+/// limit surface in an Embree BVH gives the start, Newton iterations on the patches (crossing ptex
+/// borders) refine it. The result's distance exceeds the true minimum by at most ~1e-4 of the cage's
+/// bounding-box diagonal (see tests/core/bind_test.cpp).
+///   cage           validated here (validate_cage); positions are the rest pose
+///   skin_positions #N*3 skin vertex positions, N >= 1, finite
+/// Throws ptf::Error for bad input or cancellation, std::bad_alloc when out of memory.
+BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin_positions,
+                                const BindOptions& options = {});
+
+/// Checks that a cage topology is the one a table was bound to; throws ptf::Error(TopologyMismatch)
+/// naming the first difference ("affector vertices changed from 8 to 9", "affector faces changed
+/// from 6 to 7", "affector face 3 changed").
+void check_same_topology(const CageTopology& bound, const CageTopology& now);
+
+}  // namespace ptf

@@ -1,0 +1,79 @@
+// ptframes — the affector cage: a polygon mesh whose Catmull-Clark limit surface drives the skin.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+namespace ptf {
+
+/// How the limit surface treats open boundaries (OpenSubdiv's Sdc::Options::VtxBoundaryInterpolation).
+/// OpenSubdiv's own default turns every boundary face into a hole; ptframes never uses it.
+enum class BoundaryInterpolation : uint8_t {
+  EdgeOnly = 0,       ///< boundary edges are sharp, corners smooth: Blender's Subdivision Surface "All"
+  EdgeAndCorner = 1,  ///< boundary edges sharp and valence-2 corners sharp: "Keep Corners"
+};
+
+/// A sharp edge between two cage vertices. Sharpness is OpenSubdiv's: 0 smooth, >= 10 infinitely
+/// sharp; a Blender edge crease c in [0,1] is c*c*10.
+struct EdgeSharpness {
+  int v0 = 0;
+  int v1 = 0;
+  float sharpness = 0.0f;
+  bool operator==(const EdgeSharpness& o) const {
+    return v0 == o.v0 && v1 == o.v1 && sharpness == o.sharpness;
+  }
+};
+
+/// A sharp (corner) vertex, same sharpness scale as EdgeSharpness.
+struct VertexSharpness {
+  int vertex = 0;
+  float sharpness = 0.0f;
+  bool operator==(const VertexSharpness& o) const {
+    return vertex == o.vertex && sharpness == o.sharpness;
+  }
+};
+
+/// Connectivity and sharpness of a cage; positions are separate so that a posed cage is just a new
+/// positions buffer over the same topology.
+struct CageTopology {
+  int vertex_count = 0;                         ///< number of cage vertices
+  std::vector<int> face_sizes;                  ///< #F  vertex count of each face (>= 3)
+  std::vector<int> face_vertices;               ///< sum(face_sizes) vertex indices, faces in order,
+                                                ///<     counter-clockwise seen from outside
+  std::vector<EdgeSharpness> edge_sharpness;    ///< optional creases (edges must exist in the faces)
+  std::vector<VertexSharpness> vertex_sharpness;///< optional corners
+  BoundaryInterpolation boundary = BoundaryInterpolation::EdgeOnly;
+
+  int face_count() const { return static_cast<int>(face_sizes.size()); }
+  bool operator==(const CageTopology& o) const {
+    return vertex_count == o.vertex_count && face_sizes == o.face_sizes &&
+           face_vertices == o.face_vertices && edge_sharpness == o.edge_sharpness &&
+           vertex_sharpness == o.vertex_sharpness && boundary == o.boundary;
+  }
+  bool operator!=(const CageTopology& o) const { return !(*this == o); }
+};
+
+/// A cage: topology plus positions.
+struct Cage {
+  CageTopology topology;
+  std::vector<float> positions;  ///< #V by 3, xyz per vertex
+};
+
+/// Checks the topology alone: at least one face, sizes >= 3, indices in [0, vertex_count), no index
+/// repeated within a face, manifold (every edge used by at most two faces with opposite windings, no
+/// bow-tie vertex), sharpness tags finite, >= 0 and naming existing edges/vertices.
+/// Throws ptf::Error (EmptyMesh, InvalidFace, NonManifold, OutOfRange, NonFinite).
+void validate_topology(const CageTopology& topology);
+
+/// Checks positions against a validated topology: #V*3 finite values, not all coincident, no face
+/// of zero area (relative to the cage's bounding-box diagonal). Throws ptf::Error.
+///   P  #V*3 positions
+void validate_positions(const CageTopology& topology, const float* P, size_t count);
+
+/// validate_topology + validate_positions.
+void validate_cage(const Cage& cage);
+
+/// Bounding-box diagonal length of #V points (0 for none).
+double bounding_box_diagonal(const float* P, size_t vertex_count);
+
+}  // namespace ptf

@@ -1,0 +1,62 @@
+// ptframes — deforming a skin with a BindTable (DreamWorks TM 2013-001, eq. 2).
+//
+// For every bound skin vertex with weights (t, r):
+//     x_w    = lerp(limit point, cage point, t)
+//     R_w    = nlerp(limit rotation, cage rotation, r)
+//     offset = R_w(rest)^T (v_in - x_w(rest))
+//     v'     = R_w(now) offset + x_w(now)
+//     v_out  = lerp(v_in, v', strength * influence)
+// `rest` is the bind-time cage stored in the table, `now` the current cage. The offset is taken in
+// the rest frame every time, so weights and input positions may change after binding.
+//
+// A Deformer is the runtime cache of a table: the limit surface and the rest frames, built once.
+// deform() is const and thread-safe; it runs in parallel (TBB) and its output is bit-identical
+// whatever the number of threads.
+#pragma once
+
+#include <memory>
+#include <vector>
+
+#include "ptframes/bind_table.h"
+#include "ptframes/span.h"
+
+namespace ptf {
+
+struct DeformInputs {
+  /// #V*3 current cage positions (same topology as the bound cage). Required.
+  Span<const float> cage_positions;
+  /// #N*3 input skin positions; empty: the bind-time skin.
+  Span<const float> skin_positions;
+  /// #N translation weights t in [0,1]; empty: the table's.
+  Span<const float> translation_weights;
+  /// #N rotation weights r in [0,1]; empty: the table's.
+  Span<const float> rotation_weights;
+  /// #N per-vertex influence in [0,1] (a vertex group); empty: 1 everywhere.
+  Span<const float> influence;
+  /// Global blend between input (0) and deformed (1) positions, in [0,1].
+  float strength = 1.0f;
+};
+
+class Deformer {
+ public:
+  /// Builds the runtime cache (limit surface, rest frames). Throws ptf::Error.
+  explicit Deformer(std::shared_ptr<const BindTable> table);
+  ~Deformer();
+  Deformer(const Deformer&) = delete;
+  Deformer& operator=(const Deformer&) = delete;
+
+  const BindTable& table() const { return *table_; }
+
+  /// Deforms the skin. All inputs are validated before anything is written (sizes, finiteness,
+  /// weight ranges); on error ptf::Error is thrown and `out` is untouched.
+  ///   out  #N*3 output positions; may alias inputs.skin_positions (in-place deform)
+  void deform(const DeformInputs& inputs, Span<float> out) const;
+
+  struct Impl;
+
+ private:
+  std::shared_ptr<const BindTable> table_;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace ptf

@@ -1,0 +1,94 @@
+// ptframes — the Catmull-Clark limit surface of a cage, and the cage's own bilinear surface, both
+// parameterized by OpenSubdiv's ptex faces: a quad is one ptex face; an n-gon is n ptex sub-quads
+// with consecutive ids, sub-quad k having its (0,0) corner at the face's k-th vertex, u toward the
+// next vertex and v toward the previous one, (1,1) at the face centre.
+//
+// A LimitSurface is built once per cage topology (OpenSubdiv Far adaptive patches, creases honoured
+// up to their sharpness, Gregory end caps at extraordinary vertices) and is immutable; evaluation is
+// stateless over caller buffers of control points, so posed cages need no rebuild.
+#pragma once
+
+#include <memory>
+
+#include "ptframes/cage.h"
+
+namespace ptf {
+
+struct LimitSurfaceOptions {
+  /// Adaptive isolation depth around extraordinary vertices and semi-sharp creases (1..10).
+  /// A crease of sharpness s is exact when isolation_level >= ceil(s).
+  int isolation_level = 6;
+};
+
+/// A location on the surface: ptex face and (u,v) in [0,1]^2.
+struct SurfaceLocation {
+  int ptex_face = -1;
+  double u = 0.0;
+  double v = 0.0;
+};
+
+/// Position and derivatives of a surface at one location.
+struct SurfaceSample {
+  double P[3];    ///< position
+  double Du[3];   ///< dP/du (in the ptex face's parameter)
+  double Dv[3];   ///< dP/dv
+  double Duu[3];  ///< second derivatives, only filled when requested
+  double Duv[3];
+  double Dvv[3];
+};
+
+class LimitSurface {
+ public:
+  /// Builds the limit surface of a topology. Validates it first (validate_topology) and throws
+  /// ptf::Error on bad topology or options.
+  static std::shared_ptr<const LimitSurface> create(const CageTopology& topology,
+                                                    const LimitSurfaceOptions& options = {});
+  ~LimitSurface();
+  LimitSurface(const LimitSurface&) = delete;
+  LimitSurface& operator=(const LimitSurface&) = delete;
+
+  const CageTopology& topology() const;
+  const LimitSurfaceOptions& options() const;
+
+  int ptex_face_count() const;
+  /// First ptex id of cage face f (a quad has one, an n-gon n consecutive ones).
+  int first_ptex_of_face(int f) const;
+  /// Cage face that ptex face p belongs to.
+  int face_of_ptex(int p) const;
+
+  /// Number of control points: the cage vertices followed by OpenSubdiv's local points.
+  int control_point_count() const;
+
+  /// Computes all control points from cage positions (the local points are linear combinations).
+  ///   cage_P  #V*3 cage positions
+  ///   out     control_point_count()*3 values
+  void compute_control_points(const float* cage_P, double* out) const;
+  void compute_control_points(const float* cage_P, float* out) const;
+
+  /// Evaluates the limit surface at a location. `second` also fills the second derivatives.
+  ///   control_points  control_point_count()*3 values from compute_control_points
+  void evaluate(const double* control_points, const SurfaceLocation& at, SurfaceSample& out,
+                bool second = false) const;
+
+  /// The cage's bilinear surface at a location: the ptex sub-quad spanned by its four corners
+  /// (for an n-gon: vertex, next edge midpoint, centre, previous edge midpoint). Second derivatives
+  /// are not filled.
+  ///   cage_P  #V*3 cage positions
+  void evaluate_cage(const float* cage_P, const SurfaceLocation& at, SurfaceSample& out) const;
+
+  /// The four corners of ptex face p on the cage, in ptex order ((0,0), (1,0), (1,1), (0,1)).
+  void cage_quad_corners(const float* cage_P, int p, double corners[4][3]) const;
+
+  /// Ptex neighbour across edge e of ptex face p (edge 0: v=0, 1: u=1, 2: v=1, 3: u=0), or -1 on
+  /// a boundary.
+  int ptex_neighbor(int p, int e) const;
+
+  struct Impl;
+  const Impl& impl() const { return *impl_; }
+
+ private:
+  LimitSurface();
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace ptf

@@ -1,0 +1,364 @@
+// bind_to_limit_surface: closest points of the limit surface for every skin vertex.
+//
+// 1. Tessellate every ptex face of the limit surface into a (G+1)^2 grid and put the triangles in
+//    an Embree scene; rtcPointQuery gives each skin vertex its nearest triangle and so a start
+//    (ptex face, u, v).
+// 2. Newton iterations (exact Hessian from second derivatives, Gauss-Newton when it is not positive
+//    definite, backtracking line search, the box [0,1]^2 as bounds) minimize |S(u,v) - x|^2.
+// 3. When the minimum sits on a ptex border with the gradient pointing out, the search continues in
+//    the neighbouring ptex face, seeded from samples along the shared edge.
+#include <embree3/rtcore.h>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <new>
+#include <string>
+
+#include "closest_point.h"
+#include "limit_surface_impl.h"
+#include "ptframes/bind_table.h"
+#include "ptframes/error.h"
+#include "vec.h"
+
+namespace ptf {
+namespace {
+
+using detail::dot3;
+
+void check_weights(Span<const float> w, size_t n, const char* what) {
+  if (w.empty()) return;
+  if (w.size != n)
+    throw Error(ErrorCode::SizeMismatch, std::string(what) + " weights have " +
+                                             std::to_string(w.size) + " values for " +
+                                             std::to_string(n) + " skin vertices");
+  for (size_t i = 0; i < n; ++i)
+    if (!(w[i] >= 0.0f && w[i] <= 1.0f))  // also rejects NaN
+      throw Error(ErrorCode::OutOfRange, std::string(what) + " weight of skin vertex " +
+                                             std::to_string(i) + " is outside [0, 1]");
+}
+
+/// Embree scene over a tessellation of the limit surface.
+class LimitTessellation {
+ public:
+  LimitTessellation(const LimitSurface& surface, const double* cp, int rate) : rate_(rate) {
+    const int nptex = surface.ptex_face_count();
+    const int row = rate + 1;
+    const size_t nverts = static_cast<size_t>(nptex) * row * row;
+    // +1 vertex of padding: Embree reads vertex buffers in 16-byte loads.
+    verts_.resize(3 * (nverts + 1));
+    tris_.resize(static_cast<size_t>(nptex) * rate * rate * 2 * 3);
+    tbb::parallel_for(0, nptex, [&](int p) {
+      SurfaceSample s;
+      for (int j = 0; j < row; ++j)
+        for (int i = 0; i < row; ++i) {
+          surface.evaluate(cp, {p, double(i) / rate, double(j) / rate}, s);
+          float* out = &verts_[3 * (static_cast<size_t>(p) * row * row + j * row + i)];
+          out[0] = float(s.P[0]);
+          out[1] = float(s.P[1]);
+          out[2] = float(s.P[2]);
+        }
+      unsigned* t = &tris_[static_cast<size_t>(p) * rate * rate * 6];
+      const unsigned base = static_cast<unsigned>(p) * row * row;
+      for (int j = 0; j < rate; ++j)
+        for (int i = 0; i < rate; ++i) {
+          const unsigned v00 = base + j * row + i, v10 = v00 + 1, v01 = v00 + row, v11 = v01 + 1;
+          *t++ = v00; *t++ = v10; *t++ = v11;
+          *t++ = v00; *t++ = v11; *t++ = v01;
+        }
+    });
+    device_ = rtcNewDevice("verbose=0");
+    if (!device_) throw Error(ErrorCode::ResourceLimit, "Embree device could not be created");
+    scene_ = rtcNewScene(device_);
+    RTCGeometry geom = rtcNewGeometry(device_, RTC_GEOMETRY_TYPE_TRIANGLE);
+    rtcSetSharedGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, verts_.data(), 0,
+                               3 * sizeof(float), nverts);
+    rtcSetSharedGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, tris_.data(), 0,
+                               3 * sizeof(unsigned), tris_.size() / 3);
+    rtcCommitGeometry(geom);
+    rtcAttachGeometry(scene_, geom);
+    rtcReleaseGeometry(geom);
+    rtcCommitScene(scene_);
+    if (rtcGetDeviceError(device_) != RTC_ERROR_NONE)
+      throw Error(ErrorCode::ResourceLimit, "Embree could not build the closest-point index");
+  }
+  ~LimitTessellation() {
+    if (scene_) rtcReleaseScene(scene_);
+    if (device_) rtcReleaseDevice(device_);
+  }
+  LimitTessellation(const LimitTessellation&) = delete;
+  LimitTessellation& operator=(const LimitTessellation&) = delete;
+
+  /// Start location for a query point: the nearest tessellation triangle's point, in ptex terms.
+  SurfaceLocation nearest(const double x[3]) const {
+    Query q{this, x, -1, {0, 0, 0}, INFINITY};
+    RTCPointQuery pq;
+    pq.x = float(x[0]);
+    pq.y = float(x[1]);
+    pq.z = float(x[2]);
+    pq.time = 0.0f;
+    pq.radius = INFINITY;
+    RTCPointQueryContext ctx;
+    rtcInitPointQueryContext(&ctx);
+    rtcPointQuery(scene_, &pq, &ctx, &LimitTessellation::visit, &q);
+    const int prim = q.prim < 0 ? 0 : q.prim;
+    const int per_ptex = rate_ * rate_ * 2;
+    const int p = prim / per_ptex, local = prim % per_ptex;
+    const int cell = local / 2, j = cell / rate_, i = cell % rate_;
+    // Grid (i, j) of the triangle's corners; see the index layout above.
+    const double u00 = double(i) / rate_, v00 = double(j) / rate_, h = 1.0 / rate_;
+    double uv[3][2];
+    if (local % 2 == 0) {
+      uv[0][0] = u00; uv[0][1] = v00; uv[1][0] = u00 + h; uv[1][1] = v00;
+      uv[2][0] = u00 + h; uv[2][1] = v00 + h;
+    } else {
+      uv[0][0] = u00; uv[0][1] = v00; uv[1][0] = u00 + h; uv[1][1] = v00 + h;
+      uv[2][0] = u00; uv[2][1] = v00 + h;
+    }
+    SurfaceLocation at;
+    at.ptex_face = p;
+    at.u = q.w[0] * uv[0][0] + q.w[1] * uv[1][0] + q.w[2] * uv[2][0];
+    at.v = q.w[0] * uv[0][1] + q.w[1] * uv[1][1] + q.w[2] * uv[2][1];
+    return at;
+  }
+
+ private:
+  struct Query {
+    const LimitTessellation* self;
+    const double* x;
+    int prim;
+    double w[3];
+    double best_d2;
+  };
+  static bool visit(RTCPointQueryFunctionArguments* args) {
+    Query& q = *static_cast<Query*>(args->userPtr);
+    const unsigned* t = &q.self->tris_[3 * static_cast<size_t>(args->primID)];
+    double a[3], b[3], c[3];
+    for (int k = 0; k < 3; ++k) {
+      a[k] = q.self->verts_[3 * t[0] + k];
+      b[k] = q.self->verts_[3 * t[1] + k];
+      c[k] = q.self->verts_[3 * t[2] + k];
+    }
+    double w[3];
+    detail::closest_point_on_triangle(q.x, a, b, c, w);
+    double cpt[3];
+    for (int k = 0; k < 3; ++k) cpt[k] = w[0] * a[k] + w[1] * b[k] + w[2] * c[k];
+    const double d2 = detail::distance_squared3(cpt, q.x);
+    if (d2 < q.best_d2) {
+      q.best_d2 = d2;
+      q.prim = static_cast<int>(args->primID);
+      std::copy(w, w + 3, q.w);
+      args->query->radius = float(std::sqrt(d2)) * 1.0001f + 1e-30f;
+      return true;
+    }
+    return false;
+  }
+
+  int rate_;
+  std::vector<float> verts_;
+  std::vector<unsigned> tris_;
+  RTCDevice device_ = nullptr;
+  RTCScene scene_ = nullptr;
+};
+
+struct LocalMin {
+  SurfaceLocation at;
+  double f = INFINITY;  ///< half squared distance
+  int exit_edge = -1;   ///< ptex edge the minimum would continue across, -1 when interior
+};
+
+/// Box-constrained Newton on one ptex face.
+LocalMin newton_in_face(const LimitSurface& surface, const double* cp, const double x[3],
+                        SurfaceLocation at, int max_iterations) {
+  auto objective = [&](const SurfaceLocation& l, SurfaceSample& s, bool second) {
+    surface.evaluate(cp, l, s, second);
+    double d[3];
+    detail::sub3(s.P, x, d);
+    return 0.5 * dot3(d, d);
+  };
+  at.u = std::clamp(at.u, 0.0, 1.0);
+  at.v = std::clamp(at.v, 0.0, 1.0);
+  SurfaceSample s;
+  double f = objective(at, s, true);
+  double gu = 0, gv = 0;
+  for (int it = 0; it < max_iterations; ++it) {
+    double d[3];
+    detail::sub3(s.P, x, d);
+    gu = dot3(s.Du, d);
+    gv = dot3(s.Dv, d);
+    double a = dot3(s.Du, s.Du), b = dot3(s.Du, s.Dv), c = dot3(s.Dv, s.Dv);
+    const double ha = a + dot3(s.Duu, d), hb = b + dot3(s.Duv, d), hc = c + dot3(s.Dvv, d);
+    if (ha > 0 && ha * hc - hb * hb > 1e-12 * (a * c + 1e-300)) {
+      a = ha;
+      b = hb;
+      c = hc;
+    } else {  // Gauss-Newton with a little damping keeps the step a descent direction
+      const double damp = 1e-9 * (a + c) + 1e-300;
+      a += damp;
+      c += damp;
+    }
+    const double det = a * c - b * b;
+    if (!(det > 0)) break;
+    double su = -(c * gu - b * gv) / det, sv = -(a * gv - b * gu) / det;
+    // Active bounds: do not push further into a bound the iterate already sits on.
+    if ((at.u <= 0 && su < 0) || (at.u >= 1 && su > 0)) su = 0;
+    if ((at.v <= 0 && sv < 0) || (at.v >= 1 && sv > 0)) sv = 0;
+    if (su == 0 && sv == 0) break;
+    double t = 1.0;
+    bool improved = false;
+    SurfaceSample s2;
+    SurfaceLocation next = at;
+    for (int ls = 0; ls < 30; ++ls, t *= 0.5) {
+      next.u = std::clamp(at.u + t * su, 0.0, 1.0);
+      next.v = std::clamp(at.v + t * sv, 0.0, 1.0);
+      const double f2 = objective(next, s2, true);
+      if (f2 < f) {
+        improved = true;
+        f = f2;
+        break;
+      }
+    }
+    if (!improved) break;
+    const double moved = std::abs(next.u - at.u) + std::abs(next.v - at.v);
+    at = next;
+    s = s2;
+    if (moved < 1e-13) break;
+  }
+  double d[3];
+  detail::sub3(s.P, x, d);
+  gu = dot3(s.Du, d);
+  gv = dot3(s.Dv, d);
+  LocalMin m;
+  m.at = at;
+  m.f = f;
+  // f decreases by leaving the box through the bound the iterate sits on: continue next door.
+  const double eps = 1e-9;
+  double best = 0;
+  auto consider = [&](bool on_bound, double outward, int edge) {
+    if (on_bound && outward > best) {
+      best = outward;
+      m.exit_edge = edge;
+    }
+  };
+  consider(at.v <= eps, gv, 0);
+  consider(at.u >= 1 - eps, -gu, 1);
+  consider(at.v >= 1 - eps, -gv, 2);
+  consider(at.u <= eps, gu, 3);
+  return m;
+}
+
+/// Closest point from a start location, following the minimum across ptex borders.
+LocalMin closest_point(const LimitSurface& surface, const double* cp, const double x[3],
+                       SurfaceLocation start, int max_iterations) {
+  LocalMin best = newton_in_face(surface, cp, x, start, max_iterations);
+  int visited[16];
+  int nvisited = 0;
+  visited[nvisited++] = best.at.ptex_face;
+  LocalMin cur = best;
+  while (cur.exit_edge >= 0 && nvisited < 16) {
+    const int next = surface.ptex_neighbor(cur.at.ptex_face, cur.exit_edge);
+    if (next < 0 || std::find(visited, visited + nvisited, next) != visited + nvisited) break;
+    visited[nvisited++] = next;
+    // Seed in the neighbour: the nearest of a few samples along its border (the shared edge is
+    // one of the four; sampling all borders avoids depending on edge correspondence rules).
+    SurfaceLocation seed{next, 0.5, 0.5};
+    double seed_f = INFINITY;
+    SurfaceSample s;
+    for (int e = 0; e < 4; ++e)
+      for (int k = 0; k <= 8; ++k) {
+        const double a = k / 8.0;
+        const double uv[4][2] = {{a, 0}, {1, a}, {1 - a, 1}, {0, 1 - a}};
+        const SurfaceLocation l{next, uv[e][0], uv[e][1]};
+        surface.evaluate(cp, l, s);
+        const double f = 0.5 * detail::distance_squared3(s.P, x);
+        if (f < seed_f) {
+          seed_f = f;
+          seed = l;
+        }
+      }
+    cur = newton_in_face(surface, cp, x, seed, max_iterations);
+    if (cur.f < best.f) best = cur;
+    else if (cur.f > best.f * (1 + 1e-12) + 1e-300) break;  // no better over there: stop
+  }
+  return best;
+}
+
+}  // namespace
+
+BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const BindOptions& opt) {
+  try {
+    validate_cage(cage);
+    if (skin.size == 0) throw Error(ErrorCode::EmptyMesh, "skin has no vertices");
+    if (skin.size % 3 != 0)
+      throw Error(ErrorCode::SizeMismatch, "skin positions are not a multiple of 3 values");
+    const size_t n = skin.size / 3;
+    for (size_t i = 0; i < skin.size; ++i)
+      if (!std::isfinite(skin[i]))
+        throw Error(ErrorCode::NonFinite,
+                    "skin vertex " + std::to_string(i / 3) + " has a non-finite coordinate");
+    if (opt.tessellation_rate < 1 || opt.tessellation_rate > 64)
+      throw Error(ErrorCode::OutOfRange, "tessellation rate " +
+                                             std::to_string(opt.tessellation_rate) +
+                                             " is outside [1, 64]");
+    if (opt.max_newton_iterations < 1 || opt.max_newton_iterations > 1000)
+      throw Error(ErrorCode::OutOfRange, "Newton iterations must be in [1, 1000]");
+    if (std::isnan(opt.max_distance) || opt.max_distance <= 0)
+      throw Error(ErrorCode::OutOfRange, "max distance must be > 0 (infinity binds every vertex)");
+    const FrameWeights dw = opt.default_weights;
+    if (!(dw.translation >= 0 && dw.translation <= 1 && dw.rotation >= 0 && dw.rotation <= 1))
+      throw Error(ErrorCode::OutOfRange, "default frame weights must be in [0, 1]");
+    check_weights(opt.translation_weights, n, "translation");
+    check_weights(opt.rotation_weights, n, "rotation");
+
+    auto surface = LimitSurface::create(cage.topology, opt.surface);
+    std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
+    surface->compute_control_points(cage.positions.data(), cp.data());
+    const LimitTessellation tess(*surface, cp.data(), opt.tessellation_rate);
+
+    std::vector<BoundLocation> locations(n);
+    const double max_f = std::isinf(opt.max_distance)
+                             ? INFINITY
+                             : 0.5 * opt.max_distance * opt.max_distance;
+    // Batches between progress reports; the callback always runs on the calling thread.
+    const size_t batch = std::max<size_t>(4096, n / 200);
+    auto last_report = std::chrono::steady_clock::now();
+    for (size_t begin = 0; begin < n; begin += batch) {
+      const size_t end = std::min(n, begin + batch);
+      tbb::parallel_for(tbb::blocked_range<size_t>(begin, end, 64),
+                        [&](const tbb::blocked_range<size_t>& r) {
+                          for (size_t i = r.begin(); i < r.end(); ++i) {
+                            const double x[3] = {skin[3 * i], skin[3 * i + 1], skin[3 * i + 2]};
+                            const LocalMin m = closest_point(*surface, cp.data(), x,
+                                                             tess.nearest(x),
+                                                             opt.max_newton_iterations);
+                            if (m.f <= max_f)
+                              locations[i] = {m.at.ptex_face, float(m.at.u), float(m.at.v)};
+                          }
+                        });
+      if (opt.progress) {
+        const auto now = std::chrono::steady_clock::now();
+        if (end == n || now - last_report > std::chrono::milliseconds(200)) {
+          last_report = now;
+          if (!opt.progress(double(end) / double(n)))
+            throw Error(ErrorCode::Cancelled, "bind cancelled");
+        }
+      }
+    }
+
+    std::vector<float> t(n, dw.translation), r(n, dw.rotation);
+    if (!opt.translation_weights.empty())
+      t.assign(opt.translation_weights.data, opt.translation_weights.data + n);
+    if (!opt.rotation_weights.empty())
+      r.assign(opt.rotation_weights.data, opt.rotation_weights.data + n);
+    return BindTable(cage, opt.surface, std::vector<float>(skin.data, skin.data + skin.size),
+                     std::move(locations), std::move(t), std::move(r));
+  } catch (const std::bad_alloc&) {
+    throw Error(ErrorCode::ResourceLimit, "out of memory while binding " +
+                                              std::to_string(skin.size / 3) + " skin vertices");
+  }
+}
+
+}  // namespace ptf

@@ -1,0 +1,241 @@
+// The bind-data format (bind_io.h). All integers little-endian; every size is checked against the
+// blob length before it is used, so truncated or hostile input cannot make the reader allocate or
+// read out of bounds.
+#include "ptframes/bind_io.h"
+
+#include <zlib.h>
+
+#include <cstring>
+#include <fstream>
+#include <iterator>
+#include <limits>
+#include <string>
+
+#include "atomic_file.h"
+#include "ptframes/error.h"
+
+namespace ptf {
+namespace {
+
+constexpr char kMagic[4] = {'P', 'T', 'F', 'B'};
+constexpr uint32_t kHeaderSize = 32;
+constexpr uint64_t kMaxCount = uint64_t(1) << 31;
+
+class Writer {
+ public:
+  void u32(uint32_t x) {
+    for (int i = 0; i < 4; ++i) buf.push_back(uint8_t(x >> (8 * i)));
+  }
+  void u64(uint64_t x) {
+    for (int i = 0; i < 8; ++i) buf.push_back(uint8_t(x >> (8 * i)));
+  }
+  void i32(int32_t x) { u32(static_cast<uint32_t>(x)); }
+  void f32(float x) {
+    uint32_t b;
+    std::memcpy(&b, &x, 4);
+    u32(b);
+  }
+  std::vector<uint8_t> buf;
+};
+
+class Reader {
+ public:
+  Reader(const uint8_t* d, size_t n) : data(d), size(n) {}
+  void need(uint64_t bytes) const {
+    if (bytes > size - pos)
+      throw Error(ErrorCode::BindDataTruncated, "bind data is truncated (" + std::to_string(size) +
+                                                    " bytes, more expected at offset " +
+                                                    std::to_string(pos) + ")");
+  }
+  uint32_t u32() {
+    need(4);
+    uint32_t x = 0;
+    for (int i = 0; i < 4; ++i) x |= uint32_t(data[pos + i]) << (8 * i);
+    pos += 4;
+    return x;
+  }
+  uint64_t u64() {
+    const uint64_t lo = u32();
+    return lo | (uint64_t(u32()) << 32);
+  }
+  int32_t i32() { return static_cast<int32_t>(u32()); }
+  float f32() {
+    const uint32_t b = u32();
+    float x;
+    std::memcpy(&x, &b, 4);
+    return x;
+  }
+  const uint8_t* data;
+  size_t size;
+  size_t pos = 0;
+};
+
+uint32_t crc_of(const uint8_t* p, size_t n) {
+  uLong crc = crc32(0L, Z_NULL, 0);
+  // zlib takes uInt lengths: feed large payloads in chunks.
+  while (n > 0) {
+    const uInt chunk = static_cast<uInt>(std::min<size_t>(n, 1u << 30));
+    crc = crc32(crc, p, chunk);
+    p += chunk;
+    n -= chunk;
+  }
+  return static_cast<uint32_t>(crc);
+}
+
+}  // namespace
+
+std::vector<uint8_t> serialize_bind_table(const BindTable& t) {
+  const CageTopology& topo = t.rest_cage().topology;
+  Writer w;
+  w.u32(static_cast<uint32_t>(topo.vertex_count));
+  w.u32(static_cast<uint32_t>(topo.face_count()));
+  w.u32(static_cast<uint32_t>(topo.face_vertices.size()));
+  w.u32(static_cast<uint32_t>(topo.edge_sharpness.size()));
+  w.u32(static_cast<uint32_t>(topo.vertex_sharpness.size()));
+  w.u32(static_cast<uint32_t>(topo.boundary));
+  w.u32(static_cast<uint32_t>(t.surface_options().isolation_level));
+  w.u64(t.skin_vertex_count());
+  for (int s : topo.face_sizes) w.i32(s);
+  for (int v : topo.face_vertices) w.i32(v);
+  for (const EdgeSharpness& e : topo.edge_sharpness) {
+    w.i32(e.v0);
+    w.i32(e.v1);
+    w.f32(e.sharpness);
+  }
+  for (const VertexSharpness& c : topo.vertex_sharpness) {
+    w.i32(c.vertex);
+    w.f32(c.sharpness);
+  }
+  for (float x : t.rest_cage().positions) w.f32(x);
+  for (float x : t.rest_skin()) w.f32(x);
+  for (const BoundLocation& l : t.locations()) {
+    w.i32(l.ptex_face);
+    w.f32(l.u);
+    w.f32(l.v);
+  }
+  for (float x : t.translation_weights()) w.f32(x);
+  for (float x : t.rotation_weights()) w.f32(x);
+
+  Writer h;
+  h.buf.insert(h.buf.end(), kMagic, kMagic + 4);
+  h.u32(kBindFormatVersion);
+  h.u32(kHeaderSize);
+  h.u32(0);  // flags
+  h.u64(w.buf.size());
+  h.u32(crc_of(w.buf.data(), w.buf.size()));
+  h.u32(0);  // reserved
+  h.buf.insert(h.buf.end(), w.buf.begin(), w.buf.end());
+  return std::move(h.buf);
+}
+
+BindTable deserialize_bind_table(const uint8_t* data, size_t size) {
+  if (!data || size < 4)
+    throw Error(ErrorCode::BindDataTruncated, "bind data is truncated (" + std::to_string(size) +
+                                                  " bytes, the header alone has 32)");
+  if (std::memcmp(data, kMagic, 4) != 0)
+    throw Error(ErrorCode::BindDataCorrupt, "not ptframes bind data (bad magic number)");
+  Reader h(data, size);
+  h.pos = 4;
+  const uint32_t version = h.u32();
+  if (version == 0) throw Error(ErrorCode::BindDataCorrupt, "bind data has format version 0");
+  if (version > kBindFormatVersion)
+    throw Error(ErrorCode::BindDataVersion,
+                "bind data format version " + std::to_string(version) +
+                    " is newer than this ptframes reads (up to " +
+                    std::to_string(kBindFormatVersion) + "); update ptframes or rebind");
+  const uint32_t header_size = h.u32();
+  if (header_size != kHeaderSize)
+    throw Error(ErrorCode::BindDataCorrupt, "bind data header size " +
+                                                std::to_string(header_size) + " is invalid");
+  h.u32();  // flags: none defined in version 1
+  const uint64_t payload_size = h.u64();
+  const uint32_t crc = h.u32();
+  h.u32();
+  if (payload_size > size - kHeaderSize)
+    throw Error(ErrorCode::BindDataTruncated,
+                "bind data is truncated (" + std::to_string(size - kHeaderSize) + " of " +
+                    std::to_string(payload_size) + " payload bytes)");
+  if (payload_size < size - kHeaderSize)
+    throw Error(ErrorCode::BindDataCorrupt, "bind data has trailing bytes after its payload");
+  const uint8_t* payload = data + kHeaderSize;
+  if (crc_of(payload, payload_size) != crc)
+    throw Error(ErrorCode::BindDataCorrupt, "bind data checksum mismatch (the data is corrupt)");
+
+  Reader r(payload, payload_size);
+  const uint64_t nv = r.u32(), nf = r.u32(), nfv = r.u32(), ne = r.u32(), nc = r.u32();
+  const uint32_t boundary = r.u32(), isolation = r.u32();
+  const uint64_t ns = r.u64();
+  if (nv > kMaxCount || nf > kMaxCount || nfv > kMaxCount || ne > kMaxCount || nc > kMaxCount ||
+      ns > kMaxCount)
+    throw Error(ErrorCode::BindDataCorrupt, "bind data counts are implausible");
+  const uint64_t expected = r.pos + 4 * (nf + nfv + 3 * ne + 2 * nc + 3 * nv + 3 * ns + 3 * ns +
+                                         2 * ns);
+  if (expected != payload_size)
+    throw Error(ErrorCode::BindDataCorrupt, "bind data sizes are inconsistent (payload of " +
+                                                std::to_string(payload_size) + " bytes, counts need " +
+                                                std::to_string(expected) + ")");
+  if (boundary > 1) throw Error(ErrorCode::BindDataCorrupt, "bind data boundary rule is unknown");
+
+  Cage cage;
+  CageTopology& topo = cage.topology;
+  topo.vertex_count = static_cast<int>(nv);
+  topo.boundary = static_cast<BoundaryInterpolation>(boundary);
+  topo.face_sizes.resize(nf);
+  for (auto& s : topo.face_sizes) s = r.i32();
+  topo.face_vertices.resize(nfv);
+  for (auto& v : topo.face_vertices) v = r.i32();
+  topo.edge_sharpness.resize(ne);
+  for (auto& e : topo.edge_sharpness) {
+    e.v0 = r.i32();
+    e.v1 = r.i32();
+    e.sharpness = r.f32();
+  }
+  topo.vertex_sharpness.resize(nc);
+  for (auto& c : topo.vertex_sharpness) {
+    c.vertex = r.i32();
+    c.sharpness = r.f32();
+  }
+  cage.positions.resize(3 * nv);
+  for (auto& x : cage.positions) x = r.f32();
+  std::vector<float> skin(3 * ns);
+  for (auto& x : skin) x = r.f32();
+  std::vector<BoundLocation> loc(ns);
+  for (auto& l : loc) {
+    l.ptex_face = r.i32();
+    l.u = r.f32();
+    l.v = r.f32();
+  }
+  std::vector<float> tw(ns), rw(ns);
+  for (auto& x : tw) x = r.f32();
+  for (auto& x : rw) x = r.f32();
+  LimitSurfaceOptions surface;
+  surface.isolation_level = static_cast<int>(isolation);
+  try {
+    return BindTable(std::move(cage), surface, std::move(skin), std::move(loc), std::move(tw),
+                     std::move(rw));
+  } catch (const Error& e) {
+    // A blob whose checksum matches but whose content is invalid was written wrongly or forged.
+    throw Error(ErrorCode::BindDataCorrupt, std::string("bind data is invalid: ") + e.what());
+  }
+}
+
+void save_bind_table(const BindTable& table, const std::string& path) {
+  const std::vector<uint8_t> blob = serialize_bind_table(table);
+  detail::write_file_atomically(path, [&](std::ostream& os) {
+    os.write(reinterpret_cast<const char*>(blob.data()), static_cast<std::streamsize>(blob.size()));
+  });
+}
+
+BindTable load_bind_table(const std::string& path) {
+  std::ifstream is(path, std::ios::binary);
+  if (!is) throw Error(ErrorCode::Io, "cannot open '" + path + "'");
+  std::vector<uint8_t> blob((std::istreambuf_iterator<char>(is)), std::istreambuf_iterator<char>());
+  if (is.bad()) throw Error(ErrorCode::Io, "cannot read '" + path + "'");
+  try {
+    return deserialize_bind_table(blob.data(), blob.size());
+  } catch (const Error& e) {
+    throw Error(e.code(), path + ": " + e.what());
+  }
+}
+
+}  // namespace ptf

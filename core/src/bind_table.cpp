@@ -1,0 +1,103 @@
+#include <cmath>
+#include <string>
+
+#include "ptframes/bind_table.h"
+#include "ptframes/error.h"
+
+namespace ptf {
+
+namespace {
+void check_unit_range(const std::vector<float>& w, const char* what) {
+  for (size_t i = 0; i < w.size(); ++i)
+    if (!(w[i] >= 0.0f && w[i] <= 1.0f))
+      throw Error(ErrorCode::OutOfRange, std::string(what) + " weight of skin vertex " +
+                                             std::to_string(i) + " is outside [0, 1]");
+}
+}  // namespace
+
+BindTable::BindTable(Cage rest_cage, LimitSurfaceOptions surface, std::vector<float> rest_skin,
+                     std::vector<BoundLocation> locations, std::vector<float> translation_weights,
+                     std::vector<float> rotation_weights)
+    : rest_cage_(std::move(rest_cage)),
+      surface_(surface),
+      rest_skin_(std::move(rest_skin)),
+      locations_(std::move(locations)),
+      translation_weights_(std::move(translation_weights)),
+      rotation_weights_(std::move(rotation_weights)) {
+  validate_cage(rest_cage_);
+  const size_t n = locations_.size();
+  if (n == 0) throw Error(ErrorCode::EmptyMesh, "skin has no vertices");
+  if (rest_skin_.size() != 3 * n || translation_weights_.size() != n ||
+      rotation_weights_.size() != n)
+    throw Error(ErrorCode::SizeMismatch, "bind table arrays disagree on the skin vertex count");
+  for (size_t i = 0; i < rest_skin_.size(); ++i)
+    if (!std::isfinite(rest_skin_[i]))
+      throw Error(ErrorCode::NonFinite,
+                  "skin vertex " + std::to_string(i / 3) + " has a non-finite coordinate");
+  check_unit_range(translation_weights_, "translation");
+  check_unit_range(rotation_weights_, "rotation");
+  // The ptex face count follows from the topology: quads have one, n-gons n.
+  int64_t nptex = 0;
+  for (int s : rest_cage_.topology.face_sizes) nptex += s == 4 ? 1 : s;
+  for (size_t i = 0; i < n; ++i) {
+    const BoundLocation& l = locations_[i];
+    if (l.ptex_face == -1) continue;
+    if (l.ptex_face < 0 || l.ptex_face >= nptex || !(l.u >= 0.0f && l.u <= 1.0f) ||
+        !(l.v >= 0.0f && l.v <= 1.0f))
+      throw Error(ErrorCode::BindDataCorrupt,
+                  "bound location of skin vertex " + std::to_string(i) + " is invalid");
+  }
+  if (surface_.isolation_level < 1 || surface_.isolation_level > 10)
+    throw Error(ErrorCode::OutOfRange, "isolation level " +
+                                           std::to_string(surface_.isolation_level) +
+                                           " is outside [1, 10]");
+}
+
+size_t BindTable::unbound_count() const {
+  size_t k = 0;
+  for (const BoundLocation& l : locations_) k += l.ptex_face < 0;
+  return k;
+}
+
+bool BindTable::operator==(const BindTable& o) const {
+  auto same_locations = [&] {
+    if (locations_.size() != o.locations_.size()) return false;
+    for (size_t i = 0; i < locations_.size(); ++i) {
+      const BoundLocation &a = locations_[i], &b = o.locations_[i];
+      if (a.ptex_face != b.ptex_face || a.u != b.u || a.v != b.v) return false;
+    }
+    return true;
+  };
+  return rest_cage_.topology == o.rest_cage_.topology &&
+         rest_cage_.positions == o.rest_cage_.positions &&
+         surface_.isolation_level == o.surface_.isolation_level && rest_skin_ == o.rest_skin_ &&
+         same_locations() && translation_weights_ == o.translation_weights_ &&
+         rotation_weights_ == o.rotation_weights_;
+}
+
+void check_same_topology(const CageTopology& bound, const CageTopology& now) {
+  if (bound.vertex_count != now.vertex_count)
+    throw Error(ErrorCode::TopologyMismatch, "affector vertices changed from " +
+                                                 std::to_string(bound.vertex_count) + " to " +
+                                                 std::to_string(now.vertex_count));
+  if (bound.face_count() != now.face_count())
+    throw Error(ErrorCode::TopologyMismatch, "affector faces changed from " +
+                                                 std::to_string(bound.face_count()) + " to " +
+                                                 std::to_string(now.face_count()));
+  size_t offset = 0;
+  for (int f = 0; f < bound.face_count(); ++f) {
+    const int n = bound.face_sizes[f];
+    bool same = n == now.face_sizes[f] && offset + n <= now.face_vertices.size();
+    for (int k = 0; same && k < n; ++k)
+      same = bound.face_vertices[offset + k] == now.face_vertices[offset + k];
+    if (!same)
+      throw Error(ErrorCode::TopologyMismatch, "affector face " + std::to_string(f) + " changed");
+    offset += n;
+  }
+  if (bound.edge_sharpness != now.edge_sharpness || bound.vertex_sharpness != now.vertex_sharpness)
+    throw Error(ErrorCode::TopologyMismatch, "affector creases changed since bind");
+  if (bound.boundary != now.boundary)
+    throw Error(ErrorCode::TopologyMismatch, "affector boundary rule changed since bind");
+}
+
+}  // namespace ptf

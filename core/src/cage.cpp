@@ -1,0 +1,183 @@
+// Cage validation. OpenSubdiv accepts degenerate input silently (zero-area faces, NaN, repeated
+// vertices), so everything a limit surface needs is checked here, with messages naming the culprit.
+#include <OpenMesh/Core/Mesh/PolyConnectivity.hh>
+#include <OpenMesh/Core/System/omstream.hh>
+
+#include <algorithm>
+#include <cmath>
+#include <mutex>
+#include <string>
+#include <unordered_set>
+
+#include "ptframes/cage.h"
+#include "ptframes/error.h"
+#include "vec.h"
+
+namespace ptf {
+namespace {
+
+std::string num(double x) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%g", x);
+  return buf;
+}
+
+// OpenMesh reports connectivity failures on its global error stream; it is silenced for the check
+// (we report our own message), under a lock because the stream is process-wide.
+std::mutex g_openmesh_stream_mutex;
+
+void check_manifold(const CageTopology& t) {
+  OpenMesh::PolyConnectivity mesh;
+  std::vector<OpenMesh::VertexHandle> vh(static_cast<size_t>(t.vertex_count));
+  for (auto& h : vh) h = mesh.add_vertex();
+  std::vector<OpenMesh::VertexHandle> face;
+  std::lock_guard<std::mutex> lock(g_openmesh_stream_mutex);
+  const bool was_enabled = omerr().is_enabled();
+  omerr().disable();
+  size_t offset = 0;
+  int bad_face = -1;
+  for (int f = 0; f < t.face_count() && bad_face < 0; ++f) {
+    face.clear();
+    for (int k = 0; k < t.face_sizes[f]; ++k) face.push_back(vh[t.face_vertices[offset + k]]);
+    offset += t.face_sizes[f];
+    if (!mesh.add_face(face).is_valid()) bad_face = f;
+  }
+  if (was_enabled) omerr().enable();
+  if (bad_face >= 0)
+    throw Error(ErrorCode::NonManifold,
+                "affector face " + std::to_string(bad_face) +
+                    " makes the cage non-manifold (an edge shared by more than two faces, faces "
+                    "with inconsistent winding, or a vertex joining separate fans)");
+  for (int v = 0; v < t.vertex_count; ++v)
+    if (!mesh.is_manifold(vh[v]))
+      throw Error(ErrorCode::NonManifold,
+                  "affector vertex " + std::to_string(v) +
+                      " is non-manifold (a bow-tie: its faces form more than one fan)");
+}
+
+}  // namespace
+
+void validate_topology(const CageTopology& t) {
+  if (t.vertex_count <= 0 || t.face_sizes.empty())
+    throw Error(ErrorCode::EmptyMesh, "affector has no " +
+                                          std::string(t.vertex_count <= 0 ? "vertices" : "faces"));
+  size_t total = 0;
+  for (int f = 0; f < t.face_count(); ++f) {
+    if (t.face_sizes[f] < 3)
+      throw Error(ErrorCode::InvalidFace, "affector face " + std::to_string(f) + " has " +
+                                              std::to_string(t.face_sizes[f]) +
+                                              " vertices (at least 3 needed)");
+    total += static_cast<size_t>(t.face_sizes[f]);
+  }
+  if (total != t.face_vertices.size())
+    throw Error(ErrorCode::InvalidFace, "affector face sizes add up to " + std::to_string(total) +
+                                            " but " + std::to_string(t.face_vertices.size()) +
+                                            " face vertex indices were given");
+  size_t offset = 0;
+  for (int f = 0; f < t.face_count(); ++f) {
+    const int n = t.face_sizes[f];
+    for (int k = 0; k < n; ++k) {
+      const int v = t.face_vertices[offset + k];
+      if (v < 0 || v >= t.vertex_count)
+        throw Error(ErrorCode::InvalidFace, "affector face " + std::to_string(f) +
+                                                " uses vertex " + std::to_string(v) +
+                                                ", out of range [0, " +
+                                                std::to_string(t.vertex_count) + ")");
+      for (int j = 0; j < k; ++j)
+        if (t.face_vertices[offset + j] == v)
+          throw Error(ErrorCode::InvalidFace, "affector face " + std::to_string(f) +
+                                                  " uses vertex " + std::to_string(v) + " twice");
+    }
+    offset += n;
+  }
+  check_manifold(t);
+
+  // Sharpness tags must name existing edges / vertices.
+  std::unordered_set<uint64_t> edges;
+  offset = 0;
+  auto key = [](int a, int b) {
+    if (a > b) std::swap(a, b);
+    return (static_cast<uint64_t>(static_cast<uint32_t>(a)) << 32) | static_cast<uint32_t>(b);
+  };
+  for (int f = 0; f < t.face_count(); ++f) {
+    const int n = t.face_sizes[f];
+    for (int k = 0; k < n; ++k)
+      edges.insert(key(t.face_vertices[offset + k], t.face_vertices[offset + (k + 1) % n]));
+    offset += n;
+  }
+  for (size_t i = 0; i < t.edge_sharpness.size(); ++i) {
+    const EdgeSharpness& e = t.edge_sharpness[i];
+    if (!std::isfinite(e.sharpness) || e.sharpness < 0)
+      throw Error(ErrorCode::OutOfRange, "affector crease " + std::to_string(i) +
+                                             " has sharpness " + num(e.sharpness) +
+                                             " (must be finite and >= 0)");
+    if (e.v0 < 0 || e.v1 < 0 || e.v0 >= t.vertex_count || e.v1 >= t.vertex_count ||
+        !edges.count(key(e.v0, e.v1)))
+      throw Error(ErrorCode::InvalidFace, "affector crease " + std::to_string(i) + " names edge " +
+                                              std::to_string(e.v0) + "-" + std::to_string(e.v1) +
+                                              ", which is not an edge of the cage");
+  }
+  for (size_t i = 0; i < t.vertex_sharpness.size(); ++i) {
+    const VertexSharpness& c = t.vertex_sharpness[i];
+    if (!std::isfinite(c.sharpness) || c.sharpness < 0)
+      throw Error(ErrorCode::OutOfRange, "affector corner " + std::to_string(i) +
+                                             " has sharpness " + num(c.sharpness) +
+                                             " (must be finite and >= 0)");
+    if (c.vertex < 0 || c.vertex >= t.vertex_count)
+      throw Error(ErrorCode::InvalidFace, "affector corner " + std::to_string(i) +
+                                              " names vertex " + std::to_string(c.vertex) +
+                                              ", out of range");
+  }
+}
+
+double bounding_box_diagonal(const float* P, size_t n) {
+  if (n == 0) return 0.0;
+  double lo[3] = {P[0], P[1], P[2]}, hi[3] = {P[0], P[1], P[2]};
+  for (size_t i = 1; i < n; ++i)
+    for (int c = 0; c < 3; ++c) {
+      lo[c] = std::min(lo[c], double(P[3 * i + c]));
+      hi[c] = std::max(hi[c], double(P[3 * i + c]));
+    }
+  const double d[3] = {hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]};
+  return detail::length3(d);
+}
+
+void validate_positions(const CageTopology& t, const float* P, size_t count) {
+  const size_t want = static_cast<size_t>(t.vertex_count) * 3;
+  if (count != want)
+    throw Error(ErrorCode::SizeMismatch, "affector has " + std::to_string(t.vertex_count) +
+                                             " vertices but " + std::to_string(count / 3) +
+                                             " positions were given");
+  for (size_t i = 0; i < count; ++i)
+    if (!std::isfinite(P[i]))
+      throw Error(ErrorCode::NonFinite, "affector vertex " + std::to_string(i / 3) +
+                                            " has a non-finite coordinate");
+  const double diag = bounding_box_diagonal(P, static_cast<size_t>(t.vertex_count));
+  if (!(diag > 0))
+    throw Error(ErrorCode::DegenerateGeometry, "affector is degenerate: all vertices coincide");
+  // A face is degenerate when its (Newell) area is negligible at the cage's scale.
+  const double min_area = 1e-10 * diag * diag;
+  size_t offset = 0;
+  for (int f = 0; f < t.face_count(); ++f) {
+    const int n = t.face_sizes[f];
+    double N[3] = {0, 0, 0};
+    for (int k = 0; k < n; ++k) {
+      const float* a = P + 3 * t.face_vertices[offset + k];
+      const float* b = P + 3 * t.face_vertices[offset + (k + 1) % n];
+      N[0] += (double(a[1]) - b[1]) * (double(a[2]) + b[2]);
+      N[1] += (double(a[2]) - b[2]) * (double(a[0]) + b[0]);
+      N[2] += (double(a[0]) - b[0]) * (double(a[1]) + b[1]);
+    }
+    if (0.5 * detail::length3(N) < min_area)
+      throw Error(ErrorCode::DegenerateGeometry,
+                  "affector face " + std::to_string(f) + " has zero area");
+    offset += n;
+  }
+}
+
+void validate_cage(const Cage& cage) {
+  validate_topology(cage.topology);
+  validate_positions(cage.topology, cage.positions.data(), cage.positions.size());
+}
+
+}  // namespace ptf

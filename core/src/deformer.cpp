@@ -1,0 +1,380 @@
+// The deform kernel: per skin vertex, the limit frame (a specialised bicubic B-spline evaluation
+// for regular patches, OpenSubdiv's generic basis for Gregory end caps), the cage frame (bilinear
+// on the ptex sub-quad), the weighted mix and the rest-frame offset (deformer.h has the formula).
+#include "ptframes/deformer.h"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <string>
+
+#include "limit_surface_impl.h"
+#include "ptframes/error.h"
+#include "vec.h"
+
+namespace ptf {
+namespace {
+
+using detail::matrix_from_quat;
+using detail::quat_from_matrix;
+using detail::quat_nlerp;
+
+/// Per-patch data the kernel needs, flattened out of Far::PatchTable.
+struct PatchInfo {
+  Far::PatchTable::PatchHandle handle;
+  int cv_offset = 0;      ///< into the patch table's control vertex table
+  bool regular = false;   ///< bicubic B-spline (16 CVs): the specialised path
+  uint8_t boundary = 0;   ///< PatchParam boundary mask (phantom rows folded into the basis)
+  float u0 = 0, v0 = 0;   ///< patch origin in ptex parameters
+  float scale = 1;        ///< patch parameter per ptex parameter (2^(depth - nonquad))
+};
+
+/// Per bound vertex: where to evaluate.
+struct VertexSite {
+  int patch = -1;  ///< index into PatchInfo, -1 unbound
+  int ptex = -1;
+  float u = 0, v = 0;
+};
+
+/// Rest frames of a vertex (unit quaternions w,x,y,z and origins).
+struct RestFrames {
+  float ql[4], xl[3];  ///< limit
+  float qc[4], xc[3];  ///< cage
+};
+
+/// Uniform cubic B-spline basis and derivative at s, with the phantom point of a boundary folded
+/// in (OpenSubdiv's boundary rule for regular patches: P_-1 = 2 P_0 - P_1), `lo`/`hi` telling which
+/// end is a boundary.
+inline void bspline_basis(float s, bool lo, bool hi, float B[4], float D[4]) {
+  const float s2 = s * s, s3 = s2 * s, c = 1.0f - s;
+  B[0] = c * c * c * (1.0f / 6.0f);
+  B[1] = (3.0f * s3 - 6.0f * s2 + 4.0f) * (1.0f / 6.0f);
+  B[2] = (-3.0f * s3 + 3.0f * s2 + 3.0f * s + 1.0f) * (1.0f / 6.0f);
+  B[3] = s3 * (1.0f / 6.0f);
+  D[0] = -0.5f * c * c;
+  D[1] = 1.5f * s2 - 2.0f * s;
+  D[2] = -1.5f * s2 + s + 0.5f;
+  D[3] = 0.5f * s2;
+  if (lo) {
+    B[1] += 2.0f * B[0]; B[2] -= B[0]; B[0] = 0.0f;
+    D[1] += 2.0f * D[0]; D[2] -= D[0]; D[0] = 0.0f;
+  }
+  if (hi) {
+    B[2] += 2.0f * B[3]; B[1] -= B[3]; B[3] = 0.0f;
+    D[2] += 2.0f * D[3]; D[1] -= D[3]; D[3] = 0.0f;
+  }
+}
+
+inline bool rotation_from_derivatives_f(const float Du[3], const float Dv[3], float R[3][3]) {
+  float N[3];
+  detail::cross3(Du, Dv, N);
+  const float lu2 = detail::dot3(Du, Du), lv2 = detail::dot3(Dv, Dv), ln2 = detail::dot3(N, N);
+  if (!(lu2 > 1e-30f) || !(lv2 > 1e-30f) || !(ln2 > 1e-10f * lu2 * lv2)) return false;
+  const float inv_n = 1.0f / std::sqrt(ln2);
+  for (float& x : N) x *= inv_n;
+  const float d = detail::dot3(Du, N);
+  float T[3] = {Du[0] - d * N[0], Du[1] - d * N[1], Du[2] - d * N[2]};
+  const float lt2 = detail::dot3(T, T);
+  if (!(lt2 > 0)) return false;
+  const float inv_t = 1.0f / std::sqrt(lt2);
+  for (float& x : T) x *= inv_t;
+  float B[3];
+  detail::cross3(N, T, B);
+  for (int r = 0; r < 3; ++r) {
+    R[r][0] = T[r];
+    R[r][1] = B[r];
+    R[r][2] = N[r];
+  }
+  return true;
+}
+
+void check_unit_weights(Span<const float> w, size_t n, const char* what) {
+  if (w.empty()) return;
+  if (w.size != n)
+    throw Error(ErrorCode::SizeMismatch, std::string(what) + " has " + std::to_string(w.size) +
+                                             " values for " + std::to_string(n) +
+                                             " skin vertices");
+  for (size_t i = 0; i < n; ++i)
+    if (!(w[i] >= 0.0f && w[i] <= 1.0f))
+      throw Error(ErrorCode::OutOfRange, std::string(what) + " of skin vertex " +
+                                             std::to_string(i) + " is outside [0, 1]");
+}
+
+}  // namespace
+
+struct Deformer::Impl {
+  std::shared_ptr<const LimitSurface> surface;
+  std::vector<PatchInfo> patches;
+  std::vector<VertexSite> sites;
+  std::vector<RestFrames> rest;
+
+  /// Limit position and first derivatives at a site over float control points.
+  void eval_limit(const VertexSite& site, const float* cp, float P[3], float Du[3],
+                  float Dv[3]) const {
+    const PatchInfo& pi = patches[site.patch];
+    const Far::Index* cvs = &surface->impl().patches->GetPatchControlVerticesTable()[pi.cv_offset];
+    if (pi.regular) {
+      const float s = std::clamp(site.u * pi.scale - pi.u0, 0.0f, 1.0f);
+      const float t = std::clamp(site.v * pi.scale - pi.v0, 0.0f, 1.0f);
+      float Bs[4], Ds[4], Bt[4], Dt[4];
+      bspline_basis(s, pi.boundary & 8, pi.boundary & 2, Bs, Ds);
+      bspline_basis(t, pi.boundary & 1, pi.boundary & 4, Bt, Dt);
+      float p[3] = {0, 0, 0}, du[3] = {0, 0, 0}, dv[3] = {0, 0, 0};
+      for (int i = 0; i < 4; ++i) {
+        float rp[3] = {0, 0, 0}, rd[3] = {0, 0, 0};
+        for (int j = 0; j < 4; ++j) {
+          const float* x = cp + 3 * cvs[4 * i + j];
+          for (int c = 0; c < 3; ++c) {
+            rp[c] += Bs[j] * x[c];
+            rd[c] += Ds[j] * x[c];
+          }
+        }
+        for (int c = 0; c < 3; ++c) {
+          p[c] += Bt[i] * rp[c];
+          du[c] += Bt[i] * rd[c];
+          dv[c] += Dt[i] * rp[c];
+        }
+      }
+      for (int c = 0; c < 3; ++c) {
+        P[c] = p[c];
+        Du[c] = du[c] * pi.scale;
+        Dv[c] = dv[c] * pi.scale;
+      }
+      return;
+    }
+    float wP[20], wDu[20], wDv[20];
+    surface->impl().patches->EvaluateBasis(pi.handle, site.u, site.v, wP, wDu, wDv);
+    const int ncv = surface->impl().patches->GetPatchArrayDescriptor(pi.handle.arrayIndex)
+                        .GetNumControlVertices();
+    const float corr = float(LimitSurface::Impl::derivative_correction(
+        surface->impl().patches->GetPatchParam(pi.handle)));
+    float p[3] = {0, 0, 0}, du[3] = {0, 0, 0}, dv[3] = {0, 0, 0};
+    for (int k = 0; k < ncv; ++k) {
+      const float* x = cp + 3 * cvs[k];
+      for (int c = 0; c < 3; ++c) {
+        p[c] += wP[k] * x[c];
+        du[c] += wDu[k] * x[c];
+        dv[c] += wDv[k] * x[c];
+      }
+    }
+    for (int c = 0; c < 3; ++c) {
+      P[c] = p[c];
+      Du[c] = du[c] * corr;
+      Dv[c] = dv[c] * corr;
+    }
+  }
+};
+
+namespace {
+/// Bilinear point and derivatives on a ptex sub-quad given as 12 floats.
+inline void eval_cage(const float* q, float u, float v, float C[3], float Cu[3], float Cv[3]) {
+  for (int c = 0; c < 3; ++c) {
+    const float a = q[c], b = q[3 + c], d = q[6 + c], e = q[9 + c];  // corners 0,1,2,3
+    C[c] = (1 - u) * (1 - v) * a + u * (1 - v) * b + u * v * d + (1 - u) * v * e;
+    Cu[c] = (1 - v) * (b - a) + v * (d - e);
+    Cv[c] = (1 - u) * (e - a) + u * (d - b);
+  }
+}
+
+/// Sub-quad Newell normal fallback for a cage frame whose bilinear derivatives degenerate.
+inline bool cage_rotation_fallback(const float* q, float R[3][3]) {
+  double corners[4][3], fallback[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+  for (int k = 0; k < 4; ++k)
+    for (int c = 0; c < 3; ++c) corners[k][c] = q[3 * k + c];
+  SurfaceSample s{};
+  Frame f;
+  if (!cage_frame(s, corners, fallback, f)) return false;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) R[r][c] = float(f.R[r][c]);
+  return true;
+}
+
+void ptex_corners(const LimitSurface& surface, const float* cage_P, std::vector<float>& out) {
+  const int n = surface.ptex_face_count();
+  out.resize(static_cast<size_t>(n) * 12);
+  tbb::parallel_for(tbb::blocked_range<int>(0, n, 1024), [&](const tbb::blocked_range<int>& r) {
+    double q[4][3];
+    for (int p = r.begin(); p < r.end(); ++p) {
+      surface.cage_quad_corners(cage_P, p, q);
+      for (int k = 0; k < 4; ++k)
+        for (int c = 0; c < 3; ++c) out[12 * static_cast<size_t>(p) + 3 * k + c] = float(q[k][c]);
+    }
+  });
+}
+
+/// Frames of one vertex on one cage state (limit and cage, with the fallbacks of frame.h).
+struct VertexFrames {
+  float Rl[3][3], xl[3];
+  float Rc[3][3], xc[3];
+};
+
+inline void vertex_frames(const Deformer::Impl& m, const VertexSite& site, const float* cp,
+                          const float* corners, VertexFrames& f) {
+  float Du[3], Dv[3], Cu[3], Cv[3];
+  m.eval_limit(site, cp, f.xl, Du, Dv);
+  eval_cage(corners + 12 * static_cast<size_t>(site.ptex), site.u, site.v, f.xc, Cu, Cv);
+  const bool cage_ok = rotation_from_derivatives_f(Cu, Cv, f.Rc) ||
+                       cage_rotation_fallback(corners + 12 * static_cast<size_t>(site.ptex), f.Rc);
+  const bool limit_ok = rotation_from_derivatives_f(Du, Dv, f.Rl);
+  if (!limit_ok) std::memcpy(f.Rl, f.Rc, sizeof f.Rl);
+  if (!cage_ok) std::memcpy(f.Rc, f.Rl, sizeof f.Rc);
+  if (!limit_ok && !cage_ok) {  // nothing defines a plane here: keep the axes, follow the point
+    const float I[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+    std::memcpy(f.Rl, I, sizeof I);
+    std::memcpy(f.Rc, I, sizeof I);
+  }
+}
+}  // namespace
+
+Deformer::Deformer(std::shared_ptr<const BindTable> table)
+    : table_(std::move(table)), impl_(std::make_unique<Impl>()) {
+  if (!table_) throw Error(ErrorCode::EmptyMesh, "no bind table");
+  Impl& m = *impl_;
+  const BindTable& t = *table_;
+  m.surface = LimitSurface::create(t.rest_cage().topology, t.surface_options());
+  const Far::PatchTable& pt = *m.surface->impl().patches;
+
+  const size_t n = t.skin_vertex_count();
+  m.sites.resize(n);
+  // Patches are looked up once; PatchInfo is shared by every vertex on the same patch.
+  std::vector<int> patch_slot(static_cast<size_t>(pt.GetNumPatchesTotal()), -1);
+  for (size_t i = 0; i < n; ++i) {
+    const BoundLocation& l = t.locations()[i];
+    if (l.ptex_face < 0) continue;
+    const Far::PatchTable::PatchHandle& h = m.surface->impl().find_patch(l.ptex_face, l.u, l.v);
+    int& slot = patch_slot[h.patchIndex];
+    if (slot < 0) {
+      PatchInfo pi;
+      pi.handle = h;
+      pi.cv_offset = h.vertIndex;
+      const Far::PatchParam& param = pt.GetPatchParam(h);
+      pi.regular = pt.GetPatchArrayDescriptor(h.arrayIndex).GetType() ==
+                   Far::PatchDescriptor::REGULAR;
+      pi.boundary = static_cast<uint8_t>(param.GetBoundary());
+      pi.scale = 1.0f / param.GetParamFraction();
+      pi.u0 = float(param.GetU());
+      pi.v0 = float(param.GetV());
+      slot = static_cast<int>(m.patches.size());
+      m.patches.push_back(pi);
+    }
+    m.sites[i] = {slot, l.ptex_face, l.u, l.v};
+  }
+
+  // Rest frames with the same float kernel deform() uses, so the rest pose reproduces the input.
+  const float* rest_P = t.rest_cage().positions.data();
+  std::vector<float> cp(3 * static_cast<size_t>(m.surface->control_point_count())), corners;
+  m.surface->compute_control_points(rest_P, cp.data());
+  ptex_corners(*m.surface, rest_P, corners);
+  m.rest.resize(n);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1024), [&](const tbb::blocked_range<size_t>& r) {
+    for (size_t i = r.begin(); i < r.end(); ++i) {
+      if (m.sites[i].patch < 0) continue;
+      VertexFrames f;
+      vertex_frames(m, m.sites[i], cp.data(), corners.data(), f);
+      RestFrames& rf = m.rest[i];
+      quat_from_matrix(f.Rl, rf.ql);
+      quat_from_matrix(f.Rc, rf.qc);
+      std::memcpy(rf.xl, f.xl, sizeof rf.xl);
+      std::memcpy(rf.xc, f.xc, sizeof rf.xc);
+    }
+  });
+}
+
+Deformer::~Deformer() = default;
+
+void Deformer::deform(const DeformInputs& in, Span<float> out) const {
+  const Impl& m = *impl_;
+  const BindTable& t = *table_;
+  const size_t n = t.skin_vertex_count();
+  const CageTopology& topo = t.rest_cage().topology;
+
+  // Everything is validated before the first write.
+  if (in.cage_positions.size != 3 * static_cast<size_t>(topo.vertex_count))
+    throw Error(ErrorCode::TopologyMismatch, "affector vertices changed from " +
+                                                 std::to_string(topo.vertex_count) + " to " +
+                                                 std::to_string(in.cage_positions.size / 3));
+  for (size_t i = 0; i < in.cage_positions.size; ++i)
+    if (!std::isfinite(in.cage_positions[i]))
+      throw Error(ErrorCode::NonFinite,
+                  "affector vertex " + std::to_string(i / 3) + " has a non-finite coordinate");
+  const float* skin = in.skin_positions.empty() ? t.rest_skin().data() : in.skin_positions.data;
+  if (!in.skin_positions.empty()) {
+    if (in.skin_positions.size != 3 * n)
+      throw Error(ErrorCode::SizeMismatch, "skin vertices changed from " + std::to_string(n) +
+                                               " to " + std::to_string(in.skin_positions.size / 3));
+    for (size_t i = 0; i < 3 * n; ++i)
+      if (!std::isfinite(skin[i]))
+        throw Error(ErrorCode::NonFinite,
+                    "skin vertex " + std::to_string(i / 3) + " has a non-finite coordinate");
+  }
+  if (out.size != 3 * n)
+    throw Error(ErrorCode::SizeMismatch, "output has room for " + std::to_string(out.size / 3) +
+                                             " vertices, the skin has " + std::to_string(n));
+  check_unit_weights(in.translation_weights, n, "translation weight");
+  check_unit_weights(in.rotation_weights, n, "rotation weight");
+  check_unit_weights(in.influence, n, "influence");
+  if (!(in.strength >= 0.0f && in.strength <= 1.0f))
+    throw Error(ErrorCode::OutOfRange, "strength is outside [0, 1]");
+
+  const float* tw = in.translation_weights.empty() ? t.translation_weights().data()
+                                                   : in.translation_weights.data;
+  const float* rw = in.rotation_weights.empty() ? t.rotation_weights().data()
+                                                : in.rotation_weights.data;
+  const float* influence = in.influence.empty() ? nullptr : in.influence.data;
+  const float strength = in.strength;
+
+  // Per-frame state proportional to the cage, not the skin.
+  std::vector<float> cp(3 * static_cast<size_t>(m.surface->control_point_count())), corners;
+  m.surface->compute_control_points(in.cage_positions.data, cp.data());
+  ptex_corners(*m.surface, in.cage_positions.data, corners);
+
+  float* dst = out.data;
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 2048), [&](const tbb::blocked_range<size_t>& r) {
+    for (size_t i = r.begin(); i < r.end(); ++i) {
+      const float vin[3] = {skin[3 * i], skin[3 * i + 1], skin[3 * i + 2]};
+      const VertexSite& site = m.sites[i];
+      const float blend = influence ? strength * influence[i] : strength;
+      if (site.patch < 0 || blend == 0.0f) {
+        for (int c = 0; c < 3; ++c) dst[3 * i + c] = vin[c];
+        continue;
+      }
+      VertexFrames f;
+      vertex_frames(m, site, cp.data(), corners.data(), f);
+      const RestFrames& rf = m.rest[i];
+      const float tt = tw[i], rr = rw[i];
+
+      float R_now[3][3], R_rest[3][3];
+      if (rr == 0.0f) {
+        std::memcpy(R_now, f.Rl, sizeof R_now);
+        matrix_from_quat(rf.ql, R_rest);
+      } else if (rr == 1.0f) {
+        std::memcpy(R_now, f.Rc, sizeof R_now);
+        matrix_from_quat(rf.qc, R_rest);
+      } else {
+        float ql[4], qc[4], q[4], qr[4];
+        quat_from_matrix(f.Rl, ql);
+        quat_from_matrix(f.Rc, qc);
+        quat_nlerp(ql, qc, rr, q);
+        matrix_from_quat(q, R_now);
+        quat_nlerp(rf.ql, rf.qc, rr, qr);
+        matrix_from_quat(qr, R_rest);
+      }
+      float x_now[3], x_rest[3], d[3], off[3];
+      for (int c = 0; c < 3; ++c) {
+        x_now[c] = f.xl[c] + tt * (f.xc[c] - f.xl[c]);
+        x_rest[c] = rf.xl[c] + tt * (rf.xc[c] - rf.xl[c]);
+        d[c] = vin[c] - x_rest[c];
+      }
+      for (int c = 0; c < 3; ++c) off[c] = R_rest[0][c] * d[0] + R_rest[1][c] * d[1] + R_rest[2][c] * d[2];
+      for (int c = 0; c < 3; ++c) {
+        const float v = R_now[c][0] * off[0] + R_now[c][1] * off[1] + R_now[c][2] * off[2] + x_now[c];
+        dst[3 * i + c] = blend == 1.0f ? v : vin[c] + blend * (v - vin[c]);
+      }
+    }
+  });
+}
+
+}  // namespace ptf

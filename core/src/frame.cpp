@@ -1,0 +1,98 @@
+#include <cmath>
+#include <cstring>
+#include <string>
+
+#include "ptframes/error.h"
+#include "ptframes/frame.h"
+#include "ptframes/limit_surface.h"
+#include "vec.h"
+
+namespace ptf {
+
+using detail::cross3;
+using detail::dot3;
+using detail::length3;
+
+FrameType parse_frame_type(const char* name) {
+  const std::string s = name ? name : "";
+  if (s == "poly" || s == "POLY") return FrameType::Poly;
+  if (s == "limit" || s == "LIMIT") return FrameType::Limit;
+  if (s == "poly-translation" || s == "POLY_TRANSLATION" || s == "poly_translation")
+    return FrameType::PolyTranslation;
+  throw Error(ErrorCode::Parse,
+              "unknown frame type '" + s + "' (expected poly, limit or poly-translation)");
+}
+
+const char* frame_type_name(FrameType type) {
+  switch (type) {
+    case FrameType::Poly: return "poly";
+    case FrameType::Limit: return "limit";
+    case FrameType::PolyTranslation: return "poly-translation";
+  }
+  return "poly-translation";
+}
+
+bool rotation_from_derivatives(const double Du[3], const double Dv[3], double R[3][3]) {
+  double N[3];
+  cross3(Du, Dv, N);
+  const double lu = length3(Du), lv = length3(Dv), ln = length3(N);
+  // |Du x Dv| = |Du||Dv| sin(angle): reject near-zero derivatives and angles below ~1e-6 rad.
+  if (!(lu > 1e-300) || !(lv > 1e-300) || !(ln > 1e-6 * lu * lv)) return false;
+  for (double& x : N) x /= ln;
+  double T[3];
+  const double d = dot3(Du, N);
+  for (int c = 0; c < 3; ++c) T[c] = Du[c] - d * N[c];
+  const double lt = length3(T);
+  if (!(lt > 0)) return false;
+  for (double& x : T) x /= lt;
+  double B[3];
+  cross3(N, T, B);
+  for (int r = 0; r < 3; ++r) {
+    R[r][0] = T[r];
+    R[r][1] = B[r];
+    R[r][2] = N[r];
+  }
+  return true;
+}
+
+Frame limit_frame(const SurfaceSample& s, const Frame& fallback) {
+  Frame f;
+  std::memcpy(f.origin, s.P, sizeof f.origin);
+  if (!rotation_from_derivatives(s.Du, s.Dv, f.R)) std::memcpy(f.R, fallback.R, sizeof f.R);
+  return f;
+}
+
+bool cage_frame(const SurfaceSample& s, const double q[4][3], const double fallback_R[3][3],
+                Frame& out) {
+  std::memcpy(out.origin, s.P, sizeof out.origin);
+  if (rotation_from_derivatives(s.Du, s.Dv, out.R)) return true;
+  // Degenerate bilinear derivatives (a sub-quad folded or pinched at this point): use the
+  // sub-quad's Newell normal with its longest edge as the tangent.
+  double N[3] = {0, 0, 0};
+  for (int k = 0; k < 4; ++k) {
+    const double* a = q[k];
+    const double* b = q[(k + 1) % 4];
+    N[0] += (a[1] - b[1]) * (a[2] + b[2]);
+    N[1] += (a[2] - b[2]) * (a[0] + b[0]);
+    N[2] += (a[0] - b[0]) * (a[1] + b[1]);
+  }
+  double best[3] = {0, 0, 0};
+  double best_len = 0;
+  for (int k = 0; k < 4; ++k) {
+    double e[3];
+    detail::sub3(q[(k + 1) % 4], q[k], e);
+    const double l = length3(e);
+    if (l > best_len) {
+      best_len = l;
+      std::memcpy(best, e, sizeof best);
+    }
+  }
+  // Build Du, Dv that span the plane of N with Du along the longest edge.
+  double Dv[3];
+  cross3(N, best, Dv);
+  if (rotation_from_derivatives(best, Dv, out.R)) return true;
+  std::memcpy(out.R, fallback_R, sizeof out.R);
+  return false;
+}
+
+}  // namespace ptf

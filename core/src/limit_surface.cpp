@@ -1,0 +1,259 @@
+// Limit surface construction and evaluation over OpenSubdiv Far (adaptive patches).
+#include <opensubdiv/far/patchTableFactory.h>
+#include <opensubdiv/far/ptexIndices.h>
+#include <opensubdiv/far/stencilTableFactory.h>
+#include <opensubdiv/far/topologyDescriptor.h>
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include "limit_surface_impl.h"
+#include "ptframes/error.h"
+
+namespace ptf {
+namespace {
+
+namespace Sdc = OpenSubdiv::Sdc;
+
+std::unique_ptr<Far::TopologyRefiner> make_refiner(const CageTopology& t,
+                                                   std::vector<int>& crease_pairs,
+                                                   std::vector<float>& crease_weights,
+                                                   std::vector<int>& corner_ids,
+                                                   std::vector<float>& corner_weights) {
+  Sdc::Options sdc;
+  // OpenSubdiv's default (VTX_BOUNDARY_NONE) silently turns boundary faces into holes.
+  sdc.SetVtxBoundaryInterpolation(t.boundary == BoundaryInterpolation::EdgeAndCorner
+                                      ? Sdc::Options::VTX_BOUNDARY_EDGE_AND_CORNER
+                                      : Sdc::Options::VTX_BOUNDARY_EDGE_ONLY);
+  sdc.SetFVarLinearInterpolation(Sdc::Options::FVAR_LINEAR_ALL);
+
+  Far::TopologyDescriptor desc;
+  desc.numVertices = t.vertex_count;
+  desc.numFaces = t.face_count();
+  desc.numVertsPerFace = t.face_sizes.data();
+  desc.vertIndicesPerFace = t.face_vertices.data();
+  for (const EdgeSharpness& e : t.edge_sharpness) {
+    crease_pairs.push_back(e.v0);
+    crease_pairs.push_back(e.v1);
+    crease_weights.push_back(e.sharpness);
+  }
+  for (const VertexSharpness& c : t.vertex_sharpness) {
+    corner_ids.push_back(c.vertex);
+    corner_weights.push_back(c.sharpness);
+  }
+  desc.numCreases = static_cast<int>(crease_weights.size());
+  desc.creaseVertexIndexPairs = crease_pairs.data();
+  desc.creaseWeights = crease_weights.data();
+  desc.numCorners = static_cast<int>(corner_weights.size());
+  desc.cornerVertexIndices = corner_ids.data();
+  desc.cornerWeights = corner_weights.data();
+
+  using Factory = Far::TopologyRefinerFactory<Far::TopologyDescriptor>;
+  Far::TopologyRefiner* refiner =
+      Factory::Create(desc, Factory::Options(Sdc::SCHEME_CATMARK, sdc));
+  if (!refiner)
+    throw Error(ErrorCode::NonManifold, "OpenSubdiv rejected the affector topology");
+  return std::unique_ptr<Far::TopologyRefiner>(refiner);
+}
+
+}  // namespace
+
+LimitSurface::LimitSurface() : impl_(std::make_unique<Impl>()) {}
+LimitSurface::~LimitSurface() = default;
+
+std::shared_ptr<const LimitSurface> LimitSurface::create(const CageTopology& topology,
+                                                         const LimitSurfaceOptions& options) {
+  validate_topology(topology);
+  if (options.isolation_level < 1 || options.isolation_level > 10)
+    throw Error(ErrorCode::OutOfRange, "isolation level " + std::to_string(options.isolation_level) +
+                                           " is outside [1, 10]");
+
+  std::shared_ptr<LimitSurface> surface(new LimitSurface());
+  Impl& m = *surface->impl_;
+  m.topology = topology;
+  m.options = options;
+
+  std::vector<int> crease_pairs, corner_ids;
+  std::vector<float> crease_weights, corner_weights;
+  m.refiner = make_refiner(topology, crease_pairs, crease_weights, corner_ids, corner_weights);
+
+  Far::PatchTableFactory::Options popt(static_cast<unsigned>(options.isolation_level));
+  popt.SetEndCapType(Far::PatchTableFactory::Options::ENDCAP_GREGORY_BASIS);
+  popt.useInfSharpPatch = true;
+  popt.useSingleCreasePatch = false;  // creases are isolated instead: every patch is B-spline/Gregory
+  popt.SetPatchPrecision<double>();
+  m.refiner->RefineAdaptive(popt.GetRefineAdaptiveOptions());
+  m.patches.reset(Far::PatchTableFactory::Create(*m.refiner, popt));
+  m.patch_map = std::make_unique<Far::PatchMap>(*m.patches);
+
+  Far::StencilTableFactoryReal<double>::Options sopt;
+  sopt.generateOffsets = true;
+  sopt.generateControlVerts = true;
+  sopt.generateIntermediateLevels = true;
+  sopt.factorizeIntermediateLevels = true;
+  std::unique_ptr<const Far::StencilTableReal<double>> refined(
+      Far::StencilTableFactoryReal<double>::Create(*m.refiner, sopt));
+  const Far::StencilTableReal<double>* local = m.patches->GetLocalPointStencilTable<double>();
+  if (local && local->GetNumStencils() > 0) {
+    m.control_stencils.reset(Far::StencilTableFactoryReal<double>::AppendLocalPointStencilTable(
+        *m.refiner, refined.get(), local, true));
+  } else {
+    m.control_stencils = std::move(refined);
+  }
+
+  const int nf = topology.face_count();
+  m.face_offset.resize(nf);
+  m.ptex_first.resize(nf);
+  Far::PtexIndices ptex(*m.refiner);
+  int offset = 0;
+  for (int f = 0; f < nf; ++f) {
+    m.face_offset[f] = offset;
+    offset += topology.face_sizes[f];
+    m.ptex_first[f] = ptex.GetFaceId(f);
+  }
+  m.ptex_to_face.resize(ptex.GetNumFaces());
+  m.ptex_sub.resize(ptex.GetNumFaces());
+  m.ptex_adjacent.resize(ptex.GetNumFaces());
+  for (int f = 0; f < nf; ++f) {
+    const int n = topology.face_sizes[f];
+    const int subs = n == 4 ? 1 : n;
+    for (int k = 0; k < subs; ++k) {
+      const int p = m.ptex_first[f] + k;
+      m.ptex_to_face[p] = f;
+      m.ptex_sub[p] = n == 4 ? -1 : k;
+      int adj_faces[4], adj_edges[4];
+      ptex.GetAdjacency(*m.refiner, f, k, adj_faces, adj_edges);
+      for (int e = 0; e < 4; ++e) m.ptex_adjacent[p][e] = adj_faces[e];
+    }
+  }
+  return surface;
+}
+
+const CageTopology& LimitSurface::topology() const { return impl_->topology; }
+const LimitSurfaceOptions& LimitSurface::options() const { return impl_->options; }
+int LimitSurface::ptex_face_count() const { return static_cast<int>(impl_->ptex_to_face.size()); }
+int LimitSurface::first_ptex_of_face(int f) const { return impl_->ptex_first.at(f); }
+int LimitSurface::face_of_ptex(int p) const { return impl_->ptex_to_face.at(p); }
+int LimitSurface::control_point_count() const { return impl_->control_stencils->GetNumStencils(); }
+int LimitSurface::ptex_neighbor(int p, int e) const { return impl_->ptex_adjacent.at(p).at(e); }
+
+namespace {
+template <class Out>
+void apply_stencils(const Far::StencilTableReal<double>& st, const float* cage_P, Out* out) {
+  const int n = st.GetNumStencils();
+  const int* sizes = st.GetSizes().data();
+  const Far::Index* offsets = st.GetOffsets().data();
+  const Far::Index* indices = st.GetControlIndices().data();
+  const double* weights = st.GetWeights().data();
+  // Each control point is independent: the parallel result equals the serial one bit for bit.
+  tbb::parallel_for(tbb::blocked_range<int>(0, n, 1024), [&](const tbb::blocked_range<int>& r) {
+    for (int i = r.begin(); i < r.end(); ++i) {
+      double acc[3] = {0, 0, 0};
+      const int o = offsets[i];
+      for (int k = 0; k < sizes[i]; ++k) {
+        const float* src = cage_P + 3 * indices[o + k];
+        const double w = weights[o + k];
+        acc[0] += w * src[0];
+        acc[1] += w * src[1];
+        acc[2] += w * src[2];
+      }
+      out[3 * i + 0] = static_cast<Out>(acc[0]);
+      out[3 * i + 1] = static_cast<Out>(acc[1]);
+      out[3 * i + 2] = static_cast<Out>(acc[2]);
+    }
+  });
+}
+}  // namespace
+
+void LimitSurface::compute_control_points(const float* cage_P, double* out) const {
+  apply_stencils(*impl_->control_stencils, cage_P, out);
+}
+void LimitSurface::compute_control_points(const float* cage_P, float* out) const {
+  apply_stencils(*impl_->control_stencils, cage_P, out);
+}
+
+const Far::PatchTable::PatchHandle& LimitSurface::Impl::find_patch(int p, double u, double v) const {
+  const Far::PatchTable::PatchHandle* h = patch_map->FindPatch(p, u, v);
+  if (!h) throw Error(ErrorCode::DegenerateGeometry, "no limit patch for ptex face " + std::to_string(p));
+  return *h;
+}
+
+void LimitSurface::evaluate(const double* cp, const SurfaceLocation& at, SurfaceSample& out,
+                            bool second) const {
+  const Impl& m = *impl_;
+  const double u = std::clamp(at.u, 0.0, 1.0), v = std::clamp(at.v, 0.0, 1.0);
+  const Far::PatchTable::PatchHandle& h = m.find_patch(at.ptex_face, u, v);
+  double wP[20], wDu[20], wDv[20], wDuu[20], wDuv[20], wDvv[20];
+  m.patches->EvaluateBasis(h, u, v, wP, wDu, wDv, second ? wDuu : nullptr,
+                           second ? wDuv : nullptr, second ? wDvv : nullptr);
+  const Far::ConstIndexArray cvs = m.patches->GetPatchVertices(h);
+  const double s1 = Impl::derivative_correction(m.patches->GetPatchParam(h));
+  for (int c = 0; c < 3; ++c) {
+    double P = 0, Du = 0, Dv = 0, Duu = 0, Duv = 0, Dvv = 0;
+    for (int i = 0; i < cvs.size(); ++i) {
+      const double x = cp[3 * cvs[i] + c];
+      P += wP[i] * x;
+      Du += wDu[i] * x;
+      Dv += wDv[i] * x;
+      if (second) {
+        Duu += wDuu[i] * x;
+        Duv += wDuv[i] * x;
+        Dvv += wDvv[i] * x;
+      }
+    }
+    out.P[c] = P;
+    out.Du[c] = Du * s1;
+    out.Dv[c] = Dv * s1;
+    if (second) {
+      out.Duu[c] = Duu * s1 * s1;
+      out.Duv[c] = Duv * s1 * s1;
+      out.Dvv[c] = Dvv * s1 * s1;
+    }
+  }
+}
+
+void LimitSurface::cage_quad_corners(const float* P, int p, double q[4][3]) const {
+  const Impl& m = *impl_;
+  const int f = m.ptex_to_face[p];
+  const int n = m.topology.face_sizes[f];
+  const int* fv = m.topology.face_vertices.data() + m.face_offset[f];
+  auto load = [&](int vi, double out[3]) {
+    for (int c = 0; c < 3; ++c) out[c] = P[3 * vi + c];
+  };
+  if (n == 4) {
+    for (int k = 0; k < 4; ++k) load(fv[k], q[k]);
+    return;
+  }
+  const int k = m.ptex_sub[p];
+  double a[3], b[3], prev[3], centre[3] = {0, 0, 0};
+  load(fv[k], a);
+  load(fv[(k + 1) % n], b);
+  load(fv[(k + n - 1) % n], prev);
+  for (int i = 0; i < n; ++i)
+    for (int c = 0; c < 3; ++c) centre[c] += P[3 * fv[i] + c];
+  for (int c = 0; c < 3; ++c) {
+    q[0][c] = a[c];
+    q[1][c] = 0.5 * (a[c] + b[c]);
+    q[2][c] = centre[c] / n;
+    q[3][c] = 0.5 * (a[c] + prev[c]);
+  }
+}
+
+void LimitSurface::evaluate_cage(const float* cage_P, const SurfaceLocation& at,
+                                 SurfaceSample& out) const {
+  double q[4][3];
+  cage_quad_corners(cage_P, at.ptex_face, q);
+  const double u = std::clamp(at.u, 0.0, 1.0), v = std::clamp(at.v, 0.0, 1.0);
+  for (int c = 0; c < 3; ++c) {
+    out.P[c] = (1 - u) * (1 - v) * q[0][c] + u * (1 - v) * q[1][c] + u * v * q[2][c] +
+               (1 - u) * v * q[3][c];
+    out.Du[c] = (1 - v) * (q[1][c] - q[0][c]) + v * (q[2][c] - q[3][c]);
+    out.Dv[c] = (1 - u) * (q[3][c] - q[0][c]) + u * (q[2][c] - q[1][c]);
+  }
+}
+
+}  // namespace ptf

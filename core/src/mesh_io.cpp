@@ -1,0 +1,259 @@
+// OBJ input through OpenMesh's reader with a collecting importer: the importer keeps vertices and
+// faces exactly as the file lists them (no topology is built, so non-manifold skins load intact).
+// OpenMesh's reader silently drops faces with fewer than three distinct vertices; we count the
+// file's face records and report any drop instead of losing a face.
+#include "ptframes/mesh_io.h"
+
+#include <OpenMesh/Core/IO/IOManager.hh>
+#include <OpenMesh/Core/IO/MeshIO.hh>
+#include <OpenMesh/Core/IO/importer/BaseImporter.hh>
+#include <OpenMesh/Core/System/omstream.hh>
+
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <mutex>
+#include <sstream>
+
+#include "atomic_file.h"
+#include "ptframes/error.h"
+
+namespace ptf {
+namespace {
+
+using namespace OpenMesh;
+
+class CollectingImporter : public IO::BaseImporter {
+ public:
+  explicit CollectingImporter(PolyMesh& m) : mesh_(m) {}
+  bool bad_index = false;
+
+  VertexHandle add_vertex(const Vec3f& p) override {
+    mesh_.positions.insert(mesh_.positions.end(), {p[0], p[1], p[2]});
+    return VertexHandle(static_cast<int>(mesh_.vertex_count()) - 1);
+  }
+  VertexHandle add_vertex(const Vec3d& p) override {
+    return add_vertex(Vec3f(float(p[0]), float(p[1]), float(p[2])));
+  }
+  VertexHandle add_vertex() override { return add_vertex(Vec3f(0, 0, 0)); }
+  FaceHandle add_face(const VHandles& idx) override {
+    mesh_.face_sizes.push_back(static_cast<int>(idx.size()));
+    for (const VertexHandle& v : idx) {
+      if (v.idx() < 0) bad_index = true;
+      mesh_.face_vertices.push_back(v.idx());
+    }
+    return FaceHandle(static_cast<int>(mesh_.face_sizes.size()) - 1);
+  }
+  size_t n_vertices() const override { return mesh_.vertex_count(); }
+  size_t n_faces() const override { return mesh_.face_sizes.size(); }
+  size_t n_edges() const override { return 0; }
+
+  // Everything else the reader may report (normals, UVs, colours, materials) is ignored.
+  HalfedgeHandle add_edge(VertexHandle, VertexHandle) override { return HalfedgeHandle(); }
+  FaceHandle add_face(HalfedgeHandle) override { return FaceHandle(); }
+  void add_face_texcoords(FaceHandle, VertexHandle, const std::vector<Vec2f>&) override {}
+  void add_face_texcoords(FaceHandle, VertexHandle, const std::vector<Vec3f>&) override {}
+  void set_face_texindex(FaceHandle, int) override {}
+  void set_point(VertexHandle, const Vec3f&) override {}
+  void set_halfedge(VertexHandle, HalfedgeHandle) override {}
+  void set_normal(VertexHandle, const Vec3f&) override {}
+  void set_normal(VertexHandle, const Vec3d&) override {}
+  void set_color(VertexHandle, const Vec3uc&) override {}
+  void set_color(VertexHandle, const Vec4uc&) override {}
+  void set_color(VertexHandle, const Vec3f&) override {}
+  void set_color(VertexHandle, const Vec4f&) override {}
+  void set_texcoord(VertexHandle, const Vec2f&) override {}
+  void set_status(VertexHandle, const Attributes::StatusInfo&) override {}
+  void set_next(HalfedgeHandle, HalfedgeHandle) override {}
+  void set_face(HalfedgeHandle, FaceHandle) override {}
+  void request_face_texcoords2D() override {}
+  void set_texcoord(HalfedgeHandle, const Vec2f&) override {}
+  void set_texcoord(VertexHandle, const Vec3f&) override {}
+  void set_texcoord(HalfedgeHandle, const Vec3f&) override {}
+  void set_status(HalfedgeHandle, const Attributes::StatusInfo&) override {}
+  void set_color(EdgeHandle, const Vec3uc&) override {}
+  void set_color(EdgeHandle, const Vec4uc&) override {}
+  void set_color(EdgeHandle, const Vec3f&) override {}
+  void set_color(EdgeHandle, const Vec4f&) override {}
+  void set_status(EdgeHandle, const Attributes::StatusInfo&) override {}
+  void set_normal(FaceHandle, const Vec3f&) override {}
+  void set_normal(FaceHandle, const Vec3d&) override {}
+  void set_color(FaceHandle, const Vec3uc&) override {}
+  void set_color(FaceHandle, const Vec4uc&) override {}
+  void set_color(FaceHandle, const Vec3f&) override {}
+  void set_color(FaceHandle, const Vec4f&) override {}
+  void set_status(FaceHandle, const Attributes::StatusInfo&) override {}
+  void add_texture_information(int, std::string) override {}
+
+ private:
+  PolyMesh& mesh_;
+};
+
+std::mutex g_reader_mutex;  // OpenMesh's IOManager and error streams are process-wide
+
+/// Lines of an OBJ that OpenMesh's reader does not interpret for us: face-record line numbers and
+/// OpenSubdiv's `t` tags.
+struct ObjSideInfo {
+  std::vector<size_t> face_lines;
+  std::vector<std::pair<size_t, std::string>> tags;  // line number, text after "t "
+};
+
+ObjSideInfo scan_obj(const std::string& path) {
+  std::ifstream is(path);
+  if (!is) throw Error(ErrorCode::Io, "cannot open '" + path + "'");
+  ObjSideInfo info;
+  std::string line;
+  size_t no = 0;
+  while (std::getline(is, line)) {
+    ++no;
+    size_t b = line.find_first_not_of(" \t");
+    if (b == std::string::npos) continue;
+    if (line.compare(b, 2, "f ") == 0 || line.compare(b, 2, "f\t") == 0) info.face_lines.push_back(no);
+    else if (line.compare(b, 2, "t ") == 0) info.tags.emplace_back(no, line.substr(b + 2));
+  }
+  if (is.bad()) throw Error(ErrorCode::Io, "cannot read '" + path + "'");
+  return info;
+}
+
+}  // namespace
+
+static PolyMesh read_obj_with(const std::string& path, const ObjSideInfo& info) {
+  PolyMesh mesh;
+  CollectingImporter importer(mesh);
+  IO::Options opt;
+  bool ok;
+  {
+    std::lock_guard<std::mutex> lock(g_reader_mutex);
+    ok = IO::IOManager().read(path, importer, opt);
+  }
+  if (!ok && mesh.vertex_count() == 0)
+    throw Error(ErrorCode::Parse, "'" + path + "' is not a readable OBJ file or has no vertices");
+  if (importer.bad_index)
+    throw Error(ErrorCode::Parse, "'" + path + "' has a face with a vertex index out of range");
+  for (size_t i = 0; i < mesh.face_vertices.size(); ++i)
+    if (mesh.face_vertices[i] >= static_cast<int>(mesh.vertex_count()))
+      throw Error(ErrorCode::Parse, "'" + path + "' has a face using vertex " +
+                                        std::to_string(mesh.face_vertices[i] + 1) +
+                                        " but only " + std::to_string(mesh.vertex_count()) +
+                                        " vertices");
+  if (mesh.face_sizes.size() != info.face_lines.size())
+    throw Error(ErrorCode::Parse,
+                "'" + path + "': " + std::to_string(info.face_lines.size() - mesh.face_sizes.size()) +
+                    " face record(s) have fewer than three distinct vertices (a repeated or "
+                    "missing index); fix the file");
+  for (float x : mesh.positions)
+    if (!std::isfinite(x))
+      throw Error(ErrorCode::NonFinite, "'" + path + "' has a non-finite vertex coordinate");
+  return mesh;
+}
+
+PolyMesh read_obj(const std::string& path) { return read_obj_with(path, scan_obj(path)); }
+
+Cage read_obj_cage(const std::string& path, BoundaryInterpolation boundary) {
+  const ObjSideInfo info = scan_obj(path);
+  PolyMesh mesh = read_obj_with(path, info);
+  Cage cage;
+  cage.topology.vertex_count = static_cast<int>(mesh.vertex_count());
+  cage.topology.face_sizes = std::move(mesh.face_sizes);
+  cage.topology.face_vertices = std::move(mesh.face_vertices);
+  cage.topology.boundary = boundary;
+  cage.positions = std::move(mesh.positions);
+  for (const auto& [line, text] : info.tags) {
+    // OpenSubdiv shape tags: "crease 2/1/0 A B S", "corner 1/1/0 V S".
+    std::istringstream ss(text);
+    std::string name, counts;
+    ss >> name >> counts;
+    auto fail = [&, line = line](const std::string& why) {
+      return Error(ErrorCode::Parse, path + ":" + std::to_string(line) + ": " + why);
+    };
+    int ni = 0, nf = 0, ns = 0;
+    if (std::sscanf(counts.c_str(), "%d/%d/%d", &ni, &nf, &ns) != 3)
+      throw fail("tag '" + name + "' has no int/float/string counts");
+    if (name == "crease") {
+      if (ni % 2 != 0 || nf < 1 || ns != 0)
+        throw fail("crease tag needs 2k vertex indices and one sharpness, e.g. 't crease 2/1/0 A B S'");
+      std::vector<int> idx(static_cast<size_t>(ni));
+      for (int& v : idx)
+        if (!(ss >> v)) throw fail("crease tag is missing a vertex index");
+      std::vector<float> sharp(static_cast<size_t>(nf));
+      for (float& s : sharp)
+        if (!(ss >> s)) throw fail("crease tag is missing its sharpness");
+      // One sharpness for a chain of edges, or one per edge.
+      for (int k = 0; k + 1 < ni; k += 2)
+        cage.topology.edge_sharpness.push_back(
+            {idx[k], idx[k + 1], sharp[nf == 1 ? 0 : std::min(k / 2, nf - 1)]});
+    } else if (name == "corner") {
+      if (ni < 1 || nf < 1 || ns != 0)
+        throw fail("corner tag needs vertex indices and sharpness, e.g. 't corner 1/1/0 V S'");
+      std::vector<int> idx(static_cast<size_t>(ni));
+      for (int& v : idx)
+        if (!(ss >> v)) throw fail("corner tag is missing a vertex index");
+      std::vector<float> sharp(static_cast<size_t>(nf));
+      for (float& s : sharp)
+        if (!(ss >> s)) throw fail("corner tag is missing its sharpness");
+      for (int k = 0; k < ni; ++k)
+        cage.topology.vertex_sharpness.push_back({idx[k], sharp[nf == 1 ? 0 : std::min(k, nf - 1)]});
+    } else {
+      throw fail("unsupported tag '" + name + "' (ptframes reads crease and corner)");
+    }
+  }
+  try {
+    validate_cage(cage);
+  } catch (const Error& e) {
+    throw Error(e.code(), path + ": " + e.what());
+  }
+  return cage;
+}
+
+void write_obj(const std::string& path, const PolyMesh& mesh) {
+  detail::write_file_atomically(path, [&](std::ostream& os) {
+    char buf[128];
+    os << "# written by ptframes\n";
+    for (size_t i = 0; i < mesh.vertex_count(); ++i) {
+      std::snprintf(buf, sizeof buf, "v %.9g %.9g %.9g\n", mesh.positions[3 * i],
+                    mesh.positions[3 * i + 1], mesh.positions[3 * i + 2]);
+      os << buf;
+    }
+    size_t o = 0;
+    for (int n : mesh.face_sizes) {
+      os << 'f';
+      for (int k = 0; k < n; ++k) os << ' ' << mesh.face_vertices[o + k] + 1;
+      os << '\n';
+      o += n;
+    }
+  });
+}
+
+std::vector<float> read_weights(const std::string& path, size_t expected_count) {
+  std::ifstream is(path);
+  if (!is) throw Error(ErrorCode::Io, "cannot open weight file '" + path + "'");
+  std::vector<float> w;
+  std::string line;
+  size_t no = 0;
+  while (std::getline(is, line)) {
+    ++no;
+    const size_t b = line.find_first_not_of(" \t\r");
+    if (b == std::string::npos || line[b] == '#') continue;
+    errno = 0;
+    char* end = nullptr;
+    const double x = std::strtod(line.c_str() + b, &end);
+    const size_t rest = end ? std::string(end).find_first_not_of(" \t\r") : 0;
+    if (end == line.c_str() + b || errno == ERANGE || rest != std::string::npos)
+      throw Error(ErrorCode::Parse, path + ":" + std::to_string(no) + ": '" + line +
+                                        "' is not a number");
+    if (!(x >= 0.0 && x <= 1.0))
+      throw Error(ErrorCode::OutOfRange, path + ":" + std::to_string(no) + ": weight " + line +
+                                             " is outside [0, 1]");
+    w.push_back(static_cast<float>(x));
+  }
+  if (is.bad()) throw Error(ErrorCode::Io, "cannot read weight file '" + path + "'");
+  if (w.size() != expected_count)
+    throw Error(ErrorCode::SizeMismatch, path + " has " + std::to_string(w.size()) +
+                                             " weights for " + std::to_string(expected_count) +
+                                             " skin vertices");
+  return w;
+}
+
+}  // namespace ptf

@@ -1,0 +1,99 @@
+#!/usr/bin/env bash
+# Builds Blender 3.4.1 from Debian's source package with the SubD Affector modifier patched in.
+#
+#   scripts/build_blender.sh            configure (first time) and build incrementally
+#
+# Heavy state lives outside the clone, in $PTF_CACHE (default ~/.cache/ptframes): the pristine source,
+# the patched source and the build tree, so a fresh clone (CI) rebuilds only what changed. ccache is
+# used with CCACHE_BASEDIR set above both trees. The runnable result is installed to build/blender/
+# of this clone: build/blender/bin/blender runs from there with no environment variables.
+set -euo pipefail
+
+repo=$(cd "$(dirname "$0")/.." && pwd)
+cache=${PTF_CACHE:-$HOME/.cache/ptframes}
+work=$cache/blender
+pristine=$work/pristine     # Debian's source, upstream layout (Debian's own install patches not applied)
+src=$work/src               # pristine + our patch + the modifier and core sources
+bld=$work/build
+out=$repo/build/blender
+jobs=${PTF_JOBS:-$(nproc)}
+
+say() { printf '[blender] %s\n' "$*"; }
+
+"$repo/scripts/install_deps.sh" --blender
+
+# 1. Source: Debian's blender 3.4.1, extracted without Debian's patches (they move the install layout).
+if [ ! -f "$pristine/.ptf-extracted" ]; then
+  say "fetching Debian's blender source package"
+  if ! grep -rqs '^Types:.*deb-src' /etc/apt/sources.list.d/ && ! grep -qs '^deb-src' /etc/apt/sources.list; then
+    say "enabling deb-src from the machine's existing Debian sources"
+    sed 's/^Types: deb$/Types: deb-src/' /etc/apt/sources.list.d/debian.sources \
+      > /etc/apt/sources.list.d/ptframes-deb-src.sources
+    apt-get update -q
+  fi
+  rm -rf "$pristine" && mkdir -p "$pristine.dl"
+  (cd "$pristine.dl" && apt-get source -q --download-only blender=3.4.1+dfsg-2)
+  (cd "$pristine.dl" && dpkg-source --skip-patches -x blender_3.4.1+dfsg-2.dsc tree >/dev/null)
+  mv "$pristine.dl/tree" "$pristine" && rm -rf "$pristine.dl"
+  touch "$pristine/.ptf-extracted"
+fi
+
+# 2. Patched source: a git checkout of the pristine tree, so re-patching rewrites only touched files
+#    (unchanged files keep their mtimes and are not recompiled).
+if [ ! -d "$src/.git" ]; then
+  say "preparing patched source tree"
+  rm -rf "$src" && cp -a "$pristine" "$src"
+  git -C "$src" init -q && git -C "$src" add -A >/dev/null
+  git -C "$src" -c user.name=ptf -c user.email=ptf@localhost commit -qm pristine
+fi
+patch_file=$repo/blender_modifier/subd_affector.patch
+if [ -f "$patch_file" ]; then
+  want=$(sha1sum "$patch_file" | cut -d' ' -f1)
+  have=$(cat "$src/.ptf-patch" 2>/dev/null || true)
+  if [ "$want" != "$have" ]; then
+    say "applying blender_modifier/subd_affector.patch"
+    git -C "$src" checkout -q -- . && git -C "$src" clean -qfd -e extern/ptframes
+    git -C "$src" apply --whitespace=nowarn "$patch_file"
+    echo "$want" > "$src/.ptf-patch"
+  fi
+fi
+# Modifier and core sources are synced by content: a file is rewritten only when it differs.
+sync_tree() {  # sync_tree FROM TO
+  local from=$1 to=$2 f
+  mkdir -p "$to"
+  (cd "$from" && find . -type f) | while read -r f; do
+    if ! cmp -s "$from/$f" "$to/$f"; then mkdir -p "$(dirname "$to/$f")"; cp "$from/$f" "$to/$f"; fi
+  done
+  (cd "$to" && find . -type f) | while read -r f; do [ -e "$from/$f" ] || rm -f "$to/$f"; done
+}
+if [ -d "$repo/core" ] && [ -f "$patch_file" ]; then
+  sync_tree "$repo/core" "$src/extern/ptframes/core"
+  sync_tree "$repo/blender_modifier/src" "$src/extern/ptframes/modifier"
+fi
+
+# 3. Configure once: lite + OpenSubdiv + TBB + Python, GUI-capable (X11), portable layout, Release.
+export CCACHE_BASEDIR=$cache CCACHE_NOHASHDIR=1 CCACHE_MAXSIZE=${CCACHE_MAXSIZE:-8G}
+if [ ! -f "$bld/CMakeCache.txt" ]; then
+  say "configuring"
+  mkdir -p "$bld"
+  cmake -S "$src" -B "$bld" -G Ninja \
+    -C "$src/build_files/cmake/config/blender_lite.cmake" \
+    -DCMAKE_BUILD_TYPE=Release \
+    -DCMAKE_C_COMPILER_LAUNCHER=ccache -DCMAKE_CXX_COMPILER_LAUNCHER=ccache \
+    -DWITH_OPENSUBDIV=ON -DWITH_TBB=ON -DWITH_PYTHON=ON -DWITH_PYTHON_INSTALL=OFF \
+    -DWITH_PYTHON_NUMPY=OFF -DPYTHON_VERSION=3.11 \
+    -DPYTHON_EXECUTABLE=/usr/bin/python3.11 \
+    -DWITH_HEADLESS=OFF -DWITH_GHOST_X11=ON -DWITH_GHOST_WAYLAND=OFF -DWITH_X11_XINPUT=ON \
+    -DWITH_INSTALL_PORTABLE=ON -DCMAKE_INSTALL_PREFIX="$bld/install" \
+    -DWITH_BUILDINFO=OFF > "$bld/configure.log" 2>&1 || { tail -40 "$bld/configure.log"; exit 1; }
+fi
+
+# 4. Build (Ninja prints [done/total] progress) and install into the clone.
+say "building with $jobs jobs (cold: about 30 min; incremental: seconds)"
+cmake --build "$bld" -j "$jobs" 2>&1 | grep -E '^\[[0-9]+/[0-9]+\]|error|FAILED' \
+  | awk '{ if ($0 ~ /^\[/) { n++; if (n % 100 == 0) print; } else print; fflush() }' || true
+cmake --build "$bld" -j "$jobs"   # reports failure with the full error if the filtered run failed
+cmake --install "$bld" >/dev/null
+rm -rf "$out" && mkdir -p "$out/bin"
+cp -a "$bld/install/." "$out/bin/"
+say "ready: $out/bin/blender"

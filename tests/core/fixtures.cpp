@@ -1,0 +1,165 @@
+#include "fixtures.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace ptf::test {
+
+namespace {
+Cage make(std::vector<float> P, std::vector<std::vector<int>> faces) {
+  Cage c;
+  c.positions = std::move(P);
+  c.topology.vertex_count = static_cast<int>(c.positions.size() / 3);
+  for (const auto& f : faces) {
+    c.topology.face_sizes.push_back(static_cast<int>(f.size()));
+    c.topology.face_vertices.insert(c.topology.face_vertices.end(), f.begin(), f.end());
+  }
+  return c;
+}
+}  // namespace
+
+Cage cube() {
+  return make({-1, -1, -1, 1, -1, -1, 1, 1, -1, -1, 1, -1, -1, -1, 1, 1, -1, 1, 1, 1, 1, -1, 1, 1},
+              {{0, 3, 2, 1}, {4, 5, 6, 7}, {0, 1, 5, 4}, {1, 2, 6, 5}, {2, 3, 7, 6}, {3, 0, 4, 7}});
+}
+
+Cage creased_cube() {
+  Cage c = cube();
+  c.topology.edge_sharpness = {{4, 5, 10.f}, {5, 6, 10.f}, {6, 7, 10.f}, {7, 4, 10.f}, {0, 1, 2.5f}};
+  return c;
+}
+
+Cage grid(int nx, int ny) {
+  std::vector<float> P;
+  std::vector<std::vector<int>> F;
+  for (int j = 0; j <= ny; ++j)
+    for (int i = 0; i <= nx; ++i) P.insert(P.end(), {float(i), float(j), 0.f});
+  for (int j = 0; j < ny; ++j)
+    for (int i = 0; i < nx; ++i) {
+      const int a = j * (nx + 1) + i;
+      F.push_back({a, a + 1, a + nx + 2, a + nx + 1});
+    }
+  return make(P, F);
+}
+
+Cage torus(int nu, int nv, double R, double r) {
+  std::vector<float> P;
+  std::vector<std::vector<int>> F;
+  for (int j = 0; j < nv; ++j)
+    for (int i = 0; i < nu; ++i) {
+      const double a = 2 * M_PI * i / nu, b = 2 * M_PI * j / nv;
+      P.insert(P.end(), {float((R + r * std::cos(b)) * std::cos(a)),
+                         float((R + r * std::cos(b)) * std::sin(a)), float(r * std::sin(b))});
+    }
+  for (int j = 0; j < nv; ++j)
+    for (int i = 0; i < nu; ++i) {
+      const int i1 = (i + 1) % nu, j1 = (j + 1) % nv;
+      F.push_back({j * nu + i, j * nu + i1, j1 * nu + i1, j1 * nu + i});
+    }
+  return make(P, F);
+}
+
+Cage pentagon_pyramid() {
+  std::vector<float> P;
+  for (int k = 0; k < 5; ++k) {
+    const double a = 2 * M_PI * k / 5;
+    P.insert(P.end(), {float(std::cos(a)), float(std::sin(a)), 0.f});
+  }
+  P.insert(P.end(), {0.f, 0.f, 1.2f});
+  std::vector<std::vector<int>> F = {{4, 3, 2, 1, 0}};  // base seen from below
+  for (int k = 0; k < 5; ++k) F.push_back({k, (k + 1) % 5, 5});
+  return make(P, F);
+}
+
+Cage fan(int n) {
+  std::vector<float> P = {0.f, 0.f, 0.3f};
+  std::vector<std::vector<int>> F;
+  for (int k = 0; k < n; ++k) {
+    const double a = 2 * M_PI * k / n;
+    P.insert(P.end(), {float(std::cos(a)), float(std::sin(a)), 0.f});
+  }
+  for (int k = 0; k < n; ++k) {
+    const double a = 2 * M_PI * (k + 0.5) / n;
+    P.insert(P.end(), {float(2 * std::cos(a)), float(2 * std::sin(a)), -0.2f});
+  }
+  for (int k = 0; k < n; ++k) F.push_back({0, 1 + k, 1 + (k + 1) % n});
+  for (int k = 0; k < n; ++k) F.push_back({1 + (k + 1) % n, 1 + k, 1 + n + k});  // outer triangles
+  return make(P, F);
+}
+
+Cage brow_strip(int nx, double depth) {
+  Cage c = grid(nx, 2);
+  // Middle row (y = 1) forms the furrow; lift the outer rows slightly so it reads as a brow.
+  for (int i = 0; i <= nx; ++i) {
+    const double ramp = std::sin(M_PI * i / nx);  // deepest in the middle, 0 at the ends
+    c.positions[3 * ((nx + 1) + i) + 2] -= float(depth * ramp);
+  }
+  return c;
+}
+
+PolyMesh skin_grid(double x0, double x1, int nx, double y0, double y1, int ny, double z) {
+  PolyMesh m;
+  for (int j = 0; j <= ny; ++j)
+    for (int i = 0; i <= nx; ++i)
+      m.positions.insert(m.positions.end(), {float(x0 + (x1 - x0) * i / nx),
+                                             float(y0 + (y1 - y0) * j / ny), float(z)});
+  for (int j = 0; j < ny; ++j)
+    for (int i = 0; i < nx; ++i) {
+      const int a = j * (nx + 1) + i;
+      m.face_sizes.push_back(4);
+      m.face_vertices.insert(m.face_vertices.end(), {a, a + 1, a + nx + 2, a + nx + 1});
+    }
+  return m;
+}
+
+std::vector<float> random_points_around(const Cage& cage, size_t count, double margin,
+                                        unsigned seed) {
+  double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300};
+  for (size_t i = 0; i < cage.positions.size(); ++i) {
+    lo[i % 3] = std::min(lo[i % 3], double(cage.positions[i]));
+    hi[i % 3] = std::max(hi[i % 3], double(cage.positions[i]));
+  }
+  const double diag = bounding_box_diagonal(cage.positions.data(), cage.positions.size() / 3);
+  std::mt19937 rng(seed);
+  std::vector<float> P(3 * count);
+  for (size_t i = 0; i < P.size(); ++i) {
+    std::uniform_real_distribution<double> d(lo[i % 3] - margin * diag, hi[i % 3] + margin * diag);
+    P[i] = float(d(rng));
+  }
+  return P;
+}
+
+void apply_rigid(std::vector<float>& P, const double R[3][3], const double t[3]) {
+  for (size_t i = 0; i + 2 < P.size(); i += 3) {
+    const double x[3] = {P[i], P[i + 1], P[i + 2]};
+    for (int r = 0; r < 3; ++r)
+      P[i + r] = float(R[r][0] * x[0] + R[r][1] * x[1] + R[r][2] * x[2] + t[r]);
+  }
+}
+
+void random_rigid(std::mt19937& rng, double R[3][3], double t[3], double s) {
+  std::normal_distribution<double> g;
+  double q[4], n = 0;
+  for (double& x : q) n += (x = g(rng)) * x;
+  n = std::sqrt(n);
+  for (double& x : q) x /= n;
+  const double w = q[0], x = q[1], y = q[2], z = q[3];
+  const double M[3][3] = {{1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)},
+                          {2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)},
+                          {2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)}};
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) R[r][c] = M[r][c];
+  std::uniform_real_distribution<double> u(-s, s);
+  for (int k = 0; k < 3; ++k) t[k] = u(rng);
+}
+
+double max_distance(const std::vector<float>& a, const std::vector<float>& b) {
+  double m = 0;
+  for (size_t i = 0; i + 2 < a.size() && i + 2 < b.size(); i += 3) {
+    const double d[3] = {double(a[i]) - b[i], double(a[i + 1]) - b[i + 1], double(a[i + 2]) - b[i + 2]};
+    m = std::max(m, std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]));
+  }
+  return m;
+}
+
+}  // namespace ptf::test

@@ -1,0 +1,43 @@
+// Procedural test fixtures: cages and skins built in code (no binary fixtures).
+#pragma once
+
+#include <array>
+#include <random>
+#include <vector>
+
+#include "ptframes/cage.h"
+#include "ptframes/mesh_io.h"
+
+namespace ptf::test {
+
+/// Unit cube [-1,1]^3 as 6 quads (eight valence-3 extraordinary vertices).
+Cage cube();
+/// cube() with its four top edges infinitely sharp and one semi-sharp (2.5) bottom edge.
+Cage creased_cube();
+/// Regular open grid in the z=0 plane, nx by ny quads over [0,nx]x[0,ny] (boundary everywhere).
+Cage grid(int nx, int ny);
+/// Torus of nu by nv quads (every vertex regular, no boundary).
+Cage torus(int nu, int nv, double R = 2.0, double r = 0.7);
+/// A closed pyramid-like cage with a pentagon base and five triangles (n-gon + triangles).
+Cage pentagon_pyramid();
+/// A disk of one hexagon surrounded by quads and a valence-6 centre... : an n-gon fan of n triangles
+/// around a centre vertex plus an outer ring of quads (high-valence vertex in the middle).
+Cage fan(int n);
+/// The brow-furrow strip: a grid of nx by 2 quads in x/y whose middle row of vertices (y = 1) is
+/// pushed down by `depth` along -z: a fold that deepens with depth.
+Cage brow_strip(int nx, double depth);
+
+/// Skin: a regular grid of points (nx+1)(ny+1) over a rectangle at height z, with quads as faces.
+PolyMesh skin_grid(double x0, double x1, int nx, double y0, double y1, int ny, double z);
+/// Random points in a box around the cage (bounding box grown by `margin` of its diagonal).
+std::vector<float> random_points_around(const Cage& cage, size_t count, double margin,
+                                        unsigned seed);
+
+/// Applies a rigid transform x -> R x + t to #P*3 points.
+void apply_rigid(std::vector<float>& P, const double R[3][3], const double t[3]);
+/// A random rotation (uniform quaternion) and translation in [-s, s]^3.
+void random_rigid(std::mt19937& rng, double R[3][3], double t[3], double s);
+
+double max_distance(const std::vector<float>& a, const std::vector<float>& b);
+
+}  // namespace ptf::test
