@@ -16,8 +16,9 @@ namespace ptf {
 
 struct LimitSurfaceOptions {
   /// Adaptive isolation depth around extraordinary vertices and semi-sharp creases (1..10).
-  /// A crease of sharpness s is exact when isolation_level >= ceil(s).
-  int isolation_level = 6;
+  /// A crease of sharpness s is exact when isolation_level >= ceil(s); at 8 the limit near
+  /// extraordinary vertices is within 1e-6 of the bounding-box diagonal of the exact one.
+  int isolation_level = 8;
 };
 
 /// A location on the surface: ptex face and (u,v) in [0,1]^2.

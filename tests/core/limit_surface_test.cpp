@@ -1,0 +1,197 @@
+// The limit surface against an independent OpenSubdiv evaluation path (Bfr, which evaluates base
+// faces directly instead of through Far's adaptive patch table), and the cage's ptex convention.
+#include <gtest/gtest.h>
+#include <opensubdiv/bfr/refinerSurfaceFactory.h>
+#include <opensubdiv/bfr/surface.h>
+#include <opensubdiv/far/topologyDescriptor.h>
+
+#include <cmath>
+#include <memory>
+
+#include "fixtures.h"
+#include "ptframes/error.h"
+#include "ptframes/limit_surface.h"
+
+namespace ptf {
+namespace {
+
+namespace Far = OpenSubdiv::Far;
+namespace Bfr = OpenSubdiv::Bfr;
+namespace Sdc = OpenSubdiv::Sdc;
+
+/// Reference evaluator: Bfr surfaces of the base faces, at high approximation levels.
+class BfrReference {
+ public:
+  explicit BfrReference(const Cage& c) : cage_(c) {
+    Sdc::Options sdc;
+    sdc.SetVtxBoundaryInterpolation(Sdc::Options::VTX_BOUNDARY_EDGE_ONLY);
+    Far::TopologyDescriptor d;
+    const CageTopology& t = c.topology;
+    d.numVertices = t.vertex_count;
+    d.numFaces = t.face_count();
+    d.numVertsPerFace = t.face_sizes.data();
+    d.vertIndicesPerFace = t.face_vertices.data();
+    for (const auto& e : t.edge_sharpness) {
+      pairs_.push_back(e.v0);
+      pairs_.push_back(e.v1);
+      weights_.push_back(e.sharpness);
+    }
+    d.numCreases = static_cast<int>(weights_.size());
+    d.creaseVertexIndexPairs = pairs_.data();
+    d.creaseWeights = weights_.data();
+    using F = Far::TopologyRefinerFactory<Far::TopologyDescriptor>;
+    refiner_.reset(F::Create(d, F::Options(Sdc::SCHEME_CATMARK, sdc)));
+    Bfr::SurfaceFactory::Options o;
+    o.SetApproxLevelSmooth(8).SetApproxLevelSharp(8);
+    factory_ = std::make_unique<Bfr::RefinerSurfaceFactory<>>(*refiner_, o);
+    for (double x : c.positions) P_.push_back(x);
+  }
+
+  /// Limit position at sub-face `sub` (0 for quads) of face f at sub-face coordinates (u,v).
+  void evaluate(int f, int sub, double u, double v, double out[3]) const {
+    Bfr::Surface<double> s;
+    factory_->InitVertexSurface(f, &s);
+    ASSERT_TRUE(s.IsValid());
+    std::vector<double> pp(3 * static_cast<size_t>(s.GetNumPatchPoints()));
+    s.PreparePatchPoints(P_.data(), 3, pp.data(), 3);
+    double uv[2];
+    // Bfr's (unnormalized) sub-face tile spans [0, 0.5]^2 per sub-face: half the ptex range.
+    const double sub_uv[2] = {0.5 * u, 0.5 * v};
+    if (cage_.topology.face_sizes[f] == 4) {
+      uv[0] = u;
+      uv[1] = v;
+    } else {
+      s.GetParameterization().ConvertSubFaceToCoord(sub, sub_uv, uv);
+    }
+    s.Evaluate(uv, pp.data(), 3, out);
+  }
+
+ private:
+  Cage cage_;
+  std::vector<int> pairs_;
+  std::vector<float> weights_;
+  std::unique_ptr<Far::TopologyRefiner> refiner_;
+  std::unique_ptr<Bfr::RefinerSurfaceFactory<>> factory_;
+  std::vector<double> P_;
+};
+
+/// Max distance between ptframes' limit points and Bfr's over a grid on every ptex face.
+double max_deviation_from_bfr(const Cage& cage, int samples, int level = 8) {
+  auto surface = LimitSurface::create(cage.topology, {level});
+  std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
+  surface->compute_control_points(cage.positions.data(), cp.data());
+  BfrReference ref(cage);
+  double worst = 0;
+  for (int p = 0; p < surface->ptex_face_count(); ++p) {
+    const int f = surface->face_of_ptex(p);
+    const int sub = p - surface->first_ptex_of_face(f);
+    for (int j = 0; j <= samples; ++j)
+      for (int i = 0; i <= samples; ++i) {
+        const double u = double(i) / samples, v = double(j) / samples;
+        SurfaceSample s;
+        surface->evaluate(cp.data(), {p, u, v}, s);
+        double r[3];
+        ref.evaluate(f, sub, u, v, r);
+        worst = std::max(worst, std::sqrt((s.P[0] - r[0]) * (s.P[0] - r[0]) +
+                                          (s.P[1] - r[1]) * (s.P[1] - r[1]) +
+                                          (s.P[2] - r[2]) * (s.P[2] - r[2])));
+      }
+  }
+  return worst / bounding_box_diagonal(cage.positions.data(), cage.positions.size() / 3);
+}
+
+// Tolerance: 1e-5 of the bounding-box diagonal (the bar for independent agreement).
+constexpr double kAgreement = 1e-5;
+
+TEST(LimitSurface, AgreesWithBfrOnRegularTorus) {
+  EXPECT_LT(max_deviation_from_bfr(test::torus(8, 6), 6), kAgreement);
+}
+TEST(LimitSurface, AgreesWithBfrOnCubeWithExtraordinaryVertices) {
+  EXPECT_LT(max_deviation_from_bfr(test::cube(), 8), kAgreement);
+}
+TEST(LimitSurface, AgreesWithBfrOnCreasedCube) {
+  EXPECT_LT(max_deviation_from_bfr(test::creased_cube(), 8), kAgreement);
+}
+TEST(LimitSurface, AgreesWithBfrOnOpenGridBoundary) {
+  EXPECT_LT(max_deviation_from_bfr(test::grid(4, 3), 6), kAgreement);
+}
+TEST(LimitSurface, AgreesWithBfrOnNgonAndTriangles) {
+  EXPECT_LT(max_deviation_from_bfr(test::pentagon_pyramid(), 8), kAgreement);
+}
+TEST(LimitSurface, AgreesWithBfrOnHighValenceFan) {
+  EXPECT_LT(max_deviation_from_bfr(test::fan(9), 8), kAgreement);
+}
+
+TEST(LimitSurface, DerivativesMatchFiniteDifferences) {
+  // Including n-gon sub-faces, where OpenSubdiv 3.5's own scaling is off by two.
+  for (const Cage& cage : {test::cube(), test::pentagon_pyramid(), test::fan(7)}) {
+    auto surface = LimitSurface::create(cage.topology);
+    std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
+    surface->compute_control_points(cage.positions.data(), cp.data());
+    const double h = 1e-6;
+    for (int p = 0; p < surface->ptex_face_count(); ++p) {
+      SurfaceSample s, su, sv;
+      surface->evaluate(cp.data(), {p, 0.4, 0.3}, s);
+      surface->evaluate(cp.data(), {p, 0.4 + h, 0.3}, su);
+      surface->evaluate(cp.data(), {p, 0.4, 0.3 + h}, sv);
+      for (int c = 0; c < 3; ++c) {
+        EXPECT_NEAR((su.P[c] - s.P[c]) / h, s.Du[c], 1e-4) << "ptex " << p;
+        EXPECT_NEAR((sv.P[c] - s.P[c]) / h, s.Dv[c], 1e-4) << "ptex " << p;
+      }
+    }
+  }
+}
+
+TEST(LimitSurface, NgonSubQuadsFollowThePtexConvention) {
+  // Sub-quad k of an n-gon: (0,0) at face vertex k, u toward vertex k+1, v toward vertex k-1.
+  const Cage cage = test::pentagon_pyramid();
+  auto surface = LimitSurface::create(cage.topology);
+  const int f = 0;  // the pentagon {4,3,2,1,0}
+  const int* fv = cage.topology.face_vertices.data();
+  for (int k = 0; k < 5; ++k) {
+    const int p = surface->first_ptex_of_face(f) + k;
+    double q[4][3];
+    surface->cage_quad_corners(cage.positions.data(), p, q);
+    const float* a = &cage.positions[3 * fv[k]];
+    const float* b = &cage.positions[3 * fv[(k + 1) % 5]];
+    for (int c = 0; c < 3; ++c) {
+      EXPECT_FLOAT_EQ(float(q[0][c]), a[c]);
+      EXPECT_FLOAT_EQ(float(q[1][c]), 0.5f * (a[c] + b[c]));
+    }
+    // The limit surface agrees: moving along u heads toward the next vertex.
+    std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
+    surface->compute_control_points(cage.positions.data(), cp.data());
+    SurfaceSample s0, s1;
+    surface->evaluate(cp.data(), {p, 0.0, 0.0}, s0);
+    surface->evaluate(cp.data(), {p, 1.0, 0.0}, s1);
+    double to_next = 0, to_prev = 0;
+    const float* prev = &cage.positions[3 * fv[(k + 4) % 5]];
+    for (int c = 0; c < 3; ++c) {
+      to_next += std::pow(s1.P[c] - 0.5 * (a[c] + b[c]), 2);
+      to_prev += std::pow(s1.P[c] - 0.5 * (a[c] + prev[c]), 2);
+    }
+    EXPECT_LT(to_next, to_prev) << "sub-quad " << k;
+  }
+}
+
+TEST(LimitSurface, PtexNeighboursAreMutual) {
+  for (const Cage& cage : {test::cube(), test::pentagon_pyramid(), test::fan(6), test::grid(3, 2)}) {
+    auto surface = LimitSurface::create(cage.topology);
+    for (int p = 0; p < surface->ptex_face_count(); ++p)
+      for (int e = 0; e < 4; ++e) {
+        const int q = surface->ptex_neighbor(p, e);
+        if (q < 0) continue;
+        bool back = false;
+        for (int e2 = 0; e2 < 4; ++e2) back |= surface->ptex_neighbor(q, e2) == p;
+        EXPECT_TRUE(back) << "ptex " << p << " edge " << e;
+      }
+  }
+}
+
+TEST(LimitSurface, RejectsBadIsolationLevel) {
+  EXPECT_THROW(LimitSurface::create(test::cube().topology, {0}), Error);
+  EXPECT_THROW(LimitSurface::create(test::cube().topology, {11}), Error);
+}
+
+}  // namespace
+}  // namespace ptf
