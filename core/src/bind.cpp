@@ -1,8 +1,9 @@
 // bind_to_limit_surface: closest points of the limit surface for every skin vertex.
 //
 // 1. Tessellate every ptex face of the limit surface into a (G+1)^2 grid and put the triangles in
-//    an Embree scene; rtcPointQuery gives each skin vertex its nearest triangle and so a start
-//    (ptex face, u, v).
+//    an Embree scene; rtcPointQuery gives each skin vertex its nearest triangles and so starts
+//    (ptex face, u, v): one per face that, given how far the surface strays from its triangles,
+//    could hold the closest point.
 // 2. Newton iterations (exact Hessian from second derivatives, Gauss-Newton when it is not positive
 //    definite, backtracking line search, the box [0,1]^2 as bounds) minimize |S(u,v) - x|^2.
 // 3. When the minimum sits on a ptex border with the gradient pointing out, the search continues in
@@ -41,7 +42,18 @@ void check_weights(Span<const float> w, size_t n, const char* what) {
                                              std::to_string(i) + " is outside [0, 1]");
 }
 
-/// Embree scene over a tessellation of the limit surface.
+/// Up to this many ptex faces are refined per skin vertex (those whose tessellation could hide
+/// the closest point, nearest first).
+constexpr int kMaxStarts = 6;
+
+struct Starts {
+  SurfaceLocation at[kMaxStarts];
+  int count = 0;
+};
+
+/// Embree scene over a tessellation of the limit surface. Each grid cell also stores how far the
+/// surface strays from its two triangles (its sagitta), so a query knows which triangles could hide
+/// a closer surface point than the nearest triangle suggests.
 class LimitTessellation {
  public:
   LimitTessellation(const LimitSurface& surface, const double* cp, int rate) : rate_(rate) {
@@ -51,15 +63,14 @@ class LimitTessellation {
     // +1 vertex of padding: Embree reads vertex buffers in 16-byte loads.
     verts_.resize(3 * (nverts + 1));
     tris_.resize(static_cast<size_t>(nptex) * rate * rate * 2 * 3);
+    sagitta_.resize(static_cast<size_t>(nptex) * rate * rate);
     tbb::parallel_for(0, nptex, [&](int p) {
       SurfaceSample s;
+      float* grid = &verts_[3 * static_cast<size_t>(p) * row * row];
       for (int j = 0; j < row; ++j)
         for (int i = 0; i < row; ++i) {
           surface.evaluate(cp, {p, double(i) / rate, double(j) / rate}, s);
-          float* out = &verts_[3 * (static_cast<size_t>(p) * row * row + j * row + i)];
-          out[0] = float(s.P[0]);
-          out[1] = float(s.P[1]);
-          out[2] = float(s.P[2]);
+          for (int c = 0; c < 3; ++c) grid[3 * (j * row + i) + c] = float(s.P[c]);
         }
       unsigned* t = &tris_[static_cast<size_t>(p) * rate * rate * 6];
       const unsigned base = static_cast<unsigned>(p) * row * row;
@@ -68,8 +79,25 @@ class LimitTessellation {
           const unsigned v00 = base + j * row + i, v10 = v00 + 1, v01 = v00 + row, v11 = v01 + 1;
           *t++ = v00; *t++ = v10; *t++ = v11;
           *t++ = v00; *t++ = v11; *t++ = v01;
+          // Deviation at the cell centre and edge midpoints from the bilinear cell, with margin.
+          double dev = 0;
+          const double mids[5][2] = {{0.5, 0.5}, {0.5, 0}, {0.5, 1}, {0, 0.5}, {1, 0.5}};
+          for (const auto& m : mids) {
+            surface.evaluate(cp, {p, (i + m[0]) / rate, (j + m[1]) / rate}, s);
+            for (int c = 0; c < 3; ++c) {
+              const double bil = (1 - m[0]) * (1 - m[1]) * grid[3 * (j * row + i) + c] +
+                                 m[0] * (1 - m[1]) * grid[3 * (j * row + i + 1) + c] +
+                                 m[0] * m[1] * grid[3 * ((j + 1) * row + i + 1) + c] +
+                                 (1 - m[0]) * m[1] * grid[3 * ((j + 1) * row + i) + c];
+              dev = std::max(dev, std::abs(s.P[c] - bil));
+            }
+          }
+          sagitta_[static_cast<size_t>(p) * rate * rate + j * rate + i] =
+              float(2.0 * std::sqrt(3.0) * dev);
         }
     });
+    max_sagitta_ = 0;
+    for (float x : sagitta_) max_sagitta_ = std::max(max_sagitta_, x);
     device_ = rtcNewDevice("verbose=0");
     if (!device_) throw Error(ErrorCode::ResourceLimit, "Embree device could not be created");
     scene_ = rtcNewScene(device_);
@@ -92,9 +120,13 @@ class LimitTessellation {
   LimitTessellation(const LimitTessellation&) = delete;
   LimitTessellation& operator=(const LimitTessellation&) = delete;
 
-  /// Start location for a query point: the nearest tessellation triangle's point, in ptex terms.
-  SurfaceLocation nearest(const double x[3]) const {
-    Query q{this, x, -1, {0, 0, 0}, INFINITY};
+  /// Start locations for a query point: in every ptex face whose triangles could hold the closest
+  /// surface point (triangle distance - sagitta below the best triangle distance + sagitta), the
+  /// nearest triangle point, nearest faces first.
+  Starts starts(const double x[3]) const {
+    Query q;
+    q.self = this;
+    q.x = x;
     RTCPointQuery pq;
     pq.x = float(x[0]);
     pq.y = float(x[1]);
@@ -104,9 +136,34 @@ class LimitTessellation {
     RTCPointQueryContext ctx;
     rtcInitPointQueryContext(&ctx);
     rtcPointQuery(scene_, &pq, &ctx, &LimitTessellation::visit, &q);
-    const int prim = q.prim < 0 ? 0 : q.prim;
+    std::sort(q.cand, q.cand + q.count,
+              [](const Candidate& a, const Candidate& b) { return a.d < b.d; });
+    Starts out;
+    for (int k = 0; k < q.count && out.count < kMaxStarts; ++k)
+      if (k == 0 || q.cand[k].d - q.cand[k].sagitta <= q.best_upper)
+        out.at[out.count++] = location_of(q.cand[k]);
+    if (out.count == 0) out.at[out.count++] = {0, 0.5, 0.5};  // unreachable for finite input
+    return out;
+  }
+
+ private:
+  struct Candidate {
+    int prim;
+    double w[3];
+    double d;
+    float sagitta;
+  };
+  struct Query {
+    const LimitTessellation* self = nullptr;
+    const double* x = nullptr;
+    Candidate cand[kMaxStarts];  // best triangle per ptex face
+    int count = 0;
+    double best_upper = INFINITY;  // min over triangles of distance + sagitta
+  };
+
+  SurfaceLocation location_of(const Candidate& c) const {
     const int per_ptex = rate_ * rate_ * 2;
-    const int p = prim / per_ptex, local = prim % per_ptex;
+    const int p = c.prim / per_ptex, local = c.prim % per_ptex;
     const int cell = local / 2, j = cell / rate_, i = cell % rate_;
     // Grid (i, j) of the triangle's corners; see the index layout above.
     const double u00 = double(i) / rate_, v00 = double(j) / rate_, h = 1.0 / rate_;
@@ -120,38 +177,51 @@ class LimitTessellation {
     }
     SurfaceLocation at;
     at.ptex_face = p;
-    at.u = q.w[0] * uv[0][0] + q.w[1] * uv[1][0] + q.w[2] * uv[2][0];
-    at.v = q.w[0] * uv[0][1] + q.w[1] * uv[1][1] + q.w[2] * uv[2][1];
+    at.u = c.w[0] * uv[0][0] + c.w[1] * uv[1][0] + c.w[2] * uv[2][0];
+    at.v = c.w[0] * uv[0][1] + c.w[1] * uv[1][1] + c.w[2] * uv[2][1];
     return at;
   }
 
- private:
-  struct Query {
-    const LimitTessellation* self;
-    const double* x;
-    int prim;
-    double w[3];
-    double best_d2;
-  };
   static bool visit(RTCPointQueryFunctionArguments* args) {
     Query& q = *static_cast<Query*>(args->userPtr);
-    const unsigned* t = &q.self->tris_[3 * static_cast<size_t>(args->primID)];
+    const LimitTessellation& self = *q.self;
+    const unsigned* t = &self.tris_[3 * static_cast<size_t>(args->primID)];
     double a[3], b[3], c[3];
     for (int k = 0; k < 3; ++k) {
-      a[k] = q.self->verts_[3 * t[0] + k];
-      b[k] = q.self->verts_[3 * t[1] + k];
-      c[k] = q.self->verts_[3 * t[2] + k];
+      a[k] = self.verts_[3 * t[0] + k];
+      b[k] = self.verts_[3 * t[1] + k];
+      c[k] = self.verts_[3 * t[2] + k];
     }
-    double w[3];
-    detail::closest_point_on_triangle(q.x, a, b, c, w);
+    Candidate cand;
+    cand.prim = static_cast<int>(args->primID);
+    detail::closest_point_on_triangle(q.x, a, b, c, cand.w);
     double cpt[3];
-    for (int k = 0; k < 3; ++k) cpt[k] = w[0] * a[k] + w[1] * b[k] + w[2] * c[k];
-    const double d2 = detail::distance_squared3(cpt, q.x);
-    if (d2 < q.best_d2) {
-      q.best_d2 = d2;
-      q.prim = static_cast<int>(args->primID);
-      std::copy(w, w + 3, q.w);
-      args->query->radius = float(std::sqrt(d2)) * 1.0001f + 1e-30f;
+    for (int k = 0; k < 3; ++k) cpt[k] = cand.w[0] * a[k] + cand.w[1] * b[k] + cand.w[2] * c[k];
+    cand.d = std::sqrt(detail::distance_squared3(cpt, q.x));
+    cand.sagitta = self.sagitta_[args->primID / 2];
+    if (cand.d - cand.sagitta > q.best_upper) return false;
+    const double old_upper = q.best_upper;
+    q.best_upper = std::min(q.best_upper, cand.d + cand.sagitta);
+    // Keep the nearest triangle per ptex face, and the kMaxStarts nearest faces.
+    const int per_ptex = self.rate_ * self.rate_ * 2;
+    const int face = cand.prim / per_ptex;
+    int slot = -1;
+    for (int k = 0; k < q.count; ++k)
+      if (q.cand[k].prim / per_ptex == face) slot = k;
+    if (slot >= 0) {
+      if (cand.d < q.cand[slot].d) q.cand[slot] = cand;
+    } else if (q.count < kMaxStarts) {
+      q.cand[q.count++] = cand;
+    } else {
+      int worst = 0;
+      for (int k = 1; k < q.count; ++k)
+        if (q.cand[k].d > q.cand[worst].d) worst = k;
+      if (cand.d < q.cand[worst].d) q.cand[worst] = cand;
+    }
+    // Nothing farther than best_upper + the largest sagitta can matter.
+    const float radius = float((q.best_upper + self.max_sagitta_) * (1 + 1e-6)) + 1e-30f;
+    if (q.best_upper < old_upper && radius < args->query->radius) {
+      args->query->radius = radius;
       return true;
     }
     return false;
@@ -160,6 +230,8 @@ class LimitTessellation {
   int rate_;
   std::vector<float> verts_;
   std::vector<unsigned> tris_;
+  std::vector<float> sagitta_;  ///< per grid cell
+  float max_sagitta_ = 0;
   RTCDevice device_ = nullptr;
   RTCScene scene_ = nullptr;
 };
@@ -200,12 +272,22 @@ LocalMin newton_in_face(const LimitSurface& surface, const double* cp, const dou
       a += damp;
       c += damp;
     }
-    const double det = a * c - b * b;
-    if (!(det > 0)) break;
-    double su = -(c * gu - b * gv) / det, sv = -(a * gv - b * gu) / det;
-    // Active bounds: do not push further into a bound the iterate already sits on.
-    if ((at.u <= 0 && su < 0) || (at.u >= 1 && su > 0)) su = 0;
-    if ((at.v <= 0 && sv < 0) || (at.v >= 1 && sv > 0)) sv = 0;
+    // Active set: a parameter on a bound whose descent direction leaves the box stays fixed and
+    // the step is the Newton step of the remaining parameter.
+    const bool fix_u = (at.u <= 0 && gu > 0) || (at.u >= 1 && gu < 0);
+    const bool fix_v = (at.v <= 0 && gv > 0) || (at.v >= 1 && gv < 0);
+    double su = 0, sv = 0;
+    if (fix_u && fix_v) break;
+    if (fix_u) {
+      sv = c > 0 ? -gv / c : 0;
+    } else if (fix_v) {
+      su = a > 0 ? -gu / a : 0;
+    } else {
+      const double det = a * c - b * b;
+      if (!(det > 0)) break;
+      su = -(c * gu - b * gv) / det;
+      sv = -(a * gv - b * gu) / det;
+    }
     if (su == 0 && sv == 0) break;
     double t = 1.0;
     bool improved = false;
@@ -251,8 +333,8 @@ LocalMin newton_in_face(const LimitSurface& surface, const double* cp, const dou
 }
 
 /// Closest point from a start location, following the minimum across ptex borders.
-LocalMin closest_point(const LimitSurface& surface, const double* cp, const double x[3],
-                       SurfaceLocation start, int max_iterations) {
+LocalMin closest_point_from(const LimitSurface& surface, const double* cp, const double x[3],
+                            SurfaceLocation start, int max_iterations) {
   LocalMin best = newton_in_face(surface, cp, x, start, max_iterations);
   int visited[16];
   int nvisited = 0;
@@ -282,6 +364,17 @@ LocalMin closest_point(const LimitSurface& surface, const double* cp, const doub
     cur = newton_in_face(surface, cp, x, seed, max_iterations);
     if (cur.f < best.f) best = cur;
     else if (cur.f > best.f * (1 + 1e-12) + 1e-300) break;  // no better over there: stop
+  }
+  return best;
+}
+
+/// The best local minimum over all starts.
+LocalMin closest_point(const LimitSurface& surface, const double* cp, const double x[3],
+                       const Starts& starts, int max_iterations) {
+  LocalMin best;
+  for (int k = 0; k < starts.count; ++k) {
+    const LocalMin m = closest_point_from(surface, cp, x, starts.at[k], max_iterations);
+    if (m.f < best.f) best = m;
   }
   return best;
 }
@@ -332,7 +425,7 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
                           for (size_t i = r.begin(); i < r.end(); ++i) {
                             const double x[3] = {skin[3 * i], skin[3 * i + 1], skin[3 * i + 2]};
                             const LocalMin m = closest_point(*surface, cp.data(), x,
-                                                             tess.nearest(x),
+                                                             tess.starts(x),
                                                              opt.max_newton_iterations);
                             if (m.f <= max_f)
                               locations[i] = {m.at.ptex_face, float(m.at.u), float(m.at.v)};

@@ -1,0 +1,226 @@
+// Binding accuracy: the bound point's distance exceeds the true minimum distance to the limit
+// surface by at most 1e-4 of the cage's bounding-box diagonal. The reference minimum is a
+// brute-force search over a dense limit tessellation (64x64 samples per ptex face), independent of
+// the Embree index and the Newton refinement.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "fixtures.h"
+#include "ptframes/bind_table.h"
+#include "ptframes/error.h"
+#include "ptframes/limit_surface.h"
+
+namespace ptf {
+namespace {
+
+struct DenseLimit {
+  std::vector<double> points;  // every sample of every ptex face
+  explicit DenseLimit(const Cage& cage, int n = 64) {
+    auto s = LimitSurface::create(cage.topology);
+    std::vector<double> cp(3 * static_cast<size_t>(s->control_point_count()));
+    s->compute_control_points(cage.positions.data(), cp.data());
+    for (int p = 0; p < s->ptex_face_count(); ++p)
+      for (int j = 0; j <= n; ++j)
+        for (int i = 0; i <= n; ++i) {
+          SurfaceSample x;
+          s->evaluate(cp.data(), {p, double(i) / n, double(j) / n}, x);
+          points.insert(points.end(), {x.P[0], x.P[1], x.P[2]});
+        }
+  }
+  double min_distance(const float* q) const {
+    double best = INFINITY;
+    for (size_t i = 0; i < points.size(); i += 3) {
+      const double d[3] = {points[i] - q[0], points[i + 1] - q[1], points[i + 2] - q[2]};
+      best = std::min(best, d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+    }
+    return std::sqrt(best);
+  }
+};
+
+/// Worst excess (bound distance - brute-force distance) over the skin, relative to the diagonal.
+double worst_excess(const Cage& cage, const std::vector<float>& skin) {
+  const BindTable t = bind_to_limit_surface(cage, skin);
+  auto s = LimitSurface::create(cage.topology);
+  std::vector<double> cp(3 * static_cast<size_t>(s->control_point_count()));
+  s->compute_control_points(cage.positions.data(), cp.data());
+  const DenseLimit dense(cage);
+  double worst = -INFINITY;
+  for (size_t i = 0; i < t.skin_vertex_count(); ++i) {
+    const BoundLocation& l = t.locations()[i];
+    EXPECT_GE(l.ptex_face, 0);
+    SurfaceSample x;
+    s->evaluate(cp.data(), {l.ptex_face, l.u, l.v}, x);
+    const double d[3] = {x.P[0] - skin[3 * i], x.P[1] - skin[3 * i + 1], x.P[2] - skin[3 * i + 2]};
+    const double bound = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+    worst = std::max(worst, bound - dense.min_distance(&skin[3 * i]));
+  }
+  return worst / bounding_box_diagonal(cage.positions.data(), cage.positions.size() / 3);
+}
+
+constexpr double kBindAccuracy = 1e-4;  // of the bounding-box diagonal
+
+TEST(Bind, ClosestPointOnCubeWithExtraordinaryVertices) {
+  const Cage c = test::cube();
+  EXPECT_LT(worst_excess(c, test::random_points_around(c, 300, 0.2, 1)), kBindAccuracy);
+}
+TEST(Bind, ClosestPointOnCreasedCube) {
+  const Cage c = test::creased_cube();
+  EXPECT_LT(worst_excess(c, test::random_points_around(c, 300, 0.2, 2)), kBindAccuracy);
+}
+TEST(Bind, ClosestPointOnOpenGrid) {
+  const Cage c = test::grid(4, 3);
+  EXPECT_LT(worst_excess(c, test::random_points_around(c, 300, 0.2, 3)), kBindAccuracy);
+}
+TEST(Bind, ClosestPointOnTorus) {
+  const Cage c = test::torus(10, 6);
+  EXPECT_LT(worst_excess(c, test::random_points_around(c, 300, 0.1, 4)), kBindAccuracy);
+}
+TEST(Bind, ClosestPointOnNgonAndTriangles) {
+  const Cage c = test::pentagon_pyramid();
+  EXPECT_LT(worst_excess(c, test::random_points_around(c, 300, 0.2, 5)), kBindAccuracy);
+}
+TEST(Bind, ClosestPointOnHighValenceFan) {
+  const Cage c = test::fan(9);
+  EXPECT_LT(worst_excess(c, test::random_points_around(c, 300, 0.2, 6)), kBindAccuracy);
+}
+
+TEST(Bind, PointsOnTheSurfaceBindToThemselves) {
+  // A skin made of limit points binds at distance ~0 (Newton converges to the point itself).
+  const Cage c = test::cube();
+  auto s = LimitSurface::create(c.topology);
+  std::vector<double> cp(3 * static_cast<size_t>(s->control_point_count()));
+  s->compute_control_points(c.positions.data(), cp.data());
+  std::vector<float> skin;
+  for (int p = 0; p < s->ptex_face_count(); ++p)
+    for (double u : {0.0, 0.13, 0.5, 0.91})
+      for (double v : {0.0, 0.37, 0.77}) {
+        SurfaceSample x;
+        s->evaluate(cp.data(), {p, u, v}, x);
+        skin.insert(skin.end(), {float(x.P[0]), float(x.P[1]), float(x.P[2])});
+      }
+  const BindTable t = bind_to_limit_surface(c, skin);
+  for (size_t i = 0; i < t.skin_vertex_count(); ++i) {
+    SurfaceSample x;
+    const BoundLocation& l = t.locations()[i];
+    s->evaluate(cp.data(), {l.ptex_face, l.u, l.v}, x);
+    const double d = std::sqrt(std::pow(x.P[0] - skin[3 * i], 2) + std::pow(x.P[1] - skin[3 * i + 1], 2) +
+                               std::pow(x.P[2] - skin[3 * i + 2], 2));
+    EXPECT_LT(d, 1e-5) << "vertex " << i;
+  }
+}
+
+TEST(Bind, FarAwayVerticesStillBind) {
+  const Cage c = test::cube();
+  const std::vector<float> skin = {1e6f, 2e6f, -3e6f, 0.f, 0.f, 1e7f};
+  const BindTable t = bind_to_limit_surface(c, skin);
+  EXPECT_EQ(t.unbound_count(), 0u);
+  for (const BoundLocation& l : t.locations()) {
+    EXPECT_TRUE(std::isfinite(l.u) && std::isfinite(l.v));
+  }
+}
+
+TEST(Bind, MaxDistanceLeavesFarVerticesUnbound) {
+  const Cage c = test::cube();
+  const std::vector<float> skin = {0.f, 0.f, 1.1f, 0.f, 0.f, 5.f};
+  BindOptions o;
+  o.max_distance = 1.0;
+  const BindTable t = bind_to_limit_surface(c, skin, o);
+  EXPECT_GE(t.locations()[0].ptex_face, 0);
+  EXPECT_EQ(t.locations()[1].ptex_face, -1);
+  EXPECT_EQ(t.unbound_count(), 1u);
+}
+
+TEST(Bind, FrameTypeAndWeightsAreStored) {
+  const Cage c = test::cube();
+  const std::vector<float> skin = {0.f, 0.f, 1.1f, 0.3f, 0.f, 1.2f};
+  BindOptions o;
+  o.default_weights = frame_type_weights(FrameType::Poly);
+  BindTable t = bind_to_limit_surface(c, skin, o);
+  EXPECT_EQ(t.translation_weights(), (std::vector<float>{1.f, 1.f}));
+  EXPECT_EQ(t.rotation_weights(), (std::vector<float>{1.f, 1.f}));
+  const std::vector<float> tw = {0.25f, 0.5f};
+  o.translation_weights = tw;
+  t = bind_to_limit_surface(c, skin, o);
+  EXPECT_EQ(t.translation_weights(), tw);
+}
+
+TEST(Bind, ProgressReachesOneAndCanCancel) {
+  const Cage c = test::cube();
+  const std::vector<float> skin = test::random_points_around(c, 10000, 0.1, 7);
+  BindOptions o;
+  double last = 0;
+  o.progress = [&](double f) {
+    EXPECT_GE(f, last);
+    last = f;
+    return true;
+  };
+  bind_to_limit_surface(c, skin, o);
+  EXPECT_DOUBLE_EQ(last, 1.0);
+  o.progress = [](double) { return false; };
+  try {
+    bind_to_limit_surface(c, skin, o);
+    FAIL() << "cancel ignored";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::Cancelled);
+  }
+}
+
+template <class F>
+void expect_error(F&& f, ErrorCode code, const std::string& text) {
+  try {
+    f();
+    FAIL() << "no error thrown, expected: " << text;
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), code) << e.what();
+    EXPECT_NE(std::string(e.what()).find(text), std::string::npos) << e.what();
+  }
+}
+
+TEST(BindBadInput, EmptySkin) {
+  expect_error([] { bind_to_limit_surface(test::cube(), std::vector<float>{}); },
+               ErrorCode::EmptyMesh, "skin has no vertices");
+}
+TEST(BindBadInput, NonFiniteSkin) {
+  const std::vector<float> skin = {0.f, 0.f, 0.f, 0.f, NAN, 0.f};
+  expect_error([&] { bind_to_limit_surface(test::cube(), skin); }, ErrorCode::NonFinite,
+               "skin vertex 1");
+}
+TEST(BindBadInput, BadCage) {
+  Cage c = test::cube();
+  c.positions[0] = INFINITY;
+  expect_error([&] { bind_to_limit_surface(c, std::vector<float>{0, 0, 0}); }, ErrorCode::NonFinite,
+               "affector vertex 0");
+}
+TEST(BindBadInput, WeightsOfWrongLength) {
+  const std::vector<float> skin = {0.f, 0.f, 2.f}, w = {0.5f, 0.5f};
+  BindOptions o;
+  o.rotation_weights = w;
+  expect_error([&] { bind_to_limit_surface(test::cube(), skin, o); }, ErrorCode::SizeMismatch,
+               "rotation weights have 2 values for 1 skin vertices");
+}
+TEST(BindBadInput, WeightsOutOfRange) {
+  const std::vector<float> skin = {0.f, 0.f, 2.f, 1.f, 1.f, 2.f}, w = {0.5f, 1.5f};
+  BindOptions o;
+  o.translation_weights = w;
+  expect_error([&] { bind_to_limit_surface(test::cube(), skin, o); }, ErrorCode::OutOfRange,
+               "translation weight of skin vertex 1 is outside [0, 1]");
+  const std::vector<float> nan_w = {NAN, 0.f};
+  o.translation_weights = nan_w;
+  expect_error([&] { bind_to_limit_surface(test::cube(), skin, o); }, ErrorCode::OutOfRange,
+               "skin vertex 0");
+}
+TEST(BindBadInput, BadOptions) {
+  const std::vector<float> skin = {0.f, 0.f, 2.f};
+  BindOptions o;
+  o.tessellation_rate = 0;
+  expect_error([&] { bind_to_limit_surface(test::cube(), skin, o); }, ErrorCode::OutOfRange,
+               "tessellation rate");
+  o = {};
+  o.max_distance = NAN;
+  expect_error([&] { bind_to_limit_surface(test::cube(), skin, o); }, ErrorCode::OutOfRange,
+               "max distance");
+}
+
+}  // namespace
+}  // namespace ptf
