@@ -48,23 +48,23 @@ struct RestFrames {
 /// Uniform cubic B-spline basis and derivative at s, with the phantom point of a boundary folded
 /// in (OpenSubdiv's boundary rule for regular patches: P_-1 = 2 P_0 - P_1), `lo`/`hi` telling which
 /// end is a boundary.
-inline void bspline_basis(float s, bool lo, bool hi, float B[4], float D[4]) {
-  const float s2 = s * s, s3 = s2 * s, c = 1.0f - s;
-  B[0] = c * c * c * (1.0f / 6.0f);
-  B[1] = (3.0f * s3 - 6.0f * s2 + 4.0f) * (1.0f / 6.0f);
-  B[2] = (-3.0f * s3 + 3.0f * s2 + 3.0f * s + 1.0f) * (1.0f / 6.0f);
-  B[3] = s3 * (1.0f / 6.0f);
-  D[0] = -0.5f * c * c;
-  D[1] = 1.5f * s2 - 2.0f * s;
-  D[2] = -1.5f * s2 + s + 0.5f;
-  D[3] = 0.5f * s2;
+inline void bspline_basis(double s, bool lo, bool hi, double B[4], double D[4]) {
+  const double s2 = s * s, s3 = s2 * s, c = 1.0 - s;
+  B[0] = c * c * c * (1.0 / 6.0);
+  B[1] = (3.0 * s3 - 6.0 * s2 + 4.0) * (1.0 / 6.0);
+  B[2] = (-3.0 * s3 + 3.0 * s2 + 3.0 * s + 1.0) * (1.0 / 6.0);
+  B[3] = s3 * (1.0 / 6.0);
+  D[0] = -0.5 * c * c;
+  D[1] = 1.5 * s2 - 2.0 * s;
+  D[2] = -1.5 * s2 + s + 0.5;
+  D[3] = 0.5 * s2;
   if (lo) {
-    B[1] += 2.0f * B[0]; B[2] -= B[0]; B[0] = 0.0f;
-    D[1] += 2.0f * D[0]; D[2] -= D[0]; D[0] = 0.0f;
+    B[1] += 2.0 * B[0]; B[2] -= B[0]; B[0] = 0.0;
+    D[1] += 2.0 * D[0]; D[2] -= D[0]; D[0] = 0.0;
   }
   if (hi) {
-    B[2] += 2.0f * B[3]; B[1] -= B[3]; B[3] = 0.0f;
-    D[2] += 2.0f * D[3]; D[1] -= D[3]; D[3] = 0.0f;
+    B[2] += 2.0 * B[3]; B[1] -= B[3]; B[3] = 0.0;
+    D[2] += 2.0 * D[3]; D[1] -= D[3]; D[3] = 0.0;
   }
 }
 
@@ -111,22 +111,23 @@ struct Deformer::Impl {
   std::vector<VertexSite> sites;
   std::vector<RestFrames> rest;
 
-  /// Limit position and first derivatives at a site over float control points.
-  void eval_limit(const VertexSite& site, const float* cp, float P[3], float Du[3],
-                  float Dv[3]) const {
+  /// Limit position and first derivatives at a site. Control points and sums are double: patches
+  /// deep in an isolated region are tiny (2^-8 of a face), so float would lose their derivatives.
+  void eval_limit(const VertexSite& site, const double* cp, double P[3], double Du[3],
+                  double Dv[3]) const {
     const PatchInfo& pi = patches[site.patch];
     const Far::Index* cvs = &surface->impl().patches->GetPatchControlVerticesTable()[pi.cv_offset];
     if (pi.regular) {
-      const float s = std::clamp(site.u * pi.scale - pi.u0, 0.0f, 1.0f);
-      const float t = std::clamp(site.v * pi.scale - pi.v0, 0.0f, 1.0f);
-      float Bs[4], Ds[4], Bt[4], Dt[4];
+      const double s = std::clamp(double(site.u) * pi.scale - pi.u0, 0.0, 1.0);
+      const double t = std::clamp(double(site.v) * pi.scale - pi.v0, 0.0, 1.0);
+      double Bs[4], Ds[4], Bt[4], Dt[4];
       bspline_basis(s, pi.boundary & 8, pi.boundary & 2, Bs, Ds);
       bspline_basis(t, pi.boundary & 1, pi.boundary & 4, Bt, Dt);
-      float p[3] = {0, 0, 0}, du[3] = {0, 0, 0}, dv[3] = {0, 0, 0};
+      double p[3] = {0, 0, 0}, du[3] = {0, 0, 0}, dv[3] = {0, 0, 0};
       for (int i = 0; i < 4; ++i) {
-        float rp[3] = {0, 0, 0}, rd[3] = {0, 0, 0};
+        double rp[3] = {0, 0, 0}, rd[3] = {0, 0, 0};
         for (int j = 0; j < 4; ++j) {
-          const float* x = cp + 3 * cvs[4 * i + j];
+          const double* x = cp + 3 * cvs[4 * i + j];
           for (int c = 0; c < 3; ++c) {
             rp[c] += Bs[j] * x[c];
             rd[c] += Ds[j] * x[c];
@@ -145,15 +146,15 @@ struct Deformer::Impl {
       }
       return;
     }
-    float wP[20], wDu[20], wDv[20];
-    surface->impl().patches->EvaluateBasis(pi.handle, site.u, site.v, wP, wDu, wDv);
+    double wP[20], wDu[20], wDv[20];
+    surface->impl().patches->EvaluateBasis(pi.handle, double(site.u), double(site.v), wP, wDu, wDv);
     const int ncv = surface->impl().patches->GetPatchArrayDescriptor(pi.handle.arrayIndex)
                         .GetNumControlVertices();
-    const float corr = float(LimitSurface::Impl::derivative_correction(
-        surface->impl().patches->GetPatchParam(pi.handle)));
-    float p[3] = {0, 0, 0}, du[3] = {0, 0, 0}, dv[3] = {0, 0, 0};
+    const double corr = LimitSurface::Impl::derivative_correction(
+        surface->impl().patches->GetPatchParam(pi.handle));
+    double p[3] = {0, 0, 0}, du[3] = {0, 0, 0}, dv[3] = {0, 0, 0};
     for (int k = 0; k < ncv; ++k) {
-      const float* x = cp + 3 * cvs[k];
+      const double* x = cp + 3 * cvs[k];
       for (int c = 0; c < 3; ++c) {
         p[c] += wP[k] * x[c];
         du[c] += wDu[k] * x[c];
@@ -186,10 +187,10 @@ inline bool cage_rotation_fallback(const float* q, float R[3][3]) {
     for (int c = 0; c < 3; ++c) corners[k][c] = q[3 * k + c];
   SurfaceSample s{};
   Frame f;
-  if (!cage_frame(s, corners, fallback, f)) return false;
+  const bool ok = cage_frame(s, corners, fallback, f);  // f.R = identity when !ok
   for (int r = 0; r < 3; ++r)
     for (int c = 0; c < 3; ++c) R[r][c] = float(f.R[r][c]);
-  return true;
+  return ok;
 }
 
 void ptex_corners(const LimitSurface& surface, const float* cage_P, std::vector<float>& out) {
@@ -211,15 +212,31 @@ struct VertexFrames {
   float Rc[3][3], xc[3];
 };
 
-inline void vertex_frames(const Deformer::Impl& m, const VertexSite& site, const float* cp,
+inline void vertex_frames(const Deformer::Impl& m, const VertexSite& site, const double* cp,
                           const float* corners, VertexFrames& f) {
+  double P[3], Dud[3], Dvd[3];
+  m.eval_limit(site, cp, P, Dud, Dvd);
   float Du[3], Dv[3], Cu[3], Cv[3];
-  m.eval_limit(site, cp, f.xl, Du, Dv);
+  for (int c = 0; c < 3; ++c) {
+    f.xl[c] = float(P[c]);
+    Du[c] = float(Dud[c]);
+    Dv[c] = float(Dvd[c]);
+  }
   eval_cage(corners + 12 * static_cast<size_t>(site.ptex), site.u, site.v, f.xc, Cu, Cv);
   const bool cage_ok = rotation_from_derivatives_f(Cu, Cv, f.Rc) ||
                        cage_rotation_fallback(corners + 12 * static_cast<size_t>(site.ptex), f.Rc);
-  const bool limit_ok = rotation_from_derivatives_f(Du, Dv, f.Rl);
-  if (!limit_ok) std::memcpy(f.Rl, f.Rc, sizeof f.Rl);
+  bool limit_ok = rotation_from_derivatives_f(Du, Dv, f.Rl);
+  if (!limit_ok) {
+    // Vanishing or parallel derivatives (an extraordinary vertex, an infinitely sharp corner):
+    // the library's fallback evaluates nearer the ptex face centre before using the cage frame.
+    Frame fallback;
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) fallback.R[r][c] = f.Rc[r][c];
+    const Frame lf = limit_frame_at(*m.surface, cp, {site.ptex, site.u, site.v}, fallback);
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) f.Rl[r][c] = float(lf.R[r][c]);
+    limit_ok = cage_ok || !std::equal(&lf.R[0][0], &lf.R[0][0] + 9, &fallback.R[0][0]);
+  }
   if (!cage_ok) std::memcpy(f.Rc, f.Rl, sizeof f.Rc);
   if (!limit_ok && !cage_ok) {  // nothing defines a plane here: keep the axes, follow the point
     const float I[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
@@ -265,7 +282,8 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table)
 
   // Rest frames with the same float kernel deform() uses, so the rest pose reproduces the input.
   const float* rest_P = t.rest_cage().positions.data();
-  std::vector<float> cp(3 * static_cast<size_t>(m.surface->control_point_count())), corners;
+  std::vector<double> cp(3 * static_cast<size_t>(m.surface->control_point_count()));
+  std::vector<float> corners;
   m.surface->compute_control_points(rest_P, cp.data());
   ptex_corners(*m.surface, rest_P, corners);
   m.rest.resize(n);
@@ -327,7 +345,8 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
   const float strength = in.strength;
 
   // Per-frame state proportional to the cage, not the skin.
-  std::vector<float> cp(3 * static_cast<size_t>(m.surface->control_point_count())), corners;
+  std::vector<double> cp(3 * static_cast<size_t>(m.surface->control_point_count()));
+  std::vector<float> corners;
   m.surface->compute_control_points(in.cage_positions.data, cp.data());
   ptex_corners(*m.surface, in.cage_positions.data, corners);
 

@@ -62,6 +62,25 @@ Frame limit_frame(const SurfaceSample& s, const Frame& fallback) {
   return f;
 }
 
+Frame limit_frame_at(const LimitSurface& surface, const double* cp, const SurfaceLocation& at,
+                     const Frame& fallback) {
+  SurfaceSample s;
+  surface.evaluate(cp, at, s);
+  Frame f;
+  std::memcpy(f.origin, s.P, sizeof f.origin);
+  if (rotation_from_derivatives(s.Du, s.Dv, f.R)) return f;
+  for (double towards_centre : {1e-4, 1e-2}) {
+    SurfaceLocation near = at;
+    near.u += (0.5 - at.u) * towards_centre;
+    near.v += (0.5 - at.v) * towards_centre;
+    SurfaceSample n;
+    surface.evaluate(cp, near, n);
+    if (rotation_from_derivatives(n.Du, n.Dv, f.R)) return f;
+  }
+  std::memcpy(f.R, fallback.R, sizeof f.R);
+  return f;
+}
+
 bool cage_frame(const SurfaceSample& s, const double q[4][3], const double fallback_R[3][3],
                 Frame& out) {
   std::memcpy(out.origin, s.P, sizeof out.origin);

@@ -3,6 +3,8 @@ add_executable(ptf_core_tests
   cage_test.cpp
   limit_surface_test.cpp
   bind_test.cpp
+  deformer_test.cpp
+  frame_test.cpp
 )
 target_link_libraries(ptf_core_tests PRIVATE ptframes::core OpenSubdiv::osdCPU GTest::gtest GTest::gtest_main)
 target_include_directories(ptf_core_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})

@@ -9,6 +9,8 @@
 namespace ptf {
 
 struct SurfaceSample;
+struct SurfaceLocation;
+class LimitSurface;
 
 /// The memo's three frame types (DreamWorks TM 2013-001, sections 3-5).
 enum class FrameType {
@@ -53,6 +55,14 @@ bool rotation_from_derivatives(const double Du[3], const double Dv[3], double R[
 /// vertices, infinitely sharp corners or on a collapsed cage) the rotation is taken from
 /// `fallback` (typically the cage frame). Never produces NaN for finite input.
 Frame limit_frame(const SurfaceSample& limit, const Frame& fallback);
+
+/// Limit frame at a location with the fallbacks the memo's method needs at extraordinary vertices
+/// and infinitely sharp corners, where the derivatives vanish or become parallel: the derivatives
+/// at the location, else at points moved 1e-4 then 1e-2 of the way toward the ptex face centre,
+/// else `fallback`'s rotation. Deterministic, never NaN for finite input.
+///   control_points  from LimitSurface::compute_control_points
+Frame limit_frame_at(const LimitSurface& surface, const double* control_points,
+                     const SurfaceLocation& at, const Frame& fallback);
 
 /// Cage frame from a cage sample and the ptex sub-quad corners; degenerate derivatives fall back
 /// to the sub-quad's Newell normal, then to `fallback_R`. Returns false only when even the Newell

@@ -1,0 +1,344 @@
+// Deformation properties: rest pose identity, rigid motion, weights after binding, strength and
+// influence, thread determinism, and validation before any write.
+#include <gtest/gtest.h>
+#include <tbb/task_arena.h>
+
+#include <cmath>
+#include <cstring>
+#include <random>
+
+#include "fixtures.h"
+#include "ptframes/deformer.h"
+#include "ptframes/error.h"
+
+namespace ptf {
+namespace {
+
+double diag_of(const Cage& c) { return bounding_box_diagonal(c.positions.data(), c.positions.size() / 3); }
+
+std::vector<float> deform(const Deformer& d, const std::vector<float>& cage, DeformInputs in = {}) {
+  in.cage_positions = cage;
+  std::vector<float> out(3 * d.table().skin_vertex_count());
+  d.deform(in, out);
+  return out;
+}
+
+struct Scene {
+  Cage cage;
+  std::vector<float> skin;
+};
+
+std::vector<Scene> scenes() {
+  std::vector<Scene> s;
+  for (const Cage& c : {test::cube(), test::creased_cube(), test::grid(4, 3), test::torus(10, 6),
+                        test::pentagon_pyramid(), test::fan(9)})
+    s.push_back({c, test::random_points_around(c, 400, 0.15, 11)});
+  return s;
+}
+
+// Rest pose: v' == v_in within 1e-5 of the bounding-box diagonal (float rounding of the frames).
+constexpr double kRestTolerance = 1e-5;
+
+TEST(Deformer, RestPoseReproducesInputForEveryFrameType) {
+  for (const Scene& sc : scenes())
+    for (FrameType type : {FrameType::Poly, FrameType::Limit, FrameType::PolyTranslation}) {
+      BindOptions o;
+      o.default_weights = frame_type_weights(type);
+      auto t = std::make_shared<BindTable>(bind_to_limit_surface(sc.cage, sc.skin, o));
+      const Deformer d(t);
+      EXPECT_LT(test::max_distance(deform(d, sc.cage.positions), sc.skin), kRestTolerance * diag_of(sc.cage))
+          << frame_type_name(type);
+    }
+}
+
+TEST(Deformer, RestPoseReproducesInputForRandomWeights) {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<float> u(0, 1);
+  for (const Scene& sc : scenes()) {
+    auto t = std::make_shared<BindTable>(bind_to_limit_surface(sc.cage, sc.skin));
+    const Deformer d(t);
+    std::vector<float> tw(t->skin_vertex_count()), rw(tw.size());
+    for (float& x : tw) x = u(rng);
+    for (float& x : rw) x = u(rng);
+    DeformInputs in;
+    in.translation_weights = tw;
+    in.rotation_weights = rw;
+    EXPECT_LT(test::max_distance(deform(d, sc.cage.positions, in), sc.skin), kRestTolerance * diag_of(sc.cage));
+  }
+}
+
+// Rigid motion: a random rotation + translation of the cage moves the skin by the same motion,
+// within 1e-5 of the diagonal (float frames and positions; translations up to 3 diagonals).
+TEST(Deformer, RigidMotionOfCageMovesSkinRigidly) {
+  std::mt19937 rng(17);
+  std::uniform_real_distribution<float> u(0, 1);
+  for (const Scene& sc : scenes()) {
+    auto t = std::make_shared<BindTable>(bind_to_limit_surface(sc.cage, sc.skin));
+    const Deformer d(t);
+    std::vector<float> tw(t->skin_vertex_count()), rw(tw.size());
+    for (float& x : tw) x = u(rng);
+    for (float& x : rw) x = u(rng);
+    for (int trial = 0; trial < 3; ++trial) {
+      double R[3][3], tr[3];
+      test::random_rigid(rng, R, tr, 3 * diag_of(sc.cage));
+      std::vector<float> cage = sc.cage.positions, expected = sc.skin;
+      test::apply_rigid(cage, R, tr);
+      test::apply_rigid(expected, R, tr);
+      for (int mode = 0; mode < 4; ++mode) {
+        DeformInputs in;
+        if (mode == 0) in.translation_weights = tw, in.rotation_weights = rw;
+        const std::vector<float> frame_t(tw.size(), mode == 1 || mode == 3 ? 1.f : 0.f);
+        const std::vector<float> frame_r(tw.size(), mode == 1 ? 1.f : 0.f);
+        if (mode > 0) in.translation_weights = frame_t, in.rotation_weights = frame_r;
+        EXPECT_LT(test::max_distance(deform(d, cage, in), expected), 1e-5 * diag_of(sc.cage))
+            << "mode " << mode;
+      }
+    }
+  }
+}
+
+TEST(Deformer, WeightsChangeWithoutRebinding) {
+  const Cage cage = test::brow_strip(6, 0.0);
+  const PolyMesh skin = test::skin_grid(0.5, 5.5, 20, 0.2, 1.8, 8, 0.3);
+  auto poly_table = std::make_shared<BindTable>(bind_to_limit_surface(
+      cage, skin.positions, BindOptions{{}, 4, 40, INFINITY, frame_type_weights(FrameType::Poly)}));
+  auto pt_table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin.positions));
+  const Cage posed = test::brow_strip(6, 1.0);
+  const Deformer poly(poly_table), pt(pt_table);
+  // Overriding the bound POLY weights with POLY_TRANSLATION's equals binding with them.
+  const std::vector<float> ones(poly_table->skin_vertex_count(), 1.f), zeros(ones.size(), 0.f);
+  DeformInputs in;
+  in.translation_weights = ones;
+  in.rotation_weights = zeros;
+  const auto overridden = deform(poly, posed.positions, in);
+  const auto bound_pt = deform(pt, posed.positions);
+  EXPECT_EQ(overridden, bound_pt);
+  EXPECT_GT(test::max_distance(deform(poly, posed.positions), bound_pt), 1e-3);
+}
+
+TEST(Deformer, StrengthAndInfluenceBlendWithInput) {
+  const Cage cage = test::cube();
+  const std::vector<float> skin = test::random_points_around(cage, 50, 0.1, 3);
+  auto t = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
+  const Deformer d(t);
+  std::vector<float> moved = cage.positions;
+  for (size_t i = 0; i < moved.size(); i += 3) moved[i] += 1.0f;  // translate the cage by +x
+  DeformInputs in;
+  in.strength = 0.25f;
+  auto out = deform(d, moved, in);
+  for (size_t i = 0; i < skin.size(); i += 3) EXPECT_NEAR(out[i], skin[i] + 0.25f, 1e-5);
+  std::vector<float> influence(t->skin_vertex_count(), 0.f);
+  influence[0] = 1.f;
+  in = {};
+  in.influence = influence;
+  out = deform(d, moved, in);
+  EXPECT_NEAR(out[0], skin[0] + 1.0f, 1e-5);
+  for (size_t i = 3; i < skin.size(); ++i) EXPECT_EQ(out[i], skin[i]);
+}
+
+TEST(Deformer, UnboundVerticesPassThrough) {
+  const Cage cage = test::cube();
+  const std::vector<float> skin = {0.f, 0.f, 1.1f, 0.f, 0.f, 9.f};
+  BindOptions o;
+  o.max_distance = 1.0;
+  auto t = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin, o));
+  const Deformer d(t);
+  std::vector<float> moved = cage.positions;
+  for (float& x : moved) x *= 2.0f;
+  const auto out = deform(d, moved);
+  EXPECT_EQ(out[3], skin[3]);
+  EXPECT_EQ(out[4], skin[4]);
+  EXPECT_EQ(out[5], skin[5]);
+  EXPECT_GT(std::abs(out[2] - skin[2]), 0.5f);
+}
+
+TEST(Deformer, InPlaceDeformMatchesSeparateOutput) {
+  const Cage cage = test::torus(8, 6);
+  const std::vector<float> skin = test::random_points_around(cage, 500, 0.1, 9);
+  auto t = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
+  const Deformer d(t);
+  std::vector<float> posed = cage.positions;
+  for (size_t i = 2; i < posed.size(); i += 3) posed[i] += 0.3f * posed[i - 2];
+  DeformInputs in;
+  in.cage_positions = posed;
+  in.skin_positions = skin;
+  std::vector<float> out(skin.size());
+  d.deform(in, out);
+  std::vector<float> inplace = skin;
+  in.skin_positions = inplace;
+  d.deform(in, inplace);
+  EXPECT_EQ(out, inplace);
+}
+
+// Bit-identical results with 1, 2 and 8 threads (each vertex is computed independently).
+TEST(Deformer, OutputIsBitIdenticalAcrossThreadCounts) {
+  const Cage cage = test::fan(7);
+  const std::vector<float> skin = test::random_points_around(cage, 20000, 0.1, 21);
+  auto t = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
+  const Deformer d(t);
+  std::vector<float> posed = cage.positions;
+  std::mt19937 rng(2);
+  std::normal_distribution<float> g(0, 0.1f);
+  for (float& x : posed) x += g(rng);
+  std::vector<float> tw(skin.size() / 3), rw(tw.size());
+  for (size_t i = 0; i < tw.size(); ++i) tw[i] = float(i % 7) / 6, rw[i] = float(i % 5) / 4;
+  DeformInputs in;
+  in.translation_weights = tw;
+  in.rotation_weights = rw;
+  std::vector<std::vector<float>> results;
+  for (int threads : {1, 2, 8}) {
+    tbb::task_arena arena(threads);
+    arena.execute([&] { results.push_back(deform(d, posed, in)); });
+  }
+  ASSERT_EQ(results.size(), 3u);
+  EXPECT_EQ(std::memcmp(results[0].data(), results[1].data(), results[0].size() * 4), 0);
+  EXPECT_EQ(std::memcmp(results[0].data(), results[2].data(), results[0].size() * 4), 0);
+  for (float x : results[0]) ASSERT_TRUE(std::isfinite(x));
+}
+
+TEST(Deformer, CollapsedCageGivesFiniteOutput) {
+  const Cage cage = test::cube();
+  const std::vector<float> skin = test::random_points_around(cage, 200, 0.1, 4);
+  auto t = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
+  const Deformer d(t);
+  const std::vector<float> collapsed(cage.positions.size(), 0.25f);  // every vertex in one point
+  for (float x : deform(d, collapsed)) ASSERT_TRUE(std::isfinite(x));
+}
+
+template <class F>
+void expect_error(F&& f, ErrorCode code, const std::string& text) {
+  try {
+    f();
+    FAIL() << "no error thrown, expected: " << text;
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), code) << e.what();
+    EXPECT_NE(std::string(e.what()).find(text), std::string::npos) << e.what();
+  }
+}
+
+class DeformerBadInput : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    cage = test::cube();
+    skin = test::random_points_around(cage, 20, 0.1, 8);
+    table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
+    deformer = std::make_unique<Deformer>(table);
+    out.assign(skin.size(), -7.f);
+  }
+  /// Runs deform and checks that it threw and left `out` untouched.
+  void expect_rejected(DeformInputs in, ErrorCode code, const std::string& text) {
+    expect_error([&] { deformer->deform(in, out); }, code, text);
+    for (float x : out) ASSERT_EQ(x, -7.f) << "output written before the error";
+  }
+  Cage cage;
+  std::vector<float> skin, out;
+  std::shared_ptr<BindTable> table;
+  std::unique_ptr<Deformer> deformer;
+};
+
+TEST_F(DeformerBadInput, CageVertexCountChanged) {
+  std::vector<float> more = cage.positions;
+  more.insert(more.end(), {0, 0, 0});
+  DeformInputs in;
+  in.cage_positions = more;
+  expect_rejected(in, ErrorCode::TopologyMismatch, "affector vertices changed from 8 to 9");
+}
+TEST_F(DeformerBadInput, CageNaN) {
+  std::vector<float> bad = cage.positions;
+  bad[4] = NAN;
+  DeformInputs in;
+  in.cage_positions = bad;
+  expect_rejected(in, ErrorCode::NonFinite, "affector vertex 1");
+}
+TEST_F(DeformerBadInput, SkinVertexCountChanged) {
+  std::vector<float> fewer(skin.begin(), skin.end() - 3);
+  DeformInputs in;
+  in.cage_positions = cage.positions;
+  in.skin_positions = fewer;
+  expect_rejected(in, ErrorCode::SizeMismatch, "skin vertices changed from 20 to 19");
+}
+TEST_F(DeformerBadInput, SkinNaN) {
+  std::vector<float> bad = skin;
+  bad[30] = INFINITY;
+  DeformInputs in;
+  in.cage_positions = cage.positions;
+  in.skin_positions = bad;
+  expect_rejected(in, ErrorCode::NonFinite, "skin vertex 10");
+}
+TEST_F(DeformerBadInput, WeightsWrongLengthOrRange) {
+  std::vector<float> short_w(19, 0.5f), bad_w(20, 0.5f);
+  bad_w[3] = -0.1f;
+  DeformInputs in;
+  in.cage_positions = cage.positions;
+  in.translation_weights = short_w;
+  expect_rejected(in, ErrorCode::SizeMismatch, "translation weight has 19 values for 20");
+  in.translation_weights = {};
+  in.rotation_weights = bad_w;
+  expect_rejected(in, ErrorCode::OutOfRange, "rotation weight of skin vertex 3 is outside [0, 1]");
+  in.rotation_weights = {};
+  in.strength = 1.5f;
+  expect_rejected(in, ErrorCode::OutOfRange, "strength");
+}
+TEST_F(DeformerBadInput, TopologyChangeIsNamed) {
+  Cage other = cage;
+  std::swap(other.topology.face_vertices[0], other.topology.face_vertices[1]);
+  expect_error([&] { check_same_topology(table->rest_cage().topology, other.topology); },
+               ErrorCode::TopologyMismatch, "affector face 0 changed");
+  other = cage;
+  other.topology.face_sizes.push_back(3);
+  other.topology.face_vertices.insert(other.topology.face_vertices.end(), {0, 1, 2});
+  expect_error([&] { check_same_topology(table->rest_cage().topology, other.topology); },
+               ErrorCode::TopologyMismatch, "affector faces changed from 6 to 7");
+  other = cage;
+  other.topology.edge_sharpness.push_back({0, 1, 2.f});
+  expect_error([&] { check_same_topology(table->rest_cage().topology, other.topology); },
+               ErrorCode::TopologyMismatch, "creases changed");
+}
+
+}  // namespace
+}  // namespace ptf
+
+namespace ptf {
+namespace {
+
+// The deform kernel's own limit evaluation (a specialised B-spline path for regular patches)
+// against LimitSurface::evaluate (OpenSubdiv's generic basis): a skin vertex lying on the limit
+// surface with LIMIT frames has a zero offset, so after posing it must sit exactly on the posed
+// limit surface at its bound location. Tolerance 1e-5 of the diagonal.
+TEST(Deformer, LimitFramesFollowThePosedLimitSurface) {
+  for (const Cage& cage : {test::grid(5, 4), test::torus(9, 7), test::cube(), test::creased_cube(),
+                           test::pentagon_pyramid()}) {
+    auto s = LimitSurface::create(cage.topology);
+    std::vector<double> cp(3 * static_cast<size_t>(s->control_point_count()));
+    s->compute_control_points(cage.positions.data(), cp.data());
+    std::vector<float> skin;
+    for (int p = 0; p < s->ptex_face_count(); ++p)
+      for (double u : {0.1, 0.5, 0.85})
+        for (double v : {0.2, 0.6}) {
+          SurfaceSample x;
+          s->evaluate(cp.data(), {p, u, v}, x);
+          skin.insert(skin.end(), {float(x.P[0]), float(x.P[1]), float(x.P[2])});
+        }
+    BindOptions o;
+    o.default_weights = frame_type_weights(FrameType::Limit);
+    auto t = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin, o));
+    const Deformer d(t);
+    std::vector<float> posed = cage.positions;
+    std::mt19937 rng(3);
+    std::normal_distribution<float> g(0, 0.15f);
+    for (float& x : posed) x += g(rng);
+    const auto out = deform(d, posed);
+    s->compute_control_points(posed.data(), cp.data());
+    double worst = 0;
+    for (size_t i = 0; i < t->skin_vertex_count(); ++i) {
+      const BoundLocation& l = t->locations()[i];
+      SurfaceSample x;
+      s->evaluate(cp.data(), {l.ptex_face, l.u, l.v}, x);
+      for (int c = 0; c < 3; ++c) worst = std::max(worst, std::abs(x.P[c] - out[3 * i + c]));
+    }
+    EXPECT_LT(worst, 1e-5 * diag_of(cage));
+  }
+}
+
+}  // namespace
+}  // namespace ptf
