@@ -5,6 +5,7 @@ add_executable(ptf_core_tests
   bind_test.cpp
   deformer_test.cpp
   frame_test.cpp
+  brow_furrow_test.cpp
 )
 target_link_libraries(ptf_core_tests PRIVATE ptframes::core OpenSubdiv::osdCPU GTest::gtest GTest::gtest_main)
 target_include_directories(ptf_core_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
