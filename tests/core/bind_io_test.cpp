@@ -1,0 +1,177 @@
+// The bind-data format: exact round trip, and a specific error for every kind of damage.
+#include <gtest/gtest.h>
+#include <zlib.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+
+#include "fixtures.h"
+#include "ptframes/bind_io.h"
+#include "ptframes/deformer.h"
+#include "ptframes/error.h"
+
+namespace ptf {
+namespace {
+
+BindTable sample_table() {
+  Cage c = test::creased_cube();
+  c.topology.vertex_sharpness = {{2, 3.5f}};
+  c.topology.boundary = BoundaryInterpolation::EdgeAndCorner;
+  const std::vector<float> skin = test::random_points_around(c, 100, 0.1, 1);
+  std::vector<float> tw(100), rw(100);
+  for (int i = 0; i < 100; ++i) tw[i] = i / 99.f, rw[i] = 1 - i / 99.f;
+  BindOptions o;
+  o.translation_weights = tw;
+  o.rotation_weights = rw;
+  o.surface.isolation_level = 7;
+  o.max_distance = 0.5;  // some vertices stay unbound: the sentinel must round-trip too
+  return bind_to_limit_surface(c, skin, o);
+}
+
+template <class F>
+void expect_error(F&& f, ErrorCode code, const std::string& text) {
+  try {
+    f();
+    FAIL() << "no error thrown, expected: " << text;
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), code) << e.what();
+    EXPECT_NE(std::string(e.what()).find(text), std::string::npos) << e.what();
+  }
+}
+
+void put_u32(std::vector<uint8_t>& b, size_t at, uint32_t x) {
+  for (int i = 0; i < 4; ++i) b[at + i] = uint8_t(x >> (8 * i));
+}
+/// Recomputes the checksum so a test can damage the content behind a valid checksum.
+void reseal(std::vector<uint8_t>& b) {
+  put_u32(b, 24, static_cast<uint32_t>(crc32(0, b.data() + 32, static_cast<uInt>(b.size() - 32))));
+}
+
+TEST(BindIo, RoundTripIsExact) {
+  const BindTable t = sample_table();
+  ASSERT_GT(t.unbound_count(), 0u);
+  const std::vector<uint8_t> blob = serialize_bind_table(t);
+  const BindTable back = deserialize_bind_table(blob.data(), blob.size());
+  EXPECT_TRUE(back == t);
+  EXPECT_EQ(serialize_bind_table(back), blob);
+  // And it deforms identically.
+  auto a = std::make_shared<BindTable>(t), b = std::make_shared<BindTable>(back);
+  std::vector<float> posed = t.rest_cage().positions;
+  for (size_t i = 0; i < posed.size(); i += 3) posed[i + 2] += 0.2f * posed[i];
+  DeformInputs in;
+  in.cage_positions = posed;
+  std::vector<float> oa(3 * t.skin_vertex_count()), ob(oa.size());
+  Deformer(a).deform(in, oa);
+  Deformer(b).deform(in, ob);
+  EXPECT_EQ(oa, ob);
+}
+
+TEST(BindIo, BytesPerVertexWithinBudget) {
+  const BindTable t = sample_table();
+  const size_t cage_bytes = 4 * (t.rest_cage().topology.face_sizes.size() +
+                                 t.rest_cage().topology.face_vertices.size() +
+                                 t.rest_cage().positions.size() +
+                                 3 * t.rest_cage().topology.edge_sharpness.size() +
+                                 2 * t.rest_cage().topology.vertex_sharpness.size());
+  const size_t blob = serialize_bind_table(t).size();
+  // header 32 bytes, counts and options 36 bytes
+  const double per_vertex = double(blob - cage_bytes - 32 - 36) / t.skin_vertex_count();
+  EXPECT_LE(per_vertex, 64.0);
+  EXPECT_EQ(per_vertex, 32.0);
+}
+
+TEST(BindIo, FileRoundTripAndNoPartialFile) {
+  const std::string dir = ::testing::TempDir() + "/ptf_bind_io";
+  std::filesystem::create_directories(dir);
+  const BindTable t = sample_table();
+  save_bind_table(t, dir + "/a.ptfb");
+  EXPECT_TRUE(load_bind_table(dir + "/a.ptfb") == t);
+  // Writing into a missing folder fails cleanly and leaves nothing behind.
+  expect_error([&] { save_bind_table(t, dir + "/missing/b.ptfb"); }, ErrorCode::Io, "missing/b.ptfb");
+  size_t files = 0;
+  for (auto& e : std::filesystem::directory_iterator(dir)) files += e.is_regular_file();
+  EXPECT_EQ(files, 1u);
+  expect_error([&] { load_bind_table(dir + "/none.ptfb"); }, ErrorCode::Io, "cannot open");
+}
+
+TEST(BindIo, TruncatedAtEveryLengthIsRejected) {
+  const std::vector<uint8_t> blob = serialize_bind_table(sample_table());
+  for (size_t n = 0; n < blob.size(); n += std::max<size_t>(1, blob.size() / 97)) {
+    try {
+      deserialize_bind_table(blob.data(), n);
+      FAIL() << "accepted " << n << " of " << blob.size() << " bytes";
+    } catch (const Error& e) {
+      EXPECT_TRUE(e.code() == ErrorCode::BindDataTruncated || e.code() == ErrorCode::BindDataCorrupt)
+          << e.what();
+    }
+  }
+  expect_error([&] { deserialize_bind_table(blob.data(), blob.size() - 1); },
+               ErrorCode::BindDataTruncated, "truncated");
+}
+
+TEST(BindIo, BadMagicIsRejected) {
+  std::vector<uint8_t> blob = serialize_bind_table(sample_table());
+  blob[0] = 'X';
+  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); }, ErrorCode::BindDataCorrupt,
+               "bad magic");
+}
+
+TEST(BindIo, FlippedByteFailsTheChecksum) {
+  std::vector<uint8_t> blob = serialize_bind_table(sample_table());
+  blob[blob.size() / 2] ^= 0x10;
+  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); }, ErrorCode::BindDataCorrupt,
+               "checksum");
+}
+
+TEST(BindIo, FutureVersionIsRefusedClearly) {
+  std::vector<uint8_t> blob = serialize_bind_table(sample_table());
+  put_u32(blob, 4, kBindFormatVersion + 1);
+  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); }, ErrorCode::BindDataVersion,
+               "is newer than this ptframes reads");
+  put_u32(blob, 4, 0);
+  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); }, ErrorCode::BindDataCorrupt,
+               "version 0");
+}
+
+TEST(BindIo, TrailingBytesAreRejected) {
+  std::vector<uint8_t> blob = serialize_bind_table(sample_table());
+  blob.push_back(0);
+  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); }, ErrorCode::BindDataCorrupt,
+               "trailing bytes");
+}
+
+TEST(BindIo, InconsistentCountsBehindAValidChecksumAreRejected) {
+  std::vector<uint8_t> blob = serialize_bind_table(sample_table());
+  put_u32(blob, 32 + 4, 7);  // face count 6 -> 7
+  reseal(blob);
+  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); }, ErrorCode::BindDataCorrupt,
+               "sizes are inconsistent");
+  blob = serialize_bind_table(sample_table());
+  put_u32(blob, 32, 0xFFFFFFFFu);  // absurd vertex count
+  reseal(blob);
+  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); }, ErrorCode::BindDataCorrupt,
+               "implausible");
+}
+
+TEST(BindIo, InvalidContentBehindAValidChecksumIsRejected) {
+  const BindTable t = sample_table();
+  std::vector<uint8_t> blob = serialize_bind_table(t);
+  // First face vertex index -> out of range.
+  const size_t face_vertices_at = 32 + 36 + 4 * t.rest_cage().topology.face_sizes.size();
+  put_u32(blob, face_vertices_at, 99);
+  reseal(blob);
+  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); }, ErrorCode::BindDataCorrupt,
+               "out of range");
+  // A NaN rest-skin coordinate.
+  blob = serialize_bind_table(t);
+  const size_t n = t.skin_vertex_count();
+  const size_t weights_at = blob.size() - 8 * n;
+  put_u32(blob, weights_at, 0x7FC00000u);  // NaN translation weight of vertex 0
+  reseal(blob);
+  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); }, ErrorCode::BindDataCorrupt,
+               "weight of skin vertex 0");
+}
+
+}  // namespace
+}  // namespace ptf
