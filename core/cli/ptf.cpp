@@ -131,6 +131,8 @@ int cmd_bind(int argc, char** argv) {
   opt.translation_weights = tw;
   opt.rotation_weights = rw;
   if (a.has("--max-distance")) opt.max_distance = parse_number(a.get("--max-distance"), "max distance");
+  opt.skin_face_sizes = skin.face_sizes;
+  opt.skin_face_vertices = skin.face_vertices;
   ProgressBar bar(!a.has("--quiet"));
   opt.progress = [&](double f) { return bar(f); };
   const ptf::BindTable table = ptf::bind_to_limit_surface(cage, skin.positions, opt);
@@ -157,6 +159,8 @@ int cmd_deform(int argc, char** argv) {
                            " to " + std::to_string(skin.vertex_count()));
   } else {
     skin.positions = table->rest_skin();
+    skin.face_sizes = table->skin_face_sizes();
+    skin.face_vertices = table->skin_face_vertices();
   }
   std::vector<float> tw, rw;
   const size_t n = table->skin_vertex_count();

@@ -447,7 +447,11 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
     if (!opt.rotation_weights.empty())
       r.assign(opt.rotation_weights.data, opt.rotation_weights.data + n);
     return BindTable(cage, opt.surface, std::vector<float>(skin.data, skin.data + skin.size),
-                     std::move(locations), std::move(t), std::move(r));
+                     std::move(locations), std::move(t), std::move(r),
+                     std::vector<int>(opt.skin_face_sizes.data,
+                                      opt.skin_face_sizes.data + opt.skin_face_sizes.size),
+                     std::vector<int>(opt.skin_face_vertices.data,
+                                      opt.skin_face_vertices.data + opt.skin_face_vertices.size));
   } catch (const std::bad_alloc&) {
     throw Error(ErrorCode::ResourceLimit, "out of memory while binding " +
                                               std::to_string(skin.size / 3) + " skin vertices");

@@ -95,6 +95,8 @@ std::vector<uint8_t> serialize_bind_table(const BindTable& t) {
   w.u32(static_cast<uint32_t>(topo.boundary));
   w.u32(static_cast<uint32_t>(t.surface_options().isolation_level));
   w.u64(t.skin_vertex_count());
+  w.u64(t.skin_face_sizes().size());
+  w.u64(t.skin_face_vertices().size());
   for (int s : topo.face_sizes) w.i32(s);
   for (int v : topo.face_vertices) w.i32(v);
   for (const EdgeSharpness& e : topo.edge_sharpness) {
@@ -115,6 +117,8 @@ std::vector<uint8_t> serialize_bind_table(const BindTable& t) {
   }
   for (float x : t.translation_weights()) w.f32(x);
   for (float x : t.rotation_weights()) w.f32(x);
+  for (int s : t.skin_face_sizes()) w.i32(s);
+  for (int v : t.skin_face_vertices()) w.i32(v);
 
   Writer h;
   h.buf.insert(h.buf.end(), kMagic, kMagic + 4);
@@ -164,12 +168,12 @@ BindTable deserialize_bind_table(const uint8_t* data, size_t size) {
   Reader r(payload, payload_size);
   const uint64_t nv = r.u32(), nf = r.u32(), nfv = r.u32(), ne = r.u32(), nc = r.u32();
   const uint32_t boundary = r.u32(), isolation = r.u32();
-  const uint64_t ns = r.u64();
+  const uint64_t ns = r.u64(), nsf = r.u64(), nsfv = r.u64();
   if (nv > kMaxCount || nf > kMaxCount || nfv > kMaxCount || ne > kMaxCount || nc > kMaxCount ||
-      ns > kMaxCount)
+      ns > kMaxCount || nsf > kMaxCount || nsfv > kMaxCount)
     throw Error(ErrorCode::BindDataCorrupt, "bind data counts are implausible");
   const uint64_t expected = r.pos + 4 * (nf + nfv + 3 * ne + 2 * nc + 3 * nv + 3 * ns + 3 * ns +
-                                         2 * ns);
+                                         2 * ns + nsf + nsfv);
   if (expected != payload_size)
     throw Error(ErrorCode::BindDataCorrupt, "bind data sizes are inconsistent (payload of " +
                                                 std::to_string(payload_size) + " bytes, counts need " +
@@ -208,11 +212,14 @@ BindTable deserialize_bind_table(const uint8_t* data, size_t size) {
   std::vector<float> tw(ns), rw(ns);
   for (auto& x : tw) x = r.f32();
   for (auto& x : rw) x = r.f32();
+  std::vector<int> sfs(nsf), sfv(nsfv);
+  for (auto& x : sfs) x = r.i32();
+  for (auto& x : sfv) x = r.i32();
   LimitSurfaceOptions surface;
   surface.isolation_level = static_cast<int>(isolation);
   try {
     return BindTable(std::move(cage), surface, std::move(skin), std::move(loc), std::move(tw),
-                     std::move(rw));
+                     std::move(rw), std::move(sfs), std::move(sfv));
   } catch (const Error& e) {
     // A blob whose checksum matches but whose content is invalid was written wrongly or forged.
     throw Error(ErrorCode::BindDataCorrupt, std::string("bind data is invalid: ") + e.what());

@@ -17,13 +17,16 @@ void check_unit_range(const std::vector<float>& w, const char* what) {
 
 BindTable::BindTable(Cage rest_cage, LimitSurfaceOptions surface, std::vector<float> rest_skin,
                      std::vector<BoundLocation> locations, std::vector<float> translation_weights,
-                     std::vector<float> rotation_weights)
+                     std::vector<float> rotation_weights, std::vector<int> skin_face_sizes,
+                     std::vector<int> skin_face_vertices)
     : rest_cage_(std::move(rest_cage)),
       surface_(surface),
       rest_skin_(std::move(rest_skin)),
       locations_(std::move(locations)),
       translation_weights_(std::move(translation_weights)),
-      rotation_weights_(std::move(rotation_weights)) {
+      rotation_weights_(std::move(rotation_weights)),
+      skin_face_sizes_(std::move(skin_face_sizes)),
+      skin_face_vertices_(std::move(skin_face_vertices)) {
   validate_cage(rest_cage_);
   const size_t n = locations_.size();
   if (n == 0) throw Error(ErrorCode::EmptyMesh, "skin has no vertices");
@@ -36,6 +39,18 @@ BindTable::BindTable(Cage rest_cage, LimitSurfaceOptions surface, std::vector<fl
                   "skin vertex " + std::to_string(i / 3) + " has a non-finite coordinate");
   check_unit_range(translation_weights_, "translation");
   check_unit_range(rotation_weights_, "rotation");
+  size_t total = 0;
+  for (size_t f = 0; f < skin_face_sizes_.size(); ++f) {
+    if (skin_face_sizes_[f] < 3)
+      throw Error(ErrorCode::InvalidFace, "skin face " + std::to_string(f) + " has fewer than 3 vertices");
+    total += static_cast<size_t>(skin_face_sizes_[f]);
+  }
+  if (total != skin_face_vertices_.size())
+    throw Error(ErrorCode::InvalidFace, "skin face sizes do not match the face vertex list");
+  for (int v : skin_face_vertices_)
+    if (v < 0 || static_cast<size_t>(v) >= n)
+      throw Error(ErrorCode::InvalidFace, "a skin face uses vertex " + std::to_string(v) +
+                                              ", out of range [0, " + std::to_string(n) + ")");
   // The ptex face count follows from the topology: quads have one, n-gons n.
   int64_t nptex = 0;
   for (int s : rest_cage_.topology.face_sizes) nptex += s == 4 ? 1 : s;
@@ -72,7 +87,8 @@ bool BindTable::operator==(const BindTable& o) const {
          rest_cage_.positions == o.rest_cage_.positions &&
          surface_.isolation_level == o.surface_.isolation_level && rest_skin_ == o.rest_skin_ &&
          same_locations() && translation_weights_ == o.translation_weights_ &&
-         rotation_weights_ == o.rotation_weights_;
+         rotation_weights_ == o.rotation_weights_ && skin_face_sizes_ == o.skin_face_sizes_ &&
+         skin_face_vertices_ == o.skin_face_vertices_;
 }
 
 void check_same_topology(const CageTopology& bound, const CageTopology& now) {

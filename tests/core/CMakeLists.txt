@@ -7,8 +7,12 @@ add_executable(ptf_core_tests
   frame_test.cpp
   brow_furrow_test.cpp
   bind_io_test.cpp
+  mesh_io_test.cpp
+  cli_test.cpp
 )
 target_link_libraries(ptf_core_tests PRIVATE ptframes::core OpenSubdiv::osdCPU ZLIB::ZLIB GTest::gtest GTest::gtest_main)
 target_include_directories(ptf_core_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 include(GoogleTest)
 gtest_discover_tests(ptf_core_tests DISCOVERY_TIMEOUT 60)
+target_compile_definitions(ptf_core_tests PRIVATE PTF_BINARY="$<TARGET_FILE:ptf>")
+add_dependencies(ptf_core_tests ptf)

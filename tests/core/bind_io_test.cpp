@@ -25,7 +25,10 @@ BindTable sample_table() {
   o.translation_weights = tw;
   o.rotation_weights = rw;
   o.surface.isolation_level = 7;
-  o.max_distance = 0.5;  // some vertices stay unbound: the sentinel must round-trip too
+  o.max_distance = 0.5;
+  static const std::vector<int> sizes = {3, 4}, verts = {0, 1, 2, 3, 4, 5, 6};
+  o.skin_face_sizes = sizes;
+  o.skin_face_vertices = verts;  // some vertices stay unbound: the sentinel must round-trip too
   return bind_to_limit_surface(c, skin, o);
 }
 
@@ -75,8 +78,8 @@ TEST(BindIo, BytesPerVertexWithinBudget) {
                                  3 * t.rest_cage().topology.edge_sharpness.size() +
                                  2 * t.rest_cage().topology.vertex_sharpness.size());
   const size_t blob = serialize_bind_table(t).size();
-  // header 32 bytes, counts and options 36 bytes
-  const double per_vertex = double(blob - cage_bytes - 32 - 36) / t.skin_vertex_count();
+  // header 32 bytes, counts and options 52 bytes, the two test skin faces 9 ints
+  const double per_vertex = double(blob - cage_bytes - 32 - 52 - 36) / t.skin_vertex_count();
   EXPECT_LE(per_vertex, 64.0);
   EXPECT_EQ(per_vertex, 32.0);
 }
@@ -158,7 +161,7 @@ TEST(BindIo, InvalidContentBehindAValidChecksumIsRejected) {
   const BindTable t = sample_table();
   std::vector<uint8_t> blob = serialize_bind_table(t);
   // First face vertex index -> out of range.
-  const size_t face_vertices_at = 32 + 36 + 4 * t.rest_cage().topology.face_sizes.size();
+  const size_t face_vertices_at = 32 + 52 + 4 * t.rest_cage().topology.face_sizes.size();
   put_u32(blob, face_vertices_at, 99);
   reseal(blob);
   expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); }, ErrorCode::BindDataCorrupt,
@@ -166,7 +169,7 @@ TEST(BindIo, InvalidContentBehindAValidChecksumIsRejected) {
   // A NaN rest-skin coordinate.
   blob = serialize_bind_table(t);
   const size_t n = t.skin_vertex_count();
-  const size_t weights_at = blob.size() - 8 * n;
+  const size_t weights_at = blob.size() - 8 * n - 36;
   put_u32(blob, weights_at, 0x7FC00000u);  // NaN translation weight of vertex 0
   reseal(blob);
   expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); }, ErrorCode::BindDataCorrupt,

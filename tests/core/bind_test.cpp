@@ -222,5 +222,15 @@ TEST(BindBadInput, BadOptions) {
                "max distance");
 }
 
+TEST(BindBadInput, SkinFacesOutOfRange) {
+  const std::vector<float> skin = {0.f, 0.f, 2.f, 1.f, 0.f, 2.f, 0.f, 1.f, 2.f};
+  const std::vector<int> sizes = {3}, verts = {0, 1, 3};
+  BindOptions o;
+  o.skin_face_sizes = sizes;
+  o.skin_face_vertices = verts;
+  expect_error([&] { bind_to_limit_surface(test::cube(), skin, o); }, ErrorCode::InvalidFace,
+               "skin face uses vertex 3, out of range [0, 3)");
+}
+
 }  // namespace
 }  // namespace ptf

@@ -3,8 +3,9 @@
 //
 // Layout (little-endian): header {magic "PTFB", u32 format version, u32 header size, u32 flags,
 // u64 payload size, u32 CRC-32 of the payload, u32 reserved} then the payload: counts, options,
-// rest cage (topology, sharpness, positions), rest skin, per-vertex locations and weights.
-// Per skin vertex the payload holds 32 bytes (location 12, rest position 12, weights 8).
+// rest cage (topology, sharpness, positions), rest skin, per-vertex locations and weights, and the
+// optional skin faces. Per skin vertex the payload holds 32 bytes (location 12, rest position 12,
+// weights 8), plus the skin faces when they were given (the Blender modifier stores none).
 #pragma once
 
 #include <cstdint>

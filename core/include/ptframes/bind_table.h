@@ -34,6 +34,11 @@ struct BindOptions {
   Span<const float> translation_weights;
   /// Optional per-vertex rotation weights r (#N values in [0,1]); empty: default_weights.
   Span<const float> rotation_weights;
+  /// Optional skin faces (#F sizes, sum(sizes) indices into the skin), stored with the table only so
+  /// that tools can write the deformed skin as a mesh without the original file (`ptf deform`
+  /// without --mesh). The binding itself never uses them.
+  Span<const int> skin_face_sizes;
+  Span<const int> skin_face_vertices;
   /// Called with the fraction done (0..1) a few times a second; return false to cancel
   /// (bind_to_limit_surface then throws ptf::Error(Cancelled)).
   std::function<bool(double fraction)> progress;
@@ -54,7 +59,8 @@ class BindTable {
   /// topology). Used by the deserializer; throws ptf::Error.
   BindTable(Cage rest_cage, LimitSurfaceOptions surface, std::vector<float> rest_skin,
             std::vector<BoundLocation> locations, std::vector<float> translation_weights,
-            std::vector<float> rotation_weights);
+            std::vector<float> rotation_weights, std::vector<int> skin_face_sizes = {},
+            std::vector<int> skin_face_vertices = {});
 
   const Cage& rest_cage() const { return rest_cage_; }
   const LimitSurfaceOptions& surface_options() const { return surface_; }
@@ -66,6 +72,9 @@ class BindTable {
   /// #N default translation / rotation weights (from the bind options).
   const std::vector<float>& translation_weights() const { return translation_weights_; }
   const std::vector<float>& rotation_weights() const { return rotation_weights_; }
+  /// Optional skin faces (empty when the bind had none): #F sizes and their vertex indices.
+  const std::vector<int>& skin_face_sizes() const { return skin_face_sizes_; }
+  const std::vector<int>& skin_face_vertices() const { return skin_face_vertices_; }
   size_t unbound_count() const;
 
   bool operator==(const BindTable& o) const;
@@ -77,6 +86,8 @@ class BindTable {
   std::vector<BoundLocation> locations_;
   std::vector<float> translation_weights_;
   std::vector<float> rotation_weights_;
+  std::vector<int> skin_face_sizes_;
+  std::vector<int> skin_face_vertices_;
 };
 
 /// Binds every skin vertex to the closest point of the cage's limit surface: a tessellation of the

@@ -1,0 +1,100 @@
+// OBJ and weight-file input: vertex order and faces kept exactly, crease tags read, every problem
+// reported instead of silently dropped.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "fixtures.h"
+#include "ptframes/error.h"
+#include "ptframes/mesh_io.h"
+
+namespace ptf {
+namespace {
+
+std::string temp_file(const std::string& name, const std::string& text) {
+  const std::string dir = ::testing::TempDir() + "/ptf_mesh_io";
+  std::filesystem::create_directories(dir);
+  const std::string path = dir + "/" + name;
+  std::ofstream(path) << text;
+  return path;
+}
+
+template <class F>
+void expect_error(F&& f, ErrorCode code, const std::string& text) {
+  try {
+    f();
+    FAIL() << "no error thrown, expected: " << text;
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), code) << e.what();
+    EXPECT_NE(std::string(e.what()).find(text), std::string::npos) << e.what();
+  }
+}
+
+const char* kCubeObj =
+    "v -1 -1 -1\nv 1 -1 -1\nv 1 1 -1\nv -1 1 -1\nv -1 -1 1\nv 1 -1 1\nv 1 1 1\nv -1 1 1\n"
+    "f 1 4 3 2\nf 5 6 7 8\nf 1 2 6 5\nf 2 3 7 6\nf 3 4 8 7\nf 4 1 5 8\n";
+
+TEST(MeshIo, ReadsVerticesAndFacesInOrder) {
+  const PolyMesh m = read_obj(temp_file("cube.obj", kCubeObj));
+  const Cage c = test::cube();
+  EXPECT_EQ(m.positions, c.positions);
+  EXPECT_EQ(m.face_sizes, c.topology.face_sizes);
+  EXPECT_EQ(m.face_vertices, c.topology.face_vertices);
+}
+
+TEST(MeshIo, ReadsCreaseAndCornerTags) {
+  const std::string text = std::string(kCubeObj) + "t crease 2/1/0 4 5 10\nt corner 1/1/0 2 3.5\n";
+  const Cage c = read_obj_cage(temp_file("creased.obj", text));
+  ASSERT_EQ(c.topology.edge_sharpness.size(), 1u);
+  EXPECT_EQ(c.topology.edge_sharpness[0], (EdgeSharpness{4, 5, 10.f}));
+  ASSERT_EQ(c.topology.vertex_sharpness.size(), 1u);
+  EXPECT_EQ(c.topology.vertex_sharpness[0], (VertexSharpness{2, 3.5f}));
+}
+
+TEST(MeshIo, NonManifoldSkinFacesSurvive) {
+  // Three triangles on one edge: fine for a skin (only the cage must be manifold).
+  const PolyMesh m = read_obj(temp_file(
+      "fin.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 -1 0\nv 0 0 1\nf 1 2 3\nf 2 1 4\nf 1 2 5\n"));
+  EXPECT_EQ(m.face_sizes.size(), 3u);
+  expect_error([&] { read_obj_cage(temp_file("fin_cage.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 -1 0\nv 0 0 1\nf 1 2 3\nf 2 1 4\nf 1 2 5\n")); },
+               ErrorCode::NonManifold, "non-manifold");
+}
+
+TEST(MeshIo, DroppedFaceIsReported) {
+  expect_error([&] { read_obj(temp_file("dup.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 2\n")); },
+               ErrorCode::Parse, "fewer than three distinct vertices");
+}
+
+TEST(MeshIo, BadInputsAreNamed) {
+  expect_error([&] { read_obj(::testing::TempDir() + "/nope.obj"); }, ErrorCode::Io, "cannot open");
+  expect_error([&] { read_obj(temp_file("oob.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n")); },
+               ErrorCode::Parse, "vertex 9");
+  expect_error([&] { read_obj_cage(temp_file("tag.obj", std::string(kCubeObj) + "t crease 2/1/0 1 7 10\n")); },
+               ErrorCode::InvalidFace, "not an edge");
+  expect_error([&] { read_obj_cage(temp_file("tag2.obj", std::string(kCubeObj) + "t hole 1/0/0 1\n")); },
+               ErrorCode::Parse, "unsupported tag 'hole'");
+  expect_error([&] { read_obj_cage(temp_file("tag3.obj", std::string(kCubeObj) + "t crease 2/1/0 1\n")); },
+               ErrorCode::Parse, "missing");
+}
+
+TEST(MeshIo, WritesAndReadsBackExactly) {
+  PolyMesh m = test::skin_grid(0, 1, 3, 0, 1, 2, 0.123456789);
+  m.positions[4] = 1.0f / 3.0f;
+  const std::string path = ::testing::TempDir() + "/ptf_mesh_io/out.obj";
+  write_obj(path, m);
+  const PolyMesh back = read_obj(path);
+  EXPECT_EQ(back.positions, m.positions);
+  EXPECT_EQ(back.face_vertices, m.face_vertices);
+}
+
+TEST(MeshIo, WeightFiles) {
+  EXPECT_EQ(read_weights(temp_file("w.txt", "# t\n0\n0.5\n\n1\n"), 3), (std::vector<float>{0, 0.5f, 1}));
+  expect_error([&] { read_weights(temp_file("w2.txt", "0\n1.5\n"), 2); }, ErrorCode::OutOfRange, ":2: weight 1.5");
+  expect_error([&] { read_weights(temp_file("w3.txt", "0\nabc\n"), 2); }, ErrorCode::Parse, "not a number");
+  expect_error([&] { read_weights(temp_file("w4.txt", "0\n1\n"), 3); }, ErrorCode::SizeMismatch, "2 weights for 3");
+  expect_error([&] { read_weights(temp_file("w5.txt", "nan\n"), 1); }, ErrorCode::OutOfRange, "outside");
+}
+
+}  // namespace
+}  // namespace ptf
