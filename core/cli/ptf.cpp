@@ -199,14 +199,15 @@ int cmd_info(int argc, char** argv) {
       "  \"bound_vertices\": %zu,\n"
       "  \"unbound_vertices\": %zu,\n"
       "  \"affector\": {\"vertices\": %d, \"faces\": %d, \"creases\": %zu, \"corners\": %zu, "
-      "\"boundary\": \"%s\", \"isolation_level\": %d},\n"
+      "\"boundary\": \"%s\", \"isolation_level\": %d, \"smooth_level\": %d},\n"
       "  \"frame_types\": {\"poly\": %zu, \"limit\": %zu, \"poly_translation\": %zu, \"mixed\": %zu}\n"
       "}\n",
       ptf::kBindFormatVersion, t.skin_vertex_count(), t.skin_vertex_count() - t.unbound_count(),
       t.unbound_count(), c.vertex_count, c.face_count(), c.edge_sharpness.size(),
       c.vertex_sharpness.size(),
       c.boundary == ptf::BoundaryInterpolation::EdgeOnly ? "edge-only" : "edge-and-corner",
-      t.surface_options().isolation_level, poly, limit, poly_translation, mixed);
+      t.surface_options().isolation_level, t.surface_options().smooth_level, poly, limit,
+      poly_translation, mixed);
   return 0;
 }
 

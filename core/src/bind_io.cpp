@@ -5,6 +5,7 @@
 
 #include <zlib.h>
 
+#include <algorithm>
 #include <cstring>
 #include <fstream>
 #include <iterator>
@@ -94,6 +95,7 @@ std::vector<uint8_t> serialize_bind_table(const BindTable& t) {
   w.u32(static_cast<uint32_t>(topo.vertex_sharpness.size()));
   w.u32(static_cast<uint32_t>(topo.boundary));
   w.u32(static_cast<uint32_t>(t.surface_options().isolation_level));
+  w.u32(static_cast<uint32_t>(t.surface_options().smooth_level));
   w.u64(t.skin_vertex_count());
   w.u64(t.skin_face_sizes().size());
   w.u64(t.skin_face_vertices().size());
@@ -167,7 +169,7 @@ BindTable deserialize_bind_table(const uint8_t* data, size_t size) {
 
   Reader r(payload, payload_size);
   const uint64_t nv = r.u32(), nf = r.u32(), nfv = r.u32(), ne = r.u32(), nc = r.u32();
-  const uint32_t boundary = r.u32(), isolation = r.u32();
+  const uint32_t boundary = r.u32(), isolation = r.u32(), smooth = r.u32();
   const uint64_t ns = r.u64(), nsf = r.u64(), nsfv = r.u64();
   if (nv > kMaxCount || nf > kMaxCount || nfv > kMaxCount || ne > kMaxCount || nc > kMaxCount ||
       ns > kMaxCount || nsf > kMaxCount || nsfv > kMaxCount)
@@ -216,7 +218,8 @@ BindTable deserialize_bind_table(const uint8_t* data, size_t size) {
   for (auto& x : sfs) x = r.i32();
   for (auto& x : sfv) x = r.i32();
   LimitSurfaceOptions surface;
-  surface.isolation_level = static_cast<int>(isolation);
+  surface.isolation_level = static_cast<int>(std::min<uint32_t>(isolation, 1000));
+  surface.smooth_level = static_cast<int>(std::min<uint32_t>(smooth, 1000));
   try {
     return BindTable(std::move(cage), surface, std::move(skin), std::move(loc), std::move(tw),
                      std::move(rw), std::move(sfs), std::move(sfv));

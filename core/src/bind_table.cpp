@@ -62,10 +62,12 @@ BindTable::BindTable(Cage rest_cage, LimitSurfaceOptions surface, std::vector<fl
       throw Error(ErrorCode::BindDataCorrupt,
                   "bound location of skin vertex " + std::to_string(i) + " is invalid");
   }
-  if (surface_.isolation_level < 1 || surface_.isolation_level > 10)
-    throw Error(ErrorCode::OutOfRange, "isolation level " +
-                                           std::to_string(surface_.isolation_level) +
-                                           " is outside [1, 10]");
+  if (surface_.isolation_level < 1 || surface_.isolation_level > 10 || surface_.smooth_level < 1 ||
+      surface_.smooth_level > surface_.isolation_level)
+    throw Error(ErrorCode::OutOfRange, "isolation levels " +
+                                           std::to_string(surface_.isolation_level) + "/" +
+                                           std::to_string(surface_.smooth_level) +
+                                           " are outside 1 <= smooth <= isolation <= 10");
 }
 
 size_t BindTable::unbound_count() const {
@@ -85,7 +87,8 @@ bool BindTable::operator==(const BindTable& o) const {
   };
   return rest_cage_.topology == o.rest_cage_.topology &&
          rest_cage_.positions == o.rest_cage_.positions &&
-         surface_.isolation_level == o.surface_.isolation_level && rest_skin_ == o.rest_skin_ &&
+         surface_.isolation_level == o.surface_.isolation_level &&
+         surface_.smooth_level == o.surface_.smooth_level && rest_skin_ == o.rest_skin_ &&
          same_locations() && translation_weights_ == o.translation_weights_ &&
          rotation_weights_ == o.rotation_weights_ && skin_face_sizes_ == o.skin_face_sizes_ &&
          skin_face_vertices_ == o.skin_face_vertices_;

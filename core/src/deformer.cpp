@@ -26,6 +26,8 @@ using detail::quat_nlerp;
 struct PatchInfo {
   Far::PatchTable::PatchHandle handle;
   int cv_offset = 0;      ///< into the patch table's control vertex table
+  int compact_offset = 0; ///< into Deformer::Impl::patch_cvs
+  int ncv = 0;            ///< control vertices of the patch (16 regular, 20 Gregory)
   bool regular = false;   ///< bicubic B-spline (16 CVs): the specialised path
   uint8_t boundary = 0;   ///< PatchParam boundary mask (phantom rows folded into the basis)
   float u0 = 0, v0 = 0;   ///< patch origin in ptex parameters
@@ -48,45 +50,42 @@ struct RestFrames {
 /// Uniform cubic B-spline basis and derivative at s, with the phantom point of a boundary folded
 /// in (OpenSubdiv's boundary rule for regular patches: P_-1 = 2 P_0 - P_1), `lo`/`hi` telling which
 /// end is a boundary.
-inline void bspline_basis(double s, bool lo, bool hi, double B[4], double D[4]) {
-  const double s2 = s * s, s3 = s2 * s, c = 1.0 - s;
-  B[0] = c * c * c * (1.0 / 6.0);
-  B[1] = (3.0 * s3 - 6.0 * s2 + 4.0) * (1.0 / 6.0);
-  B[2] = (-3.0 * s3 + 3.0 * s2 + 3.0 * s + 1.0) * (1.0 / 6.0);
-  B[3] = s3 * (1.0 / 6.0);
-  D[0] = -0.5 * c * c;
-  D[1] = 1.5 * s2 - 2.0 * s;
-  D[2] = -1.5 * s2 + s + 0.5;
-  D[3] = 0.5 * s2;
+inline void bspline_basis(float s, bool lo, bool hi, float B[4], float D[4]) {
+  const float s2 = s * s, s3 = s2 * s, c = 1.0f - s;
+  B[0] = c * c * c * (1.0f / 6.0f);
+  B[1] = (3.0f * s3 - 6.0f * s2 + 4.0f) * (1.0f / 6.0f);
+  B[2] = (-3.0f * s3 + 3.0f * s2 + 3.0f * s + 1.0f) * (1.0f / 6.0f);
+  B[3] = s3 * (1.0f / 6.0f);
+  D[0] = -0.5f * c * c;
+  D[1] = 1.5f * s2 - 2.0f * s;
+  D[2] = -1.5f * s2 + s + 0.5f;
+  D[3] = 0.5f * s2;
   if (lo) {
-    B[1] += 2.0 * B[0]; B[2] -= B[0]; B[0] = 0.0;
-    D[1] += 2.0 * D[0]; D[2] -= D[0]; D[0] = 0.0;
+    B[1] += 2.0f * B[0]; B[2] -= B[0]; B[0] = 0.0f;
+    D[1] += 2.0f * D[0]; D[2] -= D[0]; D[0] = 0.0f;
   }
   if (hi) {
-    B[2] += 2.0 * B[3]; B[1] -= B[3]; B[3] = 0.0;
-    D[2] += 2.0 * D[3]; D[1] -= D[3]; D[3] = 0.0;
+    B[2] += 2.0f * B[3]; B[1] -= B[3]; B[3] = 0.0f;
+    D[2] += 2.0f * D[3]; D[1] -= D[3]; D[3] = 0.0f;
   }
 }
 
 inline bool rotation_from_derivatives_f(const float Du[3], const float Dv[3], float R[3][3]) {
+  // N = Du x Dv is orthogonal to Du, so the tangent is Du itself (projecting it off N, as
+  // frame.h states the rule, changes nothing): two independent square roots, no dependency chain.
   float N[3];
   detail::cross3(Du, Dv, N);
   const float lu2 = detail::dot3(Du, Du), lv2 = detail::dot3(Dv, Dv), ln2 = detail::dot3(N, N);
   if (!(lu2 > 1e-30f) || !(lv2 > 1e-30f) || !(ln2 > 1e-10f * lu2 * lv2)) return false;
-  const float inv_n = 1.0f / std::sqrt(ln2);
-  for (float& x : N) x *= inv_n;
-  const float d = detail::dot3(Du, N);
-  float T[3] = {Du[0] - d * N[0], Du[1] - d * N[1], Du[2] - d * N[2]};
-  const float lt2 = detail::dot3(T, T);
-  if (!(lt2 > 0)) return false;
-  const float inv_t = 1.0f / std::sqrt(lt2);
-  for (float& x : T) x *= inv_t;
+  const float inv_n = 1.0f / std::sqrt(ln2), inv_t = 1.0f / std::sqrt(lu2);
+  const float n[3] = {N[0] * inv_n, N[1] * inv_n, N[2] * inv_n};
+  const float t[3] = {Du[0] * inv_t, Du[1] * inv_t, Du[2] * inv_t};
   float B[3];
-  detail::cross3(N, T, B);
+  detail::cross3(n, t, B);
   for (int r = 0; r < 3; ++r) {
-    R[r][0] = T[r];
+    R[r][0] = t[r];
     R[r][1] = B[r];
-    R[r][2] = N[r];
+    R[r][2] = n[r];
   }
   return true;
 }
@@ -105,47 +104,73 @@ void check_unit_weights(Span<const float> w, size_t n, const char* what) {
 
 }  // namespace
 
+/// Everything deform needs from one cage pose, computed once per pose (cost proportional to the
+/// cage, not the skin).
+struct CageState {
+  std::vector<double> cp;        ///< the control points bound patches use (compact; double: see local_cvs)
+  std::vector<float> corners;    ///< #ptex*12 cage sub-quad corners
+  /// Per regular patch in use: its 16 control points relative to the patch's first one, in float.
+  /// Patches deep in an isolated region span 2^-8 of a face; relative coordinates keep their
+  /// derivatives exact in float where absolute ones would not.
+  std::vector<float> local_cvs;  ///< #regular*48
+  std::vector<double> origins;   ///< #regular*3
+};
+
 struct Deformer::Impl {
   std::shared_ptr<const LimitSurface> surface;
   std::vector<PatchInfo> patches;
+  std::vector<int> regular_slot;  ///< per PatchInfo: index of its block in CageState::local_cvs, -1
+  int regular_count = 0;
+  /// Only control points of patches that hold a bound vertex are computed per pose: isolating
+  /// many extraordinary vertices to depth 8 creates far more points than a skin ever touches.
+  std::vector<int> used_cvs;   ///< compact slot -> control point index of the LimitSurface
+  std::vector<int> patch_cvs;  ///< per patch (PatchInfo::compact_offset), compact slots
+  /// The used control points' stencils over cage vertices, copied contiguously in slot order so a
+  /// pose streams through them (the full table is scattered over every refinement level).
+  std::vector<int> stencil_begin;      ///< #used+1
+  std::vector<int> stencil_vertex;     ///< cage vertex per weight
+  std::vector<double> stencil_weight;
   std::vector<VertexSite> sites;
   std::vector<RestFrames> rest;
 
-  /// Limit position and first derivatives at a site. Control points and sums are double: patches
-  /// deep in an isolated region are tiny (2^-8 of a face), so float would lose their derivatives.
-  void eval_limit(const VertexSite& site, const double* cp, double P[3], double Du[3],
+  void prepare(const float* cage_P, CageState& st) const;
+
+  /// Limit position and first derivatives at a site.
+  void eval_limit(const VertexSite& site, const CageState& st, double P[3], double Du[3],
                   double Dv[3]) const {
     const PatchInfo& pi = patches[site.patch];
-    const Far::Index* cvs = &surface->impl().patches->GetPatchControlVerticesTable()[pi.cv_offset];
-    if (pi.regular) {
-      const double s = std::clamp(double(site.u) * pi.scale - pi.u0, 0.0, 1.0);
-      const double t = std::clamp(double(site.v) * pi.scale - pi.v0, 0.0, 1.0);
-      double Bs[4], Ds[4], Bt[4], Dt[4];
+    const int slot = regular_slot[site.patch];
+    if (slot >= 0) {
+      const float s = std::clamp(site.u * pi.scale - pi.u0, 0.0f, 1.0f);
+      const float t = std::clamp(site.v * pi.scale - pi.v0, 0.0f, 1.0f);
+      float Bs[4], Ds[4], Bt[4], Dt[4];
       bspline_basis(s, pi.boundary & 8, pi.boundary & 2, Bs, Ds);
       bspline_basis(t, pi.boundary & 1, pi.boundary & 4, Bt, Dt);
-      double p[3] = {0, 0, 0}, du[3] = {0, 0, 0}, dv[3] = {0, 0, 0};
+      const float* x = &st.local_cvs[48 * static_cast<size_t>(slot)];
+      float p[3] = {0, 0, 0}, du[3] = {0, 0, 0}, dv[3] = {0, 0, 0};
       for (int i = 0; i < 4; ++i) {
-        double rp[3] = {0, 0, 0}, rd[3] = {0, 0, 0};
-        for (int j = 0; j < 4; ++j) {
-          const double* x = cp + 3 * cvs[4 * i + j];
+        float rp[3] = {0, 0, 0}, rd[3] = {0, 0, 0};
+        for (int j = 0; j < 4; ++j, x += 3)
           for (int c = 0; c < 3; ++c) {
             rp[c] += Bs[j] * x[c];
             rd[c] += Ds[j] * x[c];
           }
-        }
         for (int c = 0; c < 3; ++c) {
           p[c] += Bt[i] * rp[c];
           du[c] += Bt[i] * rd[c];
           dv[c] += Dt[i] * rp[c];
         }
       }
+      const double* o = &st.origins[3 * static_cast<size_t>(slot)];
       for (int c = 0; c < 3; ++c) {
-        P[c] = p[c];
+        P[c] = o[c] + p[c];
         Du[c] = du[c] * pi.scale;
         Dv[c] = dv[c] * pi.scale;
       }
       return;
     }
+    const double* cp = st.cp.data();
+    const int* cvs = &patch_cvs[pi.compact_offset];
     double wP[20], wDu[20], wDv[20];
     surface->impl().patches->EvaluateBasis(pi.handle, double(site.u), double(site.v), wP, wDu, wDv);
     const int ncv = surface->impl().patches->GetPatchArrayDescriptor(pi.handle.arrayIndex)
@@ -212,10 +237,11 @@ struct VertexFrames {
   float Rc[3][3], xc[3];
 };
 
-inline void vertex_frames(const Deformer::Impl& m, const VertexSite& site, const double* cp,
-                          const float* corners, VertexFrames& f) {
+inline void vertex_frames(const Deformer::Impl& m, const VertexSite& site, const CageState& st,
+                          VertexFrames& f) {
+  const float* corners = st.corners.data();
   double P[3], Dud[3], Dvd[3];
-  m.eval_limit(site, cp, P, Dud, Dvd);
+  m.eval_limit(site, st, P, Dud, Dvd);
   float Du[3], Dv[3], Cu[3], Cv[3];
   for (int c = 0; c < 3; ++c) {
     f.xl[c] = float(P[c]);
@@ -229,13 +255,25 @@ inline void vertex_frames(const Deformer::Impl& m, const VertexSite& site, const
   if (!limit_ok) {
     // Vanishing or parallel derivatives (an extraordinary vertex, an infinitely sharp corner):
     // the library's fallback evaluates nearer the ptex face centre before using the cage frame.
-    Frame fallback;
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 3; ++c) fallback.R[r][c] = f.Rc[r][c];
-    const Frame lf = limit_frame_at(*m.surface, cp, {site.ptex, site.u, site.v}, fallback);
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 3; ++c) f.Rl[r][c] = float(lf.R[r][c]);
-    limit_ok = cage_ok || !std::equal(&lf.R[0][0], &lf.R[0][0] + 9, &fallback.R[0][0]);
+    // Same rule as limit_frame_at (frame.h), evaluated on the same patch so that only the control
+    // points this deformer keeps are needed.
+    const PatchInfo& pi = m.patches[site.patch];
+    const float lo_u = pi.u0 / pi.scale, hi_u = (pi.u0 + 1) / pi.scale;
+    const float lo_v = pi.v0 / pi.scale, hi_v = (pi.v0 + 1) / pi.scale;
+    for (float towards_centre : {1e-4f, 1e-2f}) {
+      VertexSite near = site;
+      near.u = std::clamp(site.u + (0.5f - site.u) * towards_centre, lo_u, hi_u);
+      near.v = std::clamp(site.v + (0.5f - site.v) * towards_centre, lo_v, hi_v);
+      double P2[3], Du2[3], Dv2[3];
+      m.eval_limit(near, st, P2, Du2, Dv2);
+      const float a[3] = {float(Du2[0]), float(Du2[1]), float(Du2[2])};
+      const float b[3] = {float(Dv2[0]), float(Dv2[1]), float(Dv2[2])};
+      if ((limit_ok = rotation_from_derivatives_f(a, b, f.Rl))) break;
+    }
+    if (!limit_ok && cage_ok) {
+      std::memcpy(f.Rl, f.Rc, sizeof f.Rl);
+      limit_ok = true;
+    }
   }
   if (!cage_ok) std::memcpy(f.Rc, f.Rl, sizeof f.Rc);
   if (!limit_ok && !cage_ok) {  // nothing defines a plane here: keep the axes, follow the point
@@ -244,7 +282,69 @@ inline void vertex_frames(const Deformer::Impl& m, const VertexSite& site, const
     std::memcpy(f.Rc, I, sizeof I);
   }
 }
+/// The frames a vertex with weights (t, r) needs, skipping what the weights do not use: LIMIT and
+/// POLY_TRANSLATION (r = 0) need no cage rotation, POLY (r = t = 1) no limit evaluation. Whenever
+/// a skipped part could matter (a degenerate rotation that falls back to the other frame) this
+/// defers to vertex_frames, so the result is always the one vertex_frames gives.
+inline void vertex_frames_for(const Deformer::Impl& m, const VertexSite& site, const CageState& st,
+                              float t, float r, VertexFrames& f) {
+  const float* q = st.corners.data() + 12 * static_cast<size_t>(site.ptex);
+  if (r == 0.0f) {
+    double P[3], Du[3], Dv[3];
+    m.eval_limit(site, st, P, Du, Dv);
+    const float Duf[3] = {float(Du[0]), float(Du[1]), float(Du[2])};
+    const float Dvf[3] = {float(Dv[0]), float(Dv[1]), float(Dv[2])};
+    if (rotation_from_derivatives_f(Duf, Dvf, f.Rl)) {
+      for (int c = 0; c < 3; ++c) f.xl[c] = float(P[c]);
+      if (t > 0.0f) {
+        float Cu[3], Cv[3];
+        eval_cage(q, site.u, site.v, f.xc, Cu, Cv);
+      } else {
+        std::memcpy(f.xc, f.xl, sizeof f.xc);
+      }
+      return;
+    }
+  } else if (r == 1.0f && t == 1.0f) {
+    float Cu[3], Cv[3];
+    eval_cage(q, site.u, site.v, f.xc, Cu, Cv);
+    if (rotation_from_derivatives_f(Cu, Cv, f.Rc)) {
+      std::memcpy(f.xl, f.xc, sizeof f.xl);
+      return;
+    }
+  }
+  vertex_frames(m, site, st, f);
+}
+
 }  // namespace
+
+void Deformer::Impl::prepare(const float* cage_P, CageState& st) const {
+  const int nused = static_cast<int>(used_cvs.size());
+  st.cp.resize(3 * static_cast<size_t>(nused));
+  tbb::parallel_for(tbb::blocked_range<int>(0, nused, 1024), [&](const tbb::blocked_range<int>& r) {
+    for (int k = r.begin(); k < r.end(); ++k) {
+      double acc[3] = {0, 0, 0};
+      for (int j = stencil_begin[k]; j < stencil_begin[k + 1]; ++j)
+        for (int c = 0; c < 3; ++c) acc[c] += stencil_weight[j] * cage_P[3 * stencil_vertex[j] + c];
+      for (int c = 0; c < 3; ++c) st.cp[3 * static_cast<size_t>(k) + c] = acc[c];
+    }
+  });
+  ptex_corners(*surface, cage_P, st.corners);
+  st.local_cvs.resize(48 * static_cast<size_t>(regular_count));
+  st.origins.resize(3 * static_cast<size_t>(regular_count));
+  const int n = static_cast<int>(patches.size());
+  tbb::parallel_for(tbb::blocked_range<int>(0, n, 256), [&](const tbb::blocked_range<int>& r) {
+    for (int k = r.begin(); k < r.end(); ++k) {
+      const int slot = regular_slot[k];
+      if (slot < 0) continue;
+      const int* cvs = &patch_cvs[patches[k].compact_offset];
+      const double* o = &st.cp[3 * static_cast<size_t>(cvs[0])];
+      for (int c = 0; c < 3; ++c) st.origins[3 * static_cast<size_t>(slot) + c] = o[c];
+      float* dst = &st.local_cvs[48 * static_cast<size_t>(slot)];
+      for (int j = 0; j < 16; ++j)
+        for (int c = 0; c < 3; ++c) dst[3 * j + c] = float(st.cp[3 * static_cast<size_t>(cvs[j]) + c] - o[c]);
+    }
+  });
+}
 
 Deformer::Deformer(std::shared_ptr<const BindTable> table)
     : table_(std::move(table)), impl_(std::make_unique<Impl>()) {
@@ -258,6 +358,7 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table)
   m.sites.resize(n);
   // Patches are looked up once; PatchInfo is shared by every vertex on the same patch.
   std::vector<int> patch_slot(static_cast<size_t>(pt.GetNumPatchesTotal()), -1);
+  std::vector<int> cv_slot(static_cast<size_t>(m.surface->control_point_count()), -1);
   for (size_t i = 0; i < n; ++i) {
     const BoundLocation& l = t.locations()[i];
     if (l.ptex_face < 0) continue;
@@ -275,23 +376,44 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table)
       pi.u0 = float(param.GetU());
       pi.v0 = float(param.GetV());
       slot = static_cast<int>(m.patches.size());
+      pi.ncv = pt.GetPatchArrayDescriptor(h.arrayIndex).GetNumControlVertices();
+      pi.compact_offset = static_cast<int>(m.patch_cvs.size());
+      const Far::ConstIndexArray cvs = pt.GetPatchVertices(h);
+      for (int k = 0; k < pi.ncv; ++k) {
+        int& compact = cv_slot[cvs[k]];
+        if (compact < 0) {
+          compact = static_cast<int>(m.used_cvs.size());
+          m.used_cvs.push_back(cvs[k]);
+        }
+        m.patch_cvs.push_back(compact);
+      }
       m.patches.push_back(pi);
+      m.regular_slot.push_back(pi.regular ? m.regular_count++ : -1);
     }
     m.sites[i] = {slot, l.ptex_face, l.u, l.v};
   }
 
+  {
+    const Far::StencilTableReal<double>& st = *m.surface->impl().control_stencils;
+    m.stencil_begin.reserve(m.used_cvs.size() + 1);
+    m.stencil_begin.push_back(0);
+    for (int i : m.used_cvs) {
+      const int o = st.GetOffsets()[i], n = st.GetSizes()[i];
+      m.stencil_vertex.insert(m.stencil_vertex.end(), &st.GetControlIndices()[o], &st.GetControlIndices()[o] + n);
+      m.stencil_weight.insert(m.stencil_weight.end(), &st.GetWeights()[o], &st.GetWeights()[o] + n);
+      m.stencil_begin.push_back(static_cast<int>(m.stencil_vertex.size()));
+    }
+  }
   // Rest frames with the same float kernel deform() uses, so the rest pose reproduces the input.
   const float* rest_P = t.rest_cage().positions.data();
-  std::vector<double> cp(3 * static_cast<size_t>(m.surface->control_point_count()));
-  std::vector<float> corners;
-  m.surface->compute_control_points(rest_P, cp.data());
-  ptex_corners(*m.surface, rest_P, corners);
+  CageState st;
+  m.prepare(rest_P, st);
   m.rest.resize(n);
   tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1024), [&](const tbb::blocked_range<size_t>& r) {
     for (size_t i = r.begin(); i < r.end(); ++i) {
       if (m.sites[i].patch < 0) continue;
       VertexFrames f;
-      vertex_frames(m, m.sites[i], cp.data(), corners.data(), f);
+      vertex_frames(m, m.sites[i], st, f);
       RestFrames& rf = m.rest[i];
       quat_from_matrix(f.Rl, rf.ql);
       quat_from_matrix(f.Rc, rf.qc);
@@ -345,10 +467,8 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
   const float strength = in.strength;
 
   // Per-frame state proportional to the cage, not the skin.
-  std::vector<double> cp(3 * static_cast<size_t>(m.surface->control_point_count()));
-  std::vector<float> corners;
-  m.surface->compute_control_points(in.cage_positions.data, cp.data());
-  ptex_corners(*m.surface, in.cage_positions.data, corners);
+  CageState st;
+  m.prepare(in.cage_positions.data, st);
 
   float* dst = out.data;
   tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 2048), [&](const tbb::blocked_range<size_t>& r) {
@@ -360,10 +480,10 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
         for (int c = 0; c < 3; ++c) dst[3 * i + c] = vin[c];
         continue;
       }
-      VertexFrames f;
-      vertex_frames(m, site, cp.data(), corners.data(), f);
-      const RestFrames& rf = m.rest[i];
       const float tt = tw[i], rr = rw[i];
+      VertexFrames f;
+      vertex_frames_for(m, site, st, tt, rr, f);
+      const RestFrames& rf = m.rest[i];
 
       float R_now[3][3], R_rest[3][3];
       if (rr == 0.0f) {

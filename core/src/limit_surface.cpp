@@ -71,6 +71,10 @@ std::shared_ptr<const LimitSurface> LimitSurface::create(const CageTopology& top
   if (options.isolation_level < 1 || options.isolation_level > 10)
     throw Error(ErrorCode::OutOfRange, "isolation level " + std::to_string(options.isolation_level) +
                                            " is outside [1, 10]");
+  if (options.smooth_level < 1 || options.smooth_level > options.isolation_level)
+    throw Error(ErrorCode::OutOfRange, "smooth isolation level " +
+                                           std::to_string(options.smooth_level) +
+                                           " is outside [1, isolation level]");
 
   std::shared_ptr<LimitSurface> surface(new LimitSurface());
   Impl& m = *surface->impl_;
@@ -86,7 +90,9 @@ std::shared_ptr<const LimitSurface> LimitSurface::create(const CageTopology& top
   popt.useInfSharpPatch = true;
   popt.useSingleCreasePatch = false;  // creases are isolated instead: every patch is B-spline/Gregory
   popt.SetPatchPrecision<double>();
-  m.refiner->RefineAdaptive(popt.GetRefineAdaptiveOptions());
+  Far::TopologyRefiner::AdaptiveOptions aopt = popt.GetRefineAdaptiveOptions();
+  aopt.SetSecondaryLevel(options.smooth_level);
+  m.refiner->RefineAdaptive(aopt);
   m.patches.reset(Far::PatchTableFactory::Create(*m.refiner, popt));
   m.patch_map = std::make_unique<Far::PatchMap>(*m.patches);
 

@@ -25,6 +25,7 @@ BindTable sample_table() {
   o.translation_weights = tw;
   o.rotation_weights = rw;
   o.surface.isolation_level = 7;
+  o.surface.smooth_level = 5;
   o.max_distance = 0.5;
   static const std::vector<int> sizes = {3, 4}, verts = {0, 1, 2, 3, 4, 5, 6};
   o.skin_face_sizes = sizes;
@@ -78,8 +79,8 @@ TEST(BindIo, BytesPerVertexWithinBudget) {
                                  3 * t.rest_cage().topology.edge_sharpness.size() +
                                  2 * t.rest_cage().topology.vertex_sharpness.size());
   const size_t blob = serialize_bind_table(t).size();
-  // header 32 bytes, counts and options 52 bytes, the two test skin faces 9 ints
-  const double per_vertex = double(blob - cage_bytes - 32 - 52 - 36) / t.skin_vertex_count();
+  // header 32 bytes, counts and options 56 bytes, the two test skin faces 9 ints
+  const double per_vertex = double(blob - cage_bytes - 32 - 56 - 36) / t.skin_vertex_count();
   EXPECT_LE(per_vertex, 64.0);
   EXPECT_EQ(per_vertex, 32.0);
 }
@@ -161,7 +162,7 @@ TEST(BindIo, InvalidContentBehindAValidChecksumIsRejected) {
   const BindTable t = sample_table();
   std::vector<uint8_t> blob = serialize_bind_table(t);
   // First face vertex index -> out of range.
-  const size_t face_vertices_at = 32 + 52 + 4 * t.rest_cage().topology.face_sizes.size();
+  const size_t face_vertices_at = 32 + 56 + 4 * t.rest_cage().topology.face_sizes.size();
   put_u32(blob, face_vertices_at, 99);
   reseal(blob);
   expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); }, ErrorCode::BindDataCorrupt,

@@ -19,10 +19,11 @@ namespace Far = OpenSubdiv::Far;
 namespace Bfr = OpenSubdiv::Bfr;
 namespace Sdc = OpenSubdiv::Sdc;
 
-/// Reference evaluator: Bfr surfaces of the base faces, at high approximation levels.
+/// Reference evaluator: Bfr surfaces of the base faces, approximating irregular regions to the
+/// same depths as the Far patches under test (smooth features to `smooth`, sharp ones to `sharp`).
 class BfrReference {
  public:
-  explicit BfrReference(const Cage& c) : cage_(c) {
+  BfrReference(const Cage& c, int smooth, int sharp) : cage_(c) {
     Sdc::Options sdc;
     sdc.SetVtxBoundaryInterpolation(Sdc::Options::VTX_BOUNDARY_EDGE_ONLY);
     Far::TopologyDescriptor d;
@@ -42,7 +43,7 @@ class BfrReference {
     using F = Far::TopologyRefinerFactory<Far::TopologyDescriptor>;
     refiner_.reset(F::Create(d, F::Options(Sdc::SCHEME_CATMARK, sdc)));
     Bfr::SurfaceFactory::Options o;
-    o.SetApproxLevelSmooth(8).SetApproxLevelSharp(8);
+    o.SetApproxLevelSmooth(smooth).SetApproxLevelSharp(sharp);
     factory_ = std::make_unique<Bfr::RefinerSurfaceFactory<>>(*refiner_, o);
     for (double x : c.positions) P_.push_back(x);
   }
@@ -76,11 +77,11 @@ class BfrReference {
 };
 
 /// Max distance between ptframes' limit points and Bfr's over a grid on every ptex face.
-double max_deviation_from_bfr(const Cage& cage, int samples, int level = 8) {
-  auto surface = LimitSurface::create(cage.topology, {level});
+double max_deviation_from_bfr(const Cage& cage, int samples, LimitSurfaceOptions options = {}) {
+  auto surface = LimitSurface::create(cage.topology, options);
   std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
   surface->compute_control_points(cage.positions.data(), cp.data());
-  BfrReference ref(cage);
+  BfrReference ref(cage, options.smooth_level, options.isolation_level);
   double worst = 0;
   for (int p = 0; p < surface->ptex_face_count(); ++p) {
     const int f = surface->face_of_ptex(p);
@@ -120,6 +121,12 @@ TEST(LimitSurface, AgreesWithBfrOnNgonAndTriangles) {
 }
 TEST(LimitSurface, AgreesWithBfrOnHighValenceFan) {
   EXPECT_LT(max_deviation_from_bfr(test::fan(9), 8), kAgreement);
+}
+
+TEST(LimitSurface, ShallowSmoothIsolationStaysClose) {
+  // The documented accuracy of smooth_level 4 (limit_surface.h): within 3e-3 of the diagonal.
+  EXPECT_LT(max_deviation_from_bfr(test::fan(9), 8, {8, 4}), 3e-3);
+  EXPECT_LT(max_deviation_from_bfr(test::grid(4, 3), 6, {8, 4}), 3e-3);
 }
 
 TEST(LimitSurface, DerivativesMatchFiniteDifferences) {
@@ -191,6 +198,8 @@ TEST(LimitSurface, PtexNeighboursAreMutual) {
 TEST(LimitSurface, RejectsBadIsolationLevel) {
   EXPECT_THROW(LimitSurface::create(test::cube().topology, {0}), Error);
   EXPECT_THROW(LimitSurface::create(test::cube().topology, {11}), Error);
+  EXPECT_THROW(LimitSurface::create(test::cube().topology, {4, 5}), Error);
+  EXPECT_THROW(LimitSurface::create(test::cube().topology, {4, 0}), Error);
 }
 
 }  // namespace

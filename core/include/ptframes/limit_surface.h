@@ -15,10 +15,14 @@
 namespace ptf {
 
 struct LimitSurfaceOptions {
-  /// Adaptive isolation depth around extraordinary vertices and semi-sharp creases (1..10).
-  /// A crease of sharpness s is exact when isolation_level >= ceil(s); at 8 the limit near
-  /// extraordinary vertices is within 1e-6 of the bounding-box diagonal of the exact one.
+  /// Adaptive isolation depth of sharp features: a semi-sharp crease of sharpness s is exact when
+  /// isolation_level >= ceil(s); infinitely sharp creases are exact at any level (1..10).
   int isolation_level = 8;
+  /// Isolation depth of smooth extraordinary vertices (1..isolation_level), where Gregory patches
+  /// represent the limit surface. At 8 the surface is within 1e-6 of the bounding-box diagonal of
+  /// deeper evaluations; 4 is within ~3e-3 and makes binding cages with many extraordinary
+  /// vertices cheaper (a pose only updates the patches that hold skin vertices either way).
+  int smooth_level = 8;
 };
 
 /// A location on the surface: ptex face and (u,v) in [0,1]^2.
