@@ -48,6 +48,7 @@ constexpr int kMaxStarts = 6;
 
 struct Starts {
   SurfaceLocation at[kMaxStarts];
+  double lower_bound[kMaxStarts];  ///< no surface point of that face region is closer than this
   int count = 0;
 };
 
@@ -140,9 +141,14 @@ class LimitTessellation {
               [](const Candidate& a, const Candidate& b) { return a.d < b.d; });
     Starts out;
     for (int k = 0; k < q.count && out.count < kMaxStarts; ++k)
-      if (k == 0 || q.cand[k].d - q.cand[k].sagitta <= q.best_upper)
+      if (k == 0 || q.cand[k].d - q.cand[k].sagitta <= q.best_upper) {
+        out.lower_bound[out.count] = q.cand[k].d - q.cand[k].sagitta;
         out.at[out.count++] = location_of(q.cand[k]);
-    if (out.count == 0) out.at[out.count++] = {0, 0.5, 0.5};  // unreachable for finite input
+      }
+    if (out.count == 0) {  // unreachable for finite input
+      out.lower_bound[0] = 0;
+      out.at[out.count++] = {0, 0.5, 0.5};
+    }
     return out;
   }
 
@@ -307,7 +313,7 @@ LocalMin newton_in_face(const LimitSurface& surface, const double* cp, const dou
     const double moved = std::abs(next.u - at.u) + std::abs(next.v - at.v);
     at = next;
     s = s2;
-    if (moved < 1e-13) break;
+    if (moved < 1e-9) break;  // ~1e-9 of a face: far below the float (u,v) that is stored
   }
   double d[3];
   detail::sub3(s.P, x, d);
@@ -373,6 +379,8 @@ LocalMin closest_point(const LimitSurface& surface, const double* cp, const doub
                        const Starts& starts, int max_iterations) {
   LocalMin best;
   for (int k = 0; k < starts.count; ++k) {
+    // Starts come nearest first; one whose region cannot beat the best distance found is skipped.
+    if (k > 0 && starts.lower_bound[k] >= std::sqrt(2.0 * best.f)) continue;
     const LocalMin m = closest_point_from(surface, cp, x, starts.at[k], max_iterations);
     if (m.f < best.f) best = m;
   }
