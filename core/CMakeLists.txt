@@ -15,7 +15,8 @@ add_library(ptframes::core ALIAS ptframes_core)
 target_include_directories(ptframes_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
                                          PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_compile_features(ptframes_core PUBLIC cxx_std_17)
-target_compile_options(ptframes_core PRIVATE -Wall -Wextra -Wno-unused-parameter)
+# No errno from math: lets sqrt compile to one instruction (ptframes never reads errno from math).
+target_compile_options(ptframes_core PRIVATE -Wall -Wextra -Wno-unused-parameter -fno-math-errno)
 target_link_libraries(ptframes_core
   PUBLIC TBB::tbb
   PRIVATE OpenSubdiv::osdCPU OpenMeshCore embree ZLIB::ZLIB)

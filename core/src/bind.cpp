@@ -137,8 +137,9 @@ class LimitTessellation {
     RTCPointQueryContext ctx;
     rtcInitPointQueryContext(&ctx);
     rtcPointQuery(scene_, &pq, &ctx, &LimitTessellation::visit, &q);
-    std::sort(q.cand, q.cand + q.count,
-              [](const Candidate& a, const Candidate& b) { return a.d < b.d; });
+    // Insertion sort of at most kMaxStarts candidates, nearest first.
+    for (int i = 1; i < q.count; ++i)
+      for (int j = i; j > 0 && q.cand[j].d < q.cand[j - 1].d; --j) std::swap(q.cand[j], q.cand[j - 1]);
     Starts out;
     for (int k = 0; k < q.count && out.count < kMaxStarts; ++k)
       if (k == 0 || q.cand[k].d - q.cand[k].sagitta <= q.best_upper) {

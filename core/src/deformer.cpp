@@ -5,6 +5,9 @@
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
+#if defined(__SSE__)
+#include <xmmintrin.h>
+#endif
 
 #include <algorithm>
 #include <cmath>
@@ -17,6 +20,12 @@
 
 namespace ptf {
 namespace {
+
+/// Four floats in one SSE register (GCC/Clang vector extension: portable, no intrinsics).
+typedef float v4sf __attribute__((vector_size(16)));
+/// The same, loadable from any float address (std::vector only guarantees 16-byte alignment by
+/// the allocator, which is not a language guarantee).
+typedef float v4sf_unaligned __attribute__((vector_size(16), aligned(4)));
 
 using detail::matrix_from_quat;
 using detail::quat_from_matrix;
@@ -50,16 +59,12 @@ struct RestFrames {
 /// Uniform cubic B-spline basis and derivative at s, with the phantom point of a boundary folded
 /// in (OpenSubdiv's boundary rule for regular patches: P_-1 = 2 P_0 - P_1), `lo`/`hi` telling which
 /// end is a boundary.
-inline void bspline_basis(float s, bool lo, bool hi, float B[4], float D[4]) {
-  const float s2 = s * s, s3 = s2 * s, c = 1.0f - s;
-  B[0] = c * c * c * (1.0f / 6.0f);
-  B[1] = (3.0f * s3 - 6.0f * s2 + 4.0f) * (1.0f / 6.0f);
-  B[2] = (-3.0f * s3 + 3.0f * s2 + 3.0f * s + 1.0f) * (1.0f / 6.0f);
-  B[3] = s3 * (1.0f / 6.0f);
-  D[0] = -0.5f * c * c;
-  D[1] = 1.5f * s2 - 2.0f * s;
-  D[2] = -1.5f * s2 + s + 0.5f;
-  D[3] = 0.5f * s2;
+inline void bspline_basis(float s, bool lo, bool hi, v4sf& B, v4sf& D) {
+  // Power-basis coefficients (1, s, s^2, s^3) of the four basis functions, evaluated by Horner.
+  const v4sf k0 = {1.0f / 6, 4.0f / 6, 1.0f / 6, 0.0f}, k1 = {-0.5f, 0.0f, 0.5f, 0.0f};
+  const v4sf k2 = {0.5f, -1.0f, 0.5f, 0.0f}, k3 = {-1.0f / 6, 0.5f, -0.5f, 1.0f / 6};
+  B = k0 + s * (k1 + s * (k2 + s * k3));
+  D = k1 + s * (2.0f * k2 + s * (3.0f * k3));
   if (lo) {
     B[1] += 2.0f * B[0]; B[2] -= B[0]; B[0] = 0.0f;
     D[1] += 2.0f * D[0]; D[2] -= D[0]; D[0] = 0.0f;
@@ -77,7 +82,15 @@ inline bool rotation_from_derivatives_f(const float Du[3], const float Dv[3], fl
   detail::cross3(Du, Dv, N);
   const float lu2 = detail::dot3(Du, Du), lv2 = detail::dot3(Dv, Dv), ln2 = detail::dot3(N, N);
   if (!(lu2 > 1e-30f) || !(lv2 > 1e-30f) || !(ln2 > 1e-10f * lu2 * lv2)) return false;
+#if defined(__SSE__)
+  // Both reciprocal square roots in one sqrtps + divps: IEEE-exact like the scalar code (so
+  // results match on every CPU), half the latency.
+  alignas(16) float inv[4];
+  _mm_store_ps(inv, _mm_div_ps(_mm_set1_ps(1.0f), _mm_sqrt_ps(_mm_setr_ps(ln2, lu2, 1.0f, 1.0f))));
+  const float inv_n = inv[0], inv_t = inv[1];
+#else
   const float inv_n = 1.0f / std::sqrt(ln2), inv_t = 1.0f / std::sqrt(lu2);
+#endif
   const float n[3] = {N[0] * inv_n, N[1] * inv_n, N[2] * inv_n};
   const float t[3] = {Du[0] * inv_t, Du[1] * inv_t, Du[2] * inv_t};
   float B[3];
@@ -112,8 +125,8 @@ struct CageState {
   /// Per regular patch in use: its 16 control points relative to the patch's first one, in float.
   /// Patches deep in an isolated region span 2^-8 of a face; relative coordinates keep their
   /// derivatives exact in float where absolute ones would not.
-  std::vector<float> local_cvs;  ///< #regular*48
-  std::vector<double> origins;   ///< #regular*3
+  std::vector<float> local_cvs;  ///< #regular*64: 16 points as (x, y, z, 0), one SIMD lane each
+  std::vector<float> origins;    ///< #regular*3
 };
 
 struct Deformer::Impl {
@@ -136,32 +149,27 @@ struct Deformer::Impl {
   void prepare(const float* cage_P, CageState& st) const;
 
   /// Limit position and first derivatives at a site.
-  void eval_limit(const VertexSite& site, const CageState& st, double P[3], double Du[3],
-                  double Dv[3]) const {
+  __attribute__((always_inline)) void eval_limit(const VertexSite& site, const CageState& st, float P[3], float Du[3],
+                  float Dv[3]) const {
     const PatchInfo& pi = patches[site.patch];
     const int slot = regular_slot[site.patch];
     if (slot >= 0) {
       const float s = std::clamp(site.u * pi.scale - pi.u0, 0.0f, 1.0f);
       const float t = std::clamp(site.v * pi.scale - pi.v0, 0.0f, 1.0f);
-      float Bs[4], Ds[4], Bt[4], Dt[4];
+      v4sf Bs, Ds, Bt, Dt;
       bspline_basis(s, pi.boundary & 8, pi.boundary & 2, Bs, Ds);
       bspline_basis(t, pi.boundary & 1, pi.boundary & 4, Bt, Dt);
-      const float* x = &st.local_cvs[48 * static_cast<size_t>(slot)];
-      float p[3] = {0, 0, 0}, du[3] = {0, 0, 0}, dv[3] = {0, 0, 0};
-      for (int i = 0; i < 4; ++i) {
-        float rp[3] = {0, 0, 0}, rd[3] = {0, 0, 0};
-        for (int j = 0; j < 4; ++j, x += 3)
-          for (int c = 0; c < 3; ++c) {
-            rp[c] += Bs[j] * x[c];
-            rd[c] += Ds[j] * x[c];
-          }
-        for (int c = 0; c < 3; ++c) {
-          p[c] += Bt[i] * rp[c];
-          du[c] += Bt[i] * rd[c];
-          dv[c] += Dt[i] * rp[c];
-        }
+      // Tensor product, one control point per 4-float vector (SSE on any x86-64).
+      const v4sf_unaligned* x = reinterpret_cast<const v4sf_unaligned*>(&st.local_cvs[64 * static_cast<size_t>(slot)]);
+      v4sf p = {0, 0, 0, 0}, du = p, dv = p;
+      for (int i = 0; i < 4; ++i, x += 4) {
+        const v4sf rp = Bs[0] * x[0] + Bs[1] * x[1] + Bs[2] * x[2] + Bs[3] * x[3];
+        const v4sf rd = Ds[0] * x[0] + Ds[1] * x[1] + Ds[2] * x[2] + Ds[3] * x[3];
+        p += Bt[i] * rp;
+        du += Bt[i] * rd;
+        dv += Dt[i] * rp;
       }
-      const double* o = &st.origins[3 * static_cast<size_t>(slot)];
+      const float* o = &st.origins[3 * static_cast<size_t>(slot)];
       for (int c = 0; c < 3; ++c) {
         P[c] = o[c] + p[c];
         Du[c] = du[c] * pi.scale;
@@ -187,9 +195,9 @@ struct Deformer::Impl {
       }
     }
     for (int c = 0; c < 3; ++c) {
-      P[c] = p[c];
-      Du[c] = du[c] * corr;
-      Dv[c] = dv[c] * corr;
+      P[c] = float(p[c]);
+      Du[c] = float(du[c] * corr);
+      Dv[c] = float(dv[c] * corr);
     }
   }
 };
@@ -240,14 +248,8 @@ struct VertexFrames {
 inline void vertex_frames(const Deformer::Impl& m, const VertexSite& site, const CageState& st,
                           VertexFrames& f) {
   const float* corners = st.corners.data();
-  double P[3], Dud[3], Dvd[3];
-  m.eval_limit(site, st, P, Dud, Dvd);
   float Du[3], Dv[3], Cu[3], Cv[3];
-  for (int c = 0; c < 3; ++c) {
-    f.xl[c] = float(P[c]);
-    Du[c] = float(Dud[c]);
-    Dv[c] = float(Dvd[c]);
-  }
+  m.eval_limit(site, st, f.xl, Du, Dv);
   eval_cage(corners + 12 * static_cast<size_t>(site.ptex), site.u, site.v, f.xc, Cu, Cv);
   const bool cage_ok = rotation_from_derivatives_f(Cu, Cv, f.Rc) ||
                        cage_rotation_fallback(corners + 12 * static_cast<size_t>(site.ptex), f.Rc);
@@ -264,11 +266,9 @@ inline void vertex_frames(const Deformer::Impl& m, const VertexSite& site, const
       VertexSite near = site;
       near.u = std::clamp(site.u + (0.5f - site.u) * towards_centre, lo_u, hi_u);
       near.v = std::clamp(site.v + (0.5f - site.v) * towards_centre, lo_v, hi_v);
-      double P2[3], Du2[3], Dv2[3];
+      float P2[3], Du2[3], Dv2[3];
       m.eval_limit(near, st, P2, Du2, Dv2);
-      const float a[3] = {float(Du2[0]), float(Du2[1]), float(Du2[2])};
-      const float b[3] = {float(Dv2[0]), float(Dv2[1]), float(Dv2[2])};
-      if ((limit_ok = rotation_from_derivatives_f(a, b, f.Rl))) break;
+      if ((limit_ok = rotation_from_derivatives_f(Du2, Dv2, f.Rl))) break;
     }
     if (!limit_ok && cage_ok) {
       std::memcpy(f.Rl, f.Rc, sizeof f.Rl);
@@ -290,12 +290,9 @@ inline void vertex_frames_for(const Deformer::Impl& m, const VertexSite& site, c
                               float t, float r, VertexFrames& f) {
   const float* q = st.corners.data() + 12 * static_cast<size_t>(site.ptex);
   if (r == 0.0f) {
-    double P[3], Du[3], Dv[3];
-    m.eval_limit(site, st, P, Du, Dv);
-    const float Duf[3] = {float(Du[0]), float(Du[1]), float(Du[2])};
-    const float Dvf[3] = {float(Dv[0]), float(Dv[1]), float(Dv[2])};
-    if (rotation_from_derivatives_f(Duf, Dvf, f.Rl)) {
-      for (int c = 0; c < 3; ++c) f.xl[c] = float(P[c]);
+    float Du[3], Dv[3];
+    m.eval_limit(site, st, f.xl, Du, Dv);
+    if (rotation_from_derivatives_f(Du, Dv, f.Rl)) {
       if (t > 0.0f) {
         float Cu[3], Cv[3];
         eval_cage(q, site.u, site.v, f.xc, Cu, Cv);
@@ -329,7 +326,7 @@ void Deformer::Impl::prepare(const float* cage_P, CageState& st) const {
     }
   });
   ptex_corners(*surface, cage_P, st.corners);
-  st.local_cvs.resize(48 * static_cast<size_t>(regular_count));
+  st.local_cvs.resize(64 * static_cast<size_t>(regular_count));
   st.origins.resize(3 * static_cast<size_t>(regular_count));
   const int n = static_cast<int>(patches.size());
   tbb::parallel_for(tbb::blocked_range<int>(0, n, 256), [&](const tbb::blocked_range<int>& r) {
@@ -338,10 +335,13 @@ void Deformer::Impl::prepare(const float* cage_P, CageState& st) const {
       if (slot < 0) continue;
       const int* cvs = &patch_cvs[patches[k].compact_offset];
       const double* o = &st.cp[3 * static_cast<size_t>(cvs[0])];
-      for (int c = 0; c < 3; ++c) st.origins[3 * static_cast<size_t>(slot) + c] = o[c];
-      float* dst = &st.local_cvs[48 * static_cast<size_t>(slot)];
-      for (int j = 0; j < 16; ++j)
-        for (int c = 0; c < 3; ++c) dst[3 * j + c] = float(st.cp[3 * static_cast<size_t>(cvs[j]) + c] - o[c]);
+      for (int c = 0; c < 3; ++c) st.origins[3 * static_cast<size_t>(slot) + c] = float(o[c]);
+      float* dst = &st.local_cvs[64 * static_cast<size_t>(slot)];
+      for (int j = 0; j < 16; ++j) {
+        for (int c = 0; c < 3; ++c)
+          dst[4 * j + c] = float(st.cp[3 * static_cast<size_t>(cvs[j]) + c] - o[c]);
+        dst[4 * j + 3] = 0.0f;
+      }
     }
   });
 }
