@@ -213,6 +213,12 @@ inline void eval_cage(const float* q, float u, float v, float C[3], float Cu[3],
   }
 }
 
+/// eval_cage's point alone (same arithmetic, so the same result).
+inline void cage_point(const float* q, float u, float v, float C[3]) {
+  for (int c = 0; c < 3; ++c)
+    C[c] = (1 - u) * (1 - v) * q[c] + u * (1 - v) * q[3 + c] + u * v * q[6 + c] + (1 - u) * v * q[9 + c];
+}
+
 /// Sub-quad Newell normal fallback for a cage frame whose bilinear derivatives degenerate.
 inline bool cage_rotation_fallback(const float* q, float R[3][3]) {
   double corners[4][3], fallback[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
@@ -294,8 +300,7 @@ inline void vertex_frames_for(const Deformer::Impl& m, const VertexSite& site, c
     m.eval_limit(site, st, f.xl, Du, Dv);
     if (rotation_from_derivatives_f(Du, Dv, f.Rl)) {
       if (t > 0.0f) {
-        float Cu[3], Cv[3];
-        eval_cage(q, site.u, site.v, f.xc, Cu, Cv);
+        cage_point(q, site.u, site.v, f.xc);
       } else {
         std::memcpy(f.xc, f.xl, sizeof f.xc);
       }
@@ -485,29 +490,33 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
       vertex_frames_for(m, site, st, tt, rr, f);
       const RestFrames& rf = m.rest[i];
 
-      float R_now[3][3], R_rest[3][3];
-      if (rr == 0.0f) {
-        std::memcpy(R_now, f.Rl, sizeof R_now);
-        matrix_from_quat(rf.ql, R_rest);
-      } else if (rr == 1.0f) {
-        std::memcpy(R_now, f.Rc, sizeof R_now);
-        matrix_from_quat(rf.qc, R_rest);
-      } else {
-        float ql[4], qc[4], q[4], qr[4];
+      // R_rest^T is applied as the inverse rotation of the rest quaternion (cheaper than a matrix).
+      float R_now[3][3];
+      const float* q_rest = rr == 0.0f ? rf.ql : rf.qc;
+      float q_mixed[4];
+      if (rr != 0.0f && rr != 1.0f) {
+        float ql[4], qc[4], q[4];
         quat_from_matrix(f.Rl, ql);
         quat_from_matrix(f.Rc, qc);
         quat_nlerp(ql, qc, rr, q);
         matrix_from_quat(q, R_now);
-        quat_nlerp(rf.ql, rf.qc, rr, qr);
-        matrix_from_quat(qr, R_rest);
+        quat_nlerp(rf.ql, rf.qc, rr, q_mixed);
+        q_rest = q_mixed;
+      } else {
+        std::memcpy(R_now, rr == 0.0f ? f.Rl : f.Rc, sizeof R_now);
       }
       float x_now[3], x_rest[3], d[3], off[3];
-      for (int c = 0; c < 3; ++c) {
-        x_now[c] = f.xl[c] + tt * (f.xc[c] - f.xl[c]);
-        x_rest[c] = rf.xl[c] + tt * (rf.xc[c] - rf.xl[c]);
-        d[c] = vin[c] - x_rest[c];
+      if (tt == 0.0f || tt == 1.0f) {  // the memo's pure types: exact, and no lerp
+        std::memcpy(x_now, tt == 0.0f ? f.xl : f.xc, sizeof x_now);
+        std::memcpy(x_rest, tt == 0.0f ? rf.xl : rf.xc, sizeof x_rest);
+      } else {
+        for (int c = 0; c < 3; ++c) {
+          x_now[c] = f.xl[c] + tt * (f.xc[c] - f.xl[c]);
+          x_rest[c] = rf.xl[c] + tt * (rf.xc[c] - rf.xl[c]);
+        }
       }
-      for (int c = 0; c < 3; ++c) off[c] = R_rest[0][c] * d[0] + R_rest[1][c] * d[1] + R_rest[2][c] * d[2];
+      for (int c = 0; c < 3; ++c) d[c] = vin[c] - x_rest[c];
+      detail::rotate_by_inverse(q_rest, d, off);
       for (int c = 0; c < 3; ++c) {
         const float v = R_now[c][0] * off[0] + R_now[c][1] * off[1] + R_now[c][2] * off[2] + x_now[c];
         dst[3 * i + c] = blend == 1.0f ? v : vin[c] + blend * (v - vin[c]);

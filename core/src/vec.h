@@ -87,6 +87,19 @@ inline void matrix_from_quat(const T q[4], T R[3][3]) {
   R[2][2] = 1 - 2 * (x * x + y * y);
 }
 
+/// Rotates v by the inverse of unit quaternion q (w, x, y, z): out = R(q)^T v, via
+/// v + 2w (v x u) + 2 u x (u x v) with u = (x, y, z), which is R(q)^T v for unit q.
+template <class T>
+inline void rotate_by_inverse(const T q[4], const T v[3], T out[3]) {
+  const T u[3] = {-q[1], -q[2], -q[3]};  // the conjugate's vector part
+  T t[3];
+  cross3(u, v, t);
+  for (T& x : t) x *= T(2);
+  T ut[3];
+  cross3(u, t, ut);
+  for (int c = 0; c < 3; ++c) out[c] = v[c] + q[0] * t[c] + ut[c];
+}
+
 /// Normalized lerp between unit quaternions along the shorter arc; nlerp(a, b, 0) == a and
 /// nlerp(a, b, 1) == +-b exactly, so the memo's pure frame types are reproduced bit for bit.
 template <class T>
