@@ -47,29 +47,28 @@ if [ ! -d "$src/.git" ]; then
   git -C "$src" -c user.name=ptf -c user.email=ptf@localhost commit -qm pristine
 fi
 patch_file=$repo/blender_modifier/subd_affector.patch
-if [ -f "$patch_file" ]; then
-  want=$(sha1sum "$patch_file" | cut -d' ' -f1)
-  have=$(cat "$src/.ptf-patch" 2>/dev/null || true)
-  if [ "$want" != "$have" ]; then
-    say "applying blender_modifier/subd_affector.patch"
-    git -C "$src" checkout -q -- . && git -C "$src" clean -qfd -e extern/ptframes
-    git -C "$src" apply --whitespace=nowarn "$patch_file"
-    echo "$want" > "$src/.ptf-patch"
-  fi
+want=$(sha1sum "$patch_file" | cut -d' ' -f1)
+have=$(cat "$src/.ptf-patch" 2>/dev/null || true)
+if [ "$want" != "$have" ]; then
+  say "applying blender_modifier/subd_affector.patch"
+  git -C "$src" checkout -q -- .
+  git -C "$src" apply --whitespace=nowarn "$patch_file"
+  echo "$want" > "$src/.ptf-patch"
 fi
-# Modifier and core sources are synced by content: a file is rewritten only when it differs.
-sync_tree() {  # sync_tree FROM TO
-  local from=$1 to=$2 f
-  mkdir -p "$to"
-  (cd "$from" && find . -type f) | while read -r f; do
-    if ! cmp -s "$from/$f" "$to/$f"; then mkdir -p "$(dirname "$to/$f")"; cp "$from/$f" "$to/$f"; fi
-  done
-  (cd "$to" && find . -type f) | while read -r f; do [ -e "$from/$f" ] || rm -f "$to/$f"; done
+# The modifier, the core and the core's CMake file for Blender's build are copied in by content: a
+# file is rewritten only when it differs, so unchanged sources are not recompiled.
+copy_if_changed() {  # copy_if_changed FROM TO
+  if ! cmp -s "$1" "$2"; then mkdir -p "$(dirname "$2")"; cp "$1" "$2"; fi
 }
-if [ -d "$repo/core" ] && [ -f "$patch_file" ]; then
-  sync_tree "$repo/core" "$src/extern/ptframes/core"
-  sync_tree "$repo/blender_modifier/src" "$src/extern/ptframes/modifier"
-fi
+copy_if_changed "$repo/blender_modifier/MOD_subdaffector.cc" \
+  "$src/source/blender/modifiers/intern/MOD_subdaffector.cc"
+copy_if_changed "$repo/blender_modifier/extern_ptframes.cmake" "$src/extern/ptframes/CMakeLists.txt"
+(cd "$repo/core" && find include src -type f) | while read -r f; do
+  copy_if_changed "$repo/core/$f" "$src/extern/ptframes/core/$f"
+done
+(cd "$src/extern/ptframes/core" && find include src -type f) | while read -r f; do
+  [ -e "$repo/core/$f" ] || rm -f "$src/extern/ptframes/core/$f"
+done
 
 # 3. Configure once: lite + OpenSubdiv + TBB + Python, GUI-capable (X11), portable layout, Release.
 export CCACHE_BASEDIR=$cache CCACHE_NOHASHDIR=1 CCACHE_MAXSIZE=${CCACHE_MAXSIZE:-8G}

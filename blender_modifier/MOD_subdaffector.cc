@@ -1,0 +1,634 @@
+/* SPDX-License-Identifier: GPL-2.0-or-later */
+
+/** \file
+ * \ingroup modifiers
+ *
+ * SubD Affector: the mesh follows the Catmull-Clark limit surface of an affector cage, each
+ * vertex taking its frame's rotation and translation from the limit surface or the cage
+ * (DreamWorks TM 2013-001, "Poly Translation Frames"). This file only converts between Blender
+ * and the ptframes core (extern/ptframes), reads vertex groups, reports errors and draws the
+ * panel: every computation is the core's. No exception leaves this file.
+ */
+
+#include <cstdio>
+#include <cstring>
+#include <memory>
+#include <new>
+#include <string>
+#include <vector>
+
+#include "BLI_math.h"
+#include "BLI_string.h"
+#include "BLI_utildefines.h"
+
+#include "BLT_translation.h"
+
+#include "DNA_defaults.h"
+#include "DNA_mesh_types.h"
+#include "DNA_meshdata_types.h"
+#include "DNA_modifier_types.h"
+#include "DNA_object_types.h"
+#include "DNA_screen_types.h"
+
+#include "BKE_context.h"
+#include "BKE_customdata.h"
+#include "BKE_deform.h"
+#include "BKE_global.h"
+#include "BKE_lib_id.h"
+#include "BKE_lib_query.h"
+#include "BKE_mesh.h"
+#include "BKE_mesh_wrapper.h"
+#include "BKE_modifier.h"
+#include "BKE_screen.h"
+#include "BKE_subdiv.h"
+
+#include "BLO_read_write.h"
+
+#include "UI_interface.h"
+#include "UI_resources.h"
+
+#include "RNA_access.h"
+#include "RNA_prototypes.h"
+
+#include "DEG_depsgraph.h"
+#include "DEG_depsgraph_build.h"
+#include "DEG_depsgraph_query.h"
+
+#include "MEM_guardedalloc.h"
+
+#include "MOD_modifiertypes.h"
+#include "MOD_ui_common.h"
+#include "MOD_util.h"
+
+#include "ptframes/ptframes.h"
+
+namespace {
+
+/** Heavy state of an evaluated modifier, kept across evaluations (see MOD_subsurf.cc): the core's
+ * deformer for the current binding, and per-vertex buffers reused every frame. */
+struct SubdAffectorRuntime {
+  unsigned int bind_id = 0;
+  int bind_data_size = 0;
+  std::unique_ptr<ptf::Deformer> deformer;
+  /** Why the stored binding could not be loaded, empty when it could. */
+  std::string load_error;
+  std::vector<float> cage, translation, rotation, influence;
+};
+
+SubdAffectorRuntime *runtime_ensure(SubdAffectorModifierData *smd)
+{
+  if (smd->modifier.runtime == nullptr) {
+    smd->modifier.runtime = new (std::nothrow) SubdAffectorRuntime();
+  }
+  return static_cast<SubdAffectorRuntime *>(smd->modifier.runtime);
+}
+
+/** The core's messages start in lower case; the panel's start in upper case. */
+std::string sentence(const char *message)
+{
+  std::string s = message;
+  if (!s.empty() && s[0] >= 'a' && s[0] <= 'z') {
+    s[0] = char(s[0] - 'a' + 'A');
+  }
+  return s;
+}
+
+/** Frame weights of a frame type (the enum mirrors ptf::FrameType). */
+ptf::FrameWeights frame_weights(short frame_type)
+{
+  switch (frame_type) {
+    case MOD_SUBDAFF_FRAME_POLY:
+      return ptf::frame_type_weights(ptf::FrameType::Poly);
+    case MOD_SUBDAFF_FRAME_LIMIT:
+      return ptf::frame_type_weights(ptf::FrameType::Limit);
+    default:
+      return ptf::frame_type_weights(ptf::FrameType::PolyTranslation);
+  }
+}
+
+/** The affector's cage: the mesh after its leading deform modifiers and shape keys, before any
+ * generative modifier (a trailing Subdivision Surface shows the limit surface, it is not part of
+ * the cage). Null when the affector has no evaluated mesh. */
+const Mesh *affector_cage_mesh(Object *affector_eval)
+{
+  if (affector_eval->runtime.mesh_deform_eval != nullptr) {
+    return affector_eval->runtime.mesh_deform_eval;
+  }
+  return BKE_modifier_get_evaluated_mesh_from_evaluated_object(affector_eval);
+}
+
+/** Affector space to skin space: the cage follows both objects' current transforms. */
+void affector_to_skin(const Object *skin, const Object *affector, float r_mat[4][4])
+{
+  float world_to_skin[4][4];
+  invert_m4_m4(world_to_skin, skin->object_to_world);
+  mul_m4_m4m4(r_mat, world_to_skin, affector->object_to_world);
+}
+
+/** The cage topology (faces, creases as sharpness c*c*10, as the Subdivision Surface modifier
+ * maps them) of an affector mesh. */
+ptf::CageTopology cage_topology(const Mesh *mesh)
+{
+  ptf::CageTopology topology;
+  topology.vertex_count = mesh->totvert;
+  const blender::Span<MPoly> polys = mesh->polys();
+  const blender::Span<MLoop> loops = mesh->loops();
+  topology.face_sizes.reserve(polys.size());
+  topology.face_vertices.reserve(loops.size());
+  for (const MPoly &poly : polys) {
+    topology.face_sizes.push_back(poly.totloop);
+    for (int i = 0; i < poly.totloop; i++) {
+      topology.face_vertices.push_back(int(loops[poly.loopstart + i].v));
+    }
+  }
+  const float *edge_crease = static_cast<const float *>(
+      CustomData_get_layer(&mesh->edata, CD_CREASE));
+  if (edge_crease != nullptr) {
+    const blender::Span<MEdge> edges = mesh->edges();
+    for (const int i : edges.index_range()) {
+      if (edge_crease[i] > 0.0f) {
+        topology.edge_sharpness.push_back({int(edges[i].v1),
+                                           int(edges[i].v2),
+                                           BKE_subdiv_crease_to_sharpness_f(edge_crease[i])});
+      }
+    }
+  }
+  const float *vert_crease = static_cast<const float *>(
+      CustomData_get_layer(&mesh->vdata, CD_CREASE));
+  if (vert_crease != nullptr) {
+    for (int i = 0; i < mesh->totvert; i++) {
+      if (vert_crease[i] > 0.0f) {
+        topology.vertex_sharpness.push_back({i, BKE_subdiv_crease_to_sharpness_f(vert_crease[i])});
+      }
+    }
+  }
+  return topology;
+}
+
+/** Cage vertex positions in skin space. */
+void cage_positions(const Mesh *mesh, const float mat[4][4], std::vector<float> &r_positions)
+{
+  const blender::Span<MVert> verts = mesh->verts();
+  r_positions.resize(size_t(verts.size()) * 3);
+  for (const int i : verts.index_range()) {
+    mul_v3_m4v3(&r_positions[size_t(i) * 3], mat, verts[i].co);
+  }
+}
+
+/** Per-vertex weights from a vertex group: the group's weight (inverted on request), 0 outside
+ * the group. Returns false when no group is named (the caller then uses the frame type). */
+bool group_weights(Object *ob,
+                   Mesh *mesh,
+                   const char *name,
+                   const bool invert,
+                   const int verts_num,
+                   std::vector<float> &r_weights)
+{
+  if (name[0] == '\0') {
+    return false;
+  }
+  const MDeformVert *dvert = nullptr;
+  int index = -1;
+  MOD_get_vgroup(ob, mesh, name, &dvert, &index);
+  r_weights.assign(size_t(verts_num), invert ? 1.0f : 0.0f);
+  if (dvert != nullptr && index != -1) {
+    for (int i = 0; i < verts_num; i++) {
+      const float w = clamp_f(BKE_defvert_find_weight(&dvert[i], index), 0.0f, 1.0f);
+      r_weights[size_t(i)] = invert ? 1.0f - w : w;
+    }
+  }
+  return true;
+}
+
+/** Binds into the original modifier; on failure records why (shown until the next bind). */
+void bind(SubdAffectorModifierData *smd_orig,
+          SubdAffectorModifierData *smd,
+          Object *ob,
+          const Mesh *cage_mesh,
+          const float mat[4][4],
+          const float (*vertexCos)[3],
+          const int verts_num)
+{
+  try {
+    ptf::Cage cage;
+    cage.topology = cage_topology(cage_mesh);
+    cage_positions(cage_mesh, mat, cage.positions);
+    ptf::BindOptions options;
+    options.default_weights = frame_weights(smd->frame_type);
+    /* Long binds in background mode report progress on the console. */
+    double last_printed = -1.0;
+    options.progress = [&](double fraction) {
+      if (G.background && (fraction - last_printed >= 0.1 || fraction >= 1.0)) {
+        printf("SubD Affector '%s': binding %d%%\n", smd->modifier.name, int(fraction * 100.0));
+        fflush(stdout);
+        last_printed = fraction;
+      }
+      return true;
+    };
+    const ptf::BindTable table = ptf::bind_to_limit_surface(
+        cage, ptf::Span<const float>(&vertexCos[0][0], size_t(verts_num) * 3), options);
+    const std::vector<uint8_t> blob = ptf::serialize_bind_table(table);
+
+    void *data = MEM_mallocN(blob.size(), "SubdAffector bind data");
+    memcpy(data, blob.data(), blob.size());
+    if (smd_orig->bind_data != nullptr) {
+      MEM_freeN(smd_orig->bind_data);
+    }
+    smd_orig->bind_data = data;
+    smd_orig->bind_data_size = int(blob.size());
+    /* The blob's checksum (header bytes 24..27) identifies the binding for runtime caches. */
+    memcpy(&smd_orig->bind_id, blob.data() + 24, sizeof(smd_orig->bind_id));
+    smd_orig->bound_verts_num = uint(verts_num);
+    smd_orig->bound_affector_verts_num = uint(cage.topology.vertex_count);
+    smd_orig->bound_affector_faces_num = uint(cage.topology.face_count());
+    smd_orig->bind_error[0] = '\0';
+    return;
+  }
+  catch (const ptf::Error &e) {
+    BLI_strncpy(smd_orig->bind_error, sentence(e.what()).c_str(), sizeof(smd_orig->bind_error));
+  }
+  catch (const std::bad_alloc &) {
+    BLI_strncpy(smd_orig->bind_error, "Out of memory", sizeof(smd_orig->bind_error));
+  }
+  catch (const std::exception &e) {
+    BLI_strncpy(smd_orig->bind_error, e.what(), sizeof(smd_orig->bind_error));
+  }
+  smd_orig->flags &= ~MOD_SUBDAFF_BIND;
+  smd->flags &= ~MOD_SUBDAFF_BIND;
+  BKE_modifier_set_error(ob, &smd->modifier, "Bind failed: %s", smd_orig->bind_error);
+}
+
+/** The deformer of the stored binding, built once per binding; null (with the error set) when
+ * the stored data cannot be used. */
+const ptf::Deformer *deformer_for(SubdAffectorModifierData *smd, Object *ob)
+{
+  SubdAffectorRuntime *rt = runtime_ensure(smd);
+  if (rt == nullptr) {
+    BKE_modifier_set_error(ob, &smd->modifier, "Out of memory");
+    return nullptr;
+  }
+  if (rt->bind_id != smd->bind_id || rt->bind_data_size != smd->bind_data_size ||
+      (!rt->deformer && rt->load_error.empty())) {
+    rt->deformer.reset();
+    rt->load_error.clear();
+    rt->bind_id = smd->bind_id;
+    rt->bind_data_size = smd->bind_data_size;
+    try {
+      auto table = std::make_shared<const ptf::BindTable>(ptf::deserialize_bind_table(
+          static_cast<const uint8_t *>(smd->bind_data), size_t(smd->bind_data_size)));
+      rt->deformer = std::make_unique<ptf::Deformer>(table);
+    }
+    catch (const std::bad_alloc &) {
+      rt->load_error = "Out of memory";
+    }
+    catch (const std::exception &e) {
+      rt->load_error = sentence(e.what()) + "; rebind";
+    }
+  }
+  if (!rt->deformer) {
+    BKE_modifier_set_error(ob, &smd->modifier, "%s", rt->load_error.c_str());
+  }
+  return rt->deformer.get();
+}
+
+void subd_affector_do(ModifierData *md,
+                      const ModifierEvalContext *ctx,
+                      Mesh *mesh,
+                      float (*vertexCos)[3],
+                      const int verts_num)
+{
+  SubdAffectorModifierData *smd = reinterpret_cast<SubdAffectorModifierData *>(md);
+  Object *ob = ctx->object;
+
+  /* Unbind requested: free the original's data (only the active depsgraph may write it). */
+  if (!(smd->flags & MOD_SUBDAFF_BIND)) {
+    if (smd->bind_data != nullptr) {
+      if (!DEG_is_active(ctx->depsgraph)) {
+        BKE_modifier_set_error(ob, md, "Attempt to unbind from inactive dependency graph");
+        return;
+      }
+      SubdAffectorModifierData *smd_orig = reinterpret_cast<SubdAffectorModifierData *>(
+          BKE_modifier_get_original(ob, md));
+      MEM_SAFE_FREE(smd_orig->bind_data);
+      smd_orig->bind_data_size = 0;
+    }
+    else if (smd->bind_error[0] != '\0') {
+      BKE_modifier_set_error(ob, md, "Bind failed: %s", smd->bind_error);
+    }
+    return;
+  }
+
+  Object *affector = smd->affector;
+  if (affector == nullptr) {
+    BKE_modifier_set_error(ob, md, "No affector object");
+    return;
+  }
+  if (affector->type != OB_MESH) {
+    BKE_modifier_set_error(ob, md, "Affector is not a mesh");
+    return;
+  }
+  const Mesh *cage_mesh = affector_cage_mesh(affector);
+  if (cage_mesh == nullptr) {
+    BKE_modifier_set_error(ob, md, "Affector has no evaluated mesh");
+    return;
+  }
+  if (cage_mesh->totpoly == 0) {
+    BKE_modifier_set_error(ob, md, "Affector has no faces");
+    return;
+  }
+  float mat[4][4];
+  affector_to_skin(ob, affector, mat);
+
+  /* Bind requested and not bound yet: bind, and leave this evaluation's positions alone. */
+  if (smd->bind_data == nullptr) {
+    if (!DEG_is_active(ctx->depsgraph)) {
+      BKE_modifier_set_error(ob, md, "Attempt to bind from inactive dependency graph");
+      return;
+    }
+    SubdAffectorModifierData *smd_orig = reinterpret_cast<SubdAffectorModifierData *>(
+        BKE_modifier_get_original(ob, md));
+    bind(smd_orig, smd, ob, cage_mesh, mat, vertexCos, verts_num);
+    return;
+  }
+
+  /* Bound: the inputs must still be the ones bound. */
+  if (smd->bound_verts_num != uint(verts_num)) {
+    BKE_modifier_set_error(
+        ob, md, "Vertices changed from %u to %u", smd->bound_verts_num, uint(verts_num));
+    return;
+  }
+  if (smd->bound_affector_verts_num != uint(cage_mesh->totvert)) {
+    BKE_modifier_set_error(ob,
+                           md,
+                           "Affector vertices changed from %u to %u",
+                           smd->bound_affector_verts_num,
+                           uint(cage_mesh->totvert));
+    return;
+  }
+  if (smd->bound_affector_faces_num != uint(cage_mesh->totpoly)) {
+    BKE_modifier_set_error(ob,
+                           md,
+                           "Affector faces changed from %u to %u",
+                           smd->bound_affector_faces_num,
+                           uint(cage_mesh->totpoly));
+    return;
+  }
+  const ptf::Deformer *deformer = deformer_for(smd, ob);
+  if (deformer == nullptr) {
+    return;
+  }
+  SubdAffectorRuntime *rt = static_cast<SubdAffectorRuntime *>(md->runtime);
+  try {
+    ptf::check_same_topology(deformer->table().rest_cage().topology, cage_topology(cage_mesh));
+    cage_positions(cage_mesh, mat, rt->cage);
+
+    ptf::DeformInputs in;
+    in.cage_positions = rt->cage;
+    in.skin_positions = ptf::Span<const float>(&vertexCos[0][0], size_t(verts_num) * 3);
+    const ptf::FrameWeights defaults = frame_weights(smd->frame_type);
+    if (!group_weights(ob,
+                       mesh,
+                       smd->translation_defgrp_name,
+                       smd->flags & MOD_SUBDAFF_INVERT_TRANSLATION_VGROUP,
+                       verts_num,
+                       rt->translation)) {
+      rt->translation.assign(size_t(verts_num), defaults.translation);
+    }
+    if (!group_weights(ob,
+                       mesh,
+                       smd->rotation_defgrp_name,
+                       smd->flags & MOD_SUBDAFF_INVERT_ROTATION_VGROUP,
+                       verts_num,
+                       rt->rotation)) {
+      rt->rotation.assign(size_t(verts_num), defaults.rotation);
+    }
+    in.translation_weights = rt->translation;
+    in.rotation_weights = rt->rotation;
+    if (group_weights(ob,
+                      mesh,
+                      smd->defgrp_name,
+                      smd->flags & MOD_SUBDAFF_INVERT_VGROUP,
+                      verts_num,
+                      rt->influence)) {
+      in.influence = rt->influence;
+    }
+    in.strength = clamp_f(smd->strength, 0.0f, 1.0f);
+    /* In place: the core validates everything before it writes. */
+    deformer->deform(in, ptf::Span<float>(&vertexCos[0][0], size_t(verts_num) * 3));
+  }
+  catch (const ptf::Error &e) {
+    BKE_modifier_set_error(ob, md, "%s", sentence(e.what()).c_str());
+  }
+  catch (const std::bad_alloc &) {
+    BKE_modifier_set_error(ob, md, "Out of memory");
+  }
+  catch (const std::exception &e) {
+    BKE_modifier_set_error(ob, md, "%s", e.what());
+  }
+}
+
+}  // namespace
+
+static void initData(ModifierData *md)
+{
+  SubdAffectorModifierData *smd = reinterpret_cast<SubdAffectorModifierData *>(md);
+  BLI_assert(MEMCMP_STRUCT_AFTER_IS_ZERO(smd, modifier));
+  MEMCPY_STRUCT_AFTER(smd, DNA_struct_default_get(SubdAffectorModifierData), modifier);
+}
+
+static void freeRuntimeData(void *runtime_data)
+{
+  delete static_cast<SubdAffectorRuntime *>(runtime_data);
+}
+
+static void freeData(ModifierData *md)
+{
+  SubdAffectorModifierData *smd = reinterpret_cast<SubdAffectorModifierData *>(md);
+  MEM_SAFE_FREE(smd->bind_data);
+  smd->bind_data_size = 0;
+  freeRuntimeData(md->runtime);
+  md->runtime = nullptr;
+}
+
+static void copyData(const ModifierData *md, ModifierData *target, const int flag)
+{
+  const SubdAffectorModifierData *smd = reinterpret_cast<const SubdAffectorModifierData *>(md);
+  SubdAffectorModifierData *tsmd = reinterpret_cast<SubdAffectorModifierData *>(target);
+
+  BKE_modifier_copydata_generic(md, target, flag);
+  /* The binding is copied with the modifier (duplicate object, copy modifier). */
+  if (smd->bind_data != nullptr) {
+    tsmd->bind_data = MEM_dupallocN(smd->bind_data);
+  }
+}
+
+static void requiredDataMask(ModifierData *md, CustomData_MeshMasks *r_cddata_masks)
+{
+  SubdAffectorModifierData *smd = reinterpret_cast<SubdAffectorModifierData *>(md);
+  if (smd->defgrp_name[0] != '\0' || smd->translation_defgrp_name[0] != '\0' ||
+      smd->rotation_defgrp_name[0] != '\0') {
+    r_cddata_masks->vmask |= CD_MASK_MDEFORMVERT;
+  }
+}
+
+static bool isDisabled(const Scene * /*scene*/, ModifierData *md, bool /*useRenderParams*/)
+{
+  SubdAffectorModifierData *smd = reinterpret_cast<SubdAffectorModifierData *>(md);
+  /* Without an affector there is nothing to do, unless a binding exists (its panel then says
+   * what is missing) or a bind was asked for. */
+  return smd->affector == nullptr && smd->bind_data == nullptr &&
+         !(smd->flags & MOD_SUBDAFF_BIND) && smd->bind_error[0] == '\0';
+}
+
+static void foreachIDLink(ModifierData *md, Object *ob, IDWalkFunc walk, void *userData)
+{
+  SubdAffectorModifierData *smd = reinterpret_cast<SubdAffectorModifierData *>(md);
+  walk(userData, ob, (ID **)&smd->affector, IDWALK_NOP);
+}
+
+static void updateDepsgraph(ModifierData *md, const ModifierUpdateDepsgraphContext *ctx)
+{
+  SubdAffectorModifierData *smd = reinterpret_cast<SubdAffectorModifierData *>(md);
+  if (smd->affector != nullptr) {
+    DEG_add_object_relation(
+        ctx->node, smd->affector, DEG_OB_COMP_GEOMETRY, "SubD Affector Modifier");
+    DEG_add_object_relation(
+        ctx->node, smd->affector, DEG_OB_COMP_TRANSFORM, "SubD Affector Modifier");
+    /* Creases shape the limit surface. */
+    CustomData_MeshMasks mask = {0};
+    mask.vmask = CD_MASK_CREASE;
+    mask.emask = CD_MASK_CREASE;
+    DEG_add_customdata_mask(ctx->node, smd->affector, &mask);
+  }
+  DEG_add_depends_on_transform_relation(ctx->node, "SubD Affector Modifier");
+}
+
+static void deformVerts(ModifierData *md,
+                        const ModifierEvalContext *ctx,
+                        Mesh *mesh,
+                        float (*vertexCos)[3],
+                        int verts_num)
+{
+  Mesh *mesh_src = MOD_deform_mesh_eval_get(ctx->object, nullptr, mesh, nullptr, verts_num, false);
+  subd_affector_do(md, ctx, mesh_src, vertexCos, verts_num);
+  if (!ELEM(mesh_src, nullptr, mesh)) {
+    BKE_id_free(nullptr, mesh_src);
+  }
+}
+
+static void deformVertsEM(ModifierData *md,
+                          const ModifierEvalContext *ctx,
+                          BMEditMesh *em,
+                          Mesh *mesh,
+                          float (*vertexCos)[3],
+                          int verts_num)
+{
+  Mesh *mesh_src = MOD_deform_mesh_eval_get(ctx->object, em, mesh, nullptr, verts_num, false);
+  if (mesh_src != nullptr) {
+    BKE_mesh_wrapper_ensure_mdata(mesh_src);
+  }
+  subd_affector_do(md, ctx, mesh_src, vertexCos, verts_num);
+  if (!ELEM(mesh_src, nullptr, mesh)) {
+    BKE_id_free(nullptr, mesh_src);
+  }
+}
+
+static void panel_draw(const bContext * /*C*/, Panel *panel)
+{
+  uiLayout *layout = panel->layout;
+  PointerRNA ob_ptr;
+  PointerRNA *ptr = modifier_panel_get_property_pointers(panel, &ob_ptr);
+  const bool is_bound = RNA_boolean_get(ptr, "is_bound");
+  PointerRNA affector_ptr = RNA_pointer_get(ptr, "affector");
+
+  uiLayoutSetPropSep(layout, true);
+
+  uiLayout *col = uiLayoutColumn(layout, false);
+  uiLayoutSetEnabled(col, !is_bound);
+  uiItemR(col, ptr, "affector", 0, nullptr, ICON_NONE);
+
+  uiItemR(layout, ptr, "frame_type", 0, nullptr, ICON_NONE);
+  modifier_vgroup_ui(layout,
+                     ptr,
+                     &ob_ptr,
+                     "translation_vertex_group",
+                     "invert_translation_vertex_group",
+                     IFACE_("Translation"));
+  modifier_vgroup_ui(layout,
+                     ptr,
+                     &ob_ptr,
+                     "rotation_vertex_group",
+                     "invert_rotation_vertex_group",
+                     IFACE_("Rotation"));
+
+  uiItemR(layout, ptr, "strength", 0, nullptr, ICON_NONE);
+  modifier_vgroup_ui(layout, ptr, &ob_ptr, "vertex_group", "invert_vertex_group", nullptr);
+
+  uiItemS(layout);
+  col = uiLayoutColumn(layout, false);
+  if (is_bound) {
+    uiItemO(col, IFACE_("Unbind"), ICON_NONE, "OBJECT_OT_subd_affector_bind");
+  }
+  else {
+    uiLayoutSetActive(col, !RNA_pointer_is_null(&affector_ptr));
+    uiItemO(col, IFACE_("Bind"), ICON_NONE, "OBJECT_OT_subd_affector_bind");
+  }
+  modifier_panel_end(layout, ptr);
+}
+
+static void panelRegister(ARegionType *region_type)
+{
+  modifier_panel_register(region_type, eModifierType_SubdAffector, panel_draw);
+}
+
+static void blendWrite(BlendWriter *writer, const ID * /*id_owner*/, const ModifierData *md)
+{
+  const SubdAffectorModifierData *smd = reinterpret_cast<const SubdAffectorModifierData *>(md);
+  BLO_write_struct(writer, SubdAffectorModifierData, smd);
+  if (smd->bind_data != nullptr) {
+    /* One raw blob: the core's versioned, checksummed format (validated when loaded). */
+    BLO_write_raw(writer, size_t(smd->bind_data_size), smd->bind_data);
+  }
+}
+
+static void blendRead(BlendDataReader *reader, ModifierData *md)
+{
+  SubdAffectorModifierData *smd = reinterpret_cast<SubdAffectorModifierData *>(md);
+  BLO_read_data_address(reader, &smd->bind_data);
+  if (smd->bind_data == nullptr) {
+    smd->bind_data_size = 0;
+  }
+}
+
+ModifierTypeInfo modifierType_SubdAffector = {
+    /* name */ N_("SubdAffector"),
+    /* structName */ "SubdAffectorModifierData",
+    /* structSize */ sizeof(SubdAffectorModifierData),
+    /* srna */ &RNA_SubdAffectorModifier,
+    /* type */ eModifierTypeType_OnlyDeform,
+    /* flags */ eModifierTypeFlag_AcceptsMesh | eModifierTypeFlag_SupportsEditmode,
+    /* icon */ ICON_MOD_MESHDEFORM,
+
+    /* copyData */ copyData,
+
+    /* deformVerts */ deformVerts,
+    /* deformMatrices */ nullptr,
+    /* deformVertsEM */ deformVertsEM,
+    /* deformMatricesEM */ nullptr,
+    /* modifyMesh */ nullptr,
+    /* modifyGeometrySet */ nullptr,
+
+    /* initData */ initData,
+    /* requiredDataMask */ requiredDataMask,
+    /* freeData */ freeData,
+    /* isDisabled */ isDisabled,
+    /* updateDepsgraph */ updateDepsgraph,
+    /* dependsOnTime */ nullptr,
+    /* dependsOnNormals */ nullptr,
+    /* foreachIDLink */ foreachIDLink,
+    /* foreachTexLink */ nullptr,
+    /* freeRuntimeData */ freeRuntimeData,
+    /* panelRegister */ panelRegister,
+    /* blendWrite */ blendWrite,
+    /* blendRead */ blendRead,
+};
