@@ -15,6 +15,8 @@ set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 option(PTF_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(PTF_BUILD_BENCHMARKS "Build the Google Benchmark programs" ON)
 option(PTF_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+set(PTF_BLENDER "" CACHE FILEPATH
+    "Patched Blender (scripts/build_blender.sh) that runs tests/blender; empty: those tests are not registered")
 
 if(PTF_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)

@@ -201,13 +201,13 @@ bool group_weights(Object *ob,
 }
 
 /** Binds into the original modifier; on failure records why (shown until the next bind). */
-void bind(SubdAffectorModifierData *smd_orig,
-          SubdAffectorModifierData *smd,
-          Object *ob,
-          const Mesh *cage_mesh,
-          const float mat[4][4],
-          const float (*vertexCos)[3],
-          const int verts_num)
+void bind_to_affector(SubdAffectorModifierData *smd_orig,
+                      SubdAffectorModifierData *smd,
+                      Object *ob,
+                      const Mesh *cage_mesh,
+                      const float mat[4][4],
+                      const float (*vertexCos)[3],
+                      const int verts_num)
 {
   try {
     ptf::Cage cage;
@@ -347,7 +347,7 @@ void subd_affector_do(ModifierData *md,
     }
     SubdAffectorModifierData *smd_orig = reinterpret_cast<SubdAffectorModifierData *>(
         BKE_modifier_get_original(ob, md));
-    bind(smd_orig, smd, ob, cage_mesh, mat, vertexCos, verts_num);
+    bind_to_affector(smd_orig, smd, ob, cage_mesh, mat, vertexCos, verts_num);
     return;
   }
 
@@ -413,6 +413,8 @@ void subd_affector_do(ModifierData *md,
       in.influence = rt->influence;
     }
     in.strength = clamp_f(smd->strength, 0.0f, 1.0f);
+    in.offsets = (smd->flags & MOD_SUBDAFF_DYNAMIC_BIND) ? ptf::OffsetSource::Input :
+                                                           ptf::OffsetSource::Bind;
     /* In place: the core validates everything before it writes. */
     deformer->deform(in, ptf::Span<float>(&vertexCos[0][0], size_t(verts_num) * 3));
   }
@@ -561,6 +563,7 @@ static void panel_draw(const bContext * /*C*/, Panel *panel)
                      "invert_rotation_vertex_group",
                      IFACE_("Rotation"));
 
+  uiItemR(layout, ptr, "use_dynamic_bind", 0, nullptr, ICON_NONE);
   uiItemR(layout, ptr, "strength", 0, nullptr, ICON_NONE);
   modifier_vgroup_ui(layout, ptr, &ob_ptr, "vertex_group", "invert_vertex_group", nullptr);
 

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The whole test suite: installs what is missing, builds, runs every test under ctest.
+# The whole test suite: installs what is missing, builds the core and the patched Blender, runs
+# every test (core GoogleTest suite and the tests inside Blender) under ctest.
 #
 #   scripts/test.sh
 #
@@ -10,11 +11,14 @@ build=${PTF_BUILD_DIR:-$repo/build}
 jobs=${PTF_JOBS:-$(nproc)}
 say() { printf '[test] %s\n' "$*"; }
 
-"$repo/scripts/install_deps.sh"
+"$repo/scripts/install_deps.sh" --blender
+
+say "building the patched Blender (cold: about 30 min; afterwards seconds)"
+"$repo/scripts/build_blender.sh"
 
 say "configuring $build"
 cmake -S "$repo" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release \
-  -DCMAKE_CXX_COMPILER_LAUNCHER=ccache >/dev/null
+  -DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DPTF_BLENDER="$repo/build/blender/bin/blender" >/dev/null
 say "building core, CLI, tests and benchmarks"
 cmake --build "$build" -j "$jobs"
 say "running tests"

@@ -470,6 +470,7 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
                                                 : in.rotation_weights.data;
   const float* influence = in.influence.empty() ? nullptr : in.influence.data;
   const float strength = in.strength;
+  const float* offset_src = in.offsets == OffsetSource::Bind ? t.rest_skin().data() : skin;
 
   // Per-frame state proportional to the cage, not the skin.
   CageState st;
@@ -515,7 +516,7 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
           x_rest[c] = rf.xl[c] + tt * (rf.xc[c] - rf.xl[c]);
         }
       }
-      for (int c = 0; c < 3; ++c) d[c] = vin[c] - x_rest[c];
+      for (int c = 0; c < 3; ++c) d[c] = offset_src[3 * i + c] - x_rest[c];
       detail::rotate_by_inverse(q_rest, d, off);
       for (int c = 0; c < 3; ++c) {
         const float v = R_now[c][0] * off[0] + R_now[c][1] * off[1] + R_now[c][2] * off[2] + x_now[c];

@@ -136,6 +136,35 @@ TEST(Deformer, StrengthAndInfluenceBlendWithInput) {
   for (size_t i = 3; i < skin.size(); ++i) EXPECT_EQ(out[i], skin[i]);
 }
 
+// One rigid motion A drives both the skin's input (an upstream deformer such as an armature) and
+// the cage. Offsets from the input apply A twice; offsets from the bind-time skin follow A once.
+TEST(Deformer, OffsetSourceDecidesHowUpstreamMotionComposes) {
+  const Cage cage = test::torus(8, 6);
+  const std::vector<float> skin = test::random_points_around(cage, 300, 0.05, 12);
+  auto t = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
+  const Deformer d(t);
+  std::mt19937 rng(8);
+  double R[3][3], tr[3];
+  test::random_rigid(rng, R, tr, 2.0);
+  std::vector<float> moved_cage = cage.positions, moved_skin = skin;
+  test::apply_rigid(moved_cage, R, tr);
+  test::apply_rigid(moved_skin, R, tr);
+  std::vector<float> twice = moved_skin;
+  test::apply_rigid(twice, R, tr);
+  DeformInputs in;
+  in.skin_positions = moved_skin;
+  EXPECT_LT(test::max_distance(deform(d, moved_cage, in), twice), 1e-5 * diag_of(cage));
+  in.offsets = OffsetSource::Bind;
+  EXPECT_LT(test::max_distance(deform(d, moved_cage, in), moved_skin), 1e-5 * diag_of(cage));
+  // With Bind offsets the input only enters the blend: half strength is halfway to the input.
+  in.strength = 0.5f;
+  std::vector<float> shifted = skin;
+  for (float& x : shifted) x += 1.0f;
+  in.skin_positions = shifted;
+  const auto half = deform(d, cage.positions, in);
+  for (size_t i = 0; i < skin.size(); ++i) EXPECT_NEAR(half[i], 0.5f * (skin[i] + shifted[i]), 1e-5);
+}
+
 TEST(Deformer, UnboundVerticesPassThrough) {
   const Cage cage = test::cube();
   const std::vector<float> skin = {0.f, 0.f, 1.1f, 0.f, 0.f, 9.f};

@@ -3,11 +3,15 @@
 // For every bound skin vertex with weights (t, r):
 //     x_w    = lerp(limit point, cage point, t)
 //     R_w    = nlerp(limit rotation, cage rotation, r)
-//     offset = R_w(rest)^T (v_in - x_w(rest))
+//     offset = R_w(rest)^T (v_src - x_w(rest))
 //     v'     = R_w(now) offset + x_w(now)
 //     v_out  = lerp(v_in, v', strength * influence)
 // `rest` is the bind-time cage stored in the table, `now` the current cage. The offset is taken in
-// the rest frame every time, so weights and input positions may change after binding.
+// the rest frame every time, so weights may change after binding. v_src is the current input v_in
+// (OffsetSource::Input: upstream changes to the skin such as shape keys are carried along) or the
+// bind-time skin (OffsetSource::Bind: the skin follows the affector alone and v_in only enters the
+// blend, as Blender's Surface Deform does; use it when the skin's upstream deformers also drive the
+// affector, e.g. one armature deforming both).
 //
 // A Deformer is the runtime cache of a table: the limit surface and the rest frames, built once.
 // deform() is const and thread-safe; it runs in parallel (TBB) and its output is bit-identical
@@ -22,6 +26,12 @@
 
 namespace ptf {
 
+/// Which skin positions the offsets are measured from (see above).
+enum class OffsetSource {
+  Input,  ///< the current input positions (upstream changes carried along)
+  Bind,   ///< the bind-time skin (the affector alone moves the skin)
+};
+
 struct DeformInputs {
   /// #V*3 current cage positions (same topology as the bound cage). Required.
   Span<const float> cage_positions;
@@ -35,6 +45,8 @@ struct DeformInputs {
   Span<const float> influence;
   /// Global blend between input (0) and deformed (1) positions, in [0,1].
   float strength = 1.0f;
+  /// Where offsets are measured from.
+  OffsetSource offsets = OffsetSource::Input;
 };
 
 class Deformer {

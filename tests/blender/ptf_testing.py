@@ -1,0 +1,133 @@
+"""Helpers for the SubD Affector tests that run inside the patched Blender (no opaque fixtures:
+every scene is built here in code).
+
+Each test file is run as
+    blender -b --factory-startup --python-exit-code 1 --python tests/blender/test_X.py
+and exits non-zero when a test fails (see run()).
+"""
+import math
+import os
+import sys
+import tempfile
+import unittest
+
+import bpy
+import bmesh
+from mathutils import Matrix, Vector
+
+
+def reset():
+    """An empty scene."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
+def mesh_object(name, verts, faces):
+    me = bpy.data.meshes.new(name)
+    me.from_pydata([tuple(v) for v in verts], [], [tuple(f) for f in faces])
+    me.update()
+    ob = bpy.data.objects.new(name, me)
+    bpy.context.scene.collection.objects.link(ob)
+    return ob
+
+
+def strip_cage(name="cage", nx=8, depth=0.0):
+    """The brow-furrow cage: nx x 2 quads over [0,nx] x [0,2], middle row sunk by depth."""
+    verts = []
+    for j in range(3):
+        for i in range(nx + 1):
+            z = -depth * math.sin(math.pi * i / nx) if j == 1 else 0.0
+            verts.append((float(i), float(j), z))
+    faces = []
+    for j in range(2):
+        for i in range(nx):
+            a = j * (nx + 1) + i
+            faces.append((a, a + 1, a + nx + 2, a + nx + 1))
+    return mesh_object(name, verts, faces)
+
+
+def set_strip_depth(cage, nx, depth):
+    for i in range(nx + 1):
+        cage.data.vertices[(nx + 1) + i].co.z = -depth * math.sin(math.pi * i / nx)
+    cage.data.update()
+
+
+def grid_skin(name="skin", x0=0.0, x1=8.0, nx=48, y0=0.2, y1=1.8, ny=16, z=0.25):
+    verts = [(x0 + (x1 - x0) * i / nx, y0 + (y1 - y0) * j / ny, z)
+             for j in range(ny + 1) for i in range(nx + 1)]
+    faces = []
+    for j in range(ny):
+        for i in range(nx):
+            a = j * (nx + 1) + i
+            faces.append((a, a + 1, a + nx + 2, a + nx + 1))
+    return mesh_object(name, verts, faces)
+
+
+def cube_cage(name="cage", size=1.0):
+    s = size
+    verts = [(-s, -s, -s), (s, -s, -s), (s, s, -s), (-s, s, -s),
+             (-s, -s, s), (s, -s, s), (s, s, s), (-s, s, s)]
+    faces = [(0, 3, 2, 1), (4, 5, 6, 7), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7)]
+    return mesh_object(name, verts, faces)
+
+
+def sphere_skin(name="skin", radius=0.8, segments=24, rings=12):
+    me = bpy.data.meshes.new(name)
+    bm = bmesh.new()
+    bmesh.ops.create_uvsphere(bm, u_segments=segments, v_segments=rings, radius=radius)
+    bm.to_mesh(me)
+    bm.free()
+    ob = bpy.data.objects.new(name, me)
+    bpy.context.scene.collection.objects.link(ob)
+    return ob
+
+
+def add_affector_modifier(skin, cage, frame_type="POLY_TRANSLATION", name="SubD Affector"):
+    mod = skin.modifiers.new(name, 'SUBD_AFFECTOR')
+    mod.affector = cage
+    mod.frame_type = frame_type
+    return mod
+
+
+def bind(skin, mod):
+    """Binds (or unbinds) with the operator, as the panel button does."""
+    with bpy.context.temp_override(object=skin, active_object=skin):
+        result = bpy.ops.object.subd_affector_bind(modifier=mod.name)
+    evaluated(skin)
+    return result
+
+
+def evaluated(ob):
+    """World-independent evaluated vertex positions (object space) of a mesh object."""
+    dg = bpy.context.evaluated_depsgraph_get()
+    dg.update()
+    ob_eval = ob.evaluated_get(dg)
+    return [v.co.copy() for v in ob_eval.data.vertices]
+
+
+def input_positions(ob):
+    return [v.co.copy() for v in ob.data.vertices]
+
+
+def max_distance(a, b):
+    return max((p - q).length for p, q in zip(a, b))
+
+
+def bbox_diagonal(points):
+    lo = Vector((min(p.x for p in points), min(p.y for p in points), min(p.z for p in points)))
+    hi = Vector((max(p.x for p in points), max(p.y for p in points), max(p.z for p in points)))
+    return (hi - lo).length
+
+
+def temp_dir():
+    return tempfile.mkdtemp(prefix="ptf_blender_")
+
+
+def run(test_case_classes):
+    """Runs the given TestCase classes; exits Blender with status 1 on any failure."""
+    suite = unittest.TestSuite()
+    for cls in test_case_classes:
+        suite.addTests(unittest.defaultTestLoader.loadTestsFromTestCase(cls))
+    result = unittest.TextTestRunner(stream=sys.stdout, verbosity=2).run(suite)
+    sys.stdout.flush()
+    if not result.wasSuccessful():
+        sys.exit(1)
