@@ -291,6 +291,14 @@ class Persistence(T.unittest.TestCase):
         self.assertFalse(bpy.data.objects["skin"].modifiers[0].is_bound)
         bpy.ops.ed.redo()
         self.assertTrue(bpy.data.objects["skin"].modifiers[0].is_bound)
+        skin = bpy.data.objects["skin"]
+        T.bind(skin, skin.modifiers[0])  # unbind
+        bpy.ops.ed.undo_push(message="unbind")
+        self.assertFalse(skin.modifiers[0].is_bound)
+        bpy.ops.ed.undo()
+        self.assertTrue(bpy.data.objects["skin"].modifiers[0].is_bound)
+        bpy.ops.ed.redo()
+        self.assertFalse(bpy.data.objects["skin"].modifiers[0].is_bound)
 
 
 class Errors(T.unittest.TestCase):
