@@ -93,6 +93,13 @@ cmake --build "$bld" -j "$jobs" 2>&1 | grep -E '^\[[0-9]+/[0-9]+\]|error|FAILED'
   | awk '{ if ($0 ~ /^\[/) { n++; if (n % 100 == 0) print; } else print; fflush() }' || true
 cmake --build "$bld" -j "$jobs"   # reports failure with the full error if the filtered run failed
 cmake --install "$bld" >/dev/null
-rm -rf "$out" && mkdir -p "$out/bin"
-cp -a "$bld/install/." "$out/bin/"
-say "ready: $out/bin/blender"
+# --remove-destination: a Blender that is running from build/blender keeps its files.
+mkdir -p "$out/bin"
+cp -a --remove-destination "$bld/install/." "$out/bin/"
+# The frame-type painting add-on, enabled at every start by a startup module.
+scripts_dir=$out/bin/3.4/scripts
+rm -rf "$scripts_dir/addons/ptframes_tools"
+cp -a "$repo/scripts/ptframes_tools" "$scripts_dir/addons/ptframes_tools"
+find "$scripts_dir/addons/ptframes_tools" -name __pycache__ -prune -exec rm -rf {} +
+cp "$repo/scripts/ptframes_startup.py" "$scripts_dir/startup/ptframes_startup.py"
+say "ready: $out/bin/blender (with the ptframes add-on)"
