@@ -1,5 +1,12 @@
 add_subdirectory(core)
 
+# Plain-Python tests of the scripts' bpy-free modules.
+find_package(Python3 REQUIRED COMPONENTS Interpreter)
+add_test(NAME scripts.unittest
+  COMMAND ${Python3_EXECUTABLE} -m unittest discover -s ${CMAKE_CURRENT_SOURCE_DIR}/scripts -p "test_*.py" -v)
+set_tests_properties(scripts.unittest PROPERTIES
+  ENVIRONMENT "PYTHONPATH=${CMAKE_SOURCE_DIR}/scripts")
+
 # Tests in the patched Blender (background mode, factory settings, scenes built by the scripts).
 if(PTF_BLENDER)
   if(NOT EXISTS "${PTF_BLENDER}")
@@ -12,4 +19,12 @@ if(PTF_BLENDER)
       COMMAND ${PTF_BLENDER} -b --factory-startup --python-exit-code 1 --python ${test_file})
     set_tests_properties(blender.${test_name} PROPERTIES TIMEOUT 900)
   endforeach()
+
+  # Once in a real window: Xvfb, Mesa's software OpenGL, a screenshot of the panels.
+  find_program(PTF_XVFB_RUN xvfb-run REQUIRED)
+  add_test(NAME blender_gui.panels_in_window
+    COMMAND ${PTF_XVFB_RUN} -a -s "-screen 0 1600x900x24"
+            ${PTF_BLENDER} --factory-startup --python ${CMAKE_CURRENT_SOURCE_DIR}/gui/test_panels_in_window.py
+            -- ${CMAKE_CURRENT_BINARY_DIR})
+  set_tests_properties(blender_gui.panels_in_window PROPERTIES TIMEOUT 300)
 endif()
