@@ -1,28 +1,27 @@
 #!/usr/bin/env bash
-# The demo: builds what is missing, then deforms the memo's brow-furrow scene with each frame type
-# through the `ptf` tool and prints where the results are.
+# The demo: builds whatever is missing (the patched Blender, with progress), creates the memo's
+# brow-furrow scene, renders the Figure-1-style comparison POLY | LIMIT | POLY_TRANSLATION and saves
+# the .blend; prints where both are. With a display and a terminal it also opens Blender on it.
 #
 #   scripts/demo.sh
 set -euo pipefail
 repo=$(cd "$(dirname "$0")/.." && pwd)
-build=${PTF_BUILD_DIR:-$repo/build}
-out=$build/demo
+out=${PTF_DEMO_DIR:-$repo/build/demo}
 say() { printf '[demo] %s\n' "$*"; }
 
-"$repo/scripts/install_deps.sh"
-say "building the core and the ptf tool"
-cmake -S "$repo" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release \
-  -DCMAKE_CXX_COMPILER_LAUNCHER=ccache >/dev/null
-cmake --build "$build" --target ptf
+"$repo/scripts/install_deps.sh" --blender
+say "building the patched Blender if needed (cold: about 25 min; afterwards seconds)"
+"$repo/scripts/build_blender.sh"
+blender=$repo/build/blender/bin/blender
 
-say "writing the brow-furrow scene to $out"
-python3 "$repo/scripts/brow_furrow_scene.py" "$out"
-for type in poly limit poly-translation; do
-  "$build/bin/ptf" bind --affector "$out/cage_rest.obj" --mesh "$out/skin.obj" \
-    --frame-type "$type" -o "$out/brow_$type.ptfb"
-  "$build/bin/ptf" deform "$out/brow_$type.ptfb" --affector "$out/cage_posed.obj" \
-    -o "$out/brow_$type.obj"
-  say "$type: $out/brow_$type.obj"
-done
-say "posed cage: $out/cage_posed.obj (open the OBJs side by side: POLY crunches at the fold,"
-say "LIMIT loses depth, POLY_TRANSLATION keeps both the depth and a smooth fold)"
+say "building the brow-furrow scene and rendering the three frame types"
+"$blender" -b --factory-startup --python-exit-code 1 --python "$repo/scripts/ptf_demo.py" -- --out "$out" \
+  2>&1 | grep -E '^\[demo\]|[Ee]rror' | grep -v 'Color management' || true
+[ -f "$out/brow_furrow_frame_types.png" ] && [ -f "$out/brow_furrow.blend" ] || {
+  say "error: the demo did not produce its image and scene"; exit 1; }
+say "image: $out/brow_furrow_frame_types.png"
+say "scene: $out/brow_furrow.blend"
+if [ -n "${DISPLAY:-}" ] && [ -t 0 ] && [ -z "${CI:-}" ]; then
+  say "opening Blender on the scene"
+  nohup "$blender" "$out/brow_furrow.blend" >/dev/null 2>&1 &
+fi
