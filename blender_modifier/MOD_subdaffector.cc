@@ -200,6 +200,18 @@ bool group_weights(Object *ob,
   return true;
 }
 
+/** Ends a bind request that failed: the reason stays on the panel until the next bind. */
+void fail_bind(SubdAffectorModifierData *smd_orig,
+               SubdAffectorModifierData *smd,
+               Object *ob,
+               const char *reason)
+{
+  BLI_strncpy(smd_orig->bind_error, reason, sizeof(smd_orig->bind_error));
+  smd_orig->flags &= ~MOD_SUBDAFF_BIND;
+  smd->flags &= ~MOD_SUBDAFF_BIND;
+  BKE_modifier_set_error(ob, &smd->modifier, "Bind failed: %s", smd_orig->bind_error);
+}
+
 /** Binds into the original modifier; on failure records why (shown until the next bind). */
 void bind_to_affector(SubdAffectorModifierData *smd_orig,
                       SubdAffectorModifierData *smd,
@@ -245,17 +257,14 @@ void bind_to_affector(SubdAffectorModifierData *smd_orig,
     return;
   }
   catch (const ptf::Error &e) {
-    BLI_strncpy(smd_orig->bind_error, sentence(e.what()).c_str(), sizeof(smd_orig->bind_error));
+    fail_bind(smd_orig, smd, ob, sentence(e.what()).c_str());
   }
   catch (const std::bad_alloc &) {
-    BLI_strncpy(smd_orig->bind_error, "Out of memory", sizeof(smd_orig->bind_error));
+    fail_bind(smd_orig, smd, ob, "Out of memory");
   }
   catch (const std::exception &e) {
-    BLI_strncpy(smd_orig->bind_error, e.what(), sizeof(smd_orig->bind_error));
+    fail_bind(smd_orig, smd, ob, e.what());
   }
-  smd_orig->flags &= ~MOD_SUBDAFF_BIND;
-  smd->flags &= ~MOD_SUBDAFF_BIND;
-  BKE_modifier_set_error(ob, &smd->modifier, "Bind failed: %s", smd_orig->bind_error);
 }
 
 /** The deformer of the stored binding, built once per binding; null (with the error set) when
@@ -311,6 +320,7 @@ void subd_affector_do(ModifierData *md,
           BKE_modifier_get_original(ob, md));
       MEM_SAFE_FREE(smd_orig->bind_data);
       smd_orig->bind_data_size = 0;
+      smd_orig->bound_verts_num = 0;
     }
     else if (smd->bind_error[0] != '\0') {
       BKE_modifier_set_error(ob, md, "Bind failed: %s", smd->bind_error);
@@ -319,21 +329,32 @@ void subd_affector_do(ModifierData *md,
   }
 
   Object *affector = smd->affector;
+  const Mesh *cage_mesh = nullptr;
+  const char *problem = nullptr;
   if (affector == nullptr) {
-    BKE_modifier_set_error(ob, md, "No affector object");
-    return;
+    problem = "No affector object";
   }
-  if (affector->type != OB_MESH) {
-    BKE_modifier_set_error(ob, md, "Affector is not a mesh");
-    return;
+  else if (affector->type != OB_MESH) {
+    problem = "Affector is not a mesh";
   }
-  const Mesh *cage_mesh = affector_cage_mesh(affector);
-  if (cage_mesh == nullptr) {
-    BKE_modifier_set_error(ob, md, "Affector has no evaluated mesh");
-    return;
+  else if ((cage_mesh = affector_cage_mesh(affector)) == nullptr) {
+    problem = "Affector has no evaluated mesh (is it hidden or disabled in viewports?)";
   }
-  if (cage_mesh->totpoly == 0) {
-    BKE_modifier_set_error(ob, md, "Affector has no faces");
+  else if (cage_mesh->totpoly == 0) {
+    problem = "Affector has no faces";
+  }
+  if (problem != nullptr) {
+    if (smd->bind_data == nullptr && DEG_is_active(ctx->depsgraph)) {
+      /* A bind was asked for and cannot happen: end the request (the panel offers Bind again)
+       * rather than bind later, in whatever pose the affector has when it becomes usable. */
+      fail_bind(reinterpret_cast<SubdAffectorModifierData *>(BKE_modifier_get_original(ob, md)),
+                smd,
+                ob,
+                problem);
+    }
+    else {
+      BKE_modifier_set_error(ob, md, "%s", problem);
+    }
     return;
   }
   float mat[4][4];

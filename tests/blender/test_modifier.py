@@ -330,9 +330,18 @@ class Errors(T.unittest.TestCase):
     def test_affector_without_faces(self):
         points = T.mesh_object("points", [(0, 0, 0), (1, 0, 0), (0, 1, 0)], [])
         self.mod.affector = points
-        T.bind(self.skin, self.mod)
-        self.assert_passthrough("Affector has no faces")
+        with self.assertRaises(RuntimeError):
+            T.bind(self.skin, self.mod)
+        self.assert_passthrough("Bind failed: Affector has no faces")
         self.assertFalse(self.mod.is_bound)
+        # The failed request is over: fixing the affector does not bind behind the rigger's back,
+        # and Bind works at once.
+        self.mod.affector = self.cage
+        T.evaluated(self.skin)
+        self.assertFalse(self.mod.is_bound)
+        self.assertEqual(T.bind(self.skin, self.mod), {'FINISHED'})
+        self.assertTrue(self.mod.is_bound)
+        self.assertEqual(self.mod.bound_vertex_count, len(self.skin.data.vertices))
 
     def test_affector_vertex_count_changed(self):
         T.bind(self.skin, self.mod)
