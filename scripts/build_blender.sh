@@ -98,8 +98,11 @@ mkdir -p "$out/bin"
 cp -a --remove-destination "$bld/install/." "$out/bin/"
 # The frame-type painting add-on, enabled at every start by a startup module.
 scripts_dir=$out/bin/3.4/scripts
-rm -rf "$scripts_dir/addons/ptframes_tools"
-cp -a "$repo/scripts/ptframes_tools" "$scripts_dir/addons/ptframes_tools"
-find "$scripts_dir/addons/ptframes_tools" -name __pycache__ -prune -exec rm -rf {} +
-cp "$repo/scripts/ptframes_startup.py" "$scripts_dir/startup/ptframes_startup.py"
+# Linked, not copied (relative, inside this clone): the Blender of a clone always runs that clone's
+# tools, and scripts that import ptframes_tools get the same modules as the enabled add-on.
+rm -rf "$scripts_dir/addons/ptframes_tools" "$scripts_dir/startup/ptframes_startup.py"
+ln -s "$(realpath --relative-to="$scripts_dir/addons" "$repo/scripts/ptframes_tools")" \
+  "$scripts_dir/addons/ptframes_tools"
+ln -s "$(realpath --relative-to="$scripts_dir/startup" "$repo/scripts/ptframes_startup.py")" \
+  "$scripts_dir/startup/ptframes_startup.py"
 say "ready: $out/bin/blender (with the ptframes add-on)"

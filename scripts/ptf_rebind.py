@@ -8,7 +8,6 @@
 `-- --help` lists the options. This file only talks to Blender; argument parsing, shards, name
 matching, the report and the atomic save are ptframes_tools/batch.py (no bpy there).
 """
-import importlib.util
 import os
 import sys
 import time
@@ -17,19 +16,8 @@ import traceback
 import bpy
 
 
-def load_batch():
-    """ptframes_tools/batch.py from beside this script, loaded by path. Not `from ptframes_tools
-    import batch`: the patched Blender enables a copy of ptframes_tools (taken when Blender was
-    built) as an add-on, so that package is already imported and would hand out its own,
-    possibly older, batch.py."""
-    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "ptframes_tools", "batch.py")
-    spec = importlib.util.spec_from_file_location("ptf_rebind_batch", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-batch = load_batch()
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from ptframes_tools import batch  # noqa: E402  (the add-on Blender enables is this folder)
 
 
 def say(text):

@@ -18,7 +18,8 @@ say "building the patched Blender (cold: about 30 min; afterwards seconds)"
 
 say "configuring $build"
 cmake -S "$repo" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release \
-  -DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DPTF_BLENDER="$repo/build/blender/bin/blender" >/dev/null
+  -DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DPTF_BLENDER="$repo/build/blender/bin/blender" \
+  -DPython3_EXECUTABLE=/usr/bin/python3 >/dev/null  # Debian's Python: it has python3-numpy
 say "building core, CLI, tests and benchmarks"
 cmake --build "$build" -j "$jobs"
 say "running tests"

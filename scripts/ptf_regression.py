@@ -1,0 +1,197 @@
+"""Regression renders of the SubD Affector modifier for look-dev and QA.
+
+Builds the regression scenes from code (ptframes_tools/regression_scenes.py), binds them, poses
+them over a few frames, renders fixed cameras with Workbench and compares every image and the
+evaluated vertex positions of every deformed object with the references committed under
+tests/regression/references/. An image matches when at most 0.1 % of its pixels differ by more
+than 8 of 255 levels in a channel and the mean difference is at most 1 level; positions match
+within 1e-4 (the reasons: ptframes_tools/regression_compare.py). Writes OUT/report.html (reference, new and difference images side by side, with the numbers) and
+OUT/summary.json.
+
+    build/blender/bin/blender -b --factory-startup --python scripts/ptf_regression.py -- \\
+        [--out DIR] [--update] [--only NAME ...] [--override-frame-type T] [--references DIR]
+
+--update rewrites the references of the scenes run from this run's renders and positions.
+--override-frame-type forces every SubD Affector modifier to frame type T (the references then
+no longer match: a check that the comparison notices a wrong frame type).
+
+Exit status: 0 when everything matches (or the references were updated), 1 on any mismatch or a
+scene that could not be run, 2 on usage errors.
+"""
+import argparse
+import glob
+import json
+import os
+import shutil
+import sys
+import time
+import traceback
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(REPO, "scripts"))
+from ptframes_tools import regression_compare as compare  # noqa: E402
+from ptframes_tools import regression_scenes as scenes  # noqa: E402
+
+DEFAULT_OUT = os.path.join(REPO, "build", "regression")
+DEFAULT_REFERENCES = os.path.join(REPO, "tests", "regression", "references")
+
+
+def say(text):
+    print("[ptf_regression] %s" % text, flush=True)
+
+
+def parse_args(argv):
+    names = [s.name for s in scenes.SCENES]
+    ap = argparse.ArgumentParser(
+        prog="blender -b --factory-startup --python scripts/ptf_regression.py --",
+        description="SubD Affector regression renders: compare with (or --update) the references.")
+    ap.add_argument("--out", default=DEFAULT_OUT,
+                    help="output folder for renders and report.html (default %(default)s)")
+    ap.add_argument("--references", default=DEFAULT_REFERENCES,
+                    help="reference folder (default %(default)s)")
+    ap.add_argument("--update", action="store_true",
+                    help="rewrite the references from this run instead of comparing")
+    ap.add_argument("--only", nargs="+", metavar="NAME", choices=names,
+                    help="run only these scenes (%s)" % ", ".join(names))
+    ap.add_argument("--override-frame-type", choices=scenes.FRAME_TYPES,
+                    help="force every SubD Affector modifier to this frame type")
+    args = ap.parse_args(argv)
+    if args.update and args.override_frame_type:
+        ap.error("--update with --override-frame-type would store wrong references")
+    return args
+
+
+def image_name(scene, frame, camera):
+    """Reference and render file name: no scene name holds a '.', so names never collide."""
+    return "%s.f%d.%s.png" % (scene, frame, camera)
+
+
+def run_scene(spec, args):
+    """Builds, binds, poses and renders one scene (its earlier renders in OUT removed first).
+    Returns its report (with an error when the scene could not be run, no checks yet), the
+    evaluated positions (frame -> object -> N x 3) and the renders as (frame, camera, file)."""
+    report = compare.SceneReport(spec.name, spec.title)
+    image_dir = os.path.join(args.out, "images")
+    for old in glob.glob(os.path.join(image_dir, spec.name + ".*.png")):
+        os.remove(old)
+    scenes.build(spec)
+    if args.override_frame_type:
+        scenes.override_frame_type(args.override_frame_type)
+    problems = scenes.bind_all()
+    if problems:
+        report.error = "bind failed: " + "; ".join(problems)
+        return report, {}, []
+    positions, rendered = {}, []
+    for frame in scenes.FRAMES:
+        scenes.set_frame(frame)
+        problems = scenes.modifier_errors()
+        if problems:
+            report.error = "frame %d: %s" % (frame, "; ".join(problems))
+            return report, positions, rendered
+        positions[frame] = {ob.name: scenes.evaluated_positions(ob)
+                            for ob in scenes.deformed_objects()}
+        for camera in scenes.cameras():
+            name = image_name(spec.name, frame, camera.name)
+            scenes.render(camera, os.path.join(image_dir, name))
+            rendered.append((frame, camera.name, name))
+    return report, positions, rendered
+
+
+def check_scene(report, positions, rendered, args):
+    """Compares a scene's renders and positions with its references (the reference images are
+    copied next to the renders, so the report stands on its own)."""
+    image_dir = os.path.join(args.out, "images")
+    for frame, camera, name in rendered:
+        base = name[:-len(".png")]
+        reference = os.path.join(args.references, name)
+        copy = os.path.join(image_dir, base + ".ref.png")
+        diff = os.path.join(image_dir, base + ".diff.png")
+        if os.path.exists(reference):
+            shutil.copyfile(reference, copy)
+        result = compare.compare_image_files(reference, os.path.join(image_dir, name), diff)
+        report.images.append(compare.ImageCheck(
+            frame, camera,
+            os.path.join("images", base + ".ref.png") if os.path.exists(copy) else "",
+            os.path.join("images", name),
+            os.path.join("images", base + ".diff.png") if os.path.exists(diff) else "",
+            result))
+    reference = compare.read_positions(os.path.join(args.references, report.name + ".json"))
+    for frame, objects in sorted(positions.items()):
+        for name, pos in sorted(objects.items()):
+            ref = None if reference is None else reference.get(frame, {}).get(name)
+            report.geometry.append(compare.GeometryCheck(frame, name,
+                                                         compare.compare_positions(ref, pos)))
+
+
+def update_scene(report, positions, rendered, args):
+    """Rewrites a scene's references (stale images of the scene removed)."""
+    image_dir = os.path.join(args.out, "images")
+    os.makedirs(args.references, exist_ok=True)
+    keep = set()
+    for frame, camera, name in rendered:
+        shutil.copyfile(os.path.join(image_dir, name), os.path.join(args.references, name))
+        keep.add(name)
+        updated = compare.ImageResult(True, message="reference updated")
+        report.images.append(compare.ImageCheck(frame, camera, os.path.join("images", name),
+                                                os.path.join("images", name), "", updated))
+    for path in glob.glob(os.path.join(args.references, report.name + ".f*.png")):
+        if os.path.basename(path) not in keep:
+            os.remove(path)
+    compare.write_positions(os.path.join(args.references, report.name + ".json"), report.name,
+                            positions)
+    say("UPDATED references of %s: %d images and %s.json in %s"
+        % (report.name, len(rendered), report.name, args.references))
+
+
+def main(argv):
+    args = parse_args(argv)
+    args.out = os.path.abspath(args.out)
+    args.references = os.path.abspath(args.references)
+    os.makedirs(os.path.join(args.out, "images"), exist_ok=True)
+    selected = [s for s in scenes.SCENES if not args.only or s.name in args.only]
+    started = time.time()
+    reports = []
+    for spec in selected:
+        t0 = time.time()
+        try:
+            report, positions, rendered = run_scene(spec, args)
+        except Exception:  # a broken scene is a failure of this scene, the others still run
+            report, positions, rendered = compare.SceneReport(spec.name, spec.title), {}, []
+            report.error = "exception: " + traceback.format_exc().strip().splitlines()[-1]
+            traceback.print_exc()
+        if not report.error:
+            (update_scene if args.update else check_scene)(report, positions, rendered, args)
+        reports.append(report)
+        verdict = "FAIL" if not report.passed else "UPDATED" if args.update else "PASS"
+        say("%s %s (%d images, %d geometry checks, %.1f s)"
+            % (verdict, spec.name, len(report.images), len(report.geometry), time.time() - t0))
+        for line in report.failures():
+            say("  FAIL " + line)
+    notes = []
+    if args.override_frame_type:
+        notes.append("Every SubD Affector modifier was forced to frame type %s."
+                     % args.override_frame_type)
+    if args.update:
+        notes.append("References rewritten in %s." % args.references)
+    title = "SubD Affector regression renders"
+    report_path = os.path.join(args.out, "report.html")
+    compare.write_report(report_path, title, reports, notes)
+    with open(os.path.join(args.out, "summary.json"), "w") as f:
+        json.dump(compare.summary(reports), f, indent=1)
+    failed = [r.name for r in reports if not r.passed]
+    say("report: %s (%.1f s)" % (report_path, time.time() - started))
+    if failed:
+        say("FAILED: %s" % ", ".join(failed))
+        return 1
+    say("references updated" if args.update else "all %d scenes match" % len(reports))
+    return 0
+
+
+if __name__ == "__main__":
+    # Blender exits 0 after a script's uncaught exception unless --python-exit-code is given.
+    try:
+        status = main(sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else [])
+    except Exception:
+        traceback.print_exc()
+        status = 1
+    sys.exit(status)
