@@ -18,9 +18,17 @@ option(PTF_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" O
 set(PTF_BLENDER "" CACHE FILEPATH
     "Patched Blender (scripts/build_blender.sh) that runs tests/blender; empty: those tests are not registered")
 
-if(PTF_SANITIZE)
+option(PTF_FUZZ "Build the libFuzzer targets in tests/fuzz (needs Clang; implies the sanitizers)" OFF)
+
+if(PTF_SANITIZE OR PTF_FUZZ)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
   add_link_options(-fsanitize=address,undefined)
+endif()
+if(PTF_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "PTF_FUZZ needs Clang: -DCMAKE_CXX_COMPILER=clang++")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link)
 endif()
 
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
@@ -32,6 +40,9 @@ find_package(ZLIB REQUIRED)               # crc32 for the bind-data checksum
 
 add_subdirectory(core)
 
+if(PTF_FUZZ)
+  add_subdirectory(tests/fuzz)
+endif()
 if(PTF_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)

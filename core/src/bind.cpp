@@ -397,10 +397,7 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
     if (skin.size % 3 != 0)
       throw Error(ErrorCode::SizeMismatch, "skin positions are not a multiple of 3 values");
     const size_t n = skin.size / 3;
-    for (size_t i = 0; i < skin.size; ++i)
-      if (!std::isfinite(skin[i]))
-        throw Error(ErrorCode::NonFinite,
-                    "skin vertex " + std::to_string(i / 3) + " has a non-finite coordinate");
+    validate_points(skin.data, skin.size, "skin");
     if (opt.tessellation_rate < 1 || opt.tessellation_rate > 64)
       throw Error(ErrorCode::OutOfRange, "tessellation rate " +
                                              std::to_string(opt.tessellation_rate) +

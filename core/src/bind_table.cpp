@@ -33,10 +33,7 @@ BindTable::BindTable(Cage rest_cage, LimitSurfaceOptions surface, std::vector<fl
   if (rest_skin_.size() != 3 * n || translation_weights_.size() != n ||
       rotation_weights_.size() != n)
     throw Error(ErrorCode::SizeMismatch, "bind table arrays disagree on the skin vertex count");
-  for (size_t i = 0; i < rest_skin_.size(); ++i)
-    if (!std::isfinite(rest_skin_[i]))
-      throw Error(ErrorCode::NonFinite,
-                  "skin vertex " + std::to_string(i / 3) + " has a non-finite coordinate");
+  validate_points(rest_skin_.data(), rest_skin_.size(), "skin");
   check_unit_range(translation_weights_, "translation");
   check_unit_range(rotation_weights_, "rotation");
   size_t total = 0;

@@ -130,6 +130,18 @@ void validate_topology(const CageTopology& t) {
   }
 }
 
+void validate_points(const float* P, size_t count, const char* what) {
+  for (size_t i = 0; i < count; ++i) {
+    if (!std::isfinite(P[i]))
+      throw Error(ErrorCode::NonFinite, std::string(what) + " vertex " + std::to_string(i / 3) +
+                                            " has a non-finite coordinate");
+    if (std::abs(P[i]) > kMaxCoordinate)
+      throw Error(ErrorCode::OutOfRange, std::string(what) + " vertex " + std::to_string(i / 3) +
+                                             " has a coordinate of " + num(P[i]) +
+                                             ", beyond +-1e9");
+  }
+}
+
 double bounding_box_diagonal(const float* P, size_t n) {
   if (n == 0) return 0.0;
   double lo[3] = {P[0], P[1], P[2]}, hi[3] = {P[0], P[1], P[2]};
@@ -148,10 +160,7 @@ void validate_positions(const CageTopology& t, const float* P, size_t count) {
     throw Error(ErrorCode::SizeMismatch, "affector has " + std::to_string(t.vertex_count) +
                                              " vertices but " + std::to_string(count / 3) +
                                              " positions were given");
-  for (size_t i = 0; i < count; ++i)
-    if (!std::isfinite(P[i]))
-      throw Error(ErrorCode::NonFinite, "affector vertex " + std::to_string(i / 3) +
-                                            " has a non-finite coordinate");
+  validate_points(P, count, "affector");
   const double diag = bounding_box_diagonal(P, static_cast<size_t>(t.vertex_count));
   if (!(diag > 0))
     throw Error(ErrorCode::DegenerateGeometry, "affector is degenerate: all vertices coincide");

@@ -441,19 +441,13 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
     throw Error(ErrorCode::TopologyMismatch, "affector vertices changed from " +
                                                  std::to_string(topo.vertex_count) + " to " +
                                                  std::to_string(in.cage_positions.size / 3));
-  for (size_t i = 0; i < in.cage_positions.size; ++i)
-    if (!std::isfinite(in.cage_positions[i]))
-      throw Error(ErrorCode::NonFinite,
-                  "affector vertex " + std::to_string(i / 3) + " has a non-finite coordinate");
+  validate_points(in.cage_positions.data, in.cage_positions.size, "affector");
   const float* skin = in.skin_positions.empty() ? t.rest_skin().data() : in.skin_positions.data;
   if (!in.skin_positions.empty()) {
     if (in.skin_positions.size != 3 * n)
       throw Error(ErrorCode::SizeMismatch, "skin vertices changed from " + std::to_string(n) +
                                                " to " + std::to_string(in.skin_positions.size / 3));
-    for (size_t i = 0; i < 3 * n; ++i)
-      if (!std::isfinite(skin[i]))
-        throw Error(ErrorCode::NonFinite,
-                    "skin vertex " + std::to_string(i / 3) + " has a non-finite coordinate");
+    validate_points(skin, 3 * n, "skin");
   }
   if (out.size != 3 * n)
     throw Error(ErrorCode::SizeMismatch, "output has room for " + std::to_string(out.size / 3) +

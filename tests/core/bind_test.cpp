@@ -8,6 +8,7 @@
 
 #include "fixtures.h"
 #include "ptframes/bind_table.h"
+#include "ptframes/deformer.h"
 #include "ptframes/error.h"
 #include "ptframes/limit_surface.h"
 
@@ -186,6 +187,27 @@ TEST(BindBadInput, NonFiniteSkin) {
   expect_error([&] { bind_to_limit_surface(test::cube(), skin); }, ErrorCode::NonFinite,
                "skin vertex 1");
 }
+TEST(BindBadInput, HugeCoordinates) {
+  // Found by fuzz_bind_data: finite but huge coordinates overflowed the frame math into NaN.
+  const std::vector<float> skin = {0.f, 0.f, 2.1e38f};
+  expect_error([&] { bind_to_limit_surface(test::cube(), skin); }, ErrorCode::OutOfRange,
+               "skin vertex 0 has a coordinate of 2.1e+38, beyond +-1e9");
+  Cage c = test::cube();
+  c.positions[5] = -3e9f;
+  expect_error([&] { bind_to_limit_surface(c, std::vector<float>{0, 0, 0}); }, ErrorCode::OutOfRange,
+               "affector vertex 1 has a coordinate");
+  // The largest accepted scale still binds and deforms to finite values.
+  Cage big = test::cube();
+  for (float& x : big.positions) x *= 1e8f;
+  const std::vector<float> far = {0.f, 0.f, 9e8f, 1e8f, -1e8f, 5e8f};
+  auto t = std::make_shared<BindTable>(bind_to_limit_surface(big, far));
+  DeformInputs in;
+  in.cage_positions = big.positions;
+  std::vector<float> out(far.size());
+  Deformer(t).deform(in, out);
+  for (float x : out) EXPECT_TRUE(std::isfinite(x));
+}
+
 TEST(BindBadInput, BadCage) {
   Cage c = test::cube();
   c.positions[0] = INFINITY;

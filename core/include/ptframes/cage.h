@@ -73,7 +73,17 @@ void validate_positions(const CageTopology& topology, const float* P, size_t cou
 /// validate_topology + validate_positions.
 void validate_cage(const Cage& cage);
 
-/// Bounding-box diagonal length of #V points (0 for none).
+/// Largest coordinate magnitude accepted anywhere (cage and skin positions): beyond it, products
+/// in the frame math (squared lengths of cross products) would overflow single precision.
+constexpr float kMaxCoordinate = 1e9f;
+
+/// Checks that #P*3 coordinates are finite and within +-kMaxCoordinate; throws ptf::Error
+/// (NonFinite, OutOfRange) naming the first bad point: "<what> vertex 3 has a non-finite
+/// coordinate" / "... a coordinate beyond +-1e9".
+///   what  "affector" or "skin", for the message
+void validate_points(const float* P, size_t count, const char* what);
+
+/// Bounding-box diagonal of #V points (0 for none).
 double bounding_box_diagonal(const float* P, size_t vertex_count);
 
 }  // namespace ptf

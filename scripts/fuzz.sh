@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Builds the libFuzzer targets (Clang, ASan + UBSan) and runs each for a bounded time on the
+# committed seed corpus. Fails on any crash, leak, timeout or sanitizer report; a crashing input is
+# saved under build/fuzz/artifacts/ (turn it into a regression test).
+#
+#   scripts/fuzz.sh [SECONDS_PER_TARGET]      (default 60; run longer locally, e.g. 3600)
+set -euo pipefail
+repo=$(cd "$(dirname "$0")/.." && pwd)
+seconds=${1:-${PTF_FUZZ_SECONDS:-60}}
+build=$repo/build/fuzz
+say() { printf '[fuzz] %s\n' "$*"; }
+
+say "building the fuzz targets (clang++, ASan + UBSan + libFuzzer)"
+cmake -S "$repo" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER=clang++ \
+  -DPTF_FUZZ=ON -DPTF_BUILD_TESTS=OFF -DPTF_BUILD_BENCHMARKS=OFF \
+  -DCMAKE_CXX_COMPILER_LAUNCHER=ccache >/dev/null
+cmake --build "$build"
+mkdir -p "$build/artifacts"
+for target in fuzz_bind_data fuzz_obj_reader fuzz_affector; do
+  work=$build/corpus/$target   # new inputs go here; the committed seeds stay untouched
+  mkdir -p "$work"
+  say "$target: ${seconds}s"
+  status=0
+  "$build/bin/$target" -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 \
+    -print_final_stats=1 -artifact_prefix="$build/artifacts/$target-" \
+    "$work" "$repo/tests/fuzz/corpus/$target" > "$build/$target.log" 2>&1 || status=$?
+  grep -E '^(#[0-9]+ *DONE|stat::number_of_executed_units|==[0-9]+==ERROR|SUMMARY)' "$build/$target.log" || true
+  if [ "$status" -ne 0 ]; then
+    tail -40 "$build/$target.log"
+    say "$target FAILED (exit $status; input saved in $build/artifacts)"
+    exit 1
+  fi
+done
+say "all fuzz targets ran clean"
