@@ -9,6 +9,7 @@
 #include <OpenMesh/Core/IO/importer/BaseImporter.hh>
 #include <OpenMesh/Core/System/omstream.hh>
 
+#include <cctype>
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
@@ -97,6 +98,8 @@ std::mutex g_reader_mutex;  // OpenMesh's IOManager and error streams are proces
 /// OpenSubdiv's `t` tags.
 struct ObjSideInfo {
   std::vector<size_t> face_lines;
+  size_t malformed_face_line = 0;  ///< first face record OpenMesh's reader would assert on, 0: none
+  std::string malformed_token;
   std::vector<std::pair<size_t, std::string>> tags;  // line number, text after "t "
 };
 
@@ -110,7 +113,20 @@ ObjSideInfo scan_obj(const std::string& path) {
     ++no;
     size_t b = line.find_first_not_of(" \t");
     if (b == std::string::npos) continue;
-    if (line.compare(b, 2, "f ") == 0 || line.compare(b, 2, "f\t") == 0) info.face_lines.push_back(no);
+    if (line.compare(b, 2, "f ") == 0 || line.compare(b, 2, "f\t") == 0) {
+      info.face_lines.push_back(no);
+      // OpenMesh 9's reader asserts (aborts) on a face corner without a vertex index ("/1/2"):
+      // refuse those records before it sees them.
+      std::istringstream tokens(line.substr(b + 2));
+      std::string tok;
+      while (info.malformed_face_line == 0 && tokens >> tok) {
+        size_t k = tok[0] == '-' ? 1 : 0;
+        if (k >= tok.size() || !std::isdigit(static_cast<unsigned char>(tok[k]))) {
+          info.malformed_face_line = no;
+          info.malformed_token = tok;
+        }
+      }
+    }
     else if (line.compare(b, 2, "t ") == 0) info.tags.emplace_back(no, line.substr(b + 2));
   }
   if (is.bad()) throw Error(ErrorCode::Io, "cannot read '" + path + "'");
@@ -120,6 +136,10 @@ ObjSideInfo scan_obj(const std::string& path) {
 }  // namespace
 
 static PolyMesh read_obj_with(const std::string& path, const ObjSideInfo& info) {
+  if (info.malformed_face_line != 0)
+    throw Error(ErrorCode::Parse, path + ":" + std::to_string(info.malformed_face_line) +
+                                      ": face corner '" + info.malformed_token +
+                                      "' does not start with a vertex index");
   PolyMesh mesh;
   CollectingImporter importer(mesh);
   IO::Options opt;

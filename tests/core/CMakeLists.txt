@@ -9,6 +9,7 @@ add_executable(ptf_core_tests
   bind_io_test.cpp
   mesh_io_test.cpp
   cli_test.cpp
+  reliability_test.cpp
 )
 target_link_libraries(ptf_core_tests PRIVATE ptframes::core OpenSubdiv::osdCPU ZLIB::ZLIB GTest::gtest GTest::gtest_main)
 target_include_directories(ptf_core_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})

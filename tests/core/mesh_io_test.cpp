@@ -78,6 +78,12 @@ TEST(MeshIo, BadInputsAreNamed) {
                ErrorCode::Parse, "missing");
 }
 
+TEST(MeshIo, FaceCornerWithoutVertexIndexIsRefused) {
+  // Found by fuzz_obj_reader: OpenMesh's reader aborts (an assert) on such a corner.
+  expect_error([&] { read_obj(temp_file("corner.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 /1 3/1\n")); },
+               ErrorCode::Parse, ":5: face corner '/1' does not start with a vertex index");
+}
+
 TEST(MeshIo, WritesAndReadsBackExactly) {
   PolyMesh m = test::skin_grid(0, 1, 3, 0, 1, 2, 0.123456789);
   m.positions[4] = 1.0f / 3.0f;

@@ -1,0 +1,137 @@
+// The reliability matrix, core rows (issue 6): degenerate cages, skin vertices on the awkward spots
+// of the limit surface, tiny and far-away skins, and resource limits. Every row either binds and
+// deforms to finite positions (with the rest pose reproduced within 1e-5 of the diagonal) or throws
+// a specific ptf::Error.
+#include <gtest/gtest.h>
+#include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <fstream>
+
+#include "fixtures.h"
+#include "ptframes/deformer.h"
+#include "ptframes/error.h"
+#include "ptframes/limit_surface.h"
+
+namespace ptf {
+namespace {
+
+/// Binds, checks rest-pose identity (within `tolerance` x the diagonal) and a posed deform for
+/// finiteness.
+void expect_binds_and_deforms(const Cage& cage, const std::vector<float>& skin,
+                              double tolerance = 1e-5) {
+  auto t = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
+  const Deformer d(t);
+  DeformInputs in;
+  in.cage_positions = cage.positions;
+  std::vector<float> out(skin.size());
+  d.deform(in, out);
+  const double diag = bounding_box_diagonal(cage.positions.data(), cage.positions.size() / 3);
+  EXPECT_LT(test::max_distance(out, skin), tolerance * std::max(diag, 1.0));
+  std::vector<float> posed = cage.positions;
+  for (size_t i = 0; i < posed.size(); ++i) posed[i] += 0.3f * std::sin(float(i));
+  in.cage_positions = posed;
+  d.deform(in, out);
+  for (float x : out) ASSERT_TRUE(std::isfinite(x));
+}
+
+/// Limit point of a cage at a ptex location (a skin vertex exactly on the surface there).
+std::vector<float> limit_point(const Cage& cage, int ptex, double u, double v) {
+  auto s = LimitSurface::create(cage.topology);
+  std::vector<double> cp(3 * static_cast<size_t>(s->control_point_count()));
+  s->compute_control_points(cage.positions.data(), cp.data());
+  SurfaceSample x;
+  s->evaluate(cp.data(), {ptex, u, v}, x);
+  return {float(x.P[0]), float(x.P[1]), float(x.P[2])};
+}
+
+TEST(ReliabilityMatrix, CageOfOneTriangle) {
+  Cage c;
+  c.positions = {0, 0, 0, 1, 0, 0, 0, 1, 0};
+  c.topology.vertex_count = 3;
+  c.topology.face_sizes = {3};
+  c.topology.face_vertices = {0, 1, 2};
+  expect_binds_and_deforms(c, {0.2f, 0.2f, 0.3f, 2.f, 2.f, -1.f});
+}
+
+TEST(ReliabilityMatrix, ZeroLengthEdge) {
+  // Two distinct vertices at one position: the face still has area, so it binds.
+  Cage c = test::grid(2, 1);
+  // Vertices 1 and 2 both at (1, 0, 0): face 1 (1, 2, 5, 4) keeps the area of a triangle.
+  for (int k = 0; k < 3; ++k) c.positions[3 * 2 + k] = c.positions[3 * 1 + k];
+  try {
+    expect_binds_and_deforms(c, {0.5f, 0.5f, 0.2f, 1.0f, 0.2f, 0.1f});
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::DegenerateGeometry) << e.what();
+  }
+}
+
+TEST(ReliabilityMatrix, SkinOnAnInfinitelySharpCrease) {
+  const Cage c = test::creased_cube();
+  // Top face (ptex 1) edge v = 0 runs along the sharp edge 4-5.
+  expect_binds_and_deforms(c, limit_point(c, 1, 0.5, 0.0));
+}
+
+TEST(ReliabilityMatrix, SkinAtAnExtraordinaryVertex) {
+  const Cage c = test::cube();
+  expect_binds_and_deforms(c, limit_point(c, 0, 0.0, 0.0));
+  const Cage f = test::fan(9);
+  expect_binds_and_deforms(f, limit_point(f, 0, 0.0, 0.0));  // valence-9 centre
+}
+
+TEST(ReliabilityMatrix, SkinAtABoundaryCorner) {
+  const Cage c = test::grid(3, 2);
+  expect_binds_and_deforms(c, limit_point(c, 0, 0.0, 0.0));
+  expect_binds_and_deforms(c, {-1.f, -1.f, 0.f});  // beyond the corner, in the plane
+}
+
+TEST(ReliabilityMatrix, SkinFarAway) {
+  const Cage c = test::cube();
+  // 1e6 x the cage size. Float offsets of that length carry ~1e-7 relative rounding, so the rest
+  // pose is reproduced within 1e-6 of the distance (here ~4e6, i.e. 1.2e6 diagonals).
+  expect_binds_and_deforms(c, {2e6f, -1e6f, 3e6f}, 1.2);
+}
+
+TEST(ReliabilityMatrix, SkinOfOneAndOfZeroVertices) {
+  expect_binds_and_deforms(test::torus(8, 6), {2.7f, 0.f, 0.f});
+  try {
+    bind_to_limit_surface(test::cube(), std::vector<float>{});
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::EmptyMesh);
+  }
+}
+
+// An allocation the machine cannot satisfy is a ptf::Error(ResourceLimit), not an abort. A child
+// process caps its address space at its current size + 256 MB and asks for a tessellation that
+// needs about 600 MB.
+TEST(ReliabilityMatrix, ImpossibleAllocationIsAnError) {
+  const pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    size_t pages = 0;
+    std::ifstream("/proc/self/statm") >> pages;
+    const rlim_t now = rlim_t(pages) * rlim_t(sysconf(_SC_PAGESIZE));
+    const rlimit cap = {now + (rlim_t(256) << 20), now + (rlim_t(256) << 20)};
+    if (setrlimit(RLIMIT_AS, &cap) != 0) _exit(3);
+    BindOptions o;
+    o.tessellation_rate = 64;
+    try {
+      bind_to_limit_surface(test::torus(64, 64), std::vector<float>{2.7f, 0.f, 0.f}, o);
+      _exit(2);  // it fit after all: the test did not exercise the limit
+    } catch (const Error& e) {
+      _exit(e.code() == ErrorCode::ResourceLimit ? 0 : 1);
+    } catch (...) {
+      _exit(1);
+    }
+  }
+  int status = 0;
+  ASSERT_EQ(waitpid(pid, &status, 0), pid);
+  ASSERT_TRUE(WIFEXITED(status)) << "the child died of a signal: an abort, not an error";
+  EXPECT_EQ(WEXITSTATUS(status), 0) << "1: wrong error, 2: no error, 3: setrlimit failed";
+}
+
+}  // namespace
+}  // namespace ptf
