@@ -7,7 +7,7 @@
 set -euo pipefail
 repo=$(cd "$(dirname "$0")/.." && pwd)
 seconds=${1:-${PTF_FUZZ_SECONDS:-60}}
-build=$repo/build/fuzz
+build=${PTF_BUILD_DIR:-$repo/build}/fuzz
 say() { printf '[fuzz] %s\n' "$*"; }
 
 say "building the fuzz targets (clang++, ASan + UBSan + libFuzzer)"

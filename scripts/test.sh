@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
-# The whole test suite: installs what is missing, builds the core and the patched Blender, runs
-# every test (core GoogleTest suite and the tests inside Blender) under ctest.
+# The whole test suite: installs what is missing, builds the core and the patched Blender, runs the
+# core tests under ASan + UBSan, the fuzz targets for a bounded time, and every test (core suite,
+# scripts, the tests inside Blender) under ctest.
 #
 #   scripts/test.sh
 #
-# Environment: PTF_BUILD_DIR (default build), PTF_JOBS (default: all cores).
+# Environment: PTF_BUILD_DIR (default build), PTF_JOBS (default: all cores), PTF_FUZZ_SECONDS
+# (default 60 per fuzz target).
 set -euo pipefail
 repo=$(cd "$(dirname "$0")/.." && pwd)
 build=${PTF_BUILD_DIR:-$repo/build}
@@ -22,5 +24,18 @@ cmake -S "$repo" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release \
   -DPython3_EXECUTABLE=/usr/bin/python3 >/dev/null  # Debian's Python: it has python3-numpy
 say "building core, CLI, tests and benchmarks"
 cmake --build "$build" -j "$jobs"
+say "core tests again under AddressSanitizer + UndefinedBehaviorSanitizer ($build/asan)"
+cmake -S "$repo" -B "$build/asan" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DPTF_SANITIZE=ON \
+  -DPTF_BUILD_BENCHMARKS=OFF -DCMAKE_CXX_COMPILER_LAUNCHER=ccache \
+  -DPython3_EXECUTABLE=/usr/bin/python3 >/dev/null
+cmake --build "$build/asan" -j "$jobs"
+# Any report fails the test (-fno-sanitize-recover); out-of-memory returns null (std::bad_alloc) so
+# the resource-limit test sees the core's error instead of ASan's abort.
+ASAN_OPTIONS=allocator_may_return_null=1:detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
+  ctest --test-dir "$build/asan" --output-on-failure -j "$jobs" -E '^scripts\.'
+
+say "fuzzing: ${PTF_FUZZ_SECONDS:-60} s per target"
+"$repo/scripts/fuzz.sh" "${PTF_FUZZ_SECONDS:-60}"
+
 say "running tests"
 ctest --test-dir "$build" --output-on-failure -j "$jobs"

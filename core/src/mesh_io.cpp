@@ -191,6 +191,9 @@ Cage read_obj_cage(const std::string& path, BoundaryInterpolation boundary) {
     int ni = 0, nf = 0, ns = 0;
     if (std::sscanf(counts.c_str(), "%d/%d/%d", &ni, &nf, &ns) != 3)
       throw fail("tag '" + name + "' has no int/float/string counts");
+    constexpr int kMaxTagValues = 1 << 20;
+    if (ni < 0 || nf < 0 || ns < 0 || ni > kMaxTagValues || nf > kMaxTagValues)
+      throw fail("tag '" + name + "' has invalid counts '" + counts + "'");
     if (name == "crease") {
       if (ni % 2 != 0 || nf < 1 || ns != 0)
         throw fail("crease tag needs 2k vertex indices and one sharpness, e.g. 't crease 2/1/0 A B S'");

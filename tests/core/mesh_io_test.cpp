@@ -76,6 +76,9 @@ TEST(MeshIo, BadInputsAreNamed) {
                ErrorCode::Parse, "unsupported tag 'hole'");
   expect_error([&] { read_obj_cage(temp_file("tag3.obj", std::string(kCubeObj) + "t crease 2/1/0 1\n")); },
                ErrorCode::Parse, "missing");
+  // Found by fuzz_obj_reader: a negative count threw std::length_error past the error handling.
+  expect_error([&] { read_obj_cage(temp_file("tag4.obj", std::string(kCubeObj) + "t crease -2/1/0 1 2 3\n")); },
+               ErrorCode::Parse, "invalid counts '-2/1/0'");
 }
 
 TEST(MeshIo, FaceCornerWithoutVertexIndexIsRefused) {
