@@ -144,9 +144,13 @@ static PolyMesh read_obj_with(const std::string& path, const ObjSideInfo& info) 
   CollectingImporter importer(mesh);
   IO::Options opt;
   bool ok;
-  {
+  try {
     std::lock_guard<std::mutex> lock(g_reader_mutex);
     ok = IO::IOManager().read(path, importer, opt);
+  } catch (const std::bad_alloc&) {
+    throw;
+  } catch (const std::exception& e) {  // the reader's own failures become ours
+    throw Error(ErrorCode::Parse, "'" + path + "' could not be read: " + e.what());
   }
   if (!ok && mesh.vertex_count() == 0)
     throw Error(ErrorCode::Parse, "'" + path + "' is not a readable OBJ file or has no vertices");
