@@ -175,17 +175,23 @@ void cage_positions(const Mesh *mesh, const float mat[4][4], std::vector<float> 
   }
 }
 
+enum class GroupWeights { Unset, Missing, Read };
+
 /** Per-vertex weights from a vertex group: the group's weight (inverted on request), 0 outside
- * the group. Returns false when no group is named (the caller then uses the frame type). */
-bool group_weights(Object *ob,
-                   Mesh *mesh,
-                   const char *name,
-                   const bool invert,
-                   const int verts_num,
-                   std::vector<float> &r_weights)
+ * the group. Unset when no group is named, Missing when the named group does not exist (renamed or
+ * deleted): then r_weights is untouched and the caller falls back and warns. */
+GroupWeights group_weights(Object *ob,
+                           Mesh *mesh,
+                           const char *name,
+                           const bool invert,
+                           const int verts_num,
+                           std::vector<float> &r_weights)
 {
   if (name[0] == '\0') {
-    return false;
+    return GroupWeights::Unset;
+  }
+  if (BKE_id_defgroup_name_index(static_cast<const ID *>(ob->data), name) == -1) {
+    return GroupWeights::Missing;
   }
   const MDeformVert *dvert = nullptr;
   int index = -1;
@@ -197,7 +203,7 @@ bool group_weights(Object *ob,
       r_weights[size_t(i)] = invert ? 1.0f - w : w;
     }
   }
-  return true;
+  return GroupWeights::Read;
 }
 
 /** Ends a bind request that failed: the reason stays on the panel until the next bind. */
@@ -407,30 +413,39 @@ void subd_affector_do(ModifierData *md,
     in.cage_positions = rt->cage;
     in.skin_positions = ptf::Span<const float>(&vertexCos[0][0], size_t(verts_num) * 3);
     const ptf::FrameWeights defaults = frame_weights(smd->frame_type);
-    if (!group_weights(ob,
-                       mesh,
-                       smd->translation_defgrp_name,
-                       smd->flags & MOD_SUBDAFF_INVERT_TRANSLATION_VGROUP,
-                       verts_num,
-                       rt->translation)) {
-      rt->translation.assign(size_t(verts_num), defaults.translation);
-    }
-    if (!group_weights(ob,
-                       mesh,
-                       smd->rotation_defgrp_name,
-                       smd->flags & MOD_SUBDAFF_INVERT_ROTATION_VGROUP,
-                       verts_num,
-                       rt->rotation)) {
-      rt->rotation.assign(size_t(verts_num), defaults.rotation);
+    /* A named group that no longer exists (renamed, deleted) falls back to the frame type (or, for
+     * the influence group, to full influence, as Surface Deform does) and says so. */
+    const char *missing = nullptr;
+    const struct {
+      const char *name;
+      bool invert;
+      std::vector<float> *weights;
+      float fallback; /* unused for the influence group: no influence array means 1 */
+    } groups[] = {
+        {smd->translation_defgrp_name,
+         bool(smd->flags & MOD_SUBDAFF_INVERT_TRANSLATION_VGROUP),
+         &rt->translation,
+         defaults.translation},
+        {smd->rotation_defgrp_name,
+         bool(smd->flags & MOD_SUBDAFF_INVERT_ROTATION_VGROUP),
+         &rt->rotation,
+         defaults.rotation},
+        {smd->defgrp_name, bool(smd->flags & MOD_SUBDAFF_INVERT_VGROUP), &rt->influence, 1.0f},
+    };
+    bool influence_read = false;
+    for (const auto &g : groups) {
+      const GroupWeights got = group_weights(ob, mesh, g.name, g.invert, verts_num, *g.weights);
+      if (got != GroupWeights::Read && g.weights != &rt->influence) {
+        g.weights->assign(size_t(verts_num), g.fallback);
+      }
+      if (got == GroupWeights::Missing && missing == nullptr) {
+        missing = g.name;
+      }
+      influence_read = got == GroupWeights::Read && g.weights == &rt->influence;
     }
     in.translation_weights = rt->translation;
     in.rotation_weights = rt->rotation;
-    if (group_weights(ob,
-                      mesh,
-                      smd->defgrp_name,
-                      smd->flags & MOD_SUBDAFF_INVERT_VGROUP,
-                      verts_num,
-                      rt->influence)) {
+    if (influence_read) {
       in.influence = rt->influence;
     }
     in.strength = clamp_f(smd->strength, 0.0f, 1.0f);
@@ -438,6 +453,13 @@ void subd_affector_do(ModifierData *md,
                                                            ptf::OffsetSource::Bind;
     /* In place: the core validates everything before it writes. */
     deformer->deform(in, ptf::Span<float>(&vertexCos[0][0], size_t(verts_num) * 3));
+    if (missing != nullptr) {
+      BKE_modifier_set_warning(ob,
+                               md,
+                               "Vertex group \"%s\" not found: using the frame type; rename it "
+                               "back or pick another group",
+                               missing);
+    }
   }
   catch (const ptf::Error &e) {
     BKE_modifier_set_error(ob, md, "%s", sentence(e.what()).c_str());

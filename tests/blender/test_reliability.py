@@ -27,9 +27,11 @@ class RiggerActions(T.unittest.TestCase):
         bpy.context.view_layer.objects.active = skin
         bpy.ops.ed.undo_push(message="bound")
         bpy.data.objects.remove(cage)
-        self.assertIn("No affector object", skin.modifiers[0].error if T.evaluated(skin) else "")
+        bpy.ops.ed.undo_push(message="affector deleted")
+        pos = T.evaluated(skin)
+        self.assertIn("No affector object", skin.modifiers[0].error)
         self.assertTrue(skin.modifiers[0].is_bound)
-        self.assertLess(T.max_distance(T.evaluated(skin), T.input_positions(skin)), 1e-9)
+        self.assertLess(T.max_distance(pos, T.input_positions(skin)), 1e-9)
         bpy.ops.ed.undo()
         skin = bpy.data.objects["skin"]
         self.assertIsNotNone(skin.modifiers[0].affector)
@@ -60,16 +62,18 @@ class RiggerActions(T.unittest.TestCase):
         mod.translation_vertex_group = g.name
         T.evaluated(skin)
         self.assertEqual(mod.error, "")
-        g.name = "renamed"
+        g.name = "renamed"  # Blender does not follow renames into modifier settings
         T.evaluated(skin)
-        if mod.translation_vertex_group == "renamed":  # Blender followed the rename
-            self.assertEqual(mod.error, "")
-        else:
-            self.assertIn('Vertex group "brow translation" not found', mod.error)
-        skin.vertex_groups.remove(skin.vertex_groups["renamed"])
-        mod.translation_vertex_group = "gone"
+        self.assertEqual(mod.translation_vertex_group, "brow translation")
+        self.assertIn('Vertex group "brow translation" not found', mod.error)
+        self.assertIn("rename it back or pick another group", mod.error)
+        g.name = "brow translation"  # renaming it back fixes it
+        T.evaluated(skin)
+        self.assertEqual(mod.error, "")
+        skin.vertex_groups.remove(g)
+        skin.update_tag()  # removing a group through Python does not tag the object itself
         pos = T.evaluated(skin)
-        self.assertIn('Vertex group "gone" not found', mod.error)
+        self.assertIn('Vertex group "brow translation" not found', mod.error)
         self.assertTrue(mod.is_bound)
         for p in pos:
             self.assertTrue(all(abs(c) < 1e6 for c in p))
@@ -101,6 +105,7 @@ class RiggerActions(T.unittest.TestCase):
         bpy.ops.ed.undo_push(message="before apply")
         with bpy.context.temp_override(object=skin, active_object=skin):
             bpy.ops.object.modifier_apply(modifier=mod.name)
+        bpy.ops.ed.undo_push(message="applied")
         self.assertEqual(len(skin.modifiers), 0)
         self.assertLess(T.max_distance(T.input_positions(skin), want), 1e-6)
         bpy.ops.ed.undo()
