@@ -413,6 +413,19 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
     check_weights(opt.rotation_weights, n, "rotation");
 
     auto surface = LimitSurface::create(cage.topology, opt.surface);
+    if (opt.memory_limit_bytes > 0) {
+      // The search index (grid points, triangles, cell bounds) and the per-vertex results.
+      const double rate = opt.tessellation_rate, nptex = surface->ptex_face_count();
+      const double index = nptex * ((rate + 1) * (rate + 1) * 12 + rate * rate * (2 * 12 + 4));
+      const double total = index + double(surface->control_point_count()) * 24 + double(n) * 64;
+      if (total > double(opt.memory_limit_bytes))
+        throw Error(ErrorCode::ResourceLimit,
+                    "binding needs about " + std::to_string(int64_t(total / 1e6)) +
+                        " MB (search index " + std::to_string(int64_t(index / 1e6)) + " MB for " +
+                        std::to_string(int64_t(nptex)) + " ptex faces at tessellation rate " +
+                        std::to_string(opt.tessellation_rate) + "), over the limit of " +
+                        std::to_string(opt.memory_limit_bytes / 1000000) + " MB");
+    }
     std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
     surface->compute_control_points(cage.positions.data(), cp.data());
     const LimitTessellation tess(*surface, cp.data(), opt.tessellation_rate);

@@ -100,8 +100,10 @@ TEST(Deformer, RigidMotionOfCageMovesSkinRigidly) {
 TEST(Deformer, WeightsChangeWithoutRebinding) {
   const Cage cage = test::brow_strip(6, 0.0);
   const PolyMesh skin = test::skin_grid(0.5, 5.5, 20, 0.2, 1.8, 8, 0.3);
-  auto poly_table = std::make_shared<BindTable>(bind_to_limit_surface(
-      cage, skin.positions, BindOptions{{}, 4, 40, INFINITY, frame_type_weights(FrameType::Poly)}));
+  BindOptions poly_options;
+  poly_options.default_weights = frame_type_weights(FrameType::Poly);
+  auto poly_table =
+      std::make_shared<BindTable>(bind_to_limit_surface(cage, skin.positions, poly_options));
   auto pt_table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin.positions));
   const Cage posed = test::brow_strip(6, 1.0);
   const Deformer poly(poly_table), pt(pt_table);

@@ -104,9 +104,27 @@ TEST(ReliabilityMatrix, SkinOfOneAndOfZeroVertices) {
   }
 }
 
+// A bind over its memory budget is refused before it allocates, naming the sizes.
+TEST(ReliabilityMatrix, MemoryBudgetIsEnforced) {
+  BindOptions o;
+  o.tessellation_rate = 64;
+  o.memory_limit_bytes = 256u << 20;
+  try {
+    bind_to_limit_surface(test::torus(64, 64), std::vector<float>{2.7f, 0.f, 0.f}, o);
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ErrorCode::ResourceLimit);
+    EXPECT_NE(std::string(e.what()).find("over the limit of 268 MB"), std::string::npos) << e.what();
+  }
+  o.tessellation_rate = 4;  // the same cage within budget binds
+  EXPECT_NO_THROW(bind_to_limit_surface(test::torus(64, 64), std::vector<float>{2.7f, 0.f, 0.f}, o));
+}
+
+#if !defined(__SANITIZE_ADDRESS__)
 // An allocation the machine cannot satisfy is a ptf::Error(ResourceLimit), not an abort. A child
 // process caps its address space at its current size + 256 MB and asks for a tessellation that
-// needs about 600 MB.
+// needs about 600 MB. (Not in the ASan build: ASan's operator new aborts on out-of-memory by design
+// instead of throwing std::bad_alloc; MemoryBudgetIsEnforced covers that build.)
 TEST(ReliabilityMatrix, ImpossibleAllocationIsAnError) {
   const pid_t pid = fork();
   ASSERT_GE(pid, 0);
@@ -131,6 +149,45 @@ TEST(ReliabilityMatrix, ImpossibleAllocationIsAnError) {
   ASSERT_EQ(waitpid(pid, &status, 0), pid);
   ASSERT_TRUE(WIFEXITED(status)) << "the child died of a signal: an abort, not an error";
   EXPECT_EQ(WEXITSTATUS(status), 0) << "1: wrong error, 2: no error, 3: setrlimit failed";
+}
+#endif
+
+// Binding 1M skin vertices on a 1024-face cage stays under 128 MB peak resident memory (measured
+// in a child process; a Release build peaks near 60 MB). The ASan build is allowed 1 GB: its shadow
+// memory, redzones and quarantine multiply the footprint (measured ~560 MB).
+TEST(ReliabilityMatrix, MillionVertexBindStaysWithinMemoryBound) {
+  const pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    const Cage cage = test::torus(32, 32);
+    std::vector<float> skin;
+    skin.reserve(3 * 1000000);
+    for (int k = 0; k < 1000000; ++k) {
+      const double a = 2 * M_PI * (k % 1000) / 1000.0, b = 2 * M_PI * (k / 1000) / 1000.0;
+      const double R = 2.0, r = 0.66;
+      skin.insert(skin.end(), {float((R + r * std::cos(b)) * std::cos(a)),
+                               float((R + r * std::cos(b)) * std::sin(a)), float(r * std::sin(b))});
+    }
+    try {
+      const BindTable t = bind_to_limit_surface(cage, skin);
+      _exit(t.skin_vertex_count() == 1000000 && t.unbound_count() == 0 ? 0 : 1);
+    } catch (...) {
+      _exit(1);
+    }
+  }
+  int status = 0;
+  ASSERT_EQ(waitpid(pid, &status, 0), pid);
+  ASSERT_TRUE(WIFEXITED(status));
+  ASSERT_EQ(WEXITSTATUS(status), 0);
+  rusage usage{};
+  ASSERT_EQ(getrusage(RUSAGE_CHILDREN, &usage), 0);
+  RecordProperty("peak_rss_kb", static_cast<int>(usage.ru_maxrss));
+#if defined(__SANITIZE_ADDRESS__)
+  constexpr long kBoundKb = 1024 * 1024;
+#else
+  constexpr long kBoundKb = 128 * 1024;
+#endif
+  EXPECT_LT(usage.ru_maxrss, kBoundKb) << "peak resident set (KB)";
 }
 
 }  // namespace

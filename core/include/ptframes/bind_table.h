@@ -28,6 +28,9 @@ struct BindOptions {
   /// Skin vertices farther than this from the limit surface stay unbound (they pass through
   /// unchanged and are counted in BindTable::unbound_count()); infinity binds every vertex.
   double max_distance = std::numeric_limits<double>::infinity();
+  /// Refuse (ptf::Error(ResourceLimit)) a bind whose estimated memory exceeds this many bytes;
+  /// 0: no limit (running out of memory is still ptf::Error(ResourceLimit), never an abort).
+  size_t memory_limit_bytes = 0;
   /// Frame weights of vertices without per-vertex weights (default: POLY_TRANSLATION).
   FrameWeights default_weights = frame_type_weights(FrameType::PolyTranslation);
   /// Optional per-vertex translation weights t (#N values in [0,1]); empty: default_weights.
