@@ -175,6 +175,41 @@ class BadInputMatrix(T.unittest.TestCase):
                            skin_points=((2e6, -1e6, 3e6),))
         self.assertTrue(mod.is_bound, mod.error)
 
+    def skin_on_limit_point(self, cage, ptex_corner):
+        """A skin vertex exactly on the affector's limit surface at a cage vertex (its limit
+        position, from a level-6 Subdivision Surface of the cage), bound and posed."""
+        sub = cage.modifiers.new("limit", 'SUBSURF')
+        sub.levels = 6
+        sub.use_limit_surface = True
+        dg = bpy.context.evaluated_depsgraph_get()
+        dg.update()
+        limit_co = cage.evaluated_get(dg).data.vertices[ptex_corner].co.copy()
+        cage.modifiers.remove(sub)
+        skin = T.mesh_object("skin", [tuple(limit_co)], [])
+        mod = T.add_affector_modifier(skin, cage)
+        T.bind(skin, mod)
+        self.assertTrue(mod.is_bound, mod.error)
+        self.assertLess((T.evaluated(skin)[0] - limit_co).length, 1e-4)
+        for v in cage.data.vertices:
+            v.co *= 1.3
+        cage.data.update()
+        self.assertTrue(all(c == c for c in T.evaluated(skin)[0]))
+        self.assertEqual(mod.error, "")
+
+    def test_skin_on_a_crease(self):
+        T.reset()
+        cage = T.cube_cage()
+        cage.data.edges[0].crease = 1.0
+        self.skin_on_limit_point(cage, cage.data.edges[0].vertices[0])
+
+    def test_skin_at_an_extraordinary_vertex(self):
+        T.reset()
+        self.skin_on_limit_point(T.cube_cage(), 0)  # valence 3
+
+    def test_skin_at_a_boundary_corner(self):
+        T.reset()
+        self.skin_on_limit_point(T.strip_cage(nx=4), 0)
+
     def test_skin_without_vertices(self):
         T.reset()
         cage = T.cube_cage()
