@@ -40,6 +40,8 @@ class RiggerActions(T.unittest.TestCase):
 
     def test_changing_the_affector_topology_asks_for_a_rebind(self):
         cage, skin, mod = bound_setup()
+        bpy.context.view_layer.objects.active = skin
+        bpy.ops.ed.undo_push(message="bound")
         bm = bmesh.new()
         bm.from_mesh(cage.data)
         bmesh.ops.subdivide_edges(bm, edges=bm.edges[:], cuts=1, use_grid_fill=True)
@@ -49,6 +51,17 @@ class RiggerActions(T.unittest.TestCase):
         T.evaluated(skin)
         self.assertIn("Affector vertices changed from 8 to", mod.error)
         self.assertTrue(mod.is_bound)
+        bpy.ops.ed.undo_push(message="subdivided")
+        bpy.ops.ed.undo()  # undoing the edit brings back a working setup
+        skin = bpy.data.objects["skin"]
+        mod = skin.modifiers[0]
+        T.evaluated(skin)
+        self.assertEqual(mod.error, "")
+        bpy.ops.ed.redo()
+        skin = bpy.data.objects["skin"]
+        mod = skin.modifiers[0]
+        T.evaluated(skin)
+        self.assertIn("Affector vertices changed from 8 to", mod.error)
         T.bind(skin, mod)  # unbind
         T.bind(skin, mod)  # rebind to the new topology
         self.assertTrue(mod.is_bound)
@@ -70,11 +83,19 @@ class RiggerActions(T.unittest.TestCase):
         g.name = "brow translation"  # renaming it back fixes it
         T.evaluated(skin)
         self.assertEqual(mod.error, "")
+        bpy.context.view_layer.objects.active = skin
+        bpy.ops.ed.undo_push(message="painted")
         skin.vertex_groups.remove(g)
         skin.update_tag()  # removing a group through Python does not tag the object itself
+        bpy.ops.ed.undo_push(message="group deleted")
         pos = T.evaluated(skin)
         self.assertIn('Vertex group "brow translation" not found', mod.error)
         self.assertTrue(mod.is_bound)
+        bpy.ops.ed.undo()
+        skin = bpy.data.objects["skin"]
+        T.evaluated(skin)
+        self.assertIn("brow translation", skin.vertex_groups)
+        self.assertEqual(skin.modifiers[0].error, "")
         for p in pos:
             self.assertTrue(all(abs(c) < 1e6 for c in p))
 
