@@ -24,7 +24,7 @@ for target in fuzz_bind_data fuzz_obj_reader fuzz_affector; do
   "$build/bin/$target" -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 \
     -print_final_stats=1 -artifact_prefix="$build/artifacts/$target-" \
     "$work" "$repo/tests/fuzz/corpus/$target" > "$build/$target.log" 2>&1 || status=$?
-  grep -E '^(#[0-9]+ *DONE|stat::number_of_executed_units|==[0-9]+==ERROR|SUMMARY)' "$build/$target.log" || true
+  grep -aE '^(#[0-9]+ *DONE|stat::number_of_executed_units|==[0-9]+==ERROR|SUMMARY)' "$build/$target.log" || true
   if [ "$status" -ne 0 ]; then
     tail -40 "$build/$target.log"
     say "$target FAILED (exit $status; input saved in $build/artifacts)"

@@ -28,7 +28,7 @@ blender_pkgs=(
   libx11-dev libxi-dev libxxf86vm-dev libxfixes-dev libxrender-dev libxkbcommon-dev libxcursor-dev
   libxrandr-dev libxinerama-dev libgl-dev libegl-dev libgl1-mesa-dri libegl-mesa0
   libpugixml-dev libfftw3-dev libgmp-dev libboost-dev
-  xvfb xauth openimageio-tools
+  xvfb xauth openimageio-tools python3-matplotlib
 )
 
 pkgs=("${core_pkgs[@]}")

@@ -1,0 +1,201 @@
+"""Side-by-side benchmark in the patched Blender: SubD Affector vs Surface Deform.
+
+    build/blender/bin/blender -b --factory-startup --python scripts/ptf_benchmark_blender.py -- \\
+        [--sizes 10000 100000 1000000] [--cages regular irregular] [--faces 1000 10000] \\
+        [--frames 5] [--out build/benchmark]
+
+Builds the same scenes for every contender in one process — a skin (a dense torus shell near the
+affector's limit surface) and an affector cage (a quad torus of ~1k or ~10k faces: "regular", or the
+same with every quad split in two and creases on a ring: "irregular") — and times, per contender:
+  - bind: the bind operator, wall time;
+  - deform: one depsgraph update with the affector moving, modifier on minus modifier off, best of
+    --frames frames.
+Contenders: SubD Affector (POLY, LIMIT, POLY_TRANSLATION), Surface Deform bound to the cage, and
+Surface Deform bound to the cage with a level-2 Subdivision Surface modifier on it (what Blender
+riggers do today to follow a smooth affector). Prints a table with ratios against Surface Deform,
+writes OUT/benchmark.json and, when matplotlib is available, OUT/benchmark.png (ns per vertex vs
+vertex count, log-log).
+"""
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+import bpy
+
+
+def parse_args():
+    argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
+    ap = argparse.ArgumentParser(prog="ptf_benchmark_blender.py")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[10000, 100000, 1000000])
+    ap.add_argument("--cages", nargs="+", default=["regular", "irregular"])
+    ap.add_argument("--faces", type=int, nargs="+", default=[1000, 10000])
+    ap.add_argument("--frames", type=int, default=5)
+    ap.add_argument("--out", default=os.path.join(os.getcwd(), "build", "benchmark"))
+    return ap.parse_args(argv)
+
+
+def torus_cage(name, n, irregular):
+    R, r = 2.0, 0.7
+    verts = [((R + r * math.cos(2 * math.pi * j / n)) * math.cos(2 * math.pi * i / n),
+              (R + r * math.cos(2 * math.pi * j / n)) * math.sin(2 * math.pi * i / n),
+              r * math.sin(2 * math.pi * j / n)) for j in range(n) for i in range(n)]
+    faces = []
+    for j in range(n):
+        for i in range(n):
+            q = (j * n + i, j * n + (i + 1) % n, ((j + 1) % n) * n + (i + 1) % n, ((j + 1) % n) * n + i)
+            faces += [(q[0], q[1], q[2]), (q[0], q[2], q[3])] if irregular else [q]
+    me = bpy.data.meshes.new(name)
+    me.from_pydata(verts, [], faces)
+    if irregular:  # a creased ring
+        for e in me.edges:
+            a, b = e.vertices
+            if a // n == 0 and b // n == 0:
+                e.crease = 0.8
+    me.update()
+    ob = bpy.data.objects.new(name, me)
+    bpy.context.scene.collection.objects.link(ob)
+    return ob
+
+
+def torus_skin(name, count):
+    side = int(math.ceil(math.sqrt(count)))
+    R, r = 2.0, 0.66
+    verts = [((R + r * math.cos(2 * math.pi * (k // side) / side)) * math.cos(2 * math.pi * (k % side) / side),
+              (R + r * math.cos(2 * math.pi * (k // side) / side)) * math.sin(2 * math.pi * (k % side) / side),
+              r * math.sin(2 * math.pi * (k // side) / side)) for k in range(count)]
+    me = bpy.data.meshes.new(name)
+    me.vertices.add(count)
+    me.vertices.foreach_set("co", [c for v in verts for c in v])
+    me.update()
+    ob = bpy.data.objects.new(name, me)
+    bpy.context.scene.collection.objects.link(ob)
+    return ob
+
+
+def update():
+    dg = bpy.context.evaluated_depsgraph_get()
+    dg.update()
+    return dg
+
+
+def pose(cage, frame):
+    """Moves the affector's vertices (a travelling wave) and tags it."""
+    co = [0.0] * (3 * len(cage.data.vertices))
+    cage.data.vertices.foreach_get("co", co)
+    for i in range(0, len(co), 3):
+        co[i + 2] += 0.02 * math.sin(co[i] * 3.0 + frame)
+    cage.data.vertices.foreach_set("co", co)
+    cage.data.update()
+
+
+def timed_bind(skin, mod):
+    op = bpy.ops.object.subd_affector_bind if mod.type == 'SUBD_AFFECTOR' else bpy.ops.object.surfacedeform_bind
+    t0 = time.perf_counter()
+    with bpy.context.temp_override(object=skin, active_object=skin):
+        op(modifier=mod.name)
+    update()
+    return time.perf_counter() - t0
+
+
+def frame_time(skin, cage, mod, frames):
+    """Best per-frame depsgraph update with the modifier on, minus the same with it off."""
+    def best(show):
+        mod.show_viewport = show
+        update()
+        times = []
+        for f in range(frames):
+            pose(cage, f)
+            t0 = time.perf_counter()
+            dg = update()
+            skin.evaluated_get(dg).data.vertices[0].co  # make sure the skin was evaluated
+            times.append(time.perf_counter() - t0)
+        return min(times)
+    on, off = best(True), best(False)
+    mod.show_viewport = True
+    return max(on - off, 0.0)
+
+
+def run_case(cage_kind, faces, size, frames):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    n = max(4, int(round(math.sqrt(faces / (2 if cage_kind == "irregular" else 1)))))
+    results = []
+    contenders = [("SubD Affector " + ft, 'SUBD_AFFECTOR', ft, False) for ft in ('POLY', 'LIMIT', 'POLY_TRANSLATION')]
+    contenders += [("Surface Deform", 'SURFACE_DEFORM', None, False),
+                   ("Surface Deform + Subsurf 2", 'SURFACE_DEFORM', None, True)]
+    for label, kind, frame_type, subsurf in contenders:
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        cage = torus_cage("cage", n, cage_kind == "irregular")
+        if subsurf:
+            cage.modifiers.new("subsurf", 'SUBSURF').levels = 2
+        skin = torus_skin("skin", size)
+        mod = skin.modifiers.new(label, kind)
+        if kind == 'SUBD_AFFECTOR':
+            mod.affector = cage
+            mod.frame_type = frame_type
+        else:
+            mod.target = cage
+        bind = timed_bind(skin, mod)
+        bound = mod.is_bound
+        deform = frame_time(skin, cage, mod, frames) if bound else float("nan")
+        results.append({"contender": label, "cage": cage_kind, "cage_faces": len(cage.data.polygons),
+                        "vertices": size, "bind_s": bind, "deform_s": deform, "bound": bound,
+                        "error": getattr(mod, "error", "")})
+        print("[bench] %-28s %-9s %6d faces %8d verts: bind %8.3f s  deform %8.2f ms  %s"
+              % (label, cage_kind, len(cage.data.polygons), size, bind, deform * 1e3,
+                 "" if bound else "NOT BOUND"), flush=True)
+    return results
+
+
+def report(results, out):
+    os.makedirs(out, exist_ok=True)
+    with open(os.path.join(out, "benchmark.json"), "w") as f:
+        json.dump({"machine": os.uname()._asdict() if hasattr(os.uname(), "_asdict") else str(os.uname()),
+                   "results": results}, f, indent=1)
+    print("\n%-28s %-9s %6s %8s %12s %12s %10s %10s" % ("contender", "cage", "faces", "verts", "bind us/v",
+                                                        "deform ns/v", "bind x", "deform x"))
+    for r in results:
+        sd = next(x for x in results if x["contender"] == "Surface Deform" and x["cage"] == r["cage"]
+                  and x["cage_faces"] == r["cage_faces"] and x["vertices"] == r["vertices"])
+        print("%-28s %-9s %6d %8d %12.2f %12.1f %10.1f %10.1f" % (
+            r["contender"], r["cage"], r["cage_faces"], r["vertices"], r["bind_s"] / r["vertices"] * 1e6,
+            r["deform_s"] / r["vertices"] * 1e9, sd["bind_s"] / r["bind_s"],
+            sd["deform_s"] / r["deform_s"] if r["deform_s"] > 0 else float("nan")))
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("[bench] matplotlib not available: no plot")
+        return
+    fig, ax = plt.subplots(figsize=(8, 5))
+    keys = sorted({(r["contender"], r["cage"], r["cage_faces"]) for r in results})
+    for key in keys:
+        rows = sorted((r for r in results if (r["contender"], r["cage"], r["cage_faces"]) == key),
+                      key=lambda r: r["vertices"])
+        ax.plot([r["vertices"] for r in rows], [r["deform_s"] / r["vertices"] * 1e9 for r in rows],
+                marker="o", label="%s (%s, %d faces)" % key)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("skin vertices")
+    ax.set_ylabel("deform ns per vertex per frame")
+    ax.legend(fontsize=6)
+    ax.grid(True, which="both", alpha=0.3)
+    fig.savefig(os.path.join(out, "benchmark.png"), dpi=120, bbox_inches="tight")
+    print("[bench] plot: %s" % os.path.join(out, "benchmark.png"))
+
+
+def main():
+    args = parse_args()
+    results = []
+    for cage_kind in args.cages:
+        for faces in args.faces:
+            for size in args.sizes:
+                results += run_case(cage_kind, faces, size, args.frames)
+    report(results, args.out)
+
+
+if __name__ == "__main__":
+    main()
