@@ -33,16 +33,7 @@ BindTable sample_table() {
   return bind_to_limit_surface(c, skin, o);
 }
 
-template <class F>
-void expect_error(F&& f, ErrorCode code, const std::string& text) {
-  try {
-    f();
-    FAIL() << "no error thrown, expected: " << text;
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), code) << e.what();
-    EXPECT_NE(std::string(e.what()).find(text), std::string::npos) << e.what();
-  }
-}
+using test::expect_error;
 
 void put_u32(std::vector<uint8_t>& b, size_t at, uint32_t x) {
   for (int i = 0; i < 4; ++i) b[at + i] = uint8_t(x >> (8 * i));

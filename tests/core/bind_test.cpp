@@ -167,16 +167,7 @@ TEST(Bind, ProgressReachesOneAndCanCancel) {
   }
 }
 
-template <class F>
-void expect_error(F&& f, ErrorCode code, const std::string& text) {
-  try {
-    f();
-    FAIL() << "no error thrown, expected: " << text;
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), code) << e.what();
-    EXPECT_NE(std::string(e.what()).find(text), std::string::npos) << e.what();
-  }
-}
+using test::expect_error;
 
 TEST(BindBadInput, EmptySkin) {
   expect_error([] { bind_to_limit_surface(test::cube(), std::vector<float>{}); },

@@ -7,17 +7,7 @@
 namespace ptf {
 namespace {
 
-/// Expects `f` to throw ptf::Error with `code` and a message containing `text`.
-template <class F>
-void expect_error(F&& f, ErrorCode code, const std::string& text) {
-  try {
-    f();
-    FAIL() << "no error thrown, expected: " << text;
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), code) << e.what();
-    EXPECT_NE(std::string(e.what()).find(text), std::string::npos) << e.what();
-  }
-}
+using test::expect_error;
 
 TEST(Cage, FixturesAreValid) {
   EXPECT_NO_THROW(validate_cage(test::cube()));

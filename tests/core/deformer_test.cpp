@@ -236,16 +236,7 @@ TEST(Deformer, CollapsedCageGivesFiniteOutput) {
   for (float x : deform(d, collapsed)) ASSERT_TRUE(std::isfinite(x));
 }
 
-template <class F>
-void expect_error(F&& f, ErrorCode code, const std::string& text) {
-  try {
-    f();
-    FAIL() << "no error thrown, expected: " << text;
-  } catch (const Error& e) {
-    EXPECT_EQ(e.code(), code) << e.what();
-    EXPECT_NE(std::string(e.what()).find(text), std::string::npos) << e.what();
-  }
-}
+using test::expect_error;
 
 class DeformerBadInput : public ::testing::Test {
  protected:

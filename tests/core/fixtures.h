@@ -5,7 +5,12 @@
 #include <random>
 #include <vector>
 
+#include <gtest/gtest.h>
+
+#include <string>
+
 #include "ptframes/cage.h"
+#include "ptframes/error.h"
 #include "ptframes/mesh_io.h"
 
 namespace ptf::test {
@@ -39,5 +44,17 @@ void apply_rigid(std::vector<float>& P, const double R[3][3], const double t[3])
 void random_rigid(std::mt19937& rng, double R[3][3], double t[3], double s);
 
 double max_distance(const std::vector<float>& a, const std::vector<float>& b);
+
+/// Expects `f` to throw ptf::Error with `code` and a message containing `text`.
+template <class F>
+void expect_error(F&& f, ErrorCode code, const std::string& text) {
+  try {
+    f();
+    FAIL() << "no error thrown, expected: " << text;
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), code) << e.what();
+    EXPECT_NE(std::string(e.what()).find(text), std::string::npos) << e.what();
+  }
+}
 
 }  // namespace ptf::test

@@ -152,42 +152,51 @@ TEST(ReliabilityMatrix, ImpossibleAllocationIsAnError) {
 }
 #endif
 
-// Binding 1M skin vertices on a 1024-face cage stays under 128 MB peak resident memory (measured
-// in a child process; a Release build peaks near 60 MB). The ASan build is allowed 1 GB: its shadow
-// memory, redzones and quarantine multiply the footprint (measured ~560 MB).
+/// A /proc/self/status field in kB ("VmRSS", "VmHWM"), -1 if missing.
+long status_kb(const std::string& field) {
+  std::ifstream is("/proc/self/status");
+  std::string line;
+  while (std::getline(is, line))
+    if (line.compare(0, field.size() + 1, field + ":") == 0) return std::stol(line.substr(field.size() + 1));
+  return -1;
+}
+
+// Binding 1M skin vertices on a 1024-face cage needs under 128 MB of memory on top of its input
+// (measured in a forked child as peak minus starting resident set; a Release build needs 30-40 MB).
+// The ASan build is allowed 1 GB: its shadow memory, redzones and quarantine multiply the footprint.
 TEST(ReliabilityMatrix, MillionVertexBindStaysWithinMemoryBound) {
-  const pid_t pid = fork();
-  ASSERT_GE(pid, 0);
-  if (pid == 0) {
-    const Cage cage = test::torus(32, 32);
-    std::vector<float> skin;
-    skin.reserve(3 * 1000000);
-    for (int k = 0; k < 1000000; ++k) {
-      const double a = 2 * M_PI * (k % 1000) / 1000.0, b = 2 * M_PI * (k / 1000) / 1000.0;
-      const double R = 2.0, r = 0.66;
-      skin.insert(skin.end(), {float((R + r * std::cos(b)) * std::cos(a)),
-                               float((R + r * std::cos(b)) * std::sin(a)), float(r * std::sin(b))});
-    }
-    try {
-      const BindTable t = bind_to_limit_surface(cage, skin);
-      _exit(t.skin_vertex_count() == 1000000 && t.unbound_count() == 0 ? 0 : 1);
-    } catch (...) {
-      _exit(1);
-    }
-  }
-  int status = 0;
-  ASSERT_EQ(waitpid(pid, &status, 0), pid);
-  ASSERT_TRUE(WIFEXITED(status));
-  ASSERT_EQ(WEXITSTATUS(status), 0);
-  rusage usage{};
-  ASSERT_EQ(getrusage(RUSAGE_CHILDREN, &usage), 0);
-  RecordProperty("peak_rss_kb", static_cast<int>(usage.ru_maxrss));
 #if defined(__SANITIZE_ADDRESS__)
   constexpr long kBoundKb = 1024 * 1024;
 #else
   constexpr long kBoundKb = 128 * 1024;
 #endif
-  EXPECT_LT(usage.ru_maxrss, kBoundKb) << "peak resident set (KB)";
+  const Cage cage = test::torus(32, 32);
+  std::vector<float> skin;
+  skin.reserve(3 * 1000000);
+  for (int k = 0; k < 1000000; ++k) {
+    const double a = 2 * M_PI * (k % 1000) / 1000.0, b = 2 * M_PI * (k / 1000) / 1000.0;
+    const double R = 2.0, r = 0.66;
+    skin.insert(skin.end(), {float((R + r * std::cos(b)) * std::cos(a)),
+                             float((R + r * std::cos(b)) * std::sin(a)), float(r * std::sin(b))});
+  }
+  const pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    const long before = status_kb("VmRSS");
+    try {
+      const BindTable t = bind_to_limit_surface(cage, skin);
+      if (t.skin_vertex_count() != 1000000 || t.unbound_count() != 0) _exit(2);
+    } catch (...) {
+      _exit(3);
+    }
+    const long used = status_kb("VmHWM") - before;
+    std::fprintf(stderr, "1M-vertex bind: %ld kB over the input\n", used);
+    _exit(before > 0 && used < kBoundKb ? 0 : 1);
+  }
+  int status = 0;
+  ASSERT_EQ(waitpid(pid, &status, 0), pid);
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 0) << "1: over the memory bound, 2: not all bound, 3: bind threw";
 }
 
 }  // namespace
