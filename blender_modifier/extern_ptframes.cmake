@@ -22,7 +22,9 @@ target_include_directories(extern_ptframes
   PRIVATE ${PTF_CORE}/src)
 target_include_directories(extern_ptframes SYSTEM PRIVATE
   ${OPENSUBDIV_INCLUDE_DIRS} ${TBB_INCLUDE_DIRS} ${ZLIB_INCLUDE_DIRS})
-target_compile_options(extern_ptframes PRIVATE -fno-math-errno)
+# The core is tuned at -O3 (its own build); Blender builds Release at -O2, which stops inlining the
+# deform kernel's helpers.
+target_compile_options(extern_ptframes PRIVATE -O3 -fno-math-errno)
 target_link_libraries(extern_ptframes
   ${OPENSUBDIV_LIBRARIES} ${TBB_LIBRARIES} ${PTF_EMBREE_LIBRARY} ${PTF_OPENMESH_LIBRARY}
   ${ZLIB_LIBRARIES})
