@@ -1,9 +1,13 @@
 #!/usr/bin/env bash
 # Builds the libFuzzer targets (Clang, ASan + UBSan) and runs each for a bounded time on the
 # committed seed corpus. Fails on any crash, leak, timeout or sanitizer report; a crashing input is
-# saved under build/fuzz/artifacts/ (turn it into a regression test).
+# saved under build/fuzz/artifacts/ (turn it into a regression test and a corpus seed).
 #
-#   scripts/fuzz.sh [SECONDS_PER_TARGET]      (default 60; run longer locally, e.g. 3600)
+#   scripts/fuzz.sh [SECONDS_PER_TARGET]      (default 60)
+#   PTF_FUZZ_SEED=0 scripts/fuzz.sh 3600      (hunt: a random seed each run, an hour per target)
+#
+# The default seed is fixed (1), so CI explores the same inputs every run and fails only on what a
+# developer can reproduce with this script; new bugs are hunted with random seeds and longer runs.
 set -euo pipefail
 repo=$(cd "$(dirname "$0")/.." && pwd)
 seconds=${1:-${PTF_FUZZ_SECONDS:-60}}
@@ -17,11 +21,11 @@ cmake -S "$repo" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_
 cmake --build "$build"
 mkdir -p "$build/artifacts"
 for target in fuzz_bind_data fuzz_obj_reader fuzz_affector; do
-  work=$build/corpus/$target   # new inputs go here; the committed seeds stay untouched
-  mkdir -p "$work"
+  work=$build/corpus/$target   # new inputs of this run; the committed seeds stay untouched
+  rm -rf "$work" && mkdir -p "$work"  # every run starts from the committed seeds alone
   say "$target: ${seconds}s"
   status=0
-  "$build/bin/$target" -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 \
+  "$build/bin/$target" -seed="${PTF_FUZZ_SEED:-1}" -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 \
     -print_final_stats=1 -artifact_prefix="$build/artifacts/$target-" \
     "$work" "$repo/tests/fuzz/corpus/$target" > "$build/$target.log" 2>&1 || status=$?
   grep -aE '^(#[0-9]+ *DONE|stat::number_of_executed_units|==[0-9]+==ERROR|SUMMARY)' "$build/$target.log" || true

@@ -111,23 +111,33 @@ ObjSideInfo scan_obj(const std::string& path) {
   size_t no = 0;
   while (std::getline(is, line)) {
     ++no;
-    size_t b = line.find_first_not_of(" \t");
-    if (b == std::string::npos) continue;
-    if (line.compare(b, 2, "f ") == 0 || line.compare(b, 2, "f\t") == 0) {
+    // Records are recognised as OpenMesh's reader does: trim " \t\r\n", skip empty lines,
+    // comments and lines starting with other whitespace, then the keyword is the first token.
+    const size_t first = line.find_first_not_of(" \t\r\n");
+    if (first == std::string::npos || line[first] == '#' ) continue;
+    const size_t last = line.find_last_not_of(" \t\r\n");
+    const std::string record = line.substr(first, last - first + 1);
+    if (std::isspace(static_cast<unsigned char>(record[0]))) continue;
+    std::istringstream tokens(record);
+    std::string keyword;
+    tokens >> keyword;
+    if (keyword == "f") {
       info.face_lines.push_back(no);
       // OpenMesh 9's reader asserts (aborts) on a face corner without a vertex index ("/1/2"):
       // refuse those records before it sees them.
-      std::istringstream tokens(line.substr(b + 2));
       std::string tok;
       while (info.malformed_face_line == 0 && tokens >> tok) {
-        size_t k = tok[0] == '-' ? 1 : 0;
+        const size_t k = tok[0] == '-' ? 1 : 0;
         if (k >= tok.size() || !std::isdigit(static_cast<unsigned char>(tok[k]))) {
           info.malformed_face_line = no;
           info.malformed_token = tok;
         }
       }
+    } else if (keyword == "t") {
+      std::string rest;
+      std::getline(tokens, rest);
+      info.tags.emplace_back(no, rest);
     }
-    else if (line.compare(b, 2, "t ") == 0) info.tags.emplace_back(no, line.substr(b + 2));
   }
   if (is.bad()) throw Error(ErrorCode::Io, "cannot read '" + path + "'");
   return info;

@@ -76,6 +76,9 @@ TEST(MeshIo, FaceCornerWithoutVertexIndexIsRefused) {
   // Found by fuzz_obj_reader: OpenMesh's reader aborts (an assert) on such a corner.
   expect_error([&] { read_obj(temp_file("corner.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 /1 3/1\n")); },
                ErrorCode::Parse, ":5: face corner '/1' does not start with a vertex index");
+  // Found by fuzz_obj_reader again: a vertical tab after the keyword (OpenMesh splits on any space).
+  expect_error([&] { read_obj(temp_file("corner_vt.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf\v/0 2/0 /\n")); },
+               ErrorCode::Parse, ":4: face corner '/0' does not start with a vertex index");
 }
 
 TEST(MeshIo, WritesAndReadsBackExactly) {
