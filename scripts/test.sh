@@ -5,8 +5,7 @@
 #
 #   scripts/test.sh
 #
-# Environment: PTF_BUILD_DIR (default build), PTF_JOBS (default: all cores), PTF_FUZZ_SECONDS
-# (default 60 per fuzz target).
+# Environment: PTF_BUILD_DIR (default build), PTF_JOBS (default: all cores).
 set -euo pipefail
 repo=$(cd "$(dirname "$0")/.." && pwd)
 build=${PTF_BUILD_DIR:-$repo/build}
@@ -34,8 +33,8 @@ cmake --build "$build/asan" -j "$jobs"
 ASAN_OPTIONS=allocator_may_return_null=1:detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
   ctest --test-dir "$build/asan" --output-on-failure -j "$jobs" -E '^scripts\.'
 
-say "fuzzing: ${PTF_FUZZ_SECONDS:-60} s per target"
-"$repo/scripts/fuzz.sh" "${PTF_FUZZ_SECONDS:-60}"
+say "fuzzing (fixed seed and input counts, about a minute per target)"
+"$repo/scripts/fuzz.sh"
 
 say "running tests"
 ctest --test-dir "$build" --output-on-failure -j "$jobs"

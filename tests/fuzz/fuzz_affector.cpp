@@ -10,6 +10,8 @@
 #include <new>
 #include <vector>
 
+#include <tbb/global_control.h>
+
 #include "ptframes/ptframes.h"
 
 namespace {
@@ -19,6 +21,13 @@ struct Bytes {
   uint8_t next() { return i < n ? p[i++] : 0; }
 };
 }  // namespace
+
+// One thread: every run of a seed explores the same inputs (TBB scheduling would otherwise vary the
+// coverage feedback), so CI's fixed-seed run is reproducible.
+extern "C" int LLVMFuzzerInitialize(int*, char***) {
+  static tbb::global_control one_thread(tbb::global_control::max_allowed_parallelism, 1);
+  return 0;
+}
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   Bytes b{data, size};

@@ -9,7 +9,16 @@
 #include <new>
 #include <vector>
 
+#include <tbb/global_control.h>
+
 #include "ptframes/ptframes.h"
+
+// One thread: every run of a seed explores the same inputs (TBB scheduling would otherwise vary the
+// coverage feedback), so CI's fixed-seed run is reproducible.
+extern "C" int LLVMFuzzerInitialize(int*, char***) {
+  static tbb::global_control one_thread(tbb::global_control::max_allowed_parallelism, 1);
+  return 0;
+}
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   std::vector<uint8_t> blob(data, data + size);
