@@ -17,6 +17,12 @@ from . import frame_types
 PREVIEW_ATTRIBUTE = "PTF Frame Types"
 
 
+def has_affector_modifier(obj):
+    """Whether obj is a mesh with at least one SubD Affector modifier."""
+    return obj is not None and obj.type == 'MESH' and any(
+        m.type == 'SUBD_AFFECTOR' for m in obj.modifiers)
+
+
 def affector_modifier(obj, modifier=None):
     """The named SubD Affector modifier of obj, or its first one; raises ValueError if none."""
     mods = [m for m in obj.modifiers if m.type == 'SUBD_AFFECTOR']

@@ -17,20 +17,12 @@ TARGET_ITEMS = (
 )
 
 
-def _modifier_items(self, context):
-    ob = context.object
-    mods = [m for m in ob.modifiers if m.type == 'SUBD_AFFECTOR'] if ob else []
-    return [(m.name, m.name, "") for m in mods] or [('', "(none)", "")]
-
-
 class _ModifierOperator:
     modifier: StringProperty(name="Modifier", description="SubD Affector modifier (default: the first)")
 
     @classmethod
     def poll(cls, context):
-        ob = context.object
-        return ob is not None and ob.type == 'MESH' and any(
-            m.type == 'SUBD_AFFECTOR' for m in ob.modifiers)
+        return api.has_affector_modifier(context.object)
 
     def modifier_name(self, context):
         return self.modifier or api.affector_modifier(context.object).name

@@ -45,10 +45,8 @@ class RegressionScene:
 
 # --- building blocks ------------------------------------------------------------------------
 
-def mesh_object(name, verts, faces, location=(0.0, 0.0, 0.0), smooth=False):
-    """A mesh object linked to the scene."""
-    me = bpy.data.meshes.new(name)
-    me.from_pydata([tuple(v) for v in verts], [], [tuple(f) for f in faces])
+def _link(name, me, location, smooth):
+    """Shades, finishes and links a new mesh as an object of the scene."""
     for poly in me.polygons:
         poly.use_smooth = smooth
     me.update()
@@ -56,6 +54,13 @@ def mesh_object(name, verts, faces, location=(0.0, 0.0, 0.0), smooth=False):
     ob.location = location
     bpy.context.scene.collection.objects.link(ob)
     return ob
+
+
+def mesh_object(name, verts, faces, location=(0.0, 0.0, 0.0), smooth=False):
+    """A mesh object linked to the scene."""
+    me = bpy.data.meshes.new(name)
+    me.from_pydata([tuple(v) for v in verts], [], [tuple(f) for f in faces])
+    return _link(name, me, location, smooth)
 
 
 def bmesh_object(name, fill, location=(0.0, 0.0, 0.0), smooth=True):
@@ -65,13 +70,7 @@ def bmesh_object(name, fill, location=(0.0, 0.0, 0.0), smooth=True):
     fill(bm)
     bm.to_mesh(me)
     bm.free()
-    for poly in me.polygons:
-        poly.use_smooth = smooth
-    me.update()
-    ob = bpy.data.objects.new(name, me)
-    ob.location = location
-    bpy.context.scene.collection.objects.link(ob)
-    return ob
+    return _link(name, me, location, smooth)
 
 
 def grid_faces(nx, ny):

@@ -12,9 +12,7 @@ class VIEW3D_PT_ptf_frame_types(bpy.types.Panel):
 
     @classmethod
     def poll(cls, context):
-        ob = context.object
-        return ob is not None and ob.type == 'MESH' and any(
-            m.type == 'SUBD_AFFECTOR' for m in ob.modifiers)
+        return api.has_affector_modifier(context.object)
 
     def draw(self, context):
         layout = self.layout
