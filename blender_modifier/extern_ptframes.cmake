@@ -5,18 +5,10 @@ find_library(PTF_EMBREE_LIBRARY NAMES embree3 REQUIRED)
 find_library(PTF_OPENMESH_LIBRARY NAMES OpenMeshCore REQUIRED)
 
 set(PTF_CORE ${CMAKE_CURRENT_SOURCE_DIR}/core)
-add_library(extern_ptframes STATIC
-  ${PTF_CORE}/src/atomic_file.cpp
-  ${PTF_CORE}/src/bind.cpp
-  ${PTF_CORE}/src/bind_io.cpp
-  ${PTF_CORE}/src/bind_table.cpp
-  ${PTF_CORE}/src/cage.cpp
-  ${PTF_CORE}/src/deformer.cpp
-  ${PTF_CORE}/src/error.cpp
-  ${PTF_CORE}/src/frame.cpp
-  ${PTF_CORE}/src/limit_surface.cpp
-  ${PTF_CORE}/src/mesh_io.cpp
-)
+set(PTF_CORE_DIR ${PTF_CORE})
+include(${PTF_CORE}/sources.cmake)
+add_library(extern_ptframes STATIC ${PTF_CORE_SOURCES})
+ptf_core_definitions(extern_ptframes)
 target_include_directories(extern_ptframes
   PUBLIC ${PTF_CORE}/include
   PRIVATE ${PTF_CORE}/src)

@@ -1,16 +1,8 @@
 # ptframes core library: binding and Poly Translation Frame deformation, no Blender dependency.
-add_library(ptframes_core STATIC
-  src/atomic_file.cpp
-  src/bind.cpp
-  src/bind_io.cpp
-  src/bind_table.cpp
-  src/cage.cpp
-  src/deformer.cpp
-  src/error.cpp
-  src/frame.cpp
-  src/limit_surface.cpp
-  src/mesh_io.cpp
-)
+set(PTF_CORE_DIR ${CMAKE_CURRENT_SOURCE_DIR})
+include(sources.cmake)
+add_library(ptframes_core STATIC ${PTF_CORE_SOURCES})
+ptf_core_definitions(ptframes_core)
 add_library(ptframes::core ALIAS ptframes_core)
 target_include_directories(ptframes_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include
                                          PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)

@@ -63,6 +63,7 @@ copy_if_changed() {  # copy_if_changed FROM TO
 copy_if_changed "$repo/blender_modifier/MOD_subdaffector.cc" \
   "$src/source/blender/modifiers/intern/MOD_subdaffector.cc"
 copy_if_changed "$repo/blender_modifier/extern_ptframes.cmake" "$src/extern/ptframes/CMakeLists.txt"
+copy_if_changed "$repo/core/sources.cmake" "$src/extern/ptframes/core/sources.cmake"
 (cd "$repo/core" && find include src -type f) | while read -r f; do
   copy_if_changed "$repo/core/$f" "$src/extern/ptframes/core/$f"
 done

@@ -1,6 +1,11 @@
-// The deform kernel: per skin vertex, the limit frame (a specialised bicubic B-spline evaluation
-// for regular patches, OpenSubdiv's generic basis for Gregory end caps), the cage frame (bilinear
-// on the ptex sub-quad), the weighted mix and the rest-frame offset (deformer.h has the formula).
+// The deformer: per skin vertex, the limit frame (a specialised bicubic B-spline evaluation for
+// regular patches, OpenSubdiv's generic basis for Gregory end caps), the cage frame (bilinear on
+// the ptex sub-quad), the weighted mix and the rest-frame offset (deformer.h has the formula).
+//
+// Skin vertices are laid out by patch in groups of kernel::kLanes (deform_kernel.h); the
+// vectorised kernel deforms a group of a regular patch at once and hands back the vertices it
+// cannot finish (fractional rotation weights, degenerate derivatives, Gregory patches), which the
+// scalar code below deforms one by one with the same rules.
 #include "ptframes/deformer.h"
 
 #include <tbb/blocked_range.h>
@@ -14,6 +19,7 @@
 #include <cstring>
 #include <string>
 
+#include "deform_kernel.h"
 #include "limit_surface_impl.h"
 #include "ptframes/error.h"
 #include "vec.h"
@@ -41,6 +47,7 @@ struct PatchInfo {
   uint8_t boundary = 0;   ///< PatchParam boundary mask (phantom rows folded into the basis)
   float u0 = 0, v0 = 0;   ///< patch origin in ptex parameters
   float scale = 1;        ///< patch parameter per ptex parameter (2^(depth - nonquad))
+  int ptex = -1;          ///< the ptex face the patch lies in
 };
 
 /// Per bound vertex: where to evaluate.
@@ -143,10 +150,54 @@ struct Deformer::Impl {
   std::vector<int> stencil_begin;      ///< #used+1
   std::vector<int> stencil_vertex;     ///< cage vertex per weight
   std::vector<double> stencil_weight;
-  std::vector<VertexSite> sites;
-  std::vector<RestFrames> rest;
+
+  /// Bound skin vertices in slots: sorted by patch, kernel::kLanes slots per group, padding slots
+  /// copying a valid one of their group so that every lane computes finite values.
+  const kernel::Kernel* kern = nullptr;
+  std::vector<kernel::Patch> kernel_patches;  ///< per PatchInfo
+  std::vector<kernel::Group> groups;
+  std::vector<int32_t> slot_vertex;  ///< #slots skin vertex
+  std::vector<float> slot_u, slot_v; ///< #slots ptex parameters
+  std::vector<float> rest;           ///< kernel::kRestPlanes planes of #slots floats
+  std::vector<int32_t> unbound;      ///< skin vertices without a binding (passed through)
+
+  size_t slot_count() const { return slot_vertex.size(); }
+  VertexSite site(size_t slot) const {
+    const int patch = groups[slot / kernel::kLanes].patch;
+    return {patch, patches[static_cast<size_t>(patch)].ptex, slot_u[slot], slot_v[slot]};
+  }
+  RestFrames rest_frames(size_t slot) const {
+    RestFrames rf;
+    const size_t S = slot_count();
+    for (int k = 0; k < 4; ++k) {
+      rf.ql[k] = rest[(kernel::kQl + k) * S + slot];
+      rf.qc[k] = rest[(kernel::kQc + k) * S + slot];
+    }
+    for (int k = 0; k < 3; ++k) {
+      rf.xl[k] = rest[(kernel::kXl + k) * S + slot];
+      rf.xc[k] = rest[(kernel::kXc + k) * S + slot];
+    }
+    return rf;
+  }
+  void set_rest_frames(size_t slot, const RestFrames& rf) {
+    const size_t S = slot_count();
+    for (int k = 0; k < 4; ++k) {
+      rest[(kernel::kQl + k) * S + slot] = rf.ql[k];
+      rest[(kernel::kQc + k) * S + slot] = rf.qc[k];
+    }
+    for (int k = 0; k < 3; ++k) {
+      rest[(kernel::kXl + k) * S + slot] = rf.xl[k];
+      rest[(kernel::kXc + k) * S + slot] = rf.xc[k];
+    }
+  }
+  kernel::Layout layout() const {
+    return {groups.data(), kernel_patches.data(), slot_vertex.data(), slot_u.data(), slot_v.data(),
+            rest.data(), slot_count()};
+  }
 
   void prepare(const float* cage_P, CageState& st) const;
+  void build_slots(const BindTable& t, const std::vector<int>& vertex_patch);
+  void build_rest_frames(const float* rest_cage);
 
   /// Limit position and first derivatives at a site.
   __attribute__((always_inline)) void eval_limit(const VertexSite& site, const CageState& st, float P[3], float Du[3],
@@ -351,16 +402,103 @@ void Deformer::Impl::prepare(const float* cage_P, CageState& st) const {
   });
 }
 
+void Deformer::Impl::build_slots(const BindTable& t, const std::vector<int>& vertex_patch) {
+  // Counting sort of the bound vertices by patch (stable: skin order within a patch), then
+  // kLanes slots per group.
+  const size_t n = vertex_patch.size(), np = patches.size();
+  std::vector<size_t> first(np + 1, 0);
+  for (size_t i = 0; i < n; ++i)
+    if (vertex_patch[i] >= 0) ++first[static_cast<size_t>(vertex_patch[i]) + 1];
+  size_t ngroups = 0;
+  for (size_t p = 0; p < np; ++p) ngroups += (first[p + 1] + kernel::kLanes - 1) / kernel::kLanes;
+  for (size_t p = 0; p < np; ++p) first[p + 1] += first[p];
+  std::vector<int32_t> sorted(first[np]);
+  {
+    std::vector<size_t> next(first.begin(), first.end() - 1);
+    for (size_t i = 0; i < n; ++i) {
+      if (vertex_patch[i] < 0)
+        unbound.push_back(static_cast<int32_t>(i));
+      else
+        sorted[next[static_cast<size_t>(vertex_patch[i])]++] = static_cast<int32_t>(i);
+    }
+  }
+  const size_t nslots = ngroups * kernel::kLanes;
+  groups.reserve(ngroups);
+  slot_vertex.resize(nslots);
+  slot_u.resize(nslots);
+  slot_v.resize(nslots);
+  size_t slot = 0;
+  for (size_t p = 0; p < np; ++p) {
+    for (size_t b = first[p]; b < first[p + 1]; b += kernel::kLanes) {
+      const int count = static_cast<int>(std::min<size_t>(kernel::kLanes, first[p + 1] - b));
+      groups.push_back({static_cast<int>(p), count});
+      for (int l = 0; l < kernel::kLanes; ++l, ++slot) {
+        const int32_t i = sorted[b + static_cast<size_t>(l < count ? l : 0)];
+        const BoundLocation& loc = t.locations()[static_cast<size_t>(i)];
+        slot_vertex[slot] = i;
+        slot_u[slot] = loc.u;
+        slot_v[slot] = loc.v;
+      }
+    }
+  }
+  rest.resize(kernel::kRestPlanes * nslots);
+}
+
+void Deformer::Impl::build_rest_frames(const float* rest_cage) {
+  // Rest frames with the same kernels deform() uses, so the rest pose reproduces the input: the
+  // vectorised frames where both are regular, the scalar rules (fallbacks included) elsewhere.
+  CageState st;
+  prepare(rest_cage, st);
+  kernel::Pose pose{st.local_cvs.data(), st.origins.data(), st.corners.data()};
+  const kernel::Layout L = layout();
+  constexpr size_t kChunk = 64;
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, groups.size(), kChunk),
+                    [&](const tbb::blocked_range<size_t>& r) {
+    std::vector<kernel::GroupFrames> frames(kChunk);
+    for (size_t g0 = r.begin(); g0 < r.end(); g0 += kChunk) {
+      const size_t g1 = std::min(r.end(), g0 + kChunk);
+      kern->frames(L, pose, g0, g1, frames.data());
+      for (size_t g = g0; g < g1; ++g) {
+        const kernel::GroupFrames& f = frames[g - g0];
+        const bool regular = kernel_patches[static_cast<size_t>(groups[g].patch)].regular >= 0;
+        for (int l = 0; l < kernel::kLanes; ++l) {
+          const size_t slot = kernel::kLanes * g + static_cast<size_t>(l);
+          VertexFrames vf;
+          if (regular && (f.limit_ok >> l & 1u) && (f.cage_ok >> l & 1u)) {
+            for (int k = 0; k < 9; ++k) {
+              vf.Rl[k / 3][k % 3] = f.Rl[k][l];
+              vf.Rc[k / 3][k % 3] = f.Rc[k][l];
+            }
+            for (int c = 0; c < 3; ++c) {
+              vf.xl[c] = f.xl[c][l];
+              vf.xc[c] = f.xc[c][l];
+            }
+          } else {
+            vertex_frames(*this, site(slot), st, vf);
+          }
+          RestFrames rf;
+          quat_from_matrix(vf.Rl, rf.ql);
+          quat_from_matrix(vf.Rc, rf.qc);
+          std::memcpy(rf.xl, vf.xl, sizeof rf.xl);
+          std::memcpy(rf.xc, vf.xc, sizeof rf.xc);
+          set_rest_frames(slot, rf);
+        }
+      }
+    }
+  });
+}
+
 Deformer::Deformer(std::shared_ptr<const BindTable> table)
     : table_(std::move(table)), impl_(std::make_unique<Impl>()) {
   if (!table_) throw Error(ErrorCode::EmptyMesh, "no bind table");
   Impl& m = *impl_;
   const BindTable& t = *table_;
+  m.kern = &kernel::kernel_for_this_cpu();
   m.surface = LimitSurface::create(t.rest_cage().topology, t.surface_options());
   const Far::PatchTable& pt = *m.surface->impl().patches;
 
   const size_t n = t.skin_vertex_count();
-  m.sites.resize(n);
+  std::vector<int> vertex_patch(n, -1);
   // Patches are looked up once; PatchInfo is shared by every vertex on the same patch.
   std::vector<int> patch_slot(static_cast<size_t>(pt.GetNumPatchesTotal()), -1);
   std::vector<int> cv_slot(static_cast<size_t>(m.surface->control_point_count()), -1);
@@ -380,6 +518,7 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table)
       pi.scale = 1.0f / param.GetParamFraction();
       pi.u0 = float(param.GetU());
       pi.v0 = float(param.GetV());
+      pi.ptex = l.ptex_face;
       slot = static_cast<int>(m.patches.size());
       pi.ncv = pt.GetPatchArrayDescriptor(h.arrayIndex).GetNumControlVertices();
       pi.compact_offset = static_cast<int>(m.patch_cvs.size());
@@ -394,9 +533,11 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table)
       }
       m.patches.push_back(pi);
       m.regular_slot.push_back(pi.regular ? m.regular_count++ : -1);
+      m.kernel_patches.push_back({pi.u0, pi.v0, pi.scale, pi.boundary, m.regular_slot.back(), pi.ptex});
     }
-    m.sites[i] = {slot, l.ptex_face, l.u, l.v};
+    vertex_patch[i] = slot;
   }
+  m.build_slots(t, vertex_patch);
 
   {
     const Far::StencilTableReal<double>& st = *m.surface->impl().control_stencils;
@@ -409,26 +550,65 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table)
       m.stencil_begin.push_back(static_cast<int>(m.stencil_vertex.size()));
     }
   }
-  // Rest frames with the same float kernel deform() uses, so the rest pose reproduces the input.
-  const float* rest_P = t.rest_cage().positions.data();
-  CageState st;
-  m.prepare(rest_P, st);
-  m.rest.resize(n);
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1024), [&](const tbb::blocked_range<size_t>& r) {
-    for (size_t i = r.begin(); i < r.end(); ++i) {
-      if (m.sites[i].patch < 0) continue;
-      VertexFrames f;
-      vertex_frames(m, m.sites[i], st, f);
-      RestFrames& rf = m.rest[i];
-      quat_from_matrix(f.Rl, rf.ql);
-      quat_from_matrix(f.Rc, rf.qc);
-      std::memcpy(rf.xl, f.xl, sizeof rf.xl);
-      std::memcpy(rf.xc, f.xc, sizeof rf.xc);
-    }
-  });
+  m.build_rest_frames(t.rest_cage().positions.data());
 }
 
 Deformer::~Deformer() = default;
+
+const char* Deformer::kernel_isa() const { return impl_->kern->isa; }
+
+namespace {
+
+/// The scalar deform of one slot (everything the vectorised kernel defers).
+void deform_slot(const Deformer::Impl& m, const CageState& st, const kernel::Inputs& in, size_t slot) {
+  const size_t i = static_cast<size_t>(m.slot_vertex[slot]);
+  const float vin[3] = {in.skin[3 * i], in.skin[3 * i + 1], in.skin[3 * i + 2]};
+  const float blend = in.influence ? in.strength * in.influence[i] : in.strength;
+  float* dst = in.out + 3 * i;
+  if (blend == 0.0f) {
+    for (int c = 0; c < 3; ++c) dst[c] = vin[c];
+    return;
+  }
+  const float tt = in.translation ? in.translation[i] : in.uniform_translation;
+  const float rr = in.rotation ? in.rotation[i] : in.uniform_rotation;
+  VertexFrames f;
+  vertex_frames_for(m, m.site(slot), st, tt, rr, f);
+  const RestFrames rf = m.rest_frames(slot);
+
+  // R_rest^T is applied as the inverse rotation of the rest quaternion (cheaper than a matrix).
+  float R_now[3][3];
+  const float* q_rest = rr == 0.0f ? rf.ql : rf.qc;
+  float q_mixed[4];
+  if (rr != 0.0f && rr != 1.0f) {
+    float ql[4], qc[4], q[4];
+    quat_from_matrix(f.Rl, ql);
+    quat_from_matrix(f.Rc, qc);
+    quat_nlerp(ql, qc, rr, q);
+    matrix_from_quat(q, R_now);
+    quat_nlerp(rf.ql, rf.qc, rr, q_mixed);
+    q_rest = q_mixed;
+  } else {
+    std::memcpy(R_now, rr == 0.0f ? f.Rl : f.Rc, sizeof R_now);
+  }
+  float x_now[3], x_rest[3], d[3], off[3];
+  if (tt == 0.0f || tt == 1.0f) {  // the memo's pure types: exact, and no lerp
+    std::memcpy(x_now, tt == 0.0f ? f.xl : f.xc, sizeof x_now);
+    std::memcpy(x_rest, tt == 0.0f ? rf.xl : rf.xc, sizeof x_rest);
+  } else {
+    for (int c = 0; c < 3; ++c) {
+      x_now[c] = f.xl[c] + tt * (f.xc[c] - f.xl[c]);
+      x_rest[c] = rf.xl[c] + tt * (rf.xc[c] - rf.xl[c]);
+    }
+  }
+  for (int c = 0; c < 3; ++c) d[c] = in.offset_src[3 * i + c] - x_rest[c];
+  detail::rotate_by_inverse(q_rest, d, off);
+  for (int c = 0; c < 3; ++c) {
+    const float v = R_now[c][0] * off[0] + R_now[c][1] * off[1] + R_now[c][2] * off[2] + x_now[c];
+    dst[c] = blend == 1.0f ? v : vin[c] + blend * (v - vin[c]);
+  }
+}
+
+}  // namespace
 
 void Deformer::deform(const DeformInputs& in, Span<float> out) const {
   const Impl& m = *impl_;
@@ -455,69 +635,47 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
   check_unit_weights(in.translation_weights, n, "translation weight");
   check_unit_weights(in.rotation_weights, n, "rotation weight");
   check_unit_weights(in.influence, n, "influence");
+  for (const auto& [w, what] : {std::pair{in.uniform_translation_weight, "translation weight"},
+                                std::pair{in.uniform_rotation_weight, "rotation weight"}})
+    if (w && !(*w >= 0.0f && *w <= 1.0f))
+      throw Error(ErrorCode::OutOfRange, std::string("uniform ") + what + " is outside [0, 1]");
   if (!(in.strength >= 0.0f && in.strength <= 1.0f))
     throw Error(ErrorCode::OutOfRange, "strength is outside [0, 1]");
 
-  const float* tw = in.translation_weights.empty() ? t.translation_weights().data()
-                                                   : in.translation_weights.data;
-  const float* rw = in.rotation_weights.empty() ? t.rotation_weights().data()
-                                                : in.rotation_weights.data;
-  const float* influence = in.influence.empty() ? nullptr : in.influence.data;
-  const float strength = in.strength;
-  const float* offset_src = in.offsets == OffsetSource::Bind ? t.rest_skin().data() : skin;
+  kernel::Inputs k;
+  k.skin = skin;
+  k.offset_src = in.offsets == OffsetSource::Bind ? t.rest_skin().data() : skin;
+  k.translation = !in.translation_weights.empty() ? in.translation_weights.data
+                  : in.uniform_translation_weight ? nullptr
+                                                  : t.translation_weights().data();
+  k.rotation = !in.rotation_weights.empty() ? in.rotation_weights.data
+               : in.uniform_rotation_weight ? nullptr
+                                            : t.rotation_weights().data();
+  k.uniform_translation = in.uniform_translation_weight.value_or(0.0f);
+  k.uniform_rotation = in.uniform_rotation_weight.value_or(0.0f);
+  k.influence = in.influence.empty() ? nullptr : in.influence.data;
+  k.strength = in.strength;
+  k.out = out.data;
 
   // Per-frame state proportional to the cage, not the skin.
   CageState st;
   m.prepare(in.cage_positions.data, st);
+  const kernel::Pose pose{st.local_cvs.data(), st.origins.data(), st.corners.data()};
+  const kernel::Layout L = m.layout();
 
-  float* dst = out.data;
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 2048), [&](const tbb::blocked_range<size_t>& r) {
-    for (size_t i = r.begin(); i < r.end(); ++i) {
-      const float vin[3] = {skin[3 * i], skin[3 * i + 1], skin[3 * i + 2]};
-      const VertexSite& site = m.sites[i];
-      const float blend = influence ? strength * influence[i] : strength;
-      if (site.patch < 0 || blend == 0.0f) {
-        for (int c = 0; c < 3; ++c) dst[3 * i + c] = vin[c];
-        continue;
-      }
-      const float tt = tw[i], rr = rw[i];
-      VertexFrames f;
-      vertex_frames_for(m, site, st, tt, rr, f);
-      const RestFrames& rf = m.rest[i];
-
-      // R_rest^T is applied as the inverse rotation of the rest quaternion (cheaper than a matrix).
-      float R_now[3][3];
-      const float* q_rest = rr == 0.0f ? rf.ql : rf.qc;
-      float q_mixed[4];
-      if (rr != 0.0f && rr != 1.0f) {
-        float ql[4], qc[4], q[4];
-        quat_from_matrix(f.Rl, ql);
-        quat_from_matrix(f.Rc, qc);
-        quat_nlerp(ql, qc, rr, q);
-        matrix_from_quat(q, R_now);
-        quat_nlerp(rf.ql, rf.qc, rr, q_mixed);
-        q_rest = q_mixed;
-      } else {
-        std::memcpy(R_now, rr == 0.0f ? f.Rl : f.Rc, sizeof R_now);
-      }
-      float x_now[3], x_rest[3], d[3], off[3];
-      if (tt == 0.0f || tt == 1.0f) {  // the memo's pure types: exact, and no lerp
-        std::memcpy(x_now, tt == 0.0f ? f.xl : f.xc, sizeof x_now);
-        std::memcpy(x_rest, tt == 0.0f ? rf.xl : rf.xc, sizeof x_rest);
-      } else {
-        for (int c = 0; c < 3; ++c) {
-          x_now[c] = f.xl[c] + tt * (f.xc[c] - f.xl[c]);
-          x_rest[c] = rf.xl[c] + tt * (rf.xc[c] - rf.xl[c]);
-        }
-      }
-      for (int c = 0; c < 3; ++c) d[c] = offset_src[3 * i + c] - x_rest[c];
-      detail::rotate_by_inverse(q_rest, d, off);
-      for (int c = 0; c < 3; ++c) {
-        const float v = R_now[c][0] * off[0] + R_now[c][1] * off[1] + R_now[c][2] * off[2] + x_now[c];
-        dst[3 * i + c] = blend == 1.0f ? v : vin[c] + blend * (v - vin[c]);
-      }
+  constexpr size_t kChunk = 64;  // groups per kernel call: the deferred slots fit on the stack
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, m.groups.size(), kChunk),
+                    [&](const tbb::blocked_range<size_t>& r) {
+    int32_t deferred[kChunk * kernel::kLanes];
+    for (size_t g0 = r.begin(); g0 < r.end(); g0 += kChunk) {
+      const size_t g1 = std::min(r.end(), g0 + kChunk);
+      const size_t nd = m.kern->deform(L, pose, k, g0, g1, deferred);
+      for (size_t j = 0; j < nd; ++j) deform_slot(m, st, k, static_cast<size_t>(deferred[j]));
     }
   });
+  if (out.data != skin)
+    for (const int32_t i : m.unbound)
+      std::memcpy(out.data + 3 * static_cast<size_t>(i), skin + 3 * static_cast<size_t>(i), 3 * sizeof(float));
 }
 
 }  // namespace ptf

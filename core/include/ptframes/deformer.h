@@ -15,10 +15,11 @@
 //
 // A Deformer is the runtime cache of a table: the limit surface and the rest frames, built once.
 // deform() is const and thread-safe; it runs in parallel (TBB) and its output is bit-identical
-// whatever the number of threads.
+// whatever the number of threads (on one CPU: the vectorised kernel uses FMA where the CPU has it).
 #pragma once
 
 #include <memory>
+#include <optional>
 #include <vector>
 
 #include "ptframes/bind_table.h"
@@ -41,6 +42,10 @@ struct DeformInputs {
   Span<const float> translation_weights;
   /// #N rotation weights r in [0,1]; empty: the table's.
   Span<const float> rotation_weights;
+  /// With translation_weights empty: this t for every vertex (unset: the table's weights).
+  std::optional<float> uniform_translation_weight;
+  /// With rotation_weights empty: this r for every vertex (unset: the table's weights).
+  std::optional<float> uniform_rotation_weight;
   /// #N per-vertex influence in [0,1] (a vertex group); empty: 1 everywhere.
   Span<const float> influence;
   /// Global blend between input (0) and deformed (1) positions, in [0,1].
@@ -63,6 +68,10 @@ class Deformer {
   /// weight ranges); on error ptf::Error is thrown and `out` is untouched.
   ///   out  #N*3 output positions; may alias inputs.skin_positions (in-place deform)
   void deform(const DeformInputs& inputs, Span<float> out) const;
+
+  /// The instruction set the vectorised kernel was built for and runs here ("x86-64-v3" with AVX2
+  /// and FMA, else "baseline"; PTF_KERNEL=baseline in the environment forces the latter).
+  const char* kernel_isa() const;
 
   struct Impl;
 

@@ -1,0 +1,99 @@
+// The vectorised part of the deform kernel (internal, not installed): eight skin vertices of one
+// regular (bicubic B-spline) patch at a time, structure of arrays, fused from the patch evaluation
+// to the written position. deformer.cpp owns the layout and runs everything the kernel hands back
+// (fractional rotation weights, degenerate frames, irregular patches) through the scalar path.
+//
+// The kernel is compiled twice from deform_kernel.inc: once for the baseline ISA and once for
+// x86-64-v3 (AVX2 + FMA); deformer.cpp picks one per process at first use. Every vertex is computed
+// by the same instructions whatever the thread count, so results are bit-identical across thread
+// counts on one machine (not across ISAs: FMA rounds differently).
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+
+namespace ptf::kernel {
+
+/// Vertices per group (one SIMD register of floats on AVX2).
+constexpr int kLanes = 8;
+
+/// One regular or irregular patch, as the kernel needs it.
+struct Patch {
+  float u0 = 0, v0 = 0;  ///< patch origin in ptex parameters
+  float scale = 1;       ///< patch parameter per ptex parameter
+  int boundary = 0;      ///< PatchParam boundary mask (phantom rows folded into the basis)
+  int regular = -1;      ///< block of the patch in Pose::local_cvs; -1: irregular (scalar path)
+  int ptex = -1;         ///< ptex face the patch lies in
+};
+
+/// Up to kLanes skin vertices on one patch, occupying slots [kLanes*g, kLanes*g + count).
+struct Group {
+  int patch = 0;
+  int count = 0;
+};
+
+/// Rest frames, one plane of floats per component (plane p at rest + p * stride).
+enum RestPlane { kQl = 0, kXl = 4, kQc = 7, kXc = 11, kRestPlanes = 14 };
+
+/// The immutable layout of a binding (built once by the Deformer).
+struct Layout {
+  const Group* groups = nullptr;
+  const Patch* patches = nullptr;
+  const int32_t* vertex = nullptr;  ///< #slots skin vertex of each slot (padding: a copy of a valid one)
+  const float* u = nullptr;         ///< #slots ptex parameters
+  const float* v = nullptr;
+  const float* rest = nullptr;      ///< kRestPlanes planes of #slots floats
+  size_t stride = 0;                ///< #slots
+};
+
+/// One cage pose, prepared once per deform (cost proportional to the cage).
+struct Pose {
+  const float* local_cvs = nullptr;  ///< #regular*64: 16 control points (x,y,z,0) relative to the origin
+  const float* origins = nullptr;    ///< #regular*3
+  const float* corners = nullptr;    ///< #ptex*12 cage sub-quad corners
+};
+
+/// Per-call inputs, indexed by skin vertex.
+struct Inputs {
+  const float* skin = nullptr;        ///< #N*3 input positions
+  const float* offset_src = nullptr;  ///< #N*3 positions the offsets are measured from
+  const float* translation = nullptr; ///< #N t, or null: uniform_translation
+  const float* rotation = nullptr;    ///< #N r, or null: uniform_rotation
+  float uniform_translation = 0, uniform_rotation = 0;
+  const float* influence = nullptr;   ///< #N or null (1)
+  float strength = 1;
+  float* out = nullptr;               ///< #N*3, may alias skin / offset_src
+};
+
+/// Frames of the slots of a group, both the limit's and the cage's, for the rest pose.
+struct GroupFrames {
+  float Rl[9][kLanes], xl[3][kLanes];  ///< row-major R[r][c] at index 3r+c
+  float Rc[9][kLanes], xc[3][kLanes];
+  uint32_t limit_ok = 0, cage_ok = 0;  ///< lane bit set: the frame came from non-degenerate derivatives
+};
+
+/// Deforms groups [g0, g1). Lanes it cannot finish (irregular patch, fractional rotation weight,
+/// a needed frame with degenerate derivatives) are left unwritten and their slots appended to
+/// `deferred`; returns how many were appended (at most kLanes * (g1 - g0)).
+using DeformFn = size_t (*)(const Layout&, const Pose&, const Inputs&, size_t g0, size_t g1,
+                            int32_t* deferred);
+/// Frames of the regular groups in [g0, g1) into frames[g - g0] (irregular groups untouched).
+using FramesFn = void (*)(const Layout&, const Pose&, size_t g0, size_t g1, GroupFrames* frames);
+
+struct Kernel {
+  DeformFn deform;
+  FramesFn frames;
+  const char* isa;
+};
+
+namespace baseline {
+extern const Kernel kernel;
+}
+namespace x86_64_v3 {
+extern const Kernel kernel;
+}
+
+/// The kernel for this CPU (x86-64-v3 when AVX2 and FMA are there).
+const Kernel& kernel_for_this_cpu();
+
+}  // namespace ptf::kernel

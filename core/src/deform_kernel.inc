@@ -1,0 +1,325 @@
+// The vectorised deform kernel, included by deform_kernel_<isa>.cpp with PTF_KERNEL_NS set
+// (deform_kernel.h has the contract). Each including file is compiled for its own ISA, so nothing
+// here may have external linkage except the namespace's `kernel`: an inline function shared by two
+// ISAs' objects could be resolved by the linker to the wrong one. Hence no std:: algorithms and no
+// shared headers with inline code, only builtins and the intrinsics' static inline functions.
+//
+// Lanes are eight floats (GCC/Clang vector extensions); the compiler lowers them to one AVX
+// register or two SSE ones. The arithmetic per lane mirrors the scalar kernel in deformer.cpp.
+#include <cstring>
+
+#include "deform_kernel.h"
+
+#if defined(__x86_64__) || defined(__i386__)
+#include <immintrin.h>
+#endif
+
+#if defined(__GNUC__) && !defined(__clang__)
+// Eight-float values are passed between this file's internal inline functions only; the ABI note
+// about AVX vectors without AVX enabled (baseline build) does not concern any caller outside.
+#pragma GCC diagnostic ignored "-Wpsabi"
+#endif
+
+namespace ptf::kernel::PTF_KERNEL_NS {
+namespace {
+
+typedef float vf __attribute__((vector_size(32)));
+typedef int32_t vi __attribute__((vector_size(32)));
+
+inline vf load(const float* p) {
+  vf v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+inline void store(float* p, vf v) { std::memcpy(p, &v, sizeof v); }
+inline vf splat(float x) { return vf{} + x; }
+inline vf select(vi mask, vf a, vf b) {
+  return reinterpret_cast<vf>((reinterpret_cast<vi>(a) & mask) | (reinterpret_cast<vi>(b) & ~mask));
+}
+inline vf vmin(vf a, vf b) { return select(a < b, a, b); }
+inline vf vmax(vf a, vf b) { return select(a > b, a, b); }
+inline uint32_t bits(vi mask) {
+  uint32_t m = 0;
+  for (int l = 0; l < kLanes; ++l) m |= (mask[l] ? 1u : 0u) << l;
+  return m;
+}
+
+/// IEEE square root per lane (exactly rounded, like std::sqrt).
+inline vf vsqrt(vf x) {
+#if defined(__AVX__)
+  return reinterpret_cast<vf>(_mm256_sqrt_ps(reinterpret_cast<__m256>(x)));
+#elif defined(__SSE__)
+  __m128 lo, hi;
+  std::memcpy(&lo, &x, 16);
+  std::memcpy(&hi, reinterpret_cast<const char*>(&x) + 16, 16);
+  lo = _mm_sqrt_ps(lo);
+  hi = _mm_sqrt_ps(hi);
+  vf r;
+  std::memcpy(&r, &lo, 16);
+  std::memcpy(reinterpret_cast<char*>(&r) + 16, &hi, 16);
+  return r;
+#else
+  vf r;
+  for (int l = 0; l < kLanes; ++l) r[l] = __builtin_sqrtf(x[l]);
+  return r;
+#endif
+}
+
+struct V3 {
+  vf x, y, z;
+};
+inline V3 cross(const V3& a, const V3& b) {
+  return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
+}
+inline vf dot(const V3& a, const V3& b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+inline V3 scale(const V3& a, vf s) { return {a.x * s, a.y * s, a.z * s}; }
+inline V3 select3(vi m, const V3& a, const V3& b) {
+  return {select(m, a.x, b.x), select(m, a.y, b.y), select(m, a.z, b.z)};
+}
+
+/// A rotation as its three columns: tangent, bitangent, normal.
+struct Rot {
+  V3 t, b, n;
+};
+
+/// Frame from first derivatives, lane by lane (the rule of rotation_from_derivatives_f in
+/// deformer.cpp); returns the lanes whose derivatives define a plane.
+inline vi rotation_from_derivatives(const V3& Du, const V3& Dv, Rot& R) {
+  const V3 N = cross(Du, Dv);
+  const vf lu2 = dot(Du, Du), lv2 = dot(Dv, Dv), ln2 = dot(N, N);
+  const vi ok = (lu2 > 1e-30f) & (lv2 > 1e-30f) & (ln2 > 1e-10f * lu2 * lv2);
+  // Degenerate lanes get harmless values (they are recomputed by the scalar path).
+  const vf inv_n = 1.0f / vsqrt(select(ok, ln2, splat(1.0f)));
+  const vf inv_t = 1.0f / vsqrt(select(ok, lu2, splat(1.0f)));
+  R.n = scale(N, inv_n);
+  R.t = scale(Du, inv_t);
+  R.b = cross(R.n, R.t);
+  return ok;
+}
+
+/// Uniform cubic B-spline basis and derivative at s with boundary phantom points folded in.
+inline void bspline_basis(vf s, bool lo, bool hi, vf B[4], vf D[4]) {
+  static constexpr float k0[4] = {1.0f / 6, 4.0f / 6, 1.0f / 6, 0.0f}, k1[4] = {-0.5f, 0.0f, 0.5f, 0.0f};
+  static constexpr float k2[4] = {0.5f, -1.0f, 0.5f, 0.0f}, k3[4] = {-1.0f / 6, 0.5f, -0.5f, 1.0f / 6};
+  for (int k = 0; k < 4; ++k) {
+    B[k] = k0[k] + s * (k1[k] + s * (k2[k] + s * k3[k]));
+    D[k] = k1[k] + s * (2.0f * k2[k] + s * (3.0f * k3[k]));
+  }
+  if (lo) {
+    B[1] += 2.0f * B[0]; B[2] -= B[0]; B[0] = splat(0.0f);
+    D[1] += 2.0f * D[0]; D[2] -= D[0]; D[0] = splat(0.0f);
+  }
+  if (hi) {
+    B[2] += 2.0f * B[3]; B[1] -= B[3]; B[3] = splat(0.0f);
+    D[2] += 2.0f * D[3]; D[1] -= D[3]; D[3] = splat(0.0f);
+  }
+}
+
+/// Limit point and derivatives on a regular patch; the control points are shared by all lanes.
+inline void eval_limit(const Patch& p, const Pose& pose, vf u, vf v, V3& P, V3& Du, V3& Dv) {
+  const vf s = vmin(vmax(u * p.scale - p.u0, splat(0.0f)), splat(1.0f));
+  const vf t = vmin(vmax(v * p.scale - p.v0, splat(0.0f)), splat(1.0f));
+  vf Bs[4], Ds[4], Bt[4], Dt[4];
+  bspline_basis(s, p.boundary & 8, p.boundary & 2, Bs, Ds);
+  bspline_basis(t, p.boundary & 1, p.boundary & 4, Bt, Dt);
+  const float* x = pose.local_cvs + 64 * static_cast<size_t>(p.regular);
+  V3 acc_p{}, acc_du{}, acc_dv{};
+  for (int i = 0; i < 4; ++i, x += 16) {
+    V3 rp, rd;
+    vf* rpc[3] = {&rp.x, &rp.y, &rp.z};
+    vf* rdc[3] = {&rd.x, &rd.y, &rd.z};
+    for (int c = 0; c < 3; ++c) {
+      *rpc[c] = Bs[0] * x[c] + Bs[1] * x[4 + c] + Bs[2] * x[8 + c] + Bs[3] * x[12 + c];
+      *rdc[c] = Ds[0] * x[c] + Ds[1] * x[4 + c] + Ds[2] * x[8 + c] + Ds[3] * x[12 + c];
+    }
+    acc_p.x += Bt[i] * rp.x; acc_p.y += Bt[i] * rp.y; acc_p.z += Bt[i] * rp.z;
+    acc_du.x += Bt[i] * rd.x; acc_du.y += Bt[i] * rd.y; acc_du.z += Bt[i] * rd.z;
+    acc_dv.x += Dt[i] * rp.x; acc_dv.y += Dt[i] * rp.y; acc_dv.z += Dt[i] * rp.z;
+  }
+  const float* o = pose.origins + 3 * static_cast<size_t>(p.regular);
+  P = {acc_p.x + o[0], acc_p.y + o[1], acc_p.z + o[2]};
+  Du = scale(acc_du, splat(p.scale));
+  Dv = scale(acc_dv, splat(p.scale));
+}
+
+/// Bilinear point and derivatives on the patch's ptex sub-quad (corners shared by all lanes).
+inline void eval_cage(const float* q, vf u, vf v, V3& C, V3& Cu, V3& Cv) {
+  const vf w0 = (1.0f - u) * (1.0f - v), w1 = u * (1.0f - v), w2 = u * v, w3 = (1.0f - u) * v;
+  vf* Cc[3] = {&C.x, &C.y, &C.z};
+  vf* Cuc[3] = {&Cu.x, &Cu.y, &Cu.z};
+  vf* Cvc[3] = {&Cv.x, &Cv.y, &Cv.z};
+  for (int c = 0; c < 3; ++c) {
+    const float a = q[c], b = q[3 + c], d = q[6 + c], e = q[9 + c];
+    *Cc[c] = w0 * a + w1 * b + w2 * d + w3 * e;
+    *Cuc[c] = (1.0f - v) * (b - a) + v * (d - e);
+    *Cvc[c] = (1.0f - u) * (e - a) + u * (d - b);
+  }
+}
+
+/// out = R(q)^T d for unit quaternions q = (w, x, y, z) per lane (rotate_by_inverse in vec.h).
+inline V3 rotate_by_inverse(const vf q[4], const V3& d) {
+  const V3 u{-q[1], -q[2], -q[3]};
+  V3 t = cross(u, d);
+  t = {t.x * 2.0f, t.y * 2.0f, t.z * 2.0f};
+  const V3 ut = cross(u, t);
+  return {d.x + q[0] * t.x + ut.x, d.y + q[0] * t.y + ut.y, d.z + q[0] * t.z + ut.z};
+}
+
+inline V3 apply(const Rot& R, const V3& o) {
+  // R[r][c] with columns t, b, n: row r is (t_r, b_r, n_r).
+  return {R.t.x * o.x + R.b.x * o.y + R.n.x * o.z, R.t.y * o.x + R.b.y * o.y + R.n.y * o.z,
+          R.t.z * o.x + R.b.z * o.y + R.n.z * o.z};
+}
+
+/// Lane l's vertex gather: x[3*vertex + c].
+inline V3 gather3(const float* x, const int32_t* vertex) {
+  V3 r;
+  for (int l = 0; l < kLanes; ++l) {
+    const float* p = x + 3 * static_cast<size_t>(vertex[l]);
+    r.x[l] = p[0];
+    r.y[l] = p[1];
+    r.z[l] = p[2];
+  }
+  return r;
+}
+inline vf gather(const float* x, const int32_t* vertex) {
+  vf r;
+  for (int l = 0; l < kLanes; ++l) r[l] = x[vertex[l]];
+  return r;
+}
+inline V3 load3(const float* rest, size_t stride, int plane, size_t slot) {
+  return {load(rest + plane * stride + slot), load(rest + (plane + 1) * stride + slot),
+          load(rest + (plane + 2) * stride + slot)};
+}
+
+size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, size_t g1,
+              int32_t* deferred) {
+  size_t n_deferred = 0;
+  const vi lane_index = {0, 1, 2, 3, 4, 5, 6, 7};
+  for (size_t g = g0; g < g1; ++g) {
+    const Group& grp = L.groups[g];
+    const size_t slot = static_cast<size_t>(kLanes) * g;
+    const int32_t* vertex = L.vertex + slot;
+    const Patch& p = L.patches[grp.patch];
+    const vi valid = lane_index < grp.count;
+    if (p.regular < 0) {
+      for (int l = 0; l < grp.count; ++l) deferred[n_deferred++] = static_cast<int32_t>(slot) + l;
+      continue;
+    }
+    const vf t = in.translation ? gather(in.translation, vertex) : splat(in.uniform_translation);
+    const vf r = in.rotation ? gather(in.rotation, vertex) : splat(in.uniform_rotation);
+    const vi r_limit = r == 0.0f, r_cage = r == 1.0f;
+    const vi t_limit = t == 0.0f, t_cage = t == 1.0f;
+    vi defer = valid & ~(r_limit | r_cage);  // fractional rotation weights: quaternion blend
+    const vf u = load(L.u + slot), v = load(L.v + slot);
+
+    V3 xl{}, xc, Cu, Cv;
+    Rot Rl{}, Rc{};
+    const bool need_limit = bits(valid & ~defer & (r_limit | ~t_cage)) != 0;
+    const bool need_cage_rotation = bits(valid & ~defer & r_cage) != 0;
+    if (need_limit) {
+      V3 Du, Dv;
+      eval_limit(p, pose, u, v, xl, Du, Dv);
+      const vi ok = rotation_from_derivatives(Du, Dv, Rl);
+      defer |= valid & r_limit & ~ok;
+    }
+    eval_cage(pose.corners + 12 * static_cast<size_t>(p.ptex), u, v, xc, Cu, Cv);
+    if (need_cage_rotation) {
+      const vi ok = rotation_from_derivatives(Cu, Cv, Rc);
+      defer |= valid & r_cage & ~ok;
+    }
+    const uint32_t defer_bits = bits(defer);
+    if ((bits(valid) & ~defer_bits) != 0) {
+      const Rot R = need_cage_rotation ? (need_limit ? Rot{select3(r_limit, Rl.t, Rc.t), select3(r_limit, Rl.b, Rc.b),
+                                                           select3(r_limit, Rl.n, Rc.n)}
+                                                     : Rc)
+                                       : Rl;
+      // Rest frame of the lane's type; planes of the other type are only read when a group mixes.
+      const uint32_t limit_lanes = bits(valid & r_limit), cage_lanes = bits(valid & r_cage);
+      vf q[4];
+      V3 xl_rest{}, xc_rest{};
+      const float* rest = L.rest;
+      const size_t S = L.stride;
+      if (cage_lanes == 0) {
+        for (int k = 0; k < 4; ++k) q[k] = load(rest + (kQl + k) * S + slot);
+      } else if (limit_lanes == 0) {
+        for (int k = 0; k < 4; ++k) q[k] = load(rest + (kQc + k) * S + slot);
+      } else {
+        for (int k = 0; k < 4; ++k)
+          q[k] = select(r_limit, load(rest + (kQl + k) * S + slot), load(rest + (kQc + k) * S + slot));
+      }
+      const bool any_t_not_cage = bits(valid & ~t_cage) != 0, any_t_not_limit = bits(valid & ~t_limit) != 0;
+      if (any_t_not_cage) xl_rest = load3(rest, S, kXl, slot);
+      if (any_t_not_limit) xc_rest = load3(rest, S, kXc, slot);
+      // x_w = lerp(x_l, x_c, t), exact at t = 0 and t = 1.
+      auto lerp = [&](const V3& a, const V3& b) {
+        const V3 m{a.x + t * (b.x - a.x), a.y + t * (b.y - a.y), a.z + t * (b.z - a.z)};
+        return select3(t_limit, a, select3(t_cage, b, m));
+      };
+      const V3 x_now = lerp(xl, xc), x_rest = lerp(xl_rest, xc_rest);
+      const V3 src = gather3(in.offset_src, vertex);
+      const V3 d{src.x - x_rest.x, src.y - x_rest.y, src.z - x_rest.z};
+      const V3 off = rotate_by_inverse(q, d);
+      const V3 moved = apply(R, off);
+      V3 out{moved.x + x_now.x, moved.y + x_now.y, moved.z + x_now.z};
+      const vf blend = in.influence ? in.strength * gather(in.influence, vertex) : splat(in.strength);
+      const uint32_t partial = bits(valid & (blend != 1.0f));
+      if (partial) {
+        const V3 vin = gather3(in.skin, vertex);
+        const vi full = blend == 1.0f;
+        out = select3(full, out,
+                      V3{vin.x + blend * (out.x - vin.x), vin.y + blend * (out.y - vin.y),
+                         vin.z + blend * (out.z - vin.z)});
+      }
+      const uint32_t write = bits(valid) & ~defer_bits;
+      for (int l = 0; l < kLanes; ++l) {
+        if (!(write >> l & 1u)) continue;
+        float* o = in.out + 3 * static_cast<size_t>(vertex[l]);
+        o[0] = out.x[l];
+        o[1] = out.y[l];
+        o[2] = out.z[l];
+      }
+    }
+    for (int l = 0; l < kLanes; ++l)
+      if (defer_bits >> l & 1u) deferred[n_deferred++] = static_cast<int32_t>(slot) + l;
+  }
+  return n_deferred;
+}
+
+void frames(const Layout& L, const Pose& pose, size_t g0, size_t g1, GroupFrames* out) {
+  for (size_t g = g0; g < g1; ++g) {
+    const Group& grp = L.groups[g];
+    const Patch& p = L.patches[grp.patch];
+    if (p.regular < 0) continue;
+    const size_t slot = static_cast<size_t>(kLanes) * g;
+    const vf u = load(L.u + slot), v = load(L.v + slot);
+    V3 P, Du, Dv, C, Cu, Cv;
+    Rot Rl, Rc;
+    eval_limit(p, pose, u, v, P, Du, Dv);
+    const vi okl = rotation_from_derivatives(Du, Dv, Rl);
+    eval_cage(pose.corners + 12 * static_cast<size_t>(p.ptex), u, v, C, Cu, Cv);
+    const vi okc = rotation_from_derivatives(Cu, Cv, Rc);
+    GroupFrames& f = out[g - g0];
+    const auto put_rot = [](const Rot& R, float dst[9][kLanes]) {
+      const V3* cols[3] = {&R.t, &R.b, &R.n};
+      for (int c = 0; c < 3; ++c) {
+        store(dst[0 + c], cols[c]->x);
+        store(dst[3 + c], cols[c]->y);
+        store(dst[6 + c], cols[c]->z);
+      }
+    };
+    put_rot(Rl, f.Rl);
+    put_rot(Rc, f.Rc);
+    store(f.xl[0], P.x); store(f.xl[1], P.y); store(f.xl[2], P.z);
+    store(f.xc[0], C.x); store(f.xc[1], C.y); store(f.xc[2], C.z);
+    f.limit_ok = bits(okl);
+    f.cage_ok = bits(okc);
+  }
+}
+
+}  // namespace
+
+extern const Kernel kernel;
+const Kernel kernel = {&deform, &frames, PTF_KERNEL_ISA};
+
+}  // namespace ptf::kernel::PTF_KERNEL_NS
