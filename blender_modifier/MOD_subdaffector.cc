@@ -14,6 +14,7 @@
 #include <cstring>
 #include <memory>
 #include <new>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -420,33 +421,41 @@ void subd_affector_do(ModifierData *md,
       const char *name;
       bool invert;
       std::vector<float> *weights;
-      float fallback; /* unused for the influence group: no influence array means 1 */
+      ptf::Span<const float> *span;
+      std::optional<float> *uniform; /* null for the influence group: no influence means 1 */
+      float fallback;
     } groups[] = {
         {smd->translation_defgrp_name,
          bool(smd->flags & MOD_SUBDAFF_INVERT_TRANSLATION_VGROUP),
          &rt->translation,
+         &in.translation_weights,
+         &in.uniform_translation_weight,
          defaults.translation},
         {smd->rotation_defgrp_name,
          bool(smd->flags & MOD_SUBDAFF_INVERT_ROTATION_VGROUP),
          &rt->rotation,
+         &in.rotation_weights,
+         &in.uniform_rotation_weight,
          defaults.rotation},
-        {smd->defgrp_name, bool(smd->flags & MOD_SUBDAFF_INVERT_VGROUP), &rt->influence, 1.0f},
+        {smd->defgrp_name,
+         bool(smd->flags & MOD_SUBDAFF_INVERT_VGROUP),
+         &rt->influence,
+         &in.influence,
+         nullptr,
+         1.0f},
     };
-    bool influence_read = false;
     for (const auto &g : groups) {
       const GroupWeights got = group_weights(ob, mesh, g.name, g.invert, verts_num, *g.weights);
-      if (got != GroupWeights::Read && g.weights != &rt->influence) {
-        g.weights->assign(size_t(verts_num), g.fallback);
+      if (got == GroupWeights::Read) {
+        *g.span = *g.weights;
+      }
+      else if (g.uniform != nullptr) {
+        /* No per-vertex array: the core applies the frame type's weight to every vertex. */
+        *g.uniform = g.fallback;
       }
       if (got == GroupWeights::Missing && missing == nullptr) {
         missing = g.name;
       }
-      influence_read = got == GroupWeights::Read && g.weights == &rt->influence;
-    }
-    in.translation_weights = rt->translation;
-    in.rotation_weights = rt->rotation;
-    if (influence_read) {
-      in.influence = rt->influence;
     }
     in.strength = clamp_f(smd->strength, 0.0f, 1.0f);
     in.offsets = (smd->flags & MOD_SUBDAFF_DYNAMIC_BIND) ? ptf::OffsetSource::Input :

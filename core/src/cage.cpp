@@ -131,6 +131,11 @@ void validate_topology(const CageTopology& t) {
 }
 
 void validate_points(const float* P, size_t count, const char* what) {
+  // Every deform validates the whole skin: a branch-free pass (vectorised) first, the loop that
+  // names the culprit only when something is wrong. NaN fails the comparison.
+  bool all_ok = true;
+  for (size_t i = 0; i < count; ++i) all_ok &= std::abs(P[i]) <= kMaxCoordinate;
+  if (all_ok) return;
   for (size_t i = 0; i < count; ++i) {
     if (!std::isfinite(P[i]))
       throw Error(ErrorCode::NonFinite, std::string(what) + " vertex " + std::to_string(i / 3) +

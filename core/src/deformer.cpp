@@ -116,6 +116,9 @@ void check_unit_weights(Span<const float> w, size_t n, const char* what) {
     throw Error(ErrorCode::SizeMismatch, std::string(what) + " has " + std::to_string(w.size) +
                                              " values for " + std::to_string(n) +
                                              " skin vertices");
+  bool all_ok = true;  // branch-free (vectorised) pass first; NaN fails both comparisons
+  for (size_t i = 0; i < n; ++i) all_ok &= (w[i] >= 0.0f) & (w[i] <= 1.0f);
+  if (all_ok) return;
   for (size_t i = 0; i < n; ++i)
     if (!(w[i] >= 0.0f && w[i] <= 1.0f))
       throw Error(ErrorCode::OutOfRange, std::string(what) + " of skin vertex " +
