@@ -4,6 +4,7 @@ add_executable(ptf_core_tests
   limit_surface_test.cpp
   bind_test.cpp
   deformer_test.cpp
+  deform_kernel_test.cpp
   frame_test.cpp
   brow_furrow_test.cpp
   bind_io_test.cpp

@@ -1,0 +1,228 @@
+// The vectorised deform kernel (core/src/deform_kernel.*) against an independent double-precision
+// computation of the memo's formula from the library's frame functions, the baseline kernel
+// against the x86-64-v3 one, and uniform weights against filled arrays.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <random>
+#include <string>
+
+#include "fixtures.h"
+#include "ptframes/deformer.h"
+#include "ptframes/error.h"
+#include "ptframes/frame.h"
+#include "ptframes/limit_surface.h"
+
+namespace ptf {
+namespace {
+
+double diag_of(const Cage& c) { return bounding_box_diagonal(c.positions.data(), c.positions.size() / 3); }
+
+// --- The reference: the formula of deformer.h in double, written independently of the kernel. ---
+using M3 = double[3][3];
+
+void quat_of(const M3 R, double q[4]) {  // unit quaternion (w,x,y,z) of a rotation matrix
+  const double tr = R[0][0] + R[1][1] + R[2][2];
+  if (tr > 0) {
+    const double s = 2 * std::sqrt(tr + 1);
+    q[0] = s / 4, q[1] = (R[2][1] - R[1][2]) / s, q[2] = (R[0][2] - R[2][0]) / s, q[3] = (R[1][0] - R[0][1]) / s;
+  } else if (R[0][0] > R[1][1] && R[0][0] > R[2][2]) {
+    const double s = 2 * std::sqrt(1 + R[0][0] - R[1][1] - R[2][2]);
+    q[0] = (R[2][1] - R[1][2]) / s, q[1] = s / 4, q[2] = (R[0][1] + R[1][0]) / s, q[3] = (R[0][2] + R[2][0]) / s;
+  } else if (R[1][1] > R[2][2]) {
+    const double s = 2 * std::sqrt(1 + R[1][1] - R[0][0] - R[2][2]);
+    q[0] = (R[0][2] - R[2][0]) / s, q[1] = (R[0][1] + R[1][0]) / s, q[2] = s / 4, q[3] = (R[1][2] + R[2][1]) / s;
+  } else {
+    const double s = 2 * std::sqrt(1 + R[2][2] - R[0][0] - R[1][1]);
+    q[0] = (R[1][0] - R[0][1]) / s, q[1] = (R[0][2] + R[2][0]) / s, q[2] = (R[1][2] + R[2][1]) / s, q[3] = s / 4;
+  }
+}
+
+void mixed_rotation(const M3 Rl, const M3 Rc, double r, M3 R) {
+  // nlerp along the shorter arc; the pure weights take the matrices themselves.
+  if (r == 0 || r == 1) {
+    for (int i = 0; i < 9; ++i) R[i / 3][i % 3] = (r == 0 ? Rl : Rc)[i / 3][i % 3];
+    return;
+  }
+  double a[4], b[4], q[4], n2 = 0;
+  quat_of(Rl, a);
+  quat_of(Rc, b);
+  const double sign = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] < 0 ? -1 : 1;
+  for (int i = 0; i < 4; ++i) n2 += (q[i] = (1 - r) * a[i] + sign * r * b[i]) * q[i];
+  for (double& x : q) x /= std::sqrt(n2);
+  const double w = q[0], x = q[1], y = q[2], z = q[3];
+  const double m[9] = {1 - 2 * (y * y + z * z), 2 * (x * y - w * z),     2 * (x * z + w * y),
+                       2 * (x * y + w * z),     1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+                       2 * (x * z - w * y),     2 * (y * z + w * x),     1 - 2 * (x * x + y * y)};
+  for (int i = 0; i < 9; ++i) R[i / 3][i % 3] = m[i];
+}
+
+struct MixedFrame {
+  double R[3][3], x[3];
+};
+
+MixedFrame mixed_frame(const LimitSurface& s, const std::vector<float>& cage, const BoundLocation& l,
+                       double t, double r) {
+  std::vector<double> cp(3 * static_cast<size_t>(s.control_point_count()));
+  s.compute_control_points(cage.data(), cp.data());
+  const SurfaceLocation at{l.ptex_face, l.u, l.v};
+  SurfaceSample c;
+  s.evaluate_cage(cage.data(), at, c);
+  double corners[4][3];
+  s.cage_quad_corners(cage.data(), l.ptex_face, corners);
+  const double I[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+  Frame fc;
+  cage_frame(c, corners, I, fc);
+  const Frame fl = limit_frame_at(s, cp.data(), at, fc);
+  MixedFrame m;
+  mixed_rotation(fl.R, fc.R, r, m.R);
+  for (int k = 0; k < 3; ++k) m.x[k] = fl.origin[k] + t * (fc.origin[k] - fl.origin[k]);
+  return m;
+}
+
+struct Weights {
+  std::vector<float> t, r, influence;
+};
+
+/// Pure frame types, fractional weights and influences mixed vertex by vertex, so that groups of
+/// the kernel mix lanes of every kind.
+Weights mixed_weights(size_t n, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> u(0, 1);
+  Weights w;
+  for (size_t i = 0; i < n; ++i) {
+    const int kind = static_cast<int>(rng() % 5);
+    const FrameWeights pure = frame_type_weights(static_cast<FrameType>(kind % 3));
+    w.t.push_back(kind < 3 ? pure.translation : u(rng));
+    w.r.push_back(kind < 3 ? pure.rotation : (kind == 3 ? 0.0f : u(rng)));
+    const int blend = static_cast<int>(rng() % 4);
+    w.influence.push_back(blend == 0 ? 0.0f : blend == 1 ? u(rng) : 1.0f);
+  }
+  return w;
+}
+
+std::vector<float> posed(const Cage& c, unsigned seed) {
+  std::vector<float> P = c.positions;
+  std::mt19937 rng(seed);
+  std::normal_distribution<float> g(0, 0.05f * float(diag_of(c)));
+  for (float& x : P) x += g(rng);
+  return P;
+}
+
+// The kernel's float result against the double reference: 1e-5 of the diagonal (float rounding of
+// frames and offsets; the limit evaluation is checked at the same tolerance in deformer_test).
+TEST(DeformKernel, MatchesIndependentDoublePrecisionFormula) {
+  for (const Cage& cage : {test::torus(12, 8), test::grid(6, 5), test::creased_cube(), test::pentagon_pyramid()})
+    for (OffsetSource source : {OffsetSource::Bind, OffsetSource::Input}) {
+      const std::vector<float> skin = test::random_points_around(cage, 3000, 0.1, 21);
+      auto table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
+      const Deformer d(table);
+      const Weights w = mixed_weights(skin.size() / 3, 4);
+      const std::vector<float> now = posed(cage, 8);
+      std::vector<float> input = skin;  // an upstream change to the skin (used by Input)
+      for (size_t k = 0; k < input.size(); k += 3) input[k] += 0.01f * std::sin(float(k));
+      DeformInputs in;
+      in.cage_positions = now;
+      in.skin_positions = input;
+      in.translation_weights = w.t;
+      in.rotation_weights = w.r;
+      in.influence = w.influence;
+      in.strength = 0.9f;
+      in.offsets = source;
+      std::vector<float> out(skin.size());
+      d.deform(in, out);
+
+      auto s = LimitSurface::create(cage.topology);
+      double worst = 0;
+      for (size_t i = 0; i < skin.size() / 3; ++i) {
+        const BoundLocation& l = table->locations()[i];
+        ASSERT_GE(l.ptex_face, 0);
+        const MixedFrame rest = mixed_frame(*s, cage.positions, l, w.t[i], w.r[i]);
+        const MixedFrame cur = mixed_frame(*s, now, l, w.t[i], w.r[i]);
+        const float* src = source == OffsetSource::Bind ? &skin[3 * i] : &input[3 * i];
+        double d_rest[3], off[3];
+        for (int c = 0; c < 3; ++c) d_rest[c] = src[c] - rest.x[c];
+        for (int c = 0; c < 3; ++c)
+          off[c] = rest.R[0][c] * d_rest[0] + rest.R[1][c] * d_rest[1] + rest.R[2][c] * d_rest[2];
+        const double blend = 0.9 * w.influence[i];
+        for (int c = 0; c < 3; ++c) {
+          const double v = cur.R[c][0] * off[0] + cur.R[c][1] * off[1] + cur.R[c][2] * off[2] + cur.x[c];
+          const double want = input[3 * i + c] + blend * (v - input[3 * i + c]);
+          worst = std::max(worst, std::abs(want - out[3 * i + c]));
+        }
+      }
+      EXPECT_LT(worst, 1e-5 * diag_of(cage)) << cage.positions.size() / 3 << " cage vertices, "
+                                              << (source == OffsetSource::Bind ? "bind" : "input");
+    }
+}
+
+/// Sets an environment variable for the lifetime of the object.
+struct ScopedEnv {
+  ScopedEnv(const char* name, const char* value) : name_(name) {
+    if (const char* old = std::getenv(name)) old_ = old, had_ = true;
+    setenv(name, value, 1);
+  }
+  ~ScopedEnv() { had_ ? setenv(name_, old_.c_str(), 1) : unsetenv(name_); }
+  const char* name_;
+  std::string old_;
+  bool had_ = false;
+};
+
+// Both builds of the kernel compute the same thing; they differ by FMA rounding only (1e-6 of the
+// diagonal). On a CPU without AVX2 both are the baseline kernel and agree exactly.
+TEST(DeformKernel, BaselineAndNativeKernelsAgree) {
+  const Cage cage = test::torus(10, 6);
+  const std::vector<float> skin = test::random_points_around(cage, 5000, 0.15, 2);
+  auto table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
+  const Deformer native(table);
+  std::unique_ptr<Deformer> baseline;
+  {
+    const ScopedEnv force("PTF_KERNEL", "baseline");
+    baseline = std::make_unique<Deformer>(table);
+  }
+  EXPECT_STREQ(baseline->kernel_isa(), "baseline");
+  const Weights w = mixed_weights(skin.size() / 3, 9);
+  DeformInputs in;
+  const std::vector<float> now = posed(cage, 3);
+  in.cage_positions = now;
+  in.translation_weights = w.t;
+  in.rotation_weights = w.r;
+  std::vector<float> a(skin.size()), b(skin.size());
+  native.deform(in, a);
+  baseline->deform(in, b);
+  EXPECT_LT(test::max_distance(a, b), 1e-6 * diag_of(cage)) << native.kernel_isa();
+}
+
+// Uniform weights are the same computation as arrays filled with the weight: bit for bit.
+TEST(DeformKernel, UniformWeightsEqualFilledArrays) {
+  const Cage cage = test::creased_cube();
+  const std::vector<float> skin = test::random_points_around(cage, 2000, 0.15, 5);
+  auto table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
+  const Deformer d(table);
+  const std::vector<float> now = posed(cage, 6);
+  for (FrameType type : {FrameType::Poly, FrameType::Limit, FrameType::PolyTranslation}) {
+    const FrameWeights fw = frame_type_weights(type);
+    const std::vector<float> tw(skin.size() / 3, fw.translation), rw(skin.size() / 3, fw.rotation);
+    DeformInputs filled, uniform;
+    filled.cage_positions = uniform.cage_positions = now;
+    filled.translation_weights = tw;
+    filled.rotation_weights = rw;
+    uniform.uniform_translation_weight = fw.translation;
+    uniform.uniform_rotation_weight = fw.rotation;
+    std::vector<float> a(skin.size()), b(skin.size());
+    d.deform(filled, a);
+    d.deform(uniform, b);
+    EXPECT_EQ(a, b) << frame_type_name(type);
+  }
+  DeformInputs bad;
+  bad.cage_positions = now;
+  bad.uniform_rotation_weight = 1.5f;
+  std::vector<float> out(skin.size(), 7.0f);
+  test::expect_error([&] { d.deform(bad, out); }, ErrorCode::OutOfRange,
+                     "uniform rotation weight is outside [0, 1]");
+  EXPECT_EQ(out, std::vector<float>(skin.size(), 7.0f));  // nothing written
+}
+
+}  // namespace
+}  // namespace ptf
