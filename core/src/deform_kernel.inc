@@ -23,29 +23,33 @@
 namespace ptf::kernel::PTF_KERNEL_NS {
 namespace {
 
+/// Every helper is inlined into the two entry points (the compiler otherwise keeps the limit
+/// evaluation out of line and spills its registers).
+#define PTF_INLINE inline __attribute__((always_inline))
+
 typedef float vf __attribute__((vector_size(32)));
 typedef int32_t vi __attribute__((vector_size(32)));
 
-inline vf load(const float* p) {
+PTF_INLINE vf load(const float* p) {
   vf v;
   std::memcpy(&v, p, sizeof v);
   return v;
 }
-inline void store(float* p, vf v) { std::memcpy(p, &v, sizeof v); }
-inline vf splat(float x) { return vf{} + x; }
-inline vf select(vi mask, vf a, vf b) {
+PTF_INLINE void store(float* p, vf v) { std::memcpy(p, &v, sizeof v); }
+PTF_INLINE vf splat(float x) { return vf{} + x; }
+PTF_INLINE vf select(vi mask, vf a, vf b) {
   return reinterpret_cast<vf>((reinterpret_cast<vi>(a) & mask) | (reinterpret_cast<vi>(b) & ~mask));
 }
-inline vf vmin(vf a, vf b) { return select(a < b, a, b); }
-inline vf vmax(vf a, vf b) { return select(a > b, a, b); }
-inline uint32_t bits(vi mask) {
+PTF_INLINE vf vmin(vf a, vf b) { return select(a < b, a, b); }
+PTF_INLINE vf vmax(vf a, vf b) { return select(a > b, a, b); }
+PTF_INLINE uint32_t bits(vi mask) {
   uint32_t m = 0;
   for (int l = 0; l < kLanes; ++l) m |= (mask[l] ? 1u : 0u) << l;
   return m;
 }
 
 /// IEEE square root per lane (exactly rounded, like std::sqrt).
-inline vf vsqrt(vf x) {
+PTF_INLINE vf vsqrt(vf x) {
 #if defined(__AVX__)
   return reinterpret_cast<vf>(_mm256_sqrt_ps(reinterpret_cast<__m256>(x)));
 #elif defined(__SSE__)
@@ -68,12 +72,12 @@ inline vf vsqrt(vf x) {
 struct V3 {
   vf x, y, z;
 };
-inline V3 cross(const V3& a, const V3& b) {
+PTF_INLINE V3 cross(const V3& a, const V3& b) {
   return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
 }
-inline vf dot(const V3& a, const V3& b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
-inline V3 scale(const V3& a, vf s) { return {a.x * s, a.y * s, a.z * s}; }
-inline V3 select3(vi m, const V3& a, const V3& b) {
+PTF_INLINE vf dot(const V3& a, const V3& b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+PTF_INLINE V3 scale(const V3& a, vf s) { return {a.x * s, a.y * s, a.z * s}; }
+PTF_INLINE V3 select3(vi m, const V3& a, const V3& b) {
   return {select(m, a.x, b.x), select(m, a.y, b.y), select(m, a.z, b.z)};
 }
 
@@ -84,7 +88,7 @@ struct Rot {
 
 /// Frame from first derivatives, lane by lane (the rule of rotation_from_derivatives_f in
 /// deformer.cpp); returns the lanes whose derivatives define a plane.
-inline vi rotation_from_derivatives(const V3& Du, const V3& Dv, Rot& R) {
+PTF_INLINE vi rotation_from_derivatives(const V3& Du, const V3& Dv, Rot& R) {
   const V3 N = cross(Du, Dv);
   const vf lu2 = dot(Du, Du), lv2 = dot(Dv, Dv), ln2 = dot(N, N);
   const vi ok = (lu2 > 1e-30f) & (lv2 > 1e-30f) & (ln2 > 1e-10f * lu2 * lv2);
@@ -98,7 +102,7 @@ inline vi rotation_from_derivatives(const V3& Du, const V3& Dv, Rot& R) {
 }
 
 /// Uniform cubic B-spline basis and derivative at s with boundary phantom points folded in.
-inline void bspline_basis(vf s, bool lo, bool hi, vf B[4], vf D[4]) {
+PTF_INLINE void bspline_basis(vf s, bool lo, bool hi, vf B[4], vf D[4]) {
   static constexpr float k0[4] = {1.0f / 6, 4.0f / 6, 1.0f / 6, 0.0f}, k1[4] = {-0.5f, 0.0f, 0.5f, 0.0f};
   static constexpr float k2[4] = {0.5f, -1.0f, 0.5f, 0.0f}, k3[4] = {-1.0f / 6, 0.5f, -0.5f, 1.0f / 6};
   for (int k = 0; k < 4; ++k) {
@@ -116,7 +120,7 @@ inline void bspline_basis(vf s, bool lo, bool hi, vf B[4], vf D[4]) {
 }
 
 /// Limit point and derivatives on a regular patch; the control points are shared by all lanes.
-inline void eval_limit(const Patch& p, const Pose& pose, vf u, vf v, V3& P, V3& Du, V3& Dv) {
+PTF_INLINE void eval_limit(const Patch& p, const Pose& pose, vf u, vf v, V3& P, V3& Du, V3& Dv) {
   const vf s = vmin(vmax(u * p.scale - p.u0, splat(0.0f)), splat(1.0f));
   const vf t = vmin(vmax(v * p.scale - p.v0, splat(0.0f)), splat(1.0f));
   vf Bs[4], Ds[4], Bt[4], Dt[4];
@@ -143,7 +147,7 @@ inline void eval_limit(const Patch& p, const Pose& pose, vf u, vf v, V3& P, V3& 
 }
 
 /// Bilinear point and derivatives on the patch's ptex sub-quad (corners shared by all lanes).
-inline void eval_cage(const float* q, vf u, vf v, V3& C, V3& Cu, V3& Cv) {
+PTF_INLINE void eval_cage(const float* q, vf u, vf v, V3& C, V3& Cu, V3& Cv) {
   const vf w0 = (1.0f - u) * (1.0f - v), w1 = u * (1.0f - v), w2 = u * v, w3 = (1.0f - u) * v;
   vf* Cc[3] = {&C.x, &C.y, &C.z};
   vf* Cuc[3] = {&Cu.x, &Cu.y, &Cu.z};
@@ -157,7 +161,7 @@ inline void eval_cage(const float* q, vf u, vf v, V3& C, V3& Cu, V3& Cv) {
 }
 
 /// out = R(q)^T d for unit quaternions q = (w, x, y, z) per lane (rotate_by_inverse in vec.h).
-inline V3 rotate_by_inverse(const vf q[4], const V3& d) {
+PTF_INLINE V3 rotate_by_inverse(const vf q[4], const V3& d) {
   const V3 u{-q[1], -q[2], -q[3]};
   V3 t = cross(u, d);
   t = {t.x * 2.0f, t.y * 2.0f, t.z * 2.0f};
@@ -165,14 +169,14 @@ inline V3 rotate_by_inverse(const vf q[4], const V3& d) {
   return {d.x + q[0] * t.x + ut.x, d.y + q[0] * t.y + ut.y, d.z + q[0] * t.z + ut.z};
 }
 
-inline V3 apply(const Rot& R, const V3& o) {
+PTF_INLINE V3 apply(const Rot& R, const V3& o) {
   // R[r][c] with columns t, b, n: row r is (t_r, b_r, n_r).
   return {R.t.x * o.x + R.b.x * o.y + R.n.x * o.z, R.t.y * o.x + R.b.y * o.y + R.n.y * o.z,
           R.t.z * o.x + R.b.z * o.y + R.n.z * o.z};
 }
 
 /// Lane l's vertex gather: x[3*vertex + c].
-inline V3 gather3(const float* x, const int32_t* vertex) {
+PTF_INLINE V3 gather3(const float* x, const int32_t* vertex) {
   V3 r;
   for (int l = 0; l < kLanes; ++l) {
     const float* p = x + 3 * static_cast<size_t>(vertex[l]);
@@ -182,12 +186,12 @@ inline V3 gather3(const float* x, const int32_t* vertex) {
   }
   return r;
 }
-inline vf gather(const float* x, const int32_t* vertex) {
+PTF_INLINE vf gather(const float* x, const int32_t* vertex) {
   vf r;
   for (int l = 0; l < kLanes; ++l) r[l] = x[vertex[l]];
   return r;
 }
-inline V3 load3(const float* rest, size_t stride, int plane, size_t slot) {
+PTF_INLINE V3 load3(const float* rest, size_t stride, int plane, size_t slot) {
   return {load(rest + plane * stride + slot), load(rest + (plane + 1) * stride + slot),
           load(rest + (plane + 2) * stride + slot)};
 }

@@ -630,7 +630,20 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
     if (in.skin_positions.size != 3 * n)
       throw Error(ErrorCode::SizeMismatch, "skin vertices changed from " + std::to_string(n) +
                                                " to " + std::to_string(in.skin_positions.size / 3));
-    validate_points(skin, 3 * n, "skin");
+    // The input is validated where it is read: everywhere when offsets are measured from it or
+    // blended with it; otherwise (Surface Deform semantics at full strength) only the unbound
+    // vertices it passes through.
+    if (in.offsets == OffsetSource::Input || in.strength != 1.0f || !in.influence.empty()) {
+      validate_points(skin, 3 * n, "skin");
+    } else {
+      for (const int32_t i : m.unbound) {
+        const float* x = skin + 3 * static_cast<size_t>(i);
+        // On a bad point, the full check names the first bad vertex.
+        if (!(std::abs(x[0]) <= kMaxCoordinate && std::abs(x[1]) <= kMaxCoordinate &&
+              std::abs(x[2]) <= kMaxCoordinate))
+          validate_points(skin, 3 * n, "skin");
+      }
+    }
   }
   if (out.size != 3 * n)
     throw Error(ErrorCode::SizeMismatch, "output has room for " + std::to_string(out.size / 3) +

@@ -287,6 +287,35 @@ TEST_F(DeformerBadInput, SkinNaN) {
   in.skin_positions = bad;
   expect_rejected(in, ErrorCode::NonFinite, "skin vertex 10");
 }
+// With offsets from the bind-time skin at full strength the input is not read for bound
+// vertices (Surface Deform semantics): a bad input there cannot reach the output, which stays
+// finite; an unbound vertex passes its input through, so a bad one there is rejected.
+TEST(Deformer, InputIsValidatedWhereItIsRead) {
+  const Cage cage = test::cube();
+  const std::vector<float> skin = {0.f, 0.f, 1.1f, 0.f, 0.f, 9.f};
+  BindOptions o;
+  o.max_distance = 1.0;
+  const Deformer d(std::make_shared<BindTable>(bind_to_limit_surface(cage, skin, o)));
+  DeformInputs in;
+  in.cage_positions = cage.positions;
+  in.offsets = OffsetSource::Bind;
+  std::vector<float> input = skin, out(6, -7.f);
+  input[0] = NAN;  // bound vertex 0
+  in.skin_positions = input;
+  d.deform(in, out);
+  for (int c = 0; c < 3; ++c) EXPECT_NEAR(out[c], skin[c], 1e-5f);
+  EXPECT_EQ(out[5], 9.f);
+  in.strength = 0.5f;  // now the input is blended in: rejected
+  expect_error([&] { d.deform(in, out); }, ErrorCode::NonFinite, "skin vertex 0");
+  in.strength = 1.0f;
+  input = skin;
+  input[4] = INFINITY;  // unbound vertex 1
+  in.skin_positions = input;
+  out.assign(6, -7.f);
+  expect_error([&] { d.deform(in, out); }, ErrorCode::NonFinite, "skin vertex 1");
+  EXPECT_EQ(out, std::vector<float>(6, -7.f));
+}
+
 TEST_F(DeformerBadInput, WeightsWrongLengthOrRange) {
   std::vector<float> short_w(19, 0.5f), bad_w(20, 0.5f);
   bad_w[3] = -0.1f;

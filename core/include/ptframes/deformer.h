@@ -65,7 +65,9 @@ class Deformer {
   const BindTable& table() const { return *table_; }
 
   /// Deforms the skin. All inputs are validated before anything is written (sizes, finiteness,
-  /// weight ranges); on error ptf::Error is thrown and `out` is untouched.
+  /// weight ranges); on error ptf::Error is thrown and `out` is untouched. The skin's input
+  /// positions are checked where they are read: with OffsetSource::Bind, strength 1 and no
+  /// influence only unbound vertices read them (they pass through).
   ///   out  #N*3 output positions; may alias inputs.skin_positions (in-place deform)
   void deform(const DeformInputs& inputs, Span<float> out) const;
 
