@@ -188,11 +188,85 @@ const Far::PatchTable::PatchHandle& LimitSurface::Impl::find_patch(int p, double
   return *h;
 }
 
+namespace {
+
+/// Uniform cubic B-spline basis with first and second derivatives at s, the phantom point of a
+/// boundary folded in (P_-1 = 2 P_0 - P_1: OpenSubdiv's rule for regular boundary patches).
+void bspline_basis(double s, bool lo, bool hi, double B[4], double D[4], double DD[4]) {
+  const double s2 = s * s, s3 = s2 * s, t = 1 - s;
+  B[0] = t * t * t / 6;
+  B[1] = (3 * s3 - 6 * s2 + 4) / 6;
+  B[2] = (-3 * s3 + 3 * s2 + 3 * s + 1) / 6;
+  B[3] = s3 / 6;
+  D[0] = -t * t / 2;
+  D[1] = (3 * s2 - 4 * s) / 2;
+  D[2] = (-3 * s2 + 2 * s + 1) / 2;
+  D[3] = s2 / 2;
+  DD[0] = t;
+  DD[1] = 3 * s - 2;
+  DD[2] = 1 - 3 * s;
+  DD[3] = s;
+  for (double* w : {B, D, DD}) {
+    if (lo) w[1] += 2 * w[0], w[2] -= w[0], w[0] = 0;
+    if (hi) w[2] += 2 * w[3], w[1] -= w[3], w[3] = 0;
+  }
+}
+
+/// A regular (bicubic B-spline) patch evaluated in tensor-product form: the generic basis of
+/// PatchTable::EvaluateBasis costs several times more and dominates binding.
+void evaluate_regular(const Far::PatchParam& param, Far::ConstIndexArray cvs, const double* cp, double u,
+                      double v, SurfaceSample& out, bool second) {
+  const double scale = 1.0 / param.GetParamFraction();  // patch parameter per ptex parameter
+  const double s = std::clamp(u * scale - param.GetU(), 0.0, 1.0);
+  const double t = std::clamp(v * scale - param.GetV(), 0.0, 1.0);
+  const int boundary = param.GetBoundary();
+  double Bs[4], Ds[4], DDs[4], Bt[4], Dt[4], DDt[4];
+  bspline_basis(s, boundary & 8, boundary & 2, Bs, Ds, DDs);
+  bspline_basis(t, boundary & 1, boundary & 4, Bt, Dt, DDt);
+  double P[3] = {0, 0, 0}, Du[3] = {0, 0, 0}, Dv[3] = {0, 0, 0};
+  double Duu[3] = {0, 0, 0}, Duv[3] = {0, 0, 0}, Dvv[3] = {0, 0, 0};
+  for (int i = 0; i < 4; ++i) {  // rows along v, columns along u
+    double row[3] = {0, 0, 0}, row_u[3] = {0, 0, 0}, row_uu[3] = {0, 0, 0};
+    for (int j = 0; j < 4; ++j) {
+      const double* x = cp + 3 * cvs[4 * i + j];
+      for (int c = 0; c < 3; ++c) {
+        row[c] += Bs[j] * x[c];
+        row_u[c] += Ds[j] * x[c];
+        row_uu[c] += DDs[j] * x[c];
+      }
+    }
+    for (int c = 0; c < 3; ++c) {
+      P[c] += Bt[i] * row[c];
+      Du[c] += Bt[i] * row_u[c];
+      Dv[c] += Dt[i] * row[c];
+      Duu[c] += Bt[i] * row_uu[c];
+      Duv[c] += Dt[i] * row_u[c];
+      Dvv[c] += DDt[i] * row[c];
+    }
+  }
+  for (int c = 0; c < 3; ++c) {
+    out.P[c] = P[c];
+    out.Du[c] = Du[c] * scale;
+    out.Dv[c] = Dv[c] * scale;
+    if (second) {
+      out.Duu[c] = Duu[c] * scale * scale;
+      out.Duv[c] = Duv[c] * scale * scale;
+      out.Dvv[c] = Dvv[c] * scale * scale;
+    }
+  }
+}
+
+}  // namespace
+
 void LimitSurface::evaluate(const double* cp, const SurfaceLocation& at, SurfaceSample& out,
                             bool second) const {
   const Impl& m = *impl_;
   const double u = std::clamp(at.u, 0.0, 1.0), v = std::clamp(at.v, 0.0, 1.0);
   const Far::PatchTable::PatchHandle& h = m.find_patch(at.ptex_face, u, v);
+  if (m.patches->GetPatchArrayDescriptor(h.arrayIndex).GetType() == Far::PatchDescriptor::REGULAR) {
+    evaluate_regular(m.patches->GetPatchParam(h), m.patches->GetPatchVertices(h), cp, u, v, out, second);
+    return;
+  }
   double wP[20], wDu[20], wDv[20], wDuu[20], wDuv[20], wDvv[20];
   m.patches->EvaluateBasis(h, u, v, wP, wDu, wDv, second ? wDuu : nullptr,
                            second ? wDuv : nullptr, second ? wDvv : nullptr);

@@ -149,6 +149,34 @@ TEST(LimitSurface, DerivativesMatchFiniteDifferences) {
   }
 }
 
+// Second derivatives (used by the bind's Newton steps) against central differences of the first,
+// on regular patches (the tensor-product path, boundary rows folded in on the grid, isolated
+// sub-patches on the creased cube) and on Gregory patches. Tolerance 1e-4 absolute + relative.
+TEST(LimitSurface, SecondDerivativesMatchFiniteDifferences) {
+  for (const Cage& cage : {test::torus(8, 6), test::grid(5, 4), test::creased_cube(), test::cube()}) {
+    auto surface = LimitSurface::create(cage.topology);
+    std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
+    surface->compute_control_points(cage.positions.data(), cp.data());
+    const double h = 1e-5;
+    for (int p = 0; p < surface->ptex_face_count(); ++p)
+      for (const auto& [u, v] : {std::pair{0.4, 0.3}, std::pair{0.05, 0.9}, std::pair{0.7, 0.02}}) {
+        SurfaceSample s, up, um, vp, vm;
+        surface->evaluate(cp.data(), {p, u, v}, s, true);
+        surface->evaluate(cp.data(), {p, u + h, v}, up);
+        surface->evaluate(cp.data(), {p, u - h, v}, um);
+        surface->evaluate(cp.data(), {p, u, v + h}, vp);
+        surface->evaluate(cp.data(), {p, u, v - h}, vm);
+        for (int c = 0; c < 3; ++c) {
+          const double duu = (up.Du[c] - um.Du[c]) / (2 * h), duv = (vp.Du[c] - vm.Du[c]) / (2 * h);
+          const double dvv = (vp.Dv[c] - vm.Dv[c]) / (2 * h);
+          EXPECT_NEAR(duu, s.Duu[c], 1e-4 * (1 + std::abs(duu))) << "ptex " << p << " at " << u << "," << v;
+          EXPECT_NEAR(duv, s.Duv[c], 1e-4 * (1 + std::abs(duv))) << "ptex " << p << " at " << u << "," << v;
+          EXPECT_NEAR(dvv, s.Dvv[c], 1e-4 * (1 + std::abs(dvv))) << "ptex " << p << " at " << u << "," << v;
+        }
+      }
+  }
+}
+
 TEST(LimitSurface, NgonSubQuadsFollowThePtexConvention) {
   // Sub-quad k of an n-gon: (0,0) at face vertex k, u toward vertex k+1, v toward vertex k-1.
   const Cage cage = test::pentagon_pyramid();
