@@ -314,7 +314,9 @@ LocalMin newton_in_face(const LimitSurface& surface, const double* cp, const dou
     const double moved = std::abs(next.u - at.u) + std::abs(next.v - at.v);
     at = next;
     s = s2;
-    if (moved < 1e-9) break;  // ~1e-9 of a face: far below the float (u,v) that is stored
+    // 1e-7 of a face is the float (u,v) that is stored; Newton converges quadratically here, so
+    // the step after this one would be far below it.
+    if (moved < 1e-7) break;
   }
   double d[3];
   detail::sub3(s.P, x, d);
@@ -351,23 +353,38 @@ LocalMin closest_point_from(const LimitSurface& surface, const double* cp, const
     const int next = surface.ptex_neighbor(cur.at.ptex_face, cur.exit_edge);
     if (next < 0 || std::find(visited, visited + nvisited, next) != visited + nvisited) break;
     visited[nvisited++] = next;
-    // Seed in the neighbour: the nearest of a few samples along its border (the shared edge is
-    // one of the four; sampling all borders avoids depending on edge correspondence rules).
+    // Seed in the neighbour: where the exit point lies on the shared edge. Edges are walked
+    // counter-clockwise (edge 0: v = 0, 1: u = 1, 2: v = 1, 3: u = 0), so a shared edge runs the
+    // other way in the neighbour; both ends of the correspondence are tried, which keeps the
+    // seed right even where a sub-quad's ptex orientation disagrees. Without a shared edge found
+    // (a face adjacent to itself on tiny cages), samples along every border decide.
+    const auto on_edge = [next](int e, double a) {
+      const double uv[4][2] = {{a, 0}, {1, a}, {1 - a, 1}, {0, 1 - a}};
+      return SurfaceLocation{next, uv[e][0], uv[e][1]};
+    };
+    const double along[4] = {cur.at.u, cur.at.v, 1 - cur.at.u, 1 - cur.at.v};
+    const double a = along[cur.exit_edge];
     SurfaceLocation seed{next, 0.5, 0.5};
     double seed_f = INFINITY;
     SurfaceSample s;
-    for (int e = 0; e < 4; ++e)
-      for (int k = 0; k <= 8; ++k) {
-        const double a = k / 8.0;
-        const double uv[4][2] = {{a, 0}, {1, a}, {1 - a, 1}, {0, 1 - a}};
-        const SurfaceLocation l{next, uv[e][0], uv[e][1]};
-        surface.evaluate(cp, l, s);
-        const double f = 0.5 * detail::distance_squared3(s.P, x);
-        if (f < seed_f) {
-          seed_f = f;
-          seed = l;
-        }
+    const auto try_seed = [&](const SurfaceLocation& l) {
+      surface.evaluate(cp, l, s);
+      const double f = 0.5 * detail::distance_squared3(s.P, x);
+      if (f < seed_f) {
+        seed_f = f;
+        seed = l;
       }
+    };
+    bool shared = false;
+    for (int e = 0; e < 4; ++e)
+      if (surface.ptex_neighbor(next, e) == cur.at.ptex_face) {
+        shared = true;
+        try_seed(on_edge(e, 1 - a));
+        try_seed(on_edge(e, a));
+      }
+    if (!shared)
+      for (int e = 0; e < 4; ++e)
+        for (int k = 0; k <= 8; ++k) try_seed(on_edge(e, k / 8.0));
     cur = newton_in_face(surface, cp, x, seed, max_iterations);
     if (cur.f < best.f) best = cur;
     else if (cur.f > best.f * (1 + 1e-12) + 1e-300) break;  // no better over there: stop
