@@ -12,8 +12,10 @@ same with every quad split in two and creases on a ring: "irregular") — and ti
     --frames frames.
 Contenders: SubD Affector (POLY, LIMIT, POLY_TRANSLATION), Surface Deform bound to the cage, and
 Surface Deform bound to the cage with a level-2 Subdivision Surface modifier on it (what Blender
-riggers do today to follow a smooth affector). Prints a table with ratios against Surface Deform,
-writes OUT/benchmark.json and, when matplotlib is available, OUT/benchmark.png (ns per vertex vs
+riggers do today to follow a smooth affector), and a floor: the bound SubD Affector at strength 0,
+which does no per-vertex work, so it measures what Blender's evaluation of any deform modifier costs
+on the skin. Prints a table with ratios against Surface Deform,
+writes OUT/benchmark.json, OUT/benchmark.md (the table) and, when matplotlib is available, OUT/benchmark.png (ns per vertex vs
 vertex count, log-log).
 """
 import argparse
@@ -118,13 +120,20 @@ def frame_time(skin, cage, mod, frames):
     return max(on - off, 0.0)
 
 
+# The bound modifier at strength 0 (the identity, no per-vertex work): what Blender's evaluation of
+# a deform modifier costs on this skin (coordinate copies, bounds, normals) plus the modifier's
+# glue (cage conversion, checks). Any deform modifier pays at least this.
+FLOOR = "Floor: SubD Affector, strength 0"
+
+
 def run_case(cage_kind, faces, size, frames):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     n = max(4, int(round(math.sqrt(faces / (2 if cage_kind == "irregular" else 1)))))
     results = []
     contenders = [("SubD Affector " + ft, 'SUBD_AFFECTOR', ft, False) for ft in ('POLY', 'LIMIT', 'POLY_TRANSLATION')]
     contenders += [("Surface Deform", 'SURFACE_DEFORM', None, False),
-                   ("Surface Deform + Subsurf 2", 'SURFACE_DEFORM', None, True)]
+                   ("Surface Deform + Subsurf 2", 'SURFACE_DEFORM', None, True),
+                   (FLOOR, 'SUBD_AFFECTOR', 'POLY_TRANSLATION', False)]
     for label, kind, frame_type, subsurf in contenders:
         bpy.ops.wm.read_factory_settings(use_empty=True)
         cage = torus_cage("cage", n, cage_kind == "irregular")
@@ -139,6 +148,8 @@ def run_case(cage_kind, faces, size, frames):
             mod.target = cage
         bind = timed_bind(skin, mod)
         bound = mod.is_bound
+        if label == FLOOR:
+            mod.strength = 0.0
         deform = frame_time(skin, cage, mod, frames) if bound else float("nan")
         results.append({"contender": label, "cage": cage_kind, "cage_faces": len(cage.data.polygons),
                         "vertices": size, "bind_s": bind, "deform_s": deform, "bound": bound,
@@ -149,20 +160,42 @@ def run_case(cage_kind, faces, size, frames):
     return results
 
 
+def machine():
+    """What the figures came from."""
+    cpu = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), "")
+    except OSError:
+        pass
+    u = os.uname()
+    return {"cpu": cpu, "cores": os.cpu_count(), "system": "%s %s" % (u.sysname, u.release),
+            "blender": bpy.app.version_string, "threads": bpy.context.scene.render.threads}
+
+
 def report(results, out):
     os.makedirs(out, exist_ok=True)
     with open(os.path.join(out, "benchmark.json"), "w") as f:
-        json.dump({"machine": os.uname()._asdict() if hasattr(os.uname(), "_asdict") else str(os.uname()),
-                   "results": results}, f, indent=1)
-    print("\n%-28s %-9s %6s %8s %12s %12s %10s %10s" % ("contender", "cage", "faces", "verts", "bind us/v",
-                                                        "deform ns/v", "bind x", "deform x"))
+        json.dump({"machine": machine(), "results": results}, f, indent=1)
+    lines = []
+    print("\n%-34s %-9s %6s %8s %10s %12s %8s %9s" % ("contender", "cage", "faces", "verts", "bind us/v",
+                                                     "deform ns/v", "bind x", "deform x"))
+    lines.append("| contender | cage | faces | skin vertices | bind µs/vertex | deform ns/vertex | bind × SD | deform × SD |")
+    lines.append("|---|---|---:|---:|---:|---:|---:|---:|")
     for r in results:
         sd = next(x for x in results if x["contender"] == "Surface Deform" and x["cage"] == r["cage"]
                   and x["cage_faces"] == r["cage_faces"] and x["vertices"] == r["vertices"])
-        print("%-28s %-9s %6d %8d %12.2f %12.1f %10.1f %10.1f" % (
-            r["contender"], r["cage"], r["cage_faces"], r["vertices"], r["bind_s"] / r["vertices"] * 1e6,
-            r["deform_s"] / r["vertices"] * 1e9, sd["bind_s"] / r["bind_s"],
-            sd["deform_s"] / r["deform_s"] if r["deform_s"] > 0 else float("nan")))
+        row = (r["contender"], r["cage"], r["cage_faces"], r["vertices"], r["bind_s"] / r["vertices"] * 1e6,
+               r["deform_s"] / r["vertices"] * 1e9, sd["bind_s"] / r["bind_s"],
+               sd["deform_s"] / r["deform_s"] if r["deform_s"] > 0 else float("nan"))
+        print("%-34s %-9s %6d %8d %10.2f %12.1f %8.1f %9.1f" % row)
+        lines.append("| %s | %s | %d | %d | %.2f | %.1f | %.1f | %.1f |" % row)
+    m = machine()
+    lines.append("")
+    lines.append("%s, %d cores, %s, Blender %s, %d threads." % (m["cpu"], m["cores"], m["system"], m["blender"],
+                                                               m["threads"]))
+    with open(os.path.join(out, "benchmark.md"), "w") as f:
+        f.write("\n".join(lines) + "\n")
     try:
         import matplotlib
         matplotlib.use("Agg")
@@ -170,19 +203,28 @@ def report(results, out):
     except ImportError:
         print("[bench] matplotlib not available: no plot")
         return
-    fig, ax = plt.subplots(figsize=(8, 5))
-    keys = sorted({(r["contender"], r["cage"], r["cage_faces"]) for r in results})
-    for key in keys:
-        rows = sorted((r for r in results if (r["contender"], r["cage"], r["cage_faces"]) == key),
-                      key=lambda r: r["vertices"])
-        ax.plot([r["vertices"] for r in rows], [r["deform_s"] / r["vertices"] * 1e9 for r in rows],
-                marker="o", label="%s (%s, %d faces)" % key)
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("skin vertices")
-    ax.set_ylabel("deform ns per vertex per frame")
-    ax.legend(fontsize=6)
-    ax.grid(True, which="both", alpha=0.3)
+    configs = sorted({(r["cage"], r["cage_faces"]) for r in results})
+    cols = min(2, len(configs))
+    rows_n = (len(configs) + cols - 1) // cols
+    fig, axes = plt.subplots(rows_n, cols, figsize=(6 * cols, 4.2 * rows_n), squeeze=False)
+    for ax, (cage, faces) in zip(axes.flat, configs):
+        for contender in dict.fromkeys(r["contender"] for r in results):
+            rows = sorted((r for r in results if (r["contender"], r["cage"], r["cage_faces"]) == (contender, cage, faces)
+                           and r["deform_s"] == r["deform_s"]), key=lambda r: r["vertices"])
+            if rows:
+                ax.plot([r["vertices"] for r in rows], [r["deform_s"] / r["vertices"] * 1e9 for r in rows],
+                        marker="o", label=contender, linestyle=":" if contender == FLOOR else "-")
+        ax.set_title("%s cage, %d faces" % (cage, faces), fontsize=9)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("skin vertices")
+        ax.set_ylabel("deform ns per vertex per frame")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=6)
+    for ax in list(axes.flat)[len(configs):]:
+        ax.axis("off")
+    m = machine()
+    fig.suptitle("Per-frame deform in Blender %s, %s, %d cores" % (m["blender"], m["cpu"], m["cores"]), fontsize=9)
     fig.savefig(os.path.join(out, "benchmark.png"), dpi=120, bbox_inches="tight")
     print("[bench] plot: %s" % os.path.join(out, "benchmark.png"))
 

@@ -658,6 +658,11 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
   if (!(in.strength >= 0.0f && in.strength <= 1.0f))
     throw Error(ErrorCode::OutOfRange, "strength is outside [0, 1]");
 
+  if (in.strength == 0.0f) {  // the identity (a rigger animating the modifier off): no work
+    if (out.data != skin) std::memmove(out.data, skin, 3 * n * sizeof(float));
+    return;
+  }
+
   kernel::Inputs k;
   k.skin = skin;
   k.offset_src = in.offsets == OffsetSource::Bind ? t.rest_skin().data() : skin;

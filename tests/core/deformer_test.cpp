@@ -307,6 +307,12 @@ TEST(Deformer, InputIsValidatedWhereItIsRead) {
   EXPECT_EQ(out[5], 9.f);
   in.strength = 0.5f;  // now the input is blended in: rejected
   expect_error([&] { d.deform(in, out); }, ErrorCode::NonFinite, "skin vertex 0");
+  in.strength = 0.0f;  // the identity copies the input: rejected too
+  expect_error([&] { d.deform(in, out); }, ErrorCode::NonFinite, "skin vertex 0");
+  input[0] = skin[0];
+  in.skin_positions = input;
+  d.deform(in, out);
+  EXPECT_EQ(out, skin);  // strength 0 is the identity
   in.strength = 1.0f;
   input = skin;
   input[4] = INFINITY;  // unbound vertex 1
