@@ -103,6 +103,7 @@ void BM_Deform(benchmark::State& state) {
   const size_t n = static_cast<size_t>(state.range(1));
   const int threads = static_cast<int>(state.range(2));
   const ptf::FrameType type = static_cast<ptf::FrameType>(state.range(3));
+  const bool from_input = state.range(4);
   Bound& b = bound(irregular, n);
   std::vector<float> posed = cage(irregular).positions;
   for (size_t i = 0; i < posed.size(); i += 3) posed[i + 2] += 0.2f * std::sin(posed[i]);
@@ -112,12 +113,16 @@ void BM_Deform(benchmark::State& state) {
   ptf::DeformInputs in;
   in.cage_positions = posed;
   in.skin_positions = b.skin;
+  // Per-vertex weight arrays (a painted skin) in both cases; offsets from the bind-time skin (the
+  // modifier's default, Surface Deform semantics) or from the input (dynamic bind).
   in.translation_weights = tw;
   in.rotation_weights = rw;
+  in.offsets = from_input ? ptf::OffsetSource::Input : ptf::OffsetSource::Bind;
   tbb::task_arena arena(threads);
   for (auto _ : state) arena.execute([&] { b.deformer->deform(in, out); });
   per_vertex(state, n);
-  state.SetLabel(std::string(irregular ? "irregular" : "regular") + " cage, " + ptf::frame_type_name(type));
+  state.SetLabel(std::string(irregular ? "irregular" : "regular") + " cage, " + ptf::frame_type_name(type) +
+                 (from_input ? ", offsets from input" : ", offsets from bind") + ", " + b.deformer->kernel_isa());
 }
 
 void bind_args(benchmark::internal::Benchmark* b) {
@@ -128,11 +133,12 @@ void bind_args(benchmark::internal::Benchmark* b) {
   b->Unit(benchmark::kMillisecond)->Iterations(1)->Repetitions(1);
 }
 void deform_args(benchmark::internal::Benchmark* b) {
-  b->ArgNames({"irregular", "vertices", "threads", "type"});
+  b->ArgNames({"irregular", "vertices", "threads", "type", "input"});
   for (int irr : {0, 1})
     for (int n : {10000, 100000, 1000000})
       for (int t : {1, 2})
-        for (int type : {0, 1, 2}) b->Args({irr, n, t, type});
+        for (int type : {0, 1, 2})
+          for (int input : {0, 1}) b->Args({irr, n, t, type, input});
   b->Unit(benchmark::kMillisecond)->MinTime(0.2);
 }
 

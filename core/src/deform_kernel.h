@@ -34,6 +34,12 @@ struct Group {
 
 /// Rest frames, one plane of floats per component (plane p at rest + p * stride).
 enum RestPlane { kQl = 0, kXl = 4, kQc = 7, kXc = 11, kRestPlanes = 14 };
+/// Offsets of the bind-time skin in the pure rest frames, R_r^T (skin - x_t) for rotation r and
+/// translation t each from the limit (L) or the cage (C), three planes (x, y, z) each. With
+/// offsets measured from the bind-time skin they are constant, and for r in {0, 1} the offset of
+/// any t is their lerp in t: the per-frame kernel then reads 12 bytes instead of a rest
+/// quaternion, rest origin and skin position.
+enum OffsetPlane { kOffLL = 0, kOffLC = 3, kOffCL = 6, kOffCC = 9, kOffsetPlanes = 12 };
 
 /// The immutable layout of a binding (built once by the Deformer).
 struct Layout {
@@ -43,6 +49,7 @@ struct Layout {
   const float* u = nullptr;         ///< #slots ptex parameters
   const float* v = nullptr;
   const float* rest = nullptr;      ///< kRestPlanes planes of #slots floats
+  const float* bind_offsets = nullptr;  ///< kOffsetPlanes planes of #slots floats
   size_t stride = 0;                ///< #slots
 };
 
@@ -57,6 +64,7 @@ struct Pose {
 struct Inputs {
   const float* skin = nullptr;        ///< #N*3 input positions
   const float* offset_src = nullptr;  ///< #N*3 positions the offsets are measured from
+  bool offsets_from_bind = false;     ///< offset_src is the bind-time skin: Layout::bind_offsets apply
   const float* translation = nullptr; ///< #N t, or null: uniform_translation
   const float* rotation = nullptr;    ///< #N r, or null: uniform_rotation
   float uniform_translation = 0, uniform_rotation = 0;

@@ -240,30 +240,49 @@ size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, si
                                        : Rl;
       // Rest frame of the lane's type; planes of the other type are only read when a group mixes.
       const uint32_t limit_lanes = bits(valid & r_limit), cage_lanes = bits(valid & r_cage);
-      vf q[4];
-      V3 xl_rest{}, xc_rest{};
-      const float* rest = L.rest;
-      const size_t S = L.stride;
-      if (cage_lanes == 0) {
-        for (int k = 0; k < 4; ++k) q[k] = load(rest + (kQl + k) * S + slot);
-      } else if (limit_lanes == 0) {
-        for (int k = 0; k < 4; ++k) q[k] = load(rest + (kQc + k) * S + slot);
-      } else {
-        for (int k = 0; k < 4; ++k)
-          q[k] = select(r_limit, load(rest + (kQl + k) * S + slot), load(rest + (kQc + k) * S + slot));
-      }
       const bool any_t_not_cage = bits(valid & ~t_cage) != 0, any_t_not_limit = bits(valid & ~t_limit) != 0;
-      if (any_t_not_cage) xl_rest = load3(rest, S, kXl, slot);
-      if (any_t_not_limit) xc_rest = load3(rest, S, kXc, slot);
       // x_w = lerp(x_l, x_c, t), exact at t = 0 and t = 1.
       auto lerp = [&](const V3& a, const V3& b) {
         const V3 m{a.x + t * (b.x - a.x), a.y + t * (b.y - a.y), a.z + t * (b.z - a.z)};
         return select3(t_limit, a, select3(t_cage, b, m));
       };
-      const V3 x_now = lerp(xl, xc), x_rest = lerp(xl_rest, xc_rest);
-      const V3 src = gather3(in.offset_src, vertex);
-      const V3 d{src.x - x_rest.x, src.y - x_rest.y, src.z - x_rest.z};
-      const V3 off = rotate_by_inverse(q, d);
+      const V3 x_now = lerp(xl, xc);
+      const float* rest = L.rest;
+      const size_t S = L.stride;
+      V3 off;
+      if (in.offsets_from_bind) {
+        // off = lerp(R_r^T (skin - x_l), R_r^T (skin - x_c), t), both precomputed.
+        const float* o = L.bind_offsets;
+        auto offsets_of = [&](int plane_l, int plane_c) {
+          V3 a{}, b{};
+          if (any_t_not_cage) a = load3(o, S, plane_l, slot);
+          if (any_t_not_limit) b = load3(o, S, plane_c, slot);
+          return lerp(a, b);
+        };
+        if (cage_lanes == 0) {
+          off = offsets_of(kOffLL, kOffLC);
+        } else if (limit_lanes == 0) {
+          off = offsets_of(kOffCL, kOffCC);
+        } else {
+          off = select3(r_limit, offsets_of(kOffLL, kOffLC), offsets_of(kOffCL, kOffCC));
+        }
+      } else {
+        vf q[4];
+        if (cage_lanes == 0) {
+          for (int k = 0; k < 4; ++k) q[k] = load(rest + (kQl + k) * S + slot);
+        } else if (limit_lanes == 0) {
+          for (int k = 0; k < 4; ++k) q[k] = load(rest + (kQc + k) * S + slot);
+        } else {
+          for (int k = 0; k < 4; ++k)
+            q[k] = select(r_limit, load(rest + (kQl + k) * S + slot), load(rest + (kQc + k) * S + slot));
+        }
+        V3 xl_rest{}, xc_rest{};
+        if (any_t_not_cage) xl_rest = load3(rest, S, kXl, slot);
+        if (any_t_not_limit) xc_rest = load3(rest, S, kXc, slot);
+        const V3 x_rest = lerp(xl_rest, xc_rest);
+        const V3 src = gather3(in.offset_src, vertex);
+        off = rotate_by_inverse(q, V3{src.x - x_rest.x, src.y - x_rest.y, src.z - x_rest.z});
+      }
       const V3 moved = apply(R, off);
       V3 out{moved.x + x_now.x, moved.y + x_now.y, moved.z + x_now.z};
       const vf blend = in.influence ? in.strength * gather(in.influence, vertex) : splat(in.strength);

@@ -162,6 +162,7 @@ struct Deformer::Impl {
   std::vector<int32_t> slot_vertex;  ///< #slots skin vertex
   std::vector<float> slot_u, slot_v; ///< #slots ptex parameters
   std::vector<float> rest;           ///< kernel::kRestPlanes planes of #slots floats
+  std::vector<float> bind_offsets;   ///< kernel::kOffsetPlanes planes of #slots floats
   std::vector<int32_t> unbound;      ///< skin vertices without a binding (passed through)
 
   size_t slot_count() const { return slot_vertex.size(); }
@@ -195,12 +196,12 @@ struct Deformer::Impl {
   }
   kernel::Layout layout() const {
     return {groups.data(), kernel_patches.data(), slot_vertex.data(), slot_u.data(), slot_v.data(),
-            rest.data(), slot_count()};
+            rest.data(), bind_offsets.data(), slot_count()};
   }
 
   void prepare(const float* cage_P, CageState& st) const;
   void build_slots(const BindTable& t, const std::vector<int>& vertex_patch);
-  void build_rest_frames(const float* rest_cage);
+  void build_rest_frames(const float* rest_cage, const float* rest_skin);
 
   /// Limit position and first derivatives at a site.
   __attribute__((always_inline)) void eval_limit(const VertexSite& site, const CageState& st, float P[3], float Du[3],
@@ -445,9 +446,10 @@ void Deformer::Impl::build_slots(const BindTable& t, const std::vector<int>& ver
     }
   }
   rest.resize(kernel::kRestPlanes * nslots);
+  bind_offsets.resize(kernel::kOffsetPlanes * nslots);
 }
 
-void Deformer::Impl::build_rest_frames(const float* rest_cage) {
+void Deformer::Impl::build_rest_frames(const float* rest_cage, const float* rest_skin) {
   // Rest frames with the same kernels deform() uses, so the rest pose reproduces the input: the
   // vectorised frames where both are regular, the scalar rules (fallbacks included) elsewhere.
   CageState st;
@@ -485,6 +487,18 @@ void Deformer::Impl::build_rest_frames(const float* rest_cage) {
           std::memcpy(rf.xl, vf.xl, sizeof rf.xl);
           std::memcpy(rf.xc, vf.xc, sizeof rf.xc);
           set_rest_frames(slot, rf);
+          // The bind-time skin's offsets in the four pure rest frames (deform_kernel.h).
+          const float* skin = rest_skin + 3 * static_cast<size_t>(slot_vertex[slot]);
+          const float* rotations[2] = {rf.ql, rf.qc};
+          const float* origins[2] = {rf.xl, rf.xc};
+          for (int r = 0; r < 2; ++r)
+            for (int o = 0; o < 2; ++o) {
+              float d[3], off[3];
+              for (int c = 0; c < 3; ++c) d[c] = skin[c] - origins[o][c];
+              detail::rotate_by_inverse(rotations[r], d, off);
+              for (int c = 0; c < 3; ++c)
+                bind_offsets[static_cast<size_t>(kernel::kOffLL + 3 * (2 * r + o) + c) * slot_count() + slot] = off[c];
+            }
         }
       }
     }
@@ -553,7 +567,7 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table)
       m.stencil_begin.push_back(static_cast<int>(m.stencil_vertex.size()));
     }
   }
-  m.build_rest_frames(t.rest_cage().positions.data());
+  m.build_rest_frames(t.rest_cage().positions.data(), t.rest_skin().data());
 }
 
 Deformer::~Deformer() = default;
@@ -666,6 +680,7 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
   kernel::Inputs k;
   k.skin = skin;
   k.offset_src = in.offsets == OffsetSource::Bind ? t.rest_skin().data() : skin;
+  k.offsets_from_bind = k.offset_src == t.rest_skin().data();
   k.translation = !in.translation_weights.empty() ? in.translation_weights.data
                   : in.uniform_translation_weight ? nullptr
                                                   : t.translation_weights().data();
