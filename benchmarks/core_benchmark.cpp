@@ -125,6 +125,19 @@ void BM_Deform(benchmark::State& state) {
                  (from_input ? ", offsets from input" : ", offsets from bind") + ", " + b.deformer->kernel_isa());
 }
 
+/// Building the runtime cache of a binding (limit surface, slots, rest frames): paid once per bind
+/// and per file load, on top of BM_Bind.
+void BM_DeformerBuild(benchmark::State& state) {
+  const bool irregular = state.range(0);
+  const size_t n = static_cast<size_t>(state.range(1));
+  const int threads = static_cast<int>(state.range(2));
+  Bound& b = bound(irregular, n);
+  tbb::task_arena arena(threads);
+  for (auto _ : state) arena.execute([&] { benchmark::DoNotOptimize(ptf::Deformer(b.table)); });
+  per_vertex(state, n);
+  state.SetLabel(std::string(irregular ? "irregular" : "regular") + " cage");
+}
+
 void bind_args(benchmark::internal::Benchmark* b) {
   b->ArgNames({"irregular", "vertices", "threads"});
   for (int irr : {0, 1})
@@ -144,6 +157,7 @@ void deform_args(benchmark::internal::Benchmark* b) {
 
 BENCHMARK(BM_Bind)->Apply(bind_args);
 BENCHMARK(BM_Deform)->Apply(deform_args);
+BENCHMARK(BM_DeformerBuild)->Apply(bind_args);
 
 }  // namespace
 

@@ -295,7 +295,9 @@ LocalMin newton_in_face(const LimitSurface& surface, const double* cp, const dou
       su = -(c * gu - b * gv) / det;
       sv = -(a * gv - b * gu) / det;
     }
-    if (su == 0 && sv == 0) break;
+    // A step below the stored float precision is not taken: quadratic convergence makes the
+    // point it would reach indistinguishable, and it would cost an evaluation.
+    if (std::abs(su) + std::abs(sv) < 1e-7) break;
     double t = 1.0;
     bool improved = false;
     SurfaceSample s2;
