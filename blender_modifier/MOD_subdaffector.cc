@@ -244,9 +244,14 @@ void bind_to_affector(SubdAffectorModifierData *smd_orig,
       }
       return true;
     };
-    const ptf::BindTable table = ptf::bind_to_limit_surface(
-        cage, ptf::Span<const float>(&vertexCos[0][0], size_t(verts_num) * 3), options);
-    const std::vector<uint8_t> blob = ptf::serialize_bind_table(table);
+    std::shared_ptr<const ptf::LimitSurface> surface;
+    auto table = std::make_shared<const ptf::BindTable>(ptf::bind_to_limit_surface(
+        cage, ptf::Span<const float>(&vertexCos[0][0], size_t(verts_num) * 3), options, &surface));
+    const std::vector<uint8_t> blob = ptf::serialize_bind_table(*table);
+    /* The deformer of the new binding, from the bind's own table and limit surface: the next
+     * evaluation finds it in the runtime (keyed by the blob's checksum and size) instead of
+     * parsing the blob and building the limit surface again. */
+    auto deformer = std::make_unique<ptf::Deformer>(table, std::move(surface));
 
     void *data = MEM_mallocN(blob.size(), "SubdAffector bind data");
     memcpy(data, blob.data(), blob.size());
@@ -257,6 +262,12 @@ void bind_to_affector(SubdAffectorModifierData *smd_orig,
     smd_orig->bind_data_size = int(blob.size());
     /* The blob's checksum (header bytes 24..27) identifies the binding for runtime caches. */
     memcpy(&smd_orig->bind_id, blob.data() + 24, sizeof(smd_orig->bind_id));
+    if (SubdAffectorRuntime *rt = runtime_ensure(smd)) {
+      rt->deformer = std::move(deformer);
+      rt->load_error.clear();
+      rt->bind_id = smd_orig->bind_id;
+      rt->bind_data_size = smd_orig->bind_data_size;
+    }
     smd_orig->bound_verts_num = uint(verts_num);
     smd_orig->bound_affector_verts_num = uint(cage.topology.vertex_count);
     smd_orig->bound_affector_faces_num = uint(cage.topology.face_count());

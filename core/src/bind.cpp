@@ -409,7 +409,8 @@ LocalMin closest_point(const LimitSurface& surface, const double* cp, const doub
 
 }  // namespace
 
-BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const BindOptions& opt) {
+BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const BindOptions& opt,
+                                std::shared_ptr<const LimitSurface>* surface_out) {
   try {
     validate_cage(cage);
     if (skin.size == 0) throw Error(ErrorCode::EmptyMesh, "skin has no vertices");
@@ -484,6 +485,7 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
       t.assign(opt.translation_weights.data, opt.translation_weights.data + n);
     if (!opt.rotation_weights.empty())
       r.assign(opt.rotation_weights.data, opt.rotation_weights.data + n);
+    if (surface_out != nullptr) *surface_out = surface;
     return BindTable(cage, opt.surface, std::vector<float>(skin.data, skin.data + skin.size),
                      std::move(locations), std::move(t), std::move(r),
                      std::vector<int>(opt.skin_face_sizes.data,

@@ -24,11 +24,14 @@ constexpr uint64_t kMaxCount = uint64_t(1) << 31;
 
 class Writer {
  public:
+  // Little-endian whatever the host; four bytes at a time into a buffer reserved up front.
   void u32(uint32_t x) {
-    for (int i = 0; i < 4; ++i) buf.push_back(uint8_t(x >> (8 * i)));
+    const uint8_t b[4] = {uint8_t(x), uint8_t(x >> 8), uint8_t(x >> 16), uint8_t(x >> 24)};
+    buf.insert(buf.end(), b, b + 4);
   }
   void u64(uint64_t x) {
-    for (int i = 0; i < 8; ++i) buf.push_back(uint8_t(x >> (8 * i)));
+    u32(static_cast<uint32_t>(x));
+    u32(static_cast<uint32_t>(x >> 32));
   }
   void i32(int32_t x) { u32(static_cast<uint32_t>(x)); }
   void f32(float x) {
@@ -88,6 +91,12 @@ uint32_t crc_of(const uint8_t* p, size_t n) {
 std::vector<uint8_t> serialize_bind_table(const BindTable& t) {
   const CageTopology& topo = t.rest_cage().topology;
   Writer w;
+  const size_t n = t.skin_vertex_count();
+  w.buf.reserve(kHeaderSize + 4 * (8 + 2 * 3 + topo.face_sizes.size() + topo.face_vertices.size() +
+                                   3 * topo.edge_sharpness.size() + 2 * topo.vertex_sharpness.size() +
+                                   t.rest_cage().positions.size() + 8 * n + t.skin_face_sizes().size() +
+                                   t.skin_face_vertices().size()));
+  w.buf.resize(kHeaderSize);  // filled in below, once the payload's checksum is known
   w.u32(static_cast<uint32_t>(topo.vertex_count));
   w.u32(static_cast<uint32_t>(topo.face_count()));
   w.u32(static_cast<uint32_t>(topo.face_vertices.size()));
@@ -122,16 +131,17 @@ std::vector<uint8_t> serialize_bind_table(const BindTable& t) {
   for (int s : t.skin_face_sizes()) w.i32(s);
   for (int v : t.skin_face_vertices()) w.i32(v);
 
+  const size_t payload = w.buf.size() - kHeaderSize;
   Writer h;
   h.buf.insert(h.buf.end(), kMagic, kMagic + 4);
   h.u32(kBindFormatVersion);
   h.u32(kHeaderSize);
   h.u32(0);  // flags
-  h.u64(w.buf.size());
-  h.u32(crc_of(w.buf.data(), w.buf.size()));
+  h.u64(payload);
+  h.u32(crc_of(w.buf.data() + kHeaderSize, payload));
   h.u32(0);  // reserved
-  h.buf.insert(h.buf.end(), w.buf.begin(), w.buf.end());
-  return std::move(h.buf);
+  std::memcpy(w.buf.data(), h.buf.data(), kHeaderSize);
+  return std::move(w.buf);
 }
 
 BindTable deserialize_bind_table(const uint8_t* data, size_t size) {

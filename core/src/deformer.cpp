@@ -505,13 +505,21 @@ void Deformer::Impl::build_rest_frames(const float* rest_cage, const float* rest
   });
 }
 
-Deformer::Deformer(std::shared_ptr<const BindTable> table)
+Deformer::Deformer(std::shared_ptr<const BindTable> table, std::shared_ptr<const LimitSurface> surface)
     : table_(std::move(table)), impl_(std::make_unique<Impl>()) {
   if (!table_) throw Error(ErrorCode::EmptyMesh, "no bind table");
   Impl& m = *impl_;
   const BindTable& t = *table_;
   m.kern = &kernel::kernel_for_this_cpu();
-  m.surface = LimitSurface::create(t.rest_cage().topology, t.surface_options());
+  if (surface) {
+    if (surface->options().isolation_level != t.surface_options().isolation_level ||
+        surface->options().smooth_level != t.surface_options().smooth_level)
+      throw Error(ErrorCode::TopologyMismatch, "the limit surface was built with other options than the binding");
+    check_same_topology(t.rest_cage().topology, surface->topology());
+    m.surface = std::move(surface);
+  } else {
+    m.surface = LimitSurface::create(t.rest_cage().topology, t.surface_options());
+  }
   const Far::PatchTable& pt = *m.surface->impl().patches;
 
   const size_t n = t.skin_vertex_count();

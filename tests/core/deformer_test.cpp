@@ -322,6 +322,26 @@ TEST(Deformer, InputIsValidatedWhereItIsRead) {
   EXPECT_EQ(out, std::vector<float>(6, -7.f));
 }
 
+// The bind's own limit surface, handed to the Deformer, gives the same result as one built anew;
+// a surface of another cage or other options is refused.
+TEST(Deformer, SharesTheBindsLimitSurface) {
+  const Cage cage = test::creased_cube();
+  const std::vector<float> skin = test::random_points_around(cage, 300, 0.1, 4);
+  std::shared_ptr<const LimitSurface> surface;
+  auto table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin, {}, &surface));
+  ASSERT_NE(surface, nullptr);
+  const Deformer shared(table, surface), fresh(table);
+  std::vector<float> posed = cage.positions;
+  for (size_t k = 0; k < posed.size(); k += 3) posed[k + 1] += 0.1f * posed[k];
+  EXPECT_EQ(deform(shared, posed), deform(fresh, posed));
+  expect_error([&] { Deformer(table, LimitSurface::create(test::cube().topology)); },
+               ErrorCode::TopologyMismatch, "affector creases changed");
+  LimitSurfaceOptions o;
+  o.smooth_level = 4;
+  expect_error([&] { Deformer(table, LimitSurface::create(cage.topology, o)); }, ErrorCode::TopologyMismatch,
+               "other options");
+}
+
 TEST_F(DeformerBadInput, WeightsWrongLengthOrRange) {
   std::vector<float> short_w(19, 0.5f), bad_w(20, 0.5f);
   bad_w[3] = -0.1f;

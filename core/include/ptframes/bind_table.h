@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <functional>
 #include <limits>
+#include <memory>
 #include <vector>
 
 #include "ptframes/cage.h"
@@ -99,9 +100,12 @@ class BindTable {
 /// bounding-box diagonal (see tests/core/bind_test.cpp).
 ///   cage           validated here (validate_cage); positions are the rest pose
 ///   skin_positions #N*3 skin vertex positions, N >= 1, finite
+///   surface_out    if not null, receives the limit surface the bind built: hand it to the
+///                  Deformer of the result, which then does not build it again
 /// Throws ptf::Error for bad input or cancellation, std::bad_alloc when out of memory.
 BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin_positions,
-                                const BindOptions& options = {});
+                                const BindOptions& options = {},
+                                std::shared_ptr<const LimitSurface>* surface_out = nullptr);
 
 /// Checks that a cage topology is the one a table was bound to; throws ptf::Error(TopologyMismatch)
 /// naming the first difference ("affector vertices changed from 8 to 9", "affector faces changed

@@ -57,7 +57,11 @@ struct DeformInputs {
 class Deformer {
  public:
   /// Builds the runtime cache (limit surface, rest frames). Throws ptf::Error.
-  explicit Deformer(std::shared_ptr<const BindTable> table);
+  ///   surface  the table's limit surface when the caller has it (bind_to_limit_surface's
+  ///            surface_out); null: built here. One of another topology or other options is
+  ///            refused (ErrorCode::TopologyMismatch).
+  explicit Deformer(std::shared_ptr<const BindTable> table,
+                    std::shared_ptr<const LimitSurface> surface = nullptr);
   ~Deformer();
   Deformer(const Deformer&) = delete;
   Deformer& operator=(const Deformer&) = delete;
