@@ -343,6 +343,17 @@ LocalMin newton_in_face(const LimitSurface& surface, const double* cp, const dou
   return m;
 }
 
+/// Whether minimum a is preferred over b: nearer, and between distances equal to rounding (a
+/// point on a ptex border is a minimum of both faces) the lower ptex face, so that the face a
+/// border vertex is bound to does not depend on the order the search visited them in. (The
+/// face matters: frames take their tangent from its parametrization.)
+bool preferred(const LocalMin& a, const LocalMin& b) {
+  if (!(b.f < INFINITY)) return a.f < b.f;  // nothing found yet
+  const double tie = 1e-12 * b.f + 1e-300;
+  if (a.f < b.f - tie) return true;
+  return a.f <= b.f + tie && a.at.ptex_face < b.at.ptex_face;
+}
+
 /// Closest point from a start location, following the minimum across ptex borders.
 LocalMin closest_point_from(const LimitSurface& surface, const double* cp, const double x[3],
                             SurfaceLocation start, int max_iterations) {
@@ -388,7 +399,7 @@ LocalMin closest_point_from(const LimitSurface& surface, const double* cp, const
       for (int e = 0; e < 4; ++e)
         for (int k = 0; k <= 8; ++k) try_seed(on_edge(e, k / 8.0));
     cur = newton_in_face(surface, cp, x, seed, max_iterations);
-    if (cur.f < best.f) best = cur;
+    if (preferred(cur, best)) best = cur;
     else if (cur.f > best.f * (1 + 1e-12) + 1e-300) break;  // no better over there: stop
   }
   return best;
@@ -402,7 +413,7 @@ LocalMin closest_point(const LimitSurface& surface, const double* cp, const doub
     // Starts come nearest first; one whose region cannot beat the best distance found is skipped.
     if (k > 0 && starts.lower_bound[k] >= std::sqrt(2.0 * best.f)) continue;
     const LocalMin m = closest_point_from(surface, cp, x, starts.at[k], max_iterations);
-    if (m.f < best.f) best = m;
+    if (preferred(m, best)) best = m;
   }
   return best;
 }

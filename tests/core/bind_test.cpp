@@ -111,6 +111,37 @@ TEST(Bind, PointsOnTheSurfaceBindToThemselves) {
   }
 }
 
+// A vertex whose closest point lies on a ptex border is a minimum of both faces; it binds to the
+// lower-numbered one whatever face the search started in (frames take their tangent from the
+// face's parametrization, so the choice shows in the deformation). Convex cages, points 0.05
+// outside along the normal of border points, away from corners.
+TEST(Bind, BorderVerticesBindToTheLowerPtexFace) {
+  for (const Cage& c : {test::cube(), test::pentagon_pyramid()}) {
+    auto s = LimitSurface::create(c.topology);
+    std::vector<double> cp(3 * static_cast<size_t>(s->control_point_count()));
+    s->compute_control_points(c.positions.data(), cp.data());
+    std::vector<float> skin;
+    std::vector<int> want;
+    for (int p = 0; p < s->ptex_face_count(); ++p)
+      for (int e = 0; e < 4; ++e) {
+        const int q = s->ptex_neighbor(p, e);
+        if (q < 0) continue;
+        for (double a : {0.3, 0.55, 0.8}) {
+          const double uv[4][2] = {{a, 0}, {1, a}, {1 - a, 1}, {0, 1 - a}};
+          SurfaceSample x;
+          s->evaluate(cp.data(), {p, uv[e][0], uv[e][1]}, x);
+          double n[3] = {x.Du[1] * x.Dv[2] - x.Du[2] * x.Dv[1], x.Du[2] * x.Dv[0] - x.Du[0] * x.Dv[2],
+                         x.Du[0] * x.Dv[1] - x.Du[1] * x.Dv[0]};
+          const double len = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+          for (int k = 0; k < 3; ++k) skin.push_back(float(x.P[k] + 0.05 * n[k] / len));
+          want.push_back(std::min(p, q));
+        }
+      }
+    const BindTable t = bind_to_limit_surface(c, skin);
+    for (size_t i = 0; i < want.size(); ++i) EXPECT_EQ(t.locations()[i].ptex_face, want[i]) << "vertex " << i;
+  }
+}
+
 TEST(Bind, FarAwayVerticesStillBind) {
   const Cage c = test::cube();
   const std::vector<float> skin = {1e6f, 2e6f, -3e6f, 0.f, 0.f, 1e7f};
