@@ -6,6 +6,7 @@
 #include <zlib.h>
 
 #include <algorithm>
+#include <cstddef>
 #include <cstring>
 #include <fstream>
 #include <iterator>
@@ -34,6 +35,22 @@ class Writer {
     u32(static_cast<uint32_t>(x >> 32));
   }
   void i32(int32_t x) { u32(static_cast<uint32_t>(x)); }
+  /// An array of 4-byte values (int32_t, float, or structs of them), as u32 each would write it:
+  /// one copy on little-endian hosts (the per-skin-vertex arrays are most of a binding).
+  template <class T>
+  void words(const T* p, size_t n) {
+    static_assert(sizeof(T) % 4 == 0, "4-byte words");
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+    const uint8_t* b = reinterpret_cast<const uint8_t*>(p);
+    buf.insert(buf.end(), b, b + n * sizeof(T));
+#else
+    for (size_t i = 0; i < n * sizeof(T) / 4; ++i) {
+      uint32_t x;
+      std::memcpy(&x, reinterpret_cast<const uint8_t*>(p) + 4 * i, 4);
+      u32(x);
+    }
+#endif
+  }
   void f32(float x) {
     uint32_t b;
     std::memcpy(&b, &x, 4);
@@ -119,17 +136,17 @@ std::vector<uint8_t> serialize_bind_table(const BindTable& t) {
     w.i32(c.vertex);
     w.f32(c.sharpness);
   }
-  for (float x : t.rest_cage().positions) w.f32(x);
-  for (float x : t.rest_skin()) w.f32(x);
-  for (const BoundLocation& l : t.locations()) {
-    w.i32(l.ptex_face);
-    w.f32(l.u);
-    w.f32(l.v);
-  }
-  for (float x : t.translation_weights()) w.f32(x);
-  for (float x : t.rotation_weights()) w.f32(x);
-  for (int s : t.skin_face_sizes()) w.i32(s);
-  for (int v : t.skin_face_vertices()) w.i32(v);
+  // BoundLocation is written as its fields in order: ptex face, u, v.
+  static_assert(sizeof(BoundLocation) == 12 && offsetof(BoundLocation, u) == 4 &&
+                    offsetof(BoundLocation, v) == 8,
+                "BoundLocation is three packed 4-byte fields");
+  w.words(t.rest_cage().positions.data(), t.rest_cage().positions.size());
+  w.words(t.rest_skin().data(), t.rest_skin().size());
+  w.words(t.locations().data(), t.locations().size());
+  w.words(t.translation_weights().data(), t.translation_weights().size());
+  w.words(t.rotation_weights().data(), t.rotation_weights().size());
+  w.words(t.skin_face_sizes().data(), t.skin_face_sizes().size());
+  w.words(t.skin_face_vertices().data(), t.skin_face_vertices().size());
 
   const size_t payload = w.buf.size() - kHeaderSize;
   Writer h;

@@ -3,6 +3,7 @@
 #include <zlib.h>
 
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 
@@ -60,6 +61,67 @@ TEST(BindIo, RoundTripIsExact) {
   Deformer(a).deform(in, oa);
   Deformer(b).deform(in, ob);
   EXPECT_EQ(oa, ob);
+}
+
+// The layout of format version 1, read back field by field with an independent little-endian
+// reader: header (magic, version, header size, flags, payload size, CRC-32, reserved), the counts,
+// then the cage, the skin and the per-vertex arrays. Files written by earlier builds stay
+// readable only while this holds.
+TEST(BindIo, LayoutOfVersionOneIsLittleEndianFieldByField) {
+  const BindTable t = sample_table();
+  const std::vector<uint8_t> b = serialize_bind_table(t);
+  size_t at = 0;
+  auto u32 = [&] {
+    uint32_t x = 0;
+    for (int i = 0; i < 4; ++i) x |= uint32_t(b.at(at + i)) << (8 * i);
+    at += 4;
+    return x;
+  };
+  auto u64 = [&] { const uint64_t lo = u32(); return lo | uint64_t(u32()) << 32; };
+  auto f32 = [&] { const uint32_t x = u32(); float f; std::memcpy(&f, &x, 4); return f; };
+  EXPECT_EQ(std::string(b.begin(), b.begin() + 4), "PTFB");
+  at = 4;
+  EXPECT_EQ(u32(), 1u);   // version
+  EXPECT_EQ(u32(), 32u);  // header size
+  EXPECT_EQ(u32(), 0u);   // flags
+  EXPECT_EQ(u64(), b.size() - 32);
+  EXPECT_EQ(u32(), static_cast<uint32_t>(crc32(0, b.data() + 32, static_cast<uInt>(b.size() - 32))));
+  EXPECT_EQ(u32(), 0u);   // reserved
+  const CageTopology& topo = t.rest_cage().topology;
+  EXPECT_EQ(u32(), uint32_t(topo.vertex_count));
+  EXPECT_EQ(u32(), uint32_t(topo.face_count()));
+  EXPECT_EQ(u32(), uint32_t(topo.face_vertices.size()));
+  EXPECT_EQ(u32(), uint32_t(topo.edge_sharpness.size()));
+  EXPECT_EQ(u32(), uint32_t(topo.vertex_sharpness.size()));
+  EXPECT_EQ(u32(), uint32_t(topo.boundary));
+  EXPECT_EQ(u32(), 7u);  // isolation level
+  EXPECT_EQ(u32(), 5u);  // smooth level
+  EXPECT_EQ(u64(), t.skin_vertex_count());
+  EXPECT_EQ(u64(), t.skin_face_sizes().size());
+  EXPECT_EQ(u64(), t.skin_face_vertices().size());
+  for (int x : topo.face_sizes) EXPECT_EQ(int32_t(u32()), x);
+  for (int x : topo.face_vertices) EXPECT_EQ(int32_t(u32()), x);
+  for (const EdgeSharpness& e : topo.edge_sharpness) {
+    EXPECT_EQ(int32_t(u32()), e.v0);
+    EXPECT_EQ(int32_t(u32()), e.v1);
+    EXPECT_EQ(f32(), e.sharpness);
+  }
+  for (const VertexSharpness& c : topo.vertex_sharpness) {
+    EXPECT_EQ(int32_t(u32()), c.vertex);
+    EXPECT_EQ(f32(), c.sharpness);
+  }
+  for (float x : t.rest_cage().positions) EXPECT_EQ(f32(), x);
+  for (float x : t.rest_skin()) EXPECT_EQ(f32(), x);
+  for (const BoundLocation& l : t.locations()) {
+    EXPECT_EQ(int32_t(u32()), l.ptex_face);
+    EXPECT_EQ(f32(), l.u);
+    EXPECT_EQ(f32(), l.v);
+  }
+  for (float x : t.translation_weights()) EXPECT_EQ(f32(), x);
+  for (float x : t.rotation_weights()) EXPECT_EQ(f32(), x);
+  for (int x : t.skin_face_sizes()) EXPECT_EQ(int32_t(u32()), x);
+  for (int x : t.skin_face_vertices()) EXPECT_EQ(int32_t(u32()), x);
+  EXPECT_EQ(at, b.size());
 }
 
 TEST(BindIo, BytesPerVertexWithinBudget) {
