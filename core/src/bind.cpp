@@ -16,6 +16,7 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <new>
 #include <string>
 
@@ -124,7 +125,10 @@ class LimitTessellation {
   /// Start locations for a query point: in every ptex face whose triangles could hold the closest
   /// surface point (triangle distance - sagitta below the best triangle distance + sagitta), the
   /// nearest triangle point, nearest faces first.
-  Starts starts(const double x[3]) const {
+  ///   near  a limit point (a neighbour's closest point): the query starts with the radius it
+  ///         implies instead of an unbounded one, which spares the BVH traversal most triangles
+  ///         (null: unbounded)
+  Starts starts(const double x[3], const double* near = nullptr) const {
     Query q;
     q.self = this;
     q.x = x;
@@ -133,10 +137,16 @@ class LimitTessellation {
     pq.y = float(x[1]);
     pq.z = float(x[2]);
     pq.time = 0.0f;
-    pq.radius = INFINITY;
+    // A limit point lies within max_sagitta_ of the tessellation, so the nearest triangle is at
+    // most |x - near| + max_sagitta_ away, best_upper at most that + max_sagitta_, and no
+    // candidate that can matter (distance <= best_upper + its sagitta) lies beyond
+    // |x - near| + 3 max_sagitta_.
+    pq.radius = near ? float((std::sqrt(detail::distance_squared3(x, near)) + 3.0 * max_sagitta_) * (1 + 1e-5)) + 1e-30f
+                     : INFINITY;
     RTCPointQueryContext ctx;
     rtcInitPointQueryContext(&ctx);
     rtcPointQuery(scene_, &pq, &ctx, &LimitTessellation::visit, &q);
+    if (q.count == 0 && near) return starts(x);  // unreachable by the bound above; stay safe
     // Insertion sort of at most kMaxStarts candidates, nearest first.
     for (int i = 1; i < q.count; ++i)
       for (int j = i; j > 0 && q.cand[j].d < q.cand[j - 1].d; --j) std::swap(q.cand[j], q.cand[j - 1]);
@@ -247,6 +257,7 @@ struct LocalMin {
   SurfaceLocation at;
   double f = INFINITY;  ///< half squared distance
   int exit_edge = -1;   ///< ptex edge the minimum would continue across, -1 when interior
+  double P[3] = {0, 0, 0};  ///< the limit point at `at`
 };
 
 /// Box-constrained Newton on one ptex face.
@@ -327,6 +338,7 @@ LocalMin newton_in_face(const LimitSurface& surface, const double* cp, const dou
   LocalMin m;
   m.at = at;
   m.f = f;
+  std::memcpy(m.P, s.P, sizeof m.P);
   // f decreases by leaving the box through the bound the iterate sits on: continue next door.
   const double eps = 1e-9;
   double best = 0;
@@ -470,15 +482,24 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
     auto last_report = std::chrono::steady_clock::now();
     for (size_t begin = 0; begin < n; begin += batch) {
       const size_t end = std::min(n, begin + batch);
-      tbb::parallel_for(tbb::blocked_range<size_t>(begin, end, 64),
-                        [&](const tbb::blocked_range<size_t>& r) {
-                          for (size_t i = r.begin(); i < r.end(); ++i) {
-                            const double x[3] = {skin[3 * i], skin[3 * i + 1], skin[3 * i + 2]};
-                            const LocalMin m = closest_point(*surface, cp.data(), x,
-                                                             tess.starts(x),
-                                                             opt.max_newton_iterations);
-                            if (m.f <= max_f)
-                              locations[i] = {m.at.ptex_face, float(m.at.u), float(m.at.v)};
+      // Fixed blocks of kBlock vertices, each in skin order: a vertex's search is bounded by its
+      // predecessor's closest point (skins are mostly ordered spatially), and the blocks do not
+      // depend on how TBB splits the work, so neither does the result.
+      constexpr size_t kBlock = 64;
+      tbb::parallel_for(tbb::blocked_range<size_t>(0, (end - begin + kBlock - 1) / kBlock),
+                        [&](const tbb::blocked_range<size_t>& blocks) {
+                          for (size_t blk = blocks.begin(); blk < blocks.end(); ++blk) {
+                            const size_t b0 = begin + blk * kBlock, b1 = std::min(end, b0 + kBlock);
+                            double near[3];
+                            for (size_t i = b0; i < b1; ++i) {
+                              const double x[3] = {skin[3 * i], skin[3 * i + 1], skin[3 * i + 2]};
+                              const LocalMin m = closest_point(*surface, cp.data(), x,
+                                                               tess.starts(x, i > b0 ? near : nullptr),
+                                                               opt.max_newton_iterations);
+                              std::memcpy(near, m.P, sizeof near);
+                              if (m.f <= max_f)
+                                locations[i] = {m.at.ptex_face, float(m.at.u), float(m.at.v)};
+                            }
                           }
                         });
       if (opt.progress) {

@@ -527,10 +527,18 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table, std::shared_ptr<const
   // Patches are looked up once; PatchInfo is shared by every vertex on the same patch.
   std::vector<int> patch_slot(static_cast<size_t>(pt.GetNumPatchesTotal()), -1);
   std::vector<int> cv_slot(static_cast<size_t>(m.surface->control_point_count()), -1);
+  // The patch lookups (a quadtree descent each) in parallel, the slot numbering in skin order.
+  std::vector<const Far::PatchTable::PatchHandle*> handle(n, nullptr);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& r) {
+    for (size_t i = r.begin(); i < r.end(); ++i) {
+      const BoundLocation& l = t.locations()[i];
+      if (l.ptex_face >= 0) handle[i] = &m.surface->impl().find_patch(l.ptex_face, l.u, l.v);
+    }
+  });
   for (size_t i = 0; i < n; ++i) {
     const BoundLocation& l = t.locations()[i];
     if (l.ptex_face < 0) continue;
-    const Far::PatchTable::PatchHandle& h = m.surface->impl().find_patch(l.ptex_face, l.u, l.v);
+    const Far::PatchTable::PatchHandle& h = *handle[i];
     int& slot = patch_slot[h.patchIndex];
     if (slot < 0) {
       PatchInfo pi;
