@@ -663,7 +663,9 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
     // The input is validated where it is read: everywhere when offsets are measured from it or
     // blended with it; otherwise (Surface Deform semantics at full strength) only the unbound
     // vertices it passes through.
-    if (in.offsets == OffsetSource::Input || in.strength != 1.0f || !in.influence.empty()) {
+    if (in.strength == 0.0f && out.data == skin) {
+      // The identity in place reads and writes nothing.
+    } else if (in.offsets == OffsetSource::Input || in.strength != 1.0f || !in.influence.empty()) {
       validate_points(skin, 3 * n, "skin");
     } else {
       for (const int32_t i : m.unbound) {
