@@ -18,3 +18,9 @@ include(GoogleTest)
 gtest_discover_tests(ptf_core_tests DISCOVERY_TIMEOUT 60)
 target_compile_definitions(ptf_core_tests PRIVATE PTF_BINARY="$<TARGET_FILE:ptf>")
 add_dependencies(ptf_core_tests ptf)
+
+# Replaces the global operator new to count allocations, so it is a binary of its own.
+add_executable(ptf_core_alloc_tests fixtures.cpp deform_allocation_test.cpp)
+target_link_libraries(ptf_core_alloc_tests PRIVATE ptframes::core GTest::gtest GTest::gtest_main)
+target_include_directories(ptf_core_alloc_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+gtest_discover_tests(ptf_core_alloc_tests DISCOVERY_TIMEOUT 60)
