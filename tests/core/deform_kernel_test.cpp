@@ -22,7 +22,7 @@ double diag_of(const Cage& c) { return bounding_box_diagonal(c.positions.data(),
 // --- The reference: the formula of deformer.h in double, written independently of the kernel. ---
 using M3 = double[3][3];
 
-void quat_of(const M3 R, double q[4]) {  // unit quaternion (w,x,y,z) of a rotation matrix
+void quat_of(const M3& R, double q[4]) {  // unit quaternion (w,x,y,z) of a rotation matrix
   const double tr = R[0][0] + R[1][1] + R[2][2];
   if (tr > 0) {
     const double s = 2 * std::sqrt(tr + 1);
@@ -39,10 +39,11 @@ void quat_of(const M3 R, double q[4]) {  // unit quaternion (w,x,y,z) of a rotat
   }
 }
 
-void mixed_rotation(const M3 Rl, const M3 Rc, double r, M3 R) {
+void mixed_rotation(const M3& Rl, const M3& Rc, double r, M3& R) {
   // nlerp along the shorter arc; the pure weights take the matrices themselves.
   if (r == 0 || r == 1) {
-    for (int i = 0; i < 9; ++i) R[i / 3][i % 3] = (r == 0 ? Rl : Rc)[i / 3][i % 3];
+    const M3& pure = r == 0 ? Rl : Rc;
+    for (int i = 0; i < 9; ++i) R[i / 3][i % 3] = pure[i / 3][i % 3];
     return;
   }
   double a[4], b[4], q[4], n2 = 0;
