@@ -36,6 +36,8 @@ def parse_args():
     ap.add_argument("--faces", type=int, nargs="+", default=[1000, 10000])
     ap.add_argument("--frames", type=int, default=5)
     ap.add_argument("--out", default=os.path.join(os.getcwd(), "build", "benchmark"))
+    ap.add_argument("--report-only", metavar="JSON",
+                    help="re-render the table, summary and plot from an earlier benchmark.json")
     return ap.parse_args(argv)
 
 
@@ -173,6 +175,33 @@ def machine():
             "blender": bpy.app.version_string, "threads": bpy.context.scene.render.threads}
 
 
+def summary(results, m, path):
+    """One row per scene: SubD Affector's frame types against Surface Deform and the floor."""
+    def get(contender, scene):
+        return next((r for r in results if r["contender"] == contender
+                     and (r["cage"], r["cage_faces"], r["vertices"]) == scene), None)
+    scenes = list(dict.fromkeys((r["cage"], r["cage_faces"], r["vertices"]) for r in results))
+    rows = ["| cage | faces | skin vertices | deform ns/vertex: SubD POLY / LIMIT / PT | Surface Deform | SD + Subsurf 2 "
+            "| floor | SubD × SD | bind µs/vertex: SubD (worst type) | Surface Deform | SubD × SD |",
+            "|---|---:|---:|---|---:|---:|---:|---|---:|---:|---|"]
+    for scene in scenes:
+        subd = [get("SubD Affector " + ft, scene) for ft in ("POLY", "LIMIT", "POLY_TRANSLATION")]
+        sd, sub, floor = get("Surface Deform", scene), get("Surface Deform + Subsurf 2", scene), get(FLOOR, scene)
+        if None in subd or sd is None:
+            continue
+        ns = lambda r: r["deform_s"] / r["vertices"] * 1e9 if r else float("nan")
+        us = lambda r: r["bind_s"] / r["vertices"] * 1e6
+        ratios = [sd["deform_s"] / r["deform_s"] for r in subd if r["deform_s"] > 0]
+        worst_bind = max(subd, key=lambda r: r["bind_s"])
+        rows.append("| %s | %d | %d | %s | %.0f | %.0f | %.0f | %.1f–%.1f× | %.2f | %.2f | %.1f× |" % (
+            scene[0], scene[1], scene[2], " / ".join("%.0f" % ns(r) for r in subd), ns(sd), ns(sub), ns(floor),
+            min(ratios), max(ratios), us(worst_bind), us(sd), sd["bind_s"] / worst_bind["bind_s"]))
+    rows += ["", "%s, %d cores, %s, Blender %s, %d threads." % (m["cpu"], m["cores"], m["system"], m["blender"],
+                                                              m["threads"])]
+    with open(path, "w") as f:
+        f.write("\n".join(rows) + "\n")
+
+
 def report(results, out):
     os.makedirs(out, exist_ok=True)
     with open(os.path.join(out, "benchmark.json"), "w") as f:
@@ -196,6 +225,7 @@ def report(results, out):
                                                                m["threads"]))
     with open(os.path.join(out, "benchmark.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
+    summary(results, m, os.path.join(out, "benchmark_summary.md"))
     try:
         import matplotlib
         matplotlib.use("Agg")
@@ -231,6 +261,10 @@ def report(results, out):
 
 def main():
     args = parse_args()
+    if args.report_only:
+        with open(args.report_only) as f:
+            report(json.load(f)["results"], args.out)
+        return
     results = []
     for cage_kind in args.cages:
         for faces in args.faces:

@@ -3,6 +3,9 @@
 #include <OpenMesh/Core/Mesh/PolyConnectivity.hh>
 #include <OpenMesh/Core/System/omstream.hh>
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_reduce.h>
+
 #include <algorithm>
 #include <cmath>
 #include <mutex>
@@ -133,8 +136,13 @@ void validate_topology(const CageTopology& t) {
 void validate_points(const float* P, size_t count, const char* what) {
   // Every deform validates the whole skin: a branch-free pass (vectorised) first, the loop that
   // names the culprit only when something is wrong. NaN fails the comparison.
-  bool all_ok = true;
-  for (size_t i = 0; i < count; ++i) all_ok &= std::abs(P[i]) <= kMaxCoordinate;
+  const bool all_ok = tbb::parallel_reduce(
+      tbb::blocked_range<size_t>(0, count, 1 << 16), true,
+      [&](const tbb::blocked_range<size_t>& r, bool ok) {
+        for (size_t i = r.begin(); i < r.end(); ++i) ok &= std::abs(P[i]) <= kMaxCoordinate;
+        return ok;
+      },
+      [](bool a, bool b) { return a && b; });
   if (all_ok) return;
   for (size_t i = 0; i < count; ++i) {
     if (!std::isfinite(P[i]))

@@ -10,6 +10,7 @@
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
 #if defined(__SSE__)
 #include <xmmintrin.h>
 #endif
@@ -116,8 +117,14 @@ void check_unit_weights(Span<const float> w, size_t n, const char* what) {
     throw Error(ErrorCode::SizeMismatch, std::string(what) + " has " + std::to_string(w.size) +
                                              " values for " + std::to_string(n) +
                                              " skin vertices");
-  bool all_ok = true;  // branch-free (vectorised) pass first; NaN fails both comparisons
-  for (size_t i = 0; i < n; ++i) all_ok &= (w[i] >= 0.0f) & (w[i] <= 1.0f);
+  // A branch-free (vectorised, parallel) pass first; NaN fails both comparisons.
+  const bool all_ok = tbb::parallel_reduce(
+      tbb::blocked_range<size_t>(0, n, 1 << 16), true,
+      [&](const tbb::blocked_range<size_t>& r, bool ok) {
+        for (size_t i = r.begin(); i < r.end(); ++i) ok &= (w[i] >= 0.0f) & (w[i] <= 1.0f);
+        return ok;
+      },
+      [](bool a, bool b) { return a && b; });
   if (all_ok) return;
   for (size_t i = 0; i < n; ++i)
     if (!(w[i] >= 0.0f && w[i] <= 1.0f))
