@@ -67,13 +67,21 @@ class LimitTessellation {
     tris_.resize(static_cast<size_t>(nptex) * rate * rate * 2 * 3);
     sagitta_.resize(static_cast<size_t>(nptex) * rate * rate);
     tbb::parallel_for(0, nptex, [&](int p) {
+      // The limit on a grid of half cells: the even points are the tessellation's vertices, the
+      // odd ones the cell centres and edge midpoints that bound each cell's sagitta.
+      const int fine = 2 * rate + 1;
+      std::vector<double> half(3 * static_cast<size_t>(fine) * fine);
       SurfaceSample s;
+      for (int j = 0; j < fine; ++j)
+        for (int i = 0; i < fine; ++i) {
+          surface.evaluate(cp, {p, double(i) / (2 * rate), double(j) / (2 * rate)}, s);
+          for (int c = 0; c < 3; ++c) half[3 * (static_cast<size_t>(j) * fine + i) + c] = s.P[c];
+        }
       float* grid = &verts_[3 * static_cast<size_t>(p) * row * row];
       for (int j = 0; j < row; ++j)
-        for (int i = 0; i < row; ++i) {
-          surface.evaluate(cp, {p, double(i) / rate, double(j) / rate}, s);
-          for (int c = 0; c < 3; ++c) grid[3 * (j * row + i) + c] = float(s.P[c]);
-        }
+        for (int i = 0; i < row; ++i)
+          for (int c = 0; c < 3; ++c)
+            grid[3 * (j * row + i) + c] = float(half[3 * (static_cast<size_t>(2 * j) * fine + 2 * i) + c]);
       unsigned* t = &tris_[static_cast<size_t>(p) * rate * rate * 6];
       const unsigned base = static_cast<unsigned>(p) * row * row;
       for (int j = 0; j < rate; ++j)
@@ -85,13 +93,13 @@ class LimitTessellation {
           double dev = 0;
           const double mids[5][2] = {{0.5, 0.5}, {0.5, 0}, {0.5, 1}, {0, 0.5}, {1, 0.5}};
           for (const auto& m : mids) {
-            surface.evaluate(cp, {p, (i + m[0]) / rate, (j + m[1]) / rate}, s);
+            const double* P = &half[3 * (static_cast<size_t>(2 * j + int(2 * m[1])) * fine + 2 * i + int(2 * m[0]))];
             for (int c = 0; c < 3; ++c) {
               const double bil = (1 - m[0]) * (1 - m[1]) * grid[3 * (j * row + i) + c] +
                                  m[0] * (1 - m[1]) * grid[3 * (j * row + i + 1) + c] +
                                  m[0] * m[1] * grid[3 * ((j + 1) * row + i + 1) + c] +
                                  (1 - m[0]) * m[1] * grid[3 * ((j + 1) * row + i) + c];
-              dev = std::max(dev, std::abs(s.P[c] - bil));
+              dev = std::max(dev, std::abs(P[c] - bil));
             }
           }
           sagitta_[static_cast<size_t>(p) * rate * rate + j * rate + i] =

@@ -214,8 +214,9 @@ void bspline_basis(double s, bool lo, bool hi, double B[4], double D[4], double 
 
 /// A regular (bicubic B-spline) patch evaluated in tensor-product form: the generic basis of
 /// PatchTable::EvaluateBasis costs several times more and dominates binding.
+template <bool second>
 void evaluate_regular(const Far::PatchParam& param, Far::ConstIndexArray cvs, const double* cp, double u,
-                      double v, SurfaceSample& out, bool second) {
+                      double v, SurfaceSample& out) {
   const double scale = 1.0 / param.GetParamFraction();  // patch parameter per ptex parameter
   const double s = std::clamp(u * scale - param.GetU(), 0.0, 1.0);
   const double t = std::clamp(v * scale - param.GetV(), 0.0, 1.0);
@@ -232,16 +233,18 @@ void evaluate_regular(const Far::PatchParam& param, Far::ConstIndexArray cvs, co
       for (int c = 0; c < 3; ++c) {
         row[c] += Bs[j] * x[c];
         row_u[c] += Ds[j] * x[c];
-        row_uu[c] += DDs[j] * x[c];
+        if (second) row_uu[c] += DDs[j] * x[c];
       }
     }
     for (int c = 0; c < 3; ++c) {
       P[c] += Bt[i] * row[c];
       Du[c] += Bt[i] * row_u[c];
       Dv[c] += Dt[i] * row[c];
-      Duu[c] += Bt[i] * row_uu[c];
-      Duv[c] += Dt[i] * row_u[c];
-      Dvv[c] += DDt[i] * row[c];
+      if (second) {
+        Duu[c] += Bt[i] * row_uu[c];
+        Duv[c] += Dt[i] * row_u[c];
+        Dvv[c] += DDt[i] * row[c];
+      }
     }
   }
   for (int c = 0; c < 3; ++c) {
@@ -264,7 +267,10 @@ void LimitSurface::evaluate(const double* cp, const SurfaceLocation& at, Surface
   const double u = std::clamp(at.u, 0.0, 1.0), v = std::clamp(at.v, 0.0, 1.0);
   const Far::PatchTable::PatchHandle& h = m.find_patch(at.ptex_face, u, v);
   if (m.patches->GetPatchArrayDescriptor(h.arrayIndex).GetType() == Far::PatchDescriptor::REGULAR) {
-    evaluate_regular(m.patches->GetPatchParam(h), m.patches->GetPatchVertices(h), cp, u, v, out, second);
+    if (second)
+      evaluate_regular<true>(m.patches->GetPatchParam(h), m.patches->GetPatchVertices(h), cp, u, v, out);
+    else
+      evaluate_regular<false>(m.patches->GetPatchParam(h), m.patches->GetPatchVertices(h), cp, u, v, out);
     return;
   }
   double wP[20], wDu[20], wDv[20], wDuu[20], wDuv[20], wDvv[20];
