@@ -449,10 +449,10 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
       throw Error(ErrorCode::SizeMismatch, "skin positions are not a multiple of 3 values");
     const size_t n = skin.size / 3;
     validate_points(skin.data, skin.size, "skin");
-    if (opt.tessellation_rate < 1 || opt.tessellation_rate > 64)
+    if (opt.tessellation_rate < 0 || opt.tessellation_rate > 64)
       throw Error(ErrorCode::OutOfRange, "tessellation rate " +
                                              std::to_string(opt.tessellation_rate) +
-                                             " is outside [1, 64]");
+                                             " is outside [0, 64] (0: automatic)");
     if (opt.max_newton_iterations < 1 || opt.max_newton_iterations > 1000)
       throw Error(ErrorCode::OutOfRange, "Newton iterations must be in [1, 1000]");
     if (std::isnan(opt.max_distance) || opt.max_distance <= 0)
@@ -464,9 +464,14 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
     check_weights(opt.rotation_weights, n, "rotation");
 
     auto surface = LimitSurface::create(cage.topology, opt.surface);
+    const double per_ptex = double(n) / surface->ptex_face_count();
+    const int rate = opt.tessellation_rate > 0 ? opt.tessellation_rate
+                     : per_ptex < 4            ? 2
+                     : per_ptex < 16           ? 3
+                                               : 4;
     if (opt.memory_limit_bytes > 0) {
       // The search index (grid points, triangles, cell bounds) and the per-vertex results.
-      const double rate = opt.tessellation_rate, nptex = surface->ptex_face_count();
+      const double nptex = surface->ptex_face_count();
       const double index = nptex * ((rate + 1) * (rate + 1) * 12 + rate * rate * (2 * 12 + 4));
       const double total = index + double(surface->control_point_count()) * 24 + double(n) * 64;
       if (total > double(opt.memory_limit_bytes))
@@ -474,12 +479,12 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
                     "binding needs about " + std::to_string(int64_t(total / 1e6)) +
                         " MB (search index " + std::to_string(int64_t(index / 1e6)) + " MB for " +
                         std::to_string(int64_t(nptex)) + " ptex faces at tessellation rate " +
-                        std::to_string(opt.tessellation_rate) + "), over the limit of " +
+                        std::to_string(rate) + "), over the limit of " +
                         std::to_string(opt.memory_limit_bytes / 1000000) + " MB");
     }
     std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
     surface->compute_control_points(cage.positions.data(), cp.data());
-    const LimitTessellation tess(*surface, cp.data(), opt.tessellation_rate);
+    const LimitTessellation tess(*surface, cp.data(), rate);
 
     std::vector<BoundLocation> locations(n);
     const double max_f = std::isinf(opt.max_distance)

@@ -142,6 +142,38 @@ TEST(Bind, BorderVerticesBindToTheLowerPtexFace) {
   }
 }
 
+// The tessellation only seeds the search: every rate, the automatic one included, finds the same
+// closest points (distances equal to 1e-6 of the diagonal; locations may differ only where two
+// points are equally close).
+TEST(Bind, TessellationRateChangesCostNotResult) {
+  for (const Cage& c : {test::torus(10, 6), test::pentagon_pyramid(), test::creased_cube()}) {
+    const std::vector<float> skin = test::random_points_around(c, 500, 0.2, 17);
+    auto s = LimitSurface::create(c.topology);
+    std::vector<double> cp(3 * static_cast<size_t>(s->control_point_count()));
+    s->compute_control_points(c.positions.data(), cp.data());
+    auto distances = [&](int rate) {
+      BindOptions o;
+      o.tessellation_rate = rate;
+      const BindTable t = bind_to_limit_surface(c, skin, o);
+      std::vector<double> d;
+      for (size_t i = 0; i < t.skin_vertex_count(); ++i) {
+        const BoundLocation& l = t.locations()[i];
+        SurfaceSample x;
+        s->evaluate(cp.data(), {l.ptex_face, l.u, l.v}, x);
+        d.push_back(std::sqrt(std::pow(x.P[0] - skin[3 * i], 2) + std::pow(x.P[1] - skin[3 * i + 1], 2) +
+                              std::pow(x.P[2] - skin[3 * i + 2], 2)));
+      }
+      return d;
+    };
+    const double diag = bounding_box_diagonal(c.positions.data(), c.positions.size() / 3);
+    const std::vector<double> want = distances(8);
+    for (int rate : {0, 1, 2, 4}) {
+      const std::vector<double> got = distances(rate);
+      for (size_t i = 0; i < want.size(); ++i) ASSERT_NEAR(got[i], want[i], 1e-6 * diag) << "rate " << rate << " vertex " << i;
+    }
+  }
+}
+
 TEST(Bind, FarAwayVerticesStillBind) {
   const Cage c = test::cube();
   const std::vector<float> skin = {1e6f, 2e6f, -3e6f, 0.f, 0.f, 1e7f};
@@ -257,9 +289,12 @@ TEST(BindBadInput, WeightsOutOfRange) {
 TEST(BindBadInput, BadOptions) {
   const std::vector<float> skin = {0.f, 0.f, 2.f};
   BindOptions o;
-  o.tessellation_rate = 0;
+  o.tessellation_rate = -1;  // 0 is automatic
   expect_error([&] { bind_to_limit_surface(test::cube(), skin, o); }, ErrorCode::OutOfRange,
-               "tessellation rate");
+               "tessellation rate -1 is outside [0, 64]");
+  o.tessellation_rate = 65;
+  expect_error([&] { bind_to_limit_surface(test::cube(), skin, o); }, ErrorCode::OutOfRange,
+               "tessellation rate 65");
   o = {};
   o.max_distance = NAN;
   expect_error([&] { bind_to_limit_surface(test::cube(), skin, o); }, ErrorCode::OutOfRange,
