@@ -26,7 +26,9 @@ struct Patch {
   int ptex = -1;         ///< ptex face the patch lies in
 };
 
-/// Up to kLanes skin vertices on one patch, occupying slots [kLanes*g, kLanes*g + count).
+/// Up to kLanes skin vertices occupying slots [kLanes*g, kLanes*g + count): all on one patch
+/// (its control points are shared by the lanes), or, for the vertices left over by a patch's
+/// full groups, on several (patch = -1: each lane gathers its own).
 struct Group {
   int patch = 0;
   int count = 0;
@@ -46,6 +48,7 @@ struct Layout {
   const Group* groups = nullptr;
   const Patch* patches = nullptr;
   const int32_t* vertex = nullptr;  ///< #slots skin vertex of each slot (padding: a copy of a valid one)
+  const int32_t* slot_patch = nullptr;  ///< #slots patch of each slot
   const float* u = nullptr;         ///< #slots ptex parameters
   const float* v = nullptr;
   const float* rest = nullptr;      ///< kRestPlanes planes of #slots floats

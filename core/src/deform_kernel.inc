@@ -160,6 +160,109 @@ PTF_INLINE void eval_cage(const float* q, vf u, vf v, V3& C, V3& Cu, V3& Cv) {
   }
 }
 
+/// A group whose lanes lie on different patches: per lane, its patch's parameters, control points
+/// and cage corners (lanes on Gregory patches point at zeros; the caller defers them).
+struct MixedLanes {
+  vf scale, u0, v0;
+  vi lo_s, hi_s, lo_t, hi_t;  ///< boundary rows folded per lane
+  vi irregular;               ///< lanes on Gregory patches
+  const float* cvs[kLanes];
+  const float* origin[kLanes];
+  const float* corners[kLanes];
+};
+
+PTF_INLINE MixedLanes mixed_lanes(const Layout& L, const Pose& pose, size_t slot) {
+  static const float zeros[64] = {};
+  MixedLanes m;
+  for (int l = 0; l < kLanes; ++l) {
+    const Patch& p = L.patches[L.slot_patch[slot + static_cast<size_t>(l)]];
+    m.scale[l] = p.scale;
+    m.u0[l] = p.u0;
+    m.v0[l] = p.v0;
+    m.lo_s[l] = p.boundary & 8 ? -1 : 0;
+    m.hi_s[l] = p.boundary & 2 ? -1 : 0;
+    m.lo_t[l] = p.boundary & 1 ? -1 : 0;
+    m.hi_t[l] = p.boundary & 4 ? -1 : 0;
+    m.irregular[l] = p.regular < 0 ? -1 : 0;
+    m.cvs[l] = p.regular < 0 ? zeros : pose.local_cvs + 64 * static_cast<size_t>(p.regular);
+    m.origin[l] = p.regular < 0 ? zeros : pose.origins + 3 * static_cast<size_t>(p.regular);
+    m.corners[l] = pose.corners + 12 * static_cast<size_t>(p.ptex);
+  }
+  return m;
+}
+
+/// bspline_basis with the boundary folds chosen per lane (same operations, same order).
+PTF_INLINE void bspline_basis_lanes(vf s, vi lo, vi hi, vf B[4], vf D[4]) {
+  bspline_basis(s, false, false, B, D);
+  auto fold = [&](vf w[4]) {
+    w[1] = select(lo, w[1] + 2.0f * w[0], w[1]);
+    w[2] = select(lo, w[2] - w[0], w[2]);
+    w[0] = select(lo, splat(0.0f), w[0]);
+    w[2] = select(hi, w[2] + 2.0f * w[3], w[2]);
+    w[1] = select(hi, w[1] - w[3], w[1]);
+    w[3] = select(hi, splat(0.0f), w[3]);
+  };
+  fold(B);
+  fold(D);
+}
+
+/// eval_limit for a mixed group: the same tensor product with per-lane control points.
+PTF_INLINE void eval_limit_mixed(const MixedLanes& m, vf u, vf v, V3& P, V3& Du, V3& Dv) {
+  const vf s = vmin(vmax(u * m.scale - m.u0, splat(0.0f)), splat(1.0f));
+  const vf t = vmin(vmax(v * m.scale - m.v0, splat(0.0f)), splat(1.0f));
+  vf Bs[4], Ds[4], Bt[4], Dt[4];
+  bspline_basis_lanes(s, m.lo_s, m.hi_s, Bs, Ds);
+  bspline_basis_lanes(t, m.lo_t, m.hi_t, Bt, Dt);
+  auto cv = [&](int k, int c) {
+    vf x;
+    for (int l = 0; l < kLanes; ++l) x[l] = m.cvs[l][4 * k + c];
+    return x;
+  };
+  V3 acc_p{}, acc_du{}, acc_dv{};
+  for (int i = 0; i < 4; ++i) {
+    V3 rp, rd;
+    vf* rpc[3] = {&rp.x, &rp.y, &rp.z};
+    vf* rdc[3] = {&rd.x, &rd.y, &rd.z};
+    for (int c = 0; c < 3; ++c) {
+      const vf x0 = cv(4 * i, c), x1 = cv(4 * i + 1, c), x2 = cv(4 * i + 2, c), x3 = cv(4 * i + 3, c);
+      *rpc[c] = Bs[0] * x0 + Bs[1] * x1 + Bs[2] * x2 + Bs[3] * x3;
+      *rdc[c] = Ds[0] * x0 + Ds[1] * x1 + Ds[2] * x2 + Ds[3] * x3;
+    }
+    acc_p.x += Bt[i] * rp.x; acc_p.y += Bt[i] * rp.y; acc_p.z += Bt[i] * rp.z;
+    acc_du.x += Bt[i] * rd.x; acc_du.y += Bt[i] * rd.y; acc_du.z += Bt[i] * rd.z;
+    acc_dv.x += Dt[i] * rp.x; acc_dv.y += Dt[i] * rp.y; acc_dv.z += Dt[i] * rp.z;
+  }
+  V3 o;
+  for (int l = 0; l < kLanes; ++l) {
+    o.x[l] = m.origin[l][0];
+    o.y[l] = m.origin[l][1];
+    o.z[l] = m.origin[l][2];
+  }
+  P = {acc_p.x + o.x, acc_p.y + o.y, acc_p.z + o.z};
+  Du = scale(acc_du, m.scale);
+  Dv = scale(acc_dv, m.scale);
+}
+
+/// eval_cage for a mixed group: per-lane sub-quad corners.
+PTF_INLINE void eval_cage_mixed(const MixedLanes& m, vf u, vf v, V3& C, V3& Cu, V3& Cv) {
+  const vf w0 = (1.0f - u) * (1.0f - v), w1 = u * (1.0f - v), w2 = u * v, w3 = (1.0f - u) * v;
+  vf* Cc[3] = {&C.x, &C.y, &C.z};
+  vf* Cuc[3] = {&Cu.x, &Cu.y, &Cu.z};
+  vf* Cvc[3] = {&Cv.x, &Cv.y, &Cv.z};
+  for (int c = 0; c < 3; ++c) {
+    vf a, b, d, e;
+    for (int l = 0; l < kLanes; ++l) {
+      a[l] = m.corners[l][c];
+      b[l] = m.corners[l][3 + c];
+      d[l] = m.corners[l][6 + c];
+      e[l] = m.corners[l][9 + c];
+    }
+    *Cc[c] = w0 * a + w1 * b + w2 * d + w3 * e;
+    *Cuc[c] = (1.0f - v) * (b - a) + v * (d - e);
+    *Cvc[c] = (1.0f - u) * (e - a) + u * (d - b);
+  }
+}
+
 /// out = R(q)^T d for unit quaternions q = (w, x, y, z) per lane (rotate_by_inverse in vec.h).
 PTF_INLINE V3 rotate_by_inverse(const vf q[4], const V3& d) {
   const V3 u{-q[1], -q[2], -q[3]};
@@ -204,17 +307,20 @@ size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, si
     const Group& grp = L.groups[g];
     const size_t slot = static_cast<size_t>(kLanes) * g;
     const int32_t* vertex = L.vertex + slot;
-    const Patch& p = L.patches[grp.patch];
+    const bool mixed = grp.patch < 0;
     const vi valid = lane_index < grp.count;
-    if (p.regular < 0) {
+    if (!mixed && L.patches[grp.patch].regular < 0) {
       for (int l = 0; l < grp.count; ++l) deferred[n_deferred++] = static_cast<int32_t>(slot) + l;
       continue;
     }
+    MixedLanes lanes;
+    if (mixed) lanes = mixed_lanes(L, pose, slot);
     const vf t = in.translation ? gather(in.translation, vertex) : splat(in.uniform_translation);
     const vf r = in.rotation ? gather(in.rotation, vertex) : splat(in.uniform_rotation);
     const vi r_limit = r == 0.0f, r_cage = r == 1.0f;
     const vi t_limit = t == 0.0f, t_cage = t == 1.0f;
-    vi defer = valid & ~(r_limit | r_cage);  // fractional rotation weights: quaternion blend
+    // Deferred: fractional rotation weights (quaternion blend) and lanes on Gregory patches.
+    vi defer = valid & (~(r_limit | r_cage) | (mixed ? lanes.irregular : vi{}));
     const vf u = load(L.u + slot), v = load(L.v + slot);
 
     V3 xl{}, xc, Cu, Cv;
@@ -223,11 +329,17 @@ size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, si
     const bool need_cage_rotation = bits(valid & ~defer & r_cage) != 0;
     if (need_limit) {
       V3 Du, Dv;
-      eval_limit(p, pose, u, v, xl, Du, Dv);
+      if (mixed)
+        eval_limit_mixed(lanes, u, v, xl, Du, Dv);
+      else
+        eval_limit(L.patches[grp.patch], pose, u, v, xl, Du, Dv);
       const vi ok = rotation_from_derivatives(Du, Dv, Rl);
       defer |= valid & r_limit & ~ok;
     }
-    eval_cage(pose.corners + 12 * static_cast<size_t>(p.ptex), u, v, xc, Cu, Cv);
+    if (mixed)
+      eval_cage_mixed(lanes, u, v, xc, Cu, Cv);
+    else
+      eval_cage(pose.corners + 12 * static_cast<size_t>(L.patches[grp.patch].ptex), u, v, xc, Cu, Cv);
     if (need_cage_rotation) {
       const vi ok = rotation_from_derivatives(Cu, Cv, Rc);
       defer |= valid & r_cage & ~ok;
@@ -312,16 +424,25 @@ size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, si
 void frames(const Layout& L, const Pose& pose, size_t g0, size_t g1, GroupFrames* out) {
   for (size_t g = g0; g < g1; ++g) {
     const Group& grp = L.groups[g];
-    const Patch& p = L.patches[grp.patch];
-    if (p.regular < 0) continue;
+    const bool mixed = grp.patch < 0;
+    if (!mixed && L.patches[grp.patch].regular < 0) continue;
     const size_t slot = static_cast<size_t>(kLanes) * g;
     const vf u = load(L.u + slot), v = load(L.v + slot);
     V3 P, Du, Dv, C, Cu, Cv;
     Rot Rl, Rc;
-    eval_limit(p, pose, u, v, P, Du, Dv);
-    const vi okl = rotation_from_derivatives(Du, Dv, Rl);
-    eval_cage(pose.corners + 12 * static_cast<size_t>(p.ptex), u, v, C, Cu, Cv);
-    const vi okc = rotation_from_derivatives(Cu, Cv, Rc);
+    vi okl, okc;
+    if (mixed) {
+      const MixedLanes lanes = mixed_lanes(L, pose, slot);
+      eval_limit_mixed(lanes, u, v, P, Du, Dv);
+      okl = rotation_from_derivatives(Du, Dv, Rl) & ~lanes.irregular;  // Gregory lanes: scalar
+      eval_cage_mixed(lanes, u, v, C, Cu, Cv);
+    } else {
+      const Patch& p = L.patches[grp.patch];
+      eval_limit(p, pose, u, v, P, Du, Dv);
+      okl = rotation_from_derivatives(Du, Dv, Rl);
+      eval_cage(pose.corners + 12 * static_cast<size_t>(p.ptex), u, v, C, Cu, Cv);
+    }
+    okc = rotation_from_derivatives(Cu, Cv, Rc);
     GroupFrames& f = out[g - g0];
     const auto put_rot = [](const Rot& R, float dst[9][kLanes]) {
       const V3* cols[3] = {&R.t, &R.b, &R.n};

@@ -167,6 +167,7 @@ struct Deformer::Impl {
   std::vector<kernel::Patch> kernel_patches;  ///< per PatchInfo
   std::vector<kernel::Group> groups;
   std::vector<int32_t> slot_vertex;  ///< #slots skin vertex
+  std::vector<int32_t> slot_patch;   ///< #slots patch (index into patches)
   std::vector<float> slot_u, slot_v; ///< #slots ptex parameters
   std::vector<float> rest;           ///< kernel::kRestPlanes planes of #slots floats
   std::vector<float> bind_offsets;   ///< kernel::kOffsetPlanes planes of #slots floats
@@ -174,7 +175,7 @@ struct Deformer::Impl {
 
   size_t slot_count() const { return slot_vertex.size(); }
   VertexSite site(size_t slot) const {
-    const int patch = groups[slot / kernel::kLanes].patch;
+    const int patch = slot_patch[slot];
     return {patch, patches[static_cast<size_t>(patch)].ptex, slot_u[slot], slot_v[slot]};
   }
   RestFrames rest_frames(size_t slot) const {
@@ -202,8 +203,8 @@ struct Deformer::Impl {
     }
   }
   kernel::Layout layout() const {
-    return {groups.data(), kernel_patches.data(), slot_vertex.data(), slot_u.data(), slot_v.data(),
-            rest.data(), bind_offsets.data(), slot_count()};
+    return {groups.data(), kernel_patches.data(), slot_vertex.data(), slot_patch.data(), slot_u.data(),
+            slot_v.data(), rest.data(), bind_offsets.data(), slot_count()};
   }
 
   void prepare(const float* cage_P, CageState& st) const;
@@ -420,8 +421,6 @@ void Deformer::Impl::build_slots(const BindTable& t, const std::vector<int>& ver
   std::vector<size_t> first(np + 1, 0);
   for (size_t i = 0; i < n; ++i)
     if (vertex_patch[i] >= 0) ++first[static_cast<size_t>(vertex_patch[i]) + 1];
-  size_t ngroups = 0;
-  for (size_t p = 0; p < np; ++p) ngroups += (first[p + 1] + kernel::kLanes - 1) / kernel::kLanes;
   for (size_t p = 0; p < np; ++p) first[p + 1] += first[p];
   std::vector<int32_t> sorted(first[np]);
   {
@@ -433,25 +432,37 @@ void Deformer::Impl::build_slots(const BindTable& t, const std::vector<int>& ver
         sorted[next[static_cast<size_t>(vertex_patch[i])]++] = static_cast<int32_t>(i);
     }
   }
-  const size_t nslots = ngroups * kernel::kLanes;
-  groups.reserve(ngroups);
-  slot_vertex.resize(nslots);
-  slot_u.resize(nslots);
-  slot_v.resize(nslots);
-  size_t slot = 0;
-  for (size_t p = 0; p < np; ++p) {
-    for (size_t b = first[p]; b < first[p + 1]; b += kernel::kLanes) {
-      const int count = static_cast<int>(std::min<size_t>(kernel::kLanes, first[p + 1] - b));
-      groups.push_back({static_cast<int>(p), count});
-      for (int l = 0; l < kernel::kLanes; ++l, ++slot) {
-        const int32_t i = sorted[b + static_cast<size_t>(l < count ? l : 0)];
-        const BoundLocation& loc = t.locations()[static_cast<size_t>(i)];
-        slot_vertex[slot] = i;
-        slot_u[slot] = loc.u;
-        slot_v[slot] = loc.v;
-      }
+  // Groups of one patch, full where the patch has the vertices; a remainder of fewer than
+  // kMixedBelow vertices (all of a patch on a sparse skin or a deep isolated patch) goes into mixed
+  // groups in patch order instead, whose lanes gather their own control points: a mixed lane costs
+  // about what a third of a one-patch group does (measured), so this keeps every group at least
+  // that full.
+  constexpr size_t kMixedBelow = 3;
+  std::vector<int32_t> rest_of_patches;
+  auto add_group = [&](int patch, const int32_t* members, int count) {
+    groups.push_back({patch, count});
+    for (int l = 0; l < kernel::kLanes; ++l) {
+      const int32_t i = members[l < count ? l : 0];
+      const BoundLocation& loc = t.locations()[static_cast<size_t>(i)];
+      slot_vertex.push_back(i);
+      slot_patch.push_back(vertex_patch[static_cast<size_t>(i)]);
+      slot_u.push_back(loc.u);
+      slot_v.push_back(loc.v);
     }
+  };
+  for (size_t p = 0; p < np; ++p) {
+    size_t b = first[p];
+    for (; b + kernel::kLanes <= first[p + 1]; b += kernel::kLanes)
+      add_group(static_cast<int>(p), &sorted[b], kernel::kLanes);
+    if (first[p + 1] - b >= kMixedBelow)
+      add_group(static_cast<int>(p), &sorted[b], static_cast<int>(first[p + 1] - b));
+    else
+      rest_of_patches.insert(rest_of_patches.end(), sorted.begin() + static_cast<std::ptrdiff_t>(b),
+                             sorted.begin() + static_cast<std::ptrdiff_t>(first[p + 1]));
   }
+  for (size_t b = 0; b < rest_of_patches.size(); b += kernel::kLanes)
+    add_group(-1, &rest_of_patches[b], static_cast<int>(std::min<size_t>(kernel::kLanes, rest_of_patches.size() - b)));
+  const size_t nslots = slot_vertex.size();
   rest.resize(kernel::kRestPlanes * nslots);
   bind_offsets.resize(kernel::kOffsetPlanes * nslots);
 }
@@ -472,7 +483,8 @@ void Deformer::Impl::build_rest_frames(const float* rest_cage, const float* rest
       kern->frames(L, pose, g0, g1, frames.data());
       for (size_t g = g0; g < g1; ++g) {
         const kernel::GroupFrames& f = frames[g - g0];
-        const bool regular = kernel_patches[static_cast<size_t>(groups[g].patch)].regular >= 0;
+        // Mixed groups clear limit_ok on Gregory lanes themselves.
+        const bool regular = groups[g].patch < 0 || kernel_patches[static_cast<size_t>(groups[g].patch)].regular >= 0;
         for (int l = 0; l < kernel::kLanes; ++l) {
           const size_t slot = kernel::kLanes * g + static_cast<size_t>(l);
           VertexFrames vf;
