@@ -15,6 +15,9 @@ set(PTF_CORE_SOURCES
   ${PTF_CORE_DIR}/src/limit_surface.cpp
   ${PTF_CORE_DIR}/src/mesh_io.cpp
 )
+# The kernel's eight-float values only pass between its own internal inline functions: the note
+# that they change the ABI without AVX (the baseline build) concerns no caller.
+set_source_files_properties(${PTF_CORE_DIR}/src/deform_kernel_baseline.cpp PROPERTIES COMPILE_OPTIONS "-Wno-psabi")
 if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
   set(PTF_CORE_HAVE_X86_64_V3 ON)
   list(APPEND PTF_CORE_SOURCES ${PTF_CORE_DIR}/src/deform_kernel_x86_64_v3.cpp)

@@ -14,12 +14,6 @@
 #include <immintrin.h>
 #endif
 
-#if defined(__GNUC__) && !defined(__clang__)
-// Eight-float values are passed between this file's internal inline functions only; the ABI note
-// about AVX vectors without AVX enabled (baseline build) does not concern any caller outside.
-#pragma GCC diagnostic ignored "-Wpsabi"
-#endif
-
 namespace ptf::kernel::PTF_KERNEL_NS {
 namespace {
 
@@ -171,6 +165,11 @@ struct MixedLanes {
   const float* corners[kLanes];
 };
 
+/// Element `at` of each lane's array.
+PTF_INLINE vf lanes_at(const float* const p[kLanes], int at) {
+  return vf{p[0][at], p[1][at], p[2][at], p[3][at], p[4][at], p[5][at], p[6][at], p[7][at]};
+}
+
 PTF_INLINE MixedLanes mixed_lanes(const Layout& L, const Pose& pose, size_t slot) {
   static const float zeros[64] = {};
   MixedLanes m;
@@ -213,11 +212,7 @@ PTF_INLINE void eval_limit_mixed(const MixedLanes& m, vf u, vf v, V3& P, V3& Du,
   vf Bs[4], Ds[4], Bt[4], Dt[4];
   bspline_basis_lanes(s, m.lo_s, m.hi_s, Bs, Ds);
   bspline_basis_lanes(t, m.lo_t, m.hi_t, Bt, Dt);
-  auto cv = [&](int k, int c) {
-    vf x;
-    for (int l = 0; l < kLanes; ++l) x[l] = m.cvs[l][4 * k + c];
-    return x;
-  };
+  auto cv = [&](int k, int c) { return lanes_at(m.cvs, 4 * k + c); };
   V3 acc_p{}, acc_du{}, acc_dv{};
   for (int i = 0; i < 4; ++i) {
     V3 rp, rd;
@@ -232,13 +227,7 @@ PTF_INLINE void eval_limit_mixed(const MixedLanes& m, vf u, vf v, V3& P, V3& Du,
     acc_du.x += Bt[i] * rd.x; acc_du.y += Bt[i] * rd.y; acc_du.z += Bt[i] * rd.z;
     acc_dv.x += Dt[i] * rp.x; acc_dv.y += Dt[i] * rp.y; acc_dv.z += Dt[i] * rp.z;
   }
-  V3 o;
-  for (int l = 0; l < kLanes; ++l) {
-    o.x[l] = m.origin[l][0];
-    o.y[l] = m.origin[l][1];
-    o.z[l] = m.origin[l][2];
-  }
-  P = {acc_p.x + o.x, acc_p.y + o.y, acc_p.z + o.z};
+  P = {acc_p.x + lanes_at(m.origin, 0), acc_p.y + lanes_at(m.origin, 1), acc_p.z + lanes_at(m.origin, 2)};
   Du = scale(acc_du, m.scale);
   Dv = scale(acc_dv, m.scale);
 }
@@ -250,13 +239,8 @@ PTF_INLINE void eval_cage_mixed(const MixedLanes& m, vf u, vf v, V3& C, V3& Cu, 
   vf* Cuc[3] = {&Cu.x, &Cu.y, &Cu.z};
   vf* Cvc[3] = {&Cv.x, &Cv.y, &Cv.z};
   for (int c = 0; c < 3; ++c) {
-    vf a, b, d, e;
-    for (int l = 0; l < kLanes; ++l) {
-      a[l] = m.corners[l][c];
-      b[l] = m.corners[l][3 + c];
-      d[l] = m.corners[l][6 + c];
-      e[l] = m.corners[l][9 + c];
-    }
+    const vf a = lanes_at(m.corners, c), b = lanes_at(m.corners, 3 + c);
+    const vf d = lanes_at(m.corners, 6 + c), e = lanes_at(m.corners, 9 + c);
     *Cc[c] = w0 * a + w1 * b + w2 * d + w3 * e;
     *Cuc[c] = (1.0f - v) * (b - a) + v * (d - e);
     *Cvc[c] = (1.0f - u) * (e - a) + u * (d - b);

@@ -121,7 +121,10 @@ void check_unit_weights(Span<const float> w, size_t n, const char* what) {
   const bool all_ok = tbb::parallel_reduce(
       tbb::blocked_range<size_t>(0, n, 1 << 16), true,
       [&](const tbb::blocked_range<size_t>& r, bool ok) {
-        for (size_t i = r.begin(); i < r.end(); ++i) ok &= (w[i] >= 0.0f) & (w[i] <= 1.0f);
+        for (size_t i = r.begin(); i < r.end(); ++i) {
+          ok &= w[i] >= 0.0f;
+          ok &= w[i] <= 1.0f;
+        }
         return ok;
       },
       [](bool a, bool b) { return a && b; });
