@@ -1,8 +1,8 @@
 // Picks the deform kernel for the CPU at hand (deform_kernel.h).
+#include "deform_kernel.h"
+
 #include <cstdlib>
 #include <cstring>
-
-#include "deform_kernel.h"
 
 namespace ptf::kernel {
 

@@ -47,40 +47,43 @@ enum OffsetPlane { kOffLL = 0, kOffLC = 3, kOffCL = 6, kOffCC = 9, kOffsetPlanes
 struct Layout {
   const Group* groups = nullptr;
   const Patch* patches = nullptr;
-  const int32_t* vertex = nullptr;  ///< #slots skin vertex of each slot (padding: a copy of a valid one)
+  const int32_t* vertex =
+      nullptr;  ///< #slots skin vertex of each slot (padding: a copy of a valid one)
   const int32_t* slot_patch = nullptr;  ///< #slots patch of each slot
-  const float* u = nullptr;         ///< #slots ptex parameters
+  const float* u = nullptr;             ///< #slots ptex parameters
   const float* v = nullptr;
-  const float* rest = nullptr;      ///< kRestPlanes planes of #slots floats
+  const float* rest = nullptr;          ///< kRestPlanes planes of #slots floats
   const float* bind_offsets = nullptr;  ///< kOffsetPlanes planes of #slots floats
-  size_t stride = 0;                ///< #slots
+  size_t stride = 0;                    ///< #slots
 };
 
 /// One cage pose, prepared once per deform (cost proportional to the cage).
 struct Pose {
-  const float* local_cvs = nullptr;  ///< #regular*64: 16 control points (x,y,z,0) relative to the origin
-  const float* origins = nullptr;    ///< #regular*3
-  const float* corners = nullptr;    ///< #ptex*12 cage sub-quad corners
+  const float* local_cvs =
+      nullptr;  ///< #regular*64: 16 control points (x,y,z,0) relative to the origin
+  const float* origins = nullptr;  ///< #regular*3
+  const float* corners = nullptr;  ///< #ptex*12 cage sub-quad corners
 };
 
 /// Per-call inputs, indexed by skin vertex.
 struct Inputs {
   const float* skin = nullptr;        ///< #N*3 input positions
   const float* offset_src = nullptr;  ///< #N*3 positions the offsets are measured from
-  bool offsets_from_bind = false;     ///< offset_src is the bind-time skin: Layout::bind_offsets apply
-  const float* translation = nullptr; ///< #N t, or null: uniform_translation
-  const float* rotation = nullptr;    ///< #N r, or null: uniform_rotation
+  bool offsets_from_bind = false;  ///< offset_src is the bind-time skin: Layout::bind_offsets apply
+  const float* translation = nullptr;  ///< #N t, or null: uniform_translation
+  const float* rotation = nullptr;     ///< #N r, or null: uniform_rotation
   float uniform_translation = 0, uniform_rotation = 0;
-  const float* influence = nullptr;   ///< #N or null (1)
+  const float* influence = nullptr;  ///< #N or null (1)
   float strength = 1;
-  float* out = nullptr;               ///< #N*3, may alias skin / offset_src
+  float* out = nullptr;  ///< #N*3, may alias skin / offset_src
 };
 
 /// Frames of the slots of a group, both the limit's and the cage's, for the rest pose.
 struct GroupFrames {
   float Rl[9][kLanes], xl[3][kLanes];  ///< row-major R[r][c] at index 3r+c
   float Rc[9][kLanes], xc[3][kLanes];
-  uint32_t limit_ok = 0, cage_ok = 0;  ///< lane bit set: the frame came from non-degenerate derivatives
+  uint32_t limit_ok = 0,
+           cage_ok = 0;  ///< lane bit set: the frame came from non-degenerate derivatives
 };
 
 /// Deforms groups [g0, g1). Lanes it cannot finish (irregular patch, fractional rotation weight,

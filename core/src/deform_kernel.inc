@@ -29,13 +29,21 @@ PTF_INLINE vf load(const float* p) {
   std::memcpy(&v, p, sizeof v);
   return v;
 }
-PTF_INLINE void store(float* p, vf v) { std::memcpy(p, &v, sizeof v); }
-PTF_INLINE vf splat(float x) { return vf{} + x; }
+PTF_INLINE void store(float* p, vf v) {
+  std::memcpy(p, &v, sizeof v);
+}
+PTF_INLINE vf splat(float x) {
+  return vf{} + x;
+}
 PTF_INLINE vf select(vi mask, vf a, vf b) {
   return reinterpret_cast<vf>((reinterpret_cast<vi>(a) & mask) | (reinterpret_cast<vi>(b) & ~mask));
 }
-PTF_INLINE vf vmin(vf a, vf b) { return select(a < b, a, b); }
-PTF_INLINE vf vmax(vf a, vf b) { return select(a > b, a, b); }
+PTF_INLINE vf vmin(vf a, vf b) {
+  return select(a < b, a, b);
+}
+PTF_INLINE vf vmax(vf a, vf b) {
+  return select(a > b, a, b);
+}
 PTF_INLINE uint32_t bits(vi mask) {
   uint32_t m = 0;
   for (int l = 0; l < kLanes; ++l) m |= (mask[l] ? 1u : 0u) << l;
@@ -69,8 +77,12 @@ struct V3 {
 PTF_INLINE V3 cross(const V3& a, const V3& b) {
   return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
 }
-PTF_INLINE vf dot(const V3& a, const V3& b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
-PTF_INLINE V3 scale(const V3& a, vf s) { return {a.x * s, a.y * s, a.z * s}; }
+PTF_INLINE vf dot(const V3& a, const V3& b) {
+  return a.x * b.x + a.y * b.y + a.z * b.z;
+}
+PTF_INLINE V3 scale(const V3& a, vf s) {
+  return {a.x * s, a.y * s, a.z * s};
+}
 PTF_INLINE V3 select3(vi m, const V3& a, const V3& b) {
   return {select(m, a.x, b.x), select(m, a.y, b.y), select(m, a.z, b.z)};
 }
@@ -97,19 +109,29 @@ PTF_INLINE vi rotation_from_derivatives(const V3& Du, const V3& Dv, Rot& R) {
 
 /// Uniform cubic B-spline basis and derivative at s with boundary phantom points folded in.
 PTF_INLINE void bspline_basis(vf s, bool lo, bool hi, vf B[4], vf D[4]) {
-  static constexpr float k0[4] = {1.0f / 6, 4.0f / 6, 1.0f / 6, 0.0f}, k1[4] = {-0.5f, 0.0f, 0.5f, 0.0f};
-  static constexpr float k2[4] = {0.5f, -1.0f, 0.5f, 0.0f}, k3[4] = {-1.0f / 6, 0.5f, -0.5f, 1.0f / 6};
+  static constexpr float k0[4] = {1.0f / 6, 4.0f / 6, 1.0f / 6, 0.0f},
+                         k1[4] = {-0.5f, 0.0f, 0.5f, 0.0f};
+  static constexpr float k2[4] = {0.5f, -1.0f, 0.5f, 0.0f},
+                         k3[4] = {-1.0f / 6, 0.5f, -0.5f, 1.0f / 6};
   for (int k = 0; k < 4; ++k) {
     B[k] = k0[k] + s * (k1[k] + s * (k2[k] + s * k3[k]));
     D[k] = k1[k] + s * (2.0f * k2[k] + s * (3.0f * k3[k]));
   }
   if (lo) {
-    B[1] += 2.0f * B[0]; B[2] -= B[0]; B[0] = splat(0.0f);
-    D[1] += 2.0f * D[0]; D[2] -= D[0]; D[0] = splat(0.0f);
+    B[1] += 2.0f * B[0];
+    B[2] -= B[0];
+    B[0] = splat(0.0f);
+    D[1] += 2.0f * D[0];
+    D[2] -= D[0];
+    D[0] = splat(0.0f);
   }
   if (hi) {
-    B[2] += 2.0f * B[3]; B[1] -= B[3]; B[3] = splat(0.0f);
-    D[2] += 2.0f * D[3]; D[1] -= D[3]; D[3] = splat(0.0f);
+    B[2] += 2.0f * B[3];
+    B[1] -= B[3];
+    B[3] = splat(0.0f);
+    D[2] += 2.0f * D[3];
+    D[1] -= D[3];
+    D[3] = splat(0.0f);
   }
 }
 
@@ -130,9 +152,15 @@ PTF_INLINE void eval_limit(const Patch& p, const Pose& pose, vf u, vf v, V3& P, 
       *rpc[c] = Bs[0] * x[c] + Bs[1] * x[4 + c] + Bs[2] * x[8 + c] + Bs[3] * x[12 + c];
       *rdc[c] = Ds[0] * x[c] + Ds[1] * x[4 + c] + Ds[2] * x[8 + c] + Ds[3] * x[12 + c];
     }
-    acc_p.x += Bt[i] * rp.x; acc_p.y += Bt[i] * rp.y; acc_p.z += Bt[i] * rp.z;
-    acc_du.x += Bt[i] * rd.x; acc_du.y += Bt[i] * rd.y; acc_du.z += Bt[i] * rd.z;
-    acc_dv.x += Dt[i] * rp.x; acc_dv.y += Dt[i] * rp.y; acc_dv.z += Dt[i] * rp.z;
+    acc_p.x += Bt[i] * rp.x;
+    acc_p.y += Bt[i] * rp.y;
+    acc_p.z += Bt[i] * rp.z;
+    acc_du.x += Bt[i] * rd.x;
+    acc_du.y += Bt[i] * rd.y;
+    acc_du.z += Bt[i] * rd.z;
+    acc_dv.x += Dt[i] * rp.x;
+    acc_dv.y += Dt[i] * rp.y;
+    acc_dv.z += Dt[i] * rp.z;
   }
   const float* o = pose.origins + 3 * static_cast<size_t>(p.regular);
   P = {acc_p.x + o[0], acc_p.y + o[1], acc_p.z + o[2]};
@@ -219,15 +247,23 @@ PTF_INLINE void eval_limit_mixed(const MixedLanes& m, vf u, vf v, V3& P, V3& Du,
     vf* rpc[3] = {&rp.x, &rp.y, &rp.z};
     vf* rdc[3] = {&rd.x, &rd.y, &rd.z};
     for (int c = 0; c < 3; ++c) {
-      const vf x0 = cv(4 * i, c), x1 = cv(4 * i + 1, c), x2 = cv(4 * i + 2, c), x3 = cv(4 * i + 3, c);
+      const vf x0 = cv(4 * i, c), x1 = cv(4 * i + 1, c), x2 = cv(4 * i + 2, c),
+               x3 = cv(4 * i + 3, c);
       *rpc[c] = Bs[0] * x0 + Bs[1] * x1 + Bs[2] * x2 + Bs[3] * x3;
       *rdc[c] = Ds[0] * x0 + Ds[1] * x1 + Ds[2] * x2 + Ds[3] * x3;
     }
-    acc_p.x += Bt[i] * rp.x; acc_p.y += Bt[i] * rp.y; acc_p.z += Bt[i] * rp.z;
-    acc_du.x += Bt[i] * rd.x; acc_du.y += Bt[i] * rd.y; acc_du.z += Bt[i] * rd.z;
-    acc_dv.x += Dt[i] * rp.x; acc_dv.y += Dt[i] * rp.y; acc_dv.z += Dt[i] * rp.z;
+    acc_p.x += Bt[i] * rp.x;
+    acc_p.y += Bt[i] * rp.y;
+    acc_p.z += Bt[i] * rp.z;
+    acc_du.x += Bt[i] * rd.x;
+    acc_du.y += Bt[i] * rd.y;
+    acc_du.z += Bt[i] * rd.z;
+    acc_dv.x += Dt[i] * rp.x;
+    acc_dv.y += Dt[i] * rp.y;
+    acc_dv.z += Dt[i] * rp.z;
   }
-  P = {acc_p.x + lanes_at(m.origin, 0), acc_p.y + lanes_at(m.origin, 1), acc_p.z + lanes_at(m.origin, 2)};
+  P = {acc_p.x + lanes_at(m.origin, 0), acc_p.y + lanes_at(m.origin, 1),
+       acc_p.z + lanes_at(m.origin, 2)};
   Du = scale(acc_du, m.scale);
   Dv = scale(acc_dv, m.scale);
 }
@@ -323,20 +359,24 @@ size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, si
     if (mixed)
       eval_cage_mixed(lanes, u, v, xc, Cu, Cv);
     else
-      eval_cage(pose.corners + 12 * static_cast<size_t>(L.patches[grp.patch].ptex), u, v, xc, Cu, Cv);
+      eval_cage(pose.corners + 12 * static_cast<size_t>(L.patches[grp.patch].ptex), u, v, xc, Cu,
+                Cv);
     if (need_cage_rotation) {
       const vi ok = rotation_from_derivatives(Cu, Cv, Rc);
       defer |= valid & r_cage & ~ok;
     }
     const uint32_t defer_bits = bits(defer);
     if ((bits(valid) & ~defer_bits) != 0) {
-      const Rot R = need_cage_rotation ? (need_limit ? Rot{select3(r_limit, Rl.t, Rc.t), select3(r_limit, Rl.b, Rc.b),
-                                                           select3(r_limit, Rl.n, Rc.n)}
-                                                     : Rc)
-                                       : Rl;
+      const Rot R =
+          need_cage_rotation
+              ? (need_limit ? Rot{select3(r_limit, Rl.t, Rc.t), select3(r_limit, Rl.b, Rc.b),
+                                  select3(r_limit, Rl.n, Rc.n)}
+                            : Rc)
+              : Rl;
       // Rest frame of the lane's type; planes of the other type are only read when a group mixes.
       const uint32_t limit_lanes = bits(valid & r_limit), cage_lanes = bits(valid & r_cage);
-      const bool any_t_not_cage = bits(valid & ~t_cage) != 0, any_t_not_limit = bits(valid & ~t_limit) != 0;
+      const bool any_t_not_cage = bits(valid & ~t_cage) != 0,
+                 any_t_not_limit = bits(valid & ~t_limit) != 0;
       // x_w = lerp(x_l, x_c, t), exact at t = 0 and t = 1.
       auto lerp = [&](const V3& a, const V3& b) {
         const V3 m{a.x + t * (b.x - a.x), a.y + t * (b.y - a.y), a.z + t * (b.z - a.z)};
@@ -370,7 +410,8 @@ size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, si
           for (int k = 0; k < 4; ++k) q[k] = load(rest + (kQc + k) * S + slot);
         } else {
           for (int k = 0; k < 4; ++k)
-            q[k] = select(r_limit, load(rest + (kQl + k) * S + slot), load(rest + (kQc + k) * S + slot));
+            q[k] = select(r_limit, load(rest + (kQl + k) * S + slot),
+                          load(rest + (kQc + k) * S + slot));
         }
         V3 xl_rest{}, xc_rest{};
         if (any_t_not_cage) xl_rest = load3(rest, S, kXl, slot);
@@ -381,7 +422,8 @@ size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, si
       }
       const V3 moved = apply(R, off);
       V3 out{moved.x + x_now.x, moved.y + x_now.y, moved.z + x_now.z};
-      const vf blend = in.influence ? in.strength * gather(in.influence, vertex) : splat(in.strength);
+      const vf blend =
+          in.influence ? in.strength * gather(in.influence, vertex) : splat(in.strength);
       const uint32_t partial = bits(valid & (blend != 1.0f));
       if (partial) {
         const V3 vin = gather3(in.skin, vertex);
@@ -438,8 +480,12 @@ void frames(const Layout& L, const Pose& pose, size_t g0, size_t g1, GroupFrames
     };
     put_rot(Rl, f.Rl);
     put_rot(Rc, f.Rc);
-    store(f.xl[0], P.x); store(f.xl[1], P.y); store(f.xl[2], P.z);
-    store(f.xc[0], C.x); store(f.xc[1], C.y); store(f.xc[2], C.z);
+    store(f.xl[0], P.x);
+    store(f.xl[1], P.y);
+    store(f.xl[2], P.z);
+    store(f.xc[0], C.x);
+    store(f.xc[1], C.y);
+    store(f.xc[2], C.z);
     f.limit_ok = bits(okl);
     f.cage_ok = bits(okc);
   }

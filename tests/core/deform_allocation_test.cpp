@@ -20,8 +20,12 @@ void* operator new(size_t n) {
   if (void* p = std::malloc(n ? n : 1)) return p;
   throw std::bad_alloc();
 }
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete(void* p, size_t) noexcept { std::free(p); }
+void operator delete(void* p) noexcept {
+  std::free(p);
+}
+void operator delete(void* p, size_t) noexcept {
+  std::free(p);
+}
 
 namespace ptf {
 namespace {
@@ -46,7 +50,8 @@ TEST(DeformAllocation, NothingProportionalToTheSkinPerFrame) {
     g_counting = false;
     // The per-pose state is proportional to the cage (192 faces here: 65 KB measured); a quarter
     // float per skin vertex is 200 KB.
-    EXPECT_LT(g_bytes.load(), n * sizeof(float) / 4) << (source == OffsetSource::Bind ? "bind" : "input");
+    EXPECT_LT(g_bytes.load(), n * sizeof(float) / 4)
+        << (source == OffsetSource::Bind ? "bind" : "input");
   }
 }
 

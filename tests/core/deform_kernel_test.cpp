@@ -17,7 +17,9 @@
 namespace ptf {
 namespace {
 
-double diag_of(const Cage& c) { return bounding_box_diagonal(c.positions.data(), c.positions.size() / 3); }
+double diag_of(const Cage& c) {
+  return bounding_box_diagonal(c.positions.data(), c.positions.size() / 3);
+}
 
 // --- The reference: the formula of deformer.h in double, written independently of the kernel. ---
 using M3 = double[3][3];
@@ -26,16 +28,20 @@ void quat_of(const M3& R, double q[4]) {  // unit quaternion (w,x,y,z) of a rota
   const double tr = R[0][0] + R[1][1] + R[2][2];
   if (tr > 0) {
     const double s = 2 * std::sqrt(tr + 1);
-    q[0] = s / 4, q[1] = (R[2][1] - R[1][2]) / s, q[2] = (R[0][2] - R[2][0]) / s, q[3] = (R[1][0] - R[0][1]) / s;
+    q[0] = s / 4, q[1] = (R[2][1] - R[1][2]) / s, q[2] = (R[0][2] - R[2][0]) / s,
+    q[3] = (R[1][0] - R[0][1]) / s;
   } else if (R[0][0] > R[1][1] && R[0][0] > R[2][2]) {
     const double s = 2 * std::sqrt(1 + R[0][0] - R[1][1] - R[2][2]);
-    q[0] = (R[2][1] - R[1][2]) / s, q[1] = s / 4, q[2] = (R[0][1] + R[1][0]) / s, q[3] = (R[0][2] + R[2][0]) / s;
+    q[0] = (R[2][1] - R[1][2]) / s, q[1] = s / 4, q[2] = (R[0][1] + R[1][0]) / s,
+    q[3] = (R[0][2] + R[2][0]) / s;
   } else if (R[1][1] > R[2][2]) {
     const double s = 2 * std::sqrt(1 + R[1][1] - R[0][0] - R[2][2]);
-    q[0] = (R[0][2] - R[2][0]) / s, q[1] = (R[0][1] + R[1][0]) / s, q[2] = s / 4, q[3] = (R[1][2] + R[2][1]) / s;
+    q[0] = (R[0][2] - R[2][0]) / s, q[1] = (R[0][1] + R[1][0]) / s, q[2] = s / 4,
+    q[3] = (R[1][2] + R[2][1]) / s;
   } else {
     const double s = 2 * std::sqrt(1 + R[2][2] - R[0][0] - R[1][1]);
-    q[0] = (R[1][0] - R[0][1]) / s, q[1] = (R[0][2] + R[2][0]) / s, q[2] = (R[1][2] + R[2][1]) / s, q[3] = s / 4;
+    q[0] = (R[1][0] - R[0][1]) / s, q[1] = (R[0][2] + R[2][0]) / s, q[2] = (R[1][2] + R[2][1]) / s,
+    q[3] = s / 4;
   }
 }
 
@@ -63,8 +69,8 @@ struct MixedFrame {
   double R[3][3], x[3];
 };
 
-MixedFrame mixed_frame(const LimitSurface& s, const std::vector<float>& cage, const BoundLocation& l,
-                       double t, double r) {
+MixedFrame mixed_frame(const LimitSurface& s, const std::vector<float>& cage,
+                       const BoundLocation& l, double t, double r) {
   std::vector<double> cp(3 * static_cast<size_t>(s.control_point_count()));
   s.compute_control_points(cage.data(), cp.data());
   const SurfaceLocation at{l.ptex_face, l.u, l.v};
@@ -114,7 +120,8 @@ std::vector<float> posed(const Cage& c, unsigned seed) {
 // The kernel's float result against the double reference: 1e-5 of the diagonal (float rounding of
 // frames and offsets; the limit evaluation is checked at the same tolerance in deformer_test).
 TEST(DeformKernel, MatchesIndependentDoublePrecisionFormula) {
-  for (const Cage& cage : {test::torus(12, 8), test::grid(6, 5), test::creased_cube(), test::pentagon_pyramid()})
+  for (const Cage& cage :
+       {test::torus(12, 8), test::grid(6, 5), test::creased_cube(), test::pentagon_pyramid()})
     for (OffsetSource source : {OffsetSource::Bind, OffsetSource::Input}) {
       const std::vector<float> skin = test::random_points_around(cage, 3000, 0.1, 21);
       auto table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
@@ -148,13 +155,14 @@ TEST(DeformKernel, MatchesIndependentDoublePrecisionFormula) {
           off[c] = rest.R[0][c] * d_rest[0] + rest.R[1][c] * d_rest[1] + rest.R[2][c] * d_rest[2];
         const double blend = 0.9 * w.influence[i];
         for (int c = 0; c < 3; ++c) {
-          const double v = cur.R[c][0] * off[0] + cur.R[c][1] * off[1] + cur.R[c][2] * off[2] + cur.x[c];
+          const double v =
+              cur.R[c][0] * off[0] + cur.R[c][1] * off[1] + cur.R[c][2] * off[2] + cur.x[c];
           const double want = input[3 * i + c] + blend * (v - input[3 * i + c]);
           worst = std::max(worst, std::abs(want - out[3 * i + c]));
         }
       }
       EXPECT_LT(worst, 1e-5 * diag_of(cage)) << cage.positions.size() / 3 << " cage vertices, "
-                                              << (source == OffsetSource::Bind ? "bind" : "input");
+                                             << (source == OffsetSource::Bind ? "bind" : "input");
     }
 }
 
