@@ -9,33 +9,9 @@ a brow furrow, as in the memo's Figure 1. The skin is a fine grid 0.25 above the
 Writes OUT_DIR/cage_rest.obj, OUT_DIR/cage_posed.obj, OUT_DIR/skin.obj.
 """
 import argparse
-import math
 import os
 
-
-def strip(nx, depth):
-    verts = []
-    for j in range(3):
-        for i in range(nx + 1):
-            z = -depth * math.sin(math.pi * i / nx) if j == 1 else 0.0
-            verts.append((float(i), float(j), z))
-    faces = []
-    for j in range(2):
-        for i in range(nx):
-            a = j * (nx + 1) + i
-            faces.append((a, a + 1, a + nx + 2, a + nx + 1))
-    return verts, faces
-
-
-def grid(x0, x1, nx, y0, y1, ny, z):
-    verts = [(x0 + (x1 - x0) * i / nx, y0 + (y1 - y0) * j / ny, z)
-             for j in range(ny + 1) for i in range(nx + 1)]
-    faces = []
-    for j in range(ny):
-        for i in range(nx):
-            a = j * (nx + 1) + i
-            faces.append((a, a + 1, a + nx + 2, a + nx + 1))
-    return verts, faces
+from ptframes_tools.brow_furrow import furrow_strip, grid  # scripts/ is this file's folder
 
 
 def write_obj(path, verts, faces):
@@ -57,8 +33,8 @@ def main():
     a = ap.parse_args()
     sx, sy = (int(x) for x in a.skin.split("x"))
     os.makedirs(a.out_dir, exist_ok=True)
-    write_obj(os.path.join(a.out_dir, "cage_rest.obj"), *strip(a.nx, 0.0))
-    write_obj(os.path.join(a.out_dir, "cage_posed.obj"), *strip(a.nx, a.depth))
+    write_obj(os.path.join(a.out_dir, "cage_rest.obj"), *furrow_strip(a.nx, 0.0))
+    write_obj(os.path.join(a.out_dir, "cage_posed.obj"), *furrow_strip(a.nx, a.depth))
     write_obj(os.path.join(a.out_dir, "skin.obj"), *grid(0.0, float(a.nx), sx, 0.2, 1.8, sy, 0.25))
 
 

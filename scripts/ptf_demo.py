@@ -17,6 +17,9 @@ import sys
 import bpy
 from mathutils import Vector
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from ptframes_tools import brow_furrow  # noqa: E402
+
 NX = 8
 DEPTH = 1.0
 FRAME_TYPES = ('POLY', 'LIMIT', 'POLY_TRANSLATION')
@@ -42,10 +45,7 @@ def mesh_object(name, verts, faces):
 def build_scene():
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
-    verts = [(float(i), float(j), 0.0) for j in range(3) for i in range(NX + 1)]
-    faces = [(j * (NX + 1) + i, j * (NX + 1) + i + 1, (j + 1) * (NX + 1) + i + 1, (j + 1) * (NX + 1) + i)
-             for j in range(2) for i in range(NX)]
-    cage = mesh_object("affector", verts, faces)
+    cage = mesh_object("affector", *brow_furrow.furrow_strip(NX, 0.0))
     cage.hide_render = True
     # What the render shows of the cage: a wireframe copy that follows it.
     wire = bpy.data.objects.new("affector wire", cage.data)
@@ -53,11 +53,7 @@ def build_scene():
     wire.modifiers.new("wire", 'WIREFRAME').thickness = 0.03
     wire.color = (0.95, 0.45, 0.05, 1.0)
 
-    sx, sy = 96, 48
-    sverts = [(NX * i / sx, 0.2 + 1.6 * j / sy, 0.25) for j in range(sy + 1) for i in range(sx + 1)]
-    sfaces = [(j * (sx + 1) + i, j * (sx + 1) + i + 1, (j + 1) * (sx + 1) + i + 1, (j + 1) * (sx + 1) + i)
-              for j in range(sy) for i in range(sx)]
-    skin = mesh_object("skin", sverts, sfaces)
+    skin = mesh_object("skin", *brow_furrow.grid(0.0, float(NX), 96, 0.2, 1.8, 48, 0.25))
     skin.color = (0.75, 0.78, 0.82, 1.0)
     mod = skin.modifiers.new("SubD Affector", 'SUBD_AFFECTOR')
     mod.affector = cage

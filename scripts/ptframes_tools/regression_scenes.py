@@ -20,6 +20,8 @@ from mathutils.bvhtree import BVHTree
 
 import numpy as np
 
+from .brow_furrow import furrow_strip, grid, grid_faces
+
 BIND_FRAME = 0
 FRAMES = (1, 2, 3)
 RESOLUTION = (320, 240)
@@ -71,16 +73,6 @@ def bmesh_object(name, fill, location=(0.0, 0.0, 0.0), smooth=True):
     bm.to_mesh(me)
     bm.free()
     return _link(name, me, location, smooth)
-
-
-def grid_faces(nx, ny):
-    """Quads of an (nx + 1) x (ny + 1) vertex grid, row by row, counter-clockwise seen from +Z."""
-    faces = []
-    for j in range(ny):
-        for i in range(nx):
-            a = j * (nx + 1) + i
-            faces.append((a, a + 1, a + nx + 2, a + nx + 1))
-    return faces
 
 
 def as_cage(ob, thickness=0.02):
@@ -154,25 +146,16 @@ def add_camera(name, location, target, lens=50.0, ortho_scale=None):
 
 # --- scenes ---------------------------------------------------------------------------------
 
-def sunk_strip(nx, depth):
-    """The brow-furrow cage (as scripts/brow_furrow_scene.py): nx x 2 quads over [0,nx] x [0,2],
-    the middle row sunk by depth * sin (deepest in the middle)."""
-    verts = [(float(i), float(j), -depth * math.sin(math.pi * i / nx) if j == 1 else 0.0)
-             for j in range(3) for i in range(nx + 1)]
-    return verts, grid_faces(nx, 2)
-
-
 def build_brow_furrow():
     """Three copies of the memo's brow-furrow strip side by side, one skin each with frame type
     POLY, LIMIT and POLY_TRANSLATION; the fold deepens to depth 1 (45 degrees) over the frames."""
     nx, sx, sy = 8, 48, 16
-    skin_verts = [(nx * i / sx, 0.2 + 1.6 * j / sy, 0.25)
-                  for j in range(sy + 1) for i in range(sx + 1)]
+    skin_verts, skin_faces = grid(0.0, float(nx), sx, 0.2, 1.8, sy, 0.25)
     for k, frame_type in enumerate(FRAME_TYPES):
         offset = (0.0, 3.0 * k, 0.0)
-        cage = as_cage(mesh_object("cage_%s" % frame_type.lower(), *sunk_strip(nx, 0.0), offset))
-        pose(cage, "furrow", sunk_strip(nx, 1.0)[0], {1: 1.0 / 3.0, 2: 2.0 / 3.0, 3: 1.0})
-        skin = mesh_object("skin_%s" % frame_type.lower(), skin_verts, grid_faces(sx, sy), offset)
+        cage = as_cage(mesh_object("cage_%s" % frame_type.lower(), *furrow_strip(nx, 0.0), offset))
+        pose(cage, "furrow", furrow_strip(nx, 1.0)[0], {1: 1.0 / 3.0, 2: 2.0 / 3.0, 3: 1.0})
+        skin = mesh_object("skin_%s" % frame_type.lower(), skin_verts, skin_faces, offset)
         skin.color = SKIN_COLOURS[frame_type]
         affect(skin, cage, frame_type)
     add_camera("oblique", (8.0, -2.6, 5.6), (4.0, 3.9, -0.5), lens=26.0)

@@ -5,7 +5,6 @@ Each test file is run as
     blender -b --factory-startup --python-exit-code 1 --python tests/blender/test_X.py
 and exits non-zero when a test fails (see run()).
 """
-import math
 import os
 import sys
 import tempfile
@@ -14,6 +13,8 @@ import unittest
 import bpy
 import bmesh
 from mathutils import Matrix, Vector
+
+from ptframes_tools import brow_furrow  # the add-on the build installs and enables
 
 
 def reset():
@@ -32,34 +33,18 @@ def mesh_object(name, verts, faces):
 
 def strip_cage(name="cage", nx=8, depth=0.0):
     """The brow-furrow cage: nx x 2 quads over [0,nx] x [0,2], middle row sunk by depth."""
-    verts = []
-    for j in range(3):
-        for i in range(nx + 1):
-            z = -depth * math.sin(math.pi * i / nx) if j == 1 else 0.0
-            verts.append((float(i), float(j), z))
-    faces = []
-    for j in range(2):
-        for i in range(nx):
-            a = j * (nx + 1) + i
-            faces.append((a, a + 1, a + nx + 2, a + nx + 1))
-    return mesh_object(name, verts, faces)
+    return mesh_object(name, *brow_furrow.furrow_strip(nx, depth))
 
 
 def set_strip_depth(cage, nx, depth):
+    verts, _ = brow_furrow.furrow_strip(nx, depth)
     for i in range(nx + 1):
-        cage.data.vertices[(nx + 1) + i].co.z = -depth * math.sin(math.pi * i / nx)
+        cage.data.vertices[(nx + 1) + i].co.z = verts[(nx + 1) + i][2]
     cage.data.update()
 
 
 def grid_skin(name="skin", x0=0.0, x1=8.0, nx=48, y0=0.2, y1=1.8, ny=16, z=0.25):
-    verts = [(x0 + (x1 - x0) * i / nx, y0 + (y1 - y0) * j / ny, z)
-             for j in range(ny + 1) for i in range(nx + 1)]
-    faces = []
-    for j in range(ny):
-        for i in range(nx):
-            a = j * (nx + 1) + i
-            faces.append((a, a + 1, a + nx + 2, a + nx + 1))
-    return mesh_object(name, verts, faces)
+    return mesh_object(name, *brow_furrow.grid(x0, x1, nx, y0, y1, ny, z))
 
 
 def cube_cage(name="cage", size=1.0):
