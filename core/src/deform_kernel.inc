@@ -283,6 +283,25 @@ PTF_INLINE void eval_cage_mixed(const MixedLanes& m, vf u, vf v, V3& C, V3& Cu, 
   }
 }
 
+/// A group's limit point and derivatives: from its patch's shared control points, or per lane for
+/// a mixed group (`lanes` is only read then).
+PTF_INLINE void group_limit(const Layout& L, const Pose& pose, const Group& grp, const MixedLanes& lanes,
+                            vf u, vf v, V3& P, V3& Du, V3& Dv) {
+  if (grp.patch < 0)
+    eval_limit_mixed(lanes, u, v, P, Du, Dv);
+  else
+    eval_limit(L.patches[grp.patch], pose, u, v, P, Du, Dv);
+}
+
+/// A group's cage point and derivatives, likewise.
+PTF_INLINE void group_cage(const Layout& L, const Pose& pose, const Group& grp, const MixedLanes& lanes,
+                           vf u, vf v, V3& C, V3& Cu, V3& Cv) {
+  if (grp.patch < 0)
+    eval_cage_mixed(lanes, u, v, C, Cu, Cv);
+  else
+    eval_cage(pose.corners + 12 * static_cast<size_t>(L.patches[grp.patch].ptex), u, v, C, Cu, Cv);
+}
+
 /// out = R(q)^T d for unit quaternions q = (w, x, y, z) per lane (rotate_by_inverse in vec.h).
 PTF_INLINE V3 rotate_by_inverse(const vf q[4], const V3& d) {
   const V3 u{-q[1], -q[2], -q[3]};
@@ -349,18 +368,11 @@ size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, si
     const bool need_cage_rotation = bits(valid & ~defer & r_cage) != 0;
     if (need_limit) {
       V3 Du, Dv;
-      if (mixed)
-        eval_limit_mixed(lanes, u, v, xl, Du, Dv);
-      else
-        eval_limit(L.patches[grp.patch], pose, u, v, xl, Du, Dv);
+      group_limit(L, pose, grp, lanes, u, v, xl, Du, Dv);
       const vi ok = rotation_from_derivatives(Du, Dv, Rl);
       defer |= valid & r_limit & ~ok;
     }
-    if (mixed)
-      eval_cage_mixed(lanes, u, v, xc, Cu, Cv);
-    else
-      eval_cage(pose.corners + 12 * static_cast<size_t>(L.patches[grp.patch].ptex), u, v, xc, Cu,
-                Cv);
+    group_cage(L, pose, grp, lanes, u, v, xc, Cu, Cv);
     if (need_cage_rotation) {
       const vi ok = rotation_from_derivatives(Cu, Cv, Rc);
       defer |= valid & r_cage & ~ok;
@@ -456,19 +468,13 @@ void frames(const Layout& L, const Pose& pose, size_t g0, size_t g1, GroupFrames
     const vf u = load(L.u + slot), v = load(L.v + slot);
     V3 P, Du, Dv, C, Cu, Cv;
     Rot Rl, Rc;
-    vi okl, okc;
-    if (mixed) {
-      const MixedLanes lanes = mixed_lanes(L, pose, slot);
-      eval_limit_mixed(lanes, u, v, P, Du, Dv);
-      okl = rotation_from_derivatives(Du, Dv, Rl) & ~lanes.irregular;  // Gregory lanes: scalar
-      eval_cage_mixed(lanes, u, v, C, Cu, Cv);
-    } else {
-      const Patch& p = L.patches[grp.patch];
-      eval_limit(p, pose, u, v, P, Du, Dv);
-      okl = rotation_from_derivatives(Du, Dv, Rl);
-      eval_cage(pose.corners + 12 * static_cast<size_t>(p.ptex), u, v, C, Cu, Cv);
-    }
-    okc = rotation_from_derivatives(Cu, Cv, Rc);
+    MixedLanes lanes;
+    if (mixed) lanes = mixed_lanes(L, pose, slot);
+    group_limit(L, pose, grp, lanes, u, v, P, Du, Dv);
+    vi okl = rotation_from_derivatives(Du, Dv, Rl);
+    if (mixed) okl &= ~lanes.irregular;  // Gregory lanes: the scalar path
+    group_cage(L, pose, grp, lanes, u, v, C, Cu, Cv);
+    const vi okc = rotation_from_derivatives(Cu, Cv, Rc);
     GroupFrames& f = out[g - g0];
     const auto put_rot = [](const Rot& R, float dst[9][kLanes]) {
       const V3* cols[3] = {&R.t, &R.b, &R.n};
