@@ -10,6 +10,8 @@
  * panel: every computation is the core's. No exception leaves this file.
  */
 
+#include <atomic>
+#include <chrono>
 #include <cstdio>
 #include <cstring>
 #include <memory>
@@ -63,6 +65,12 @@
 
 #include "ptframes/ptframes.h"
 
+/** The last evaluation's timings of an original modifier, in milliseconds (0 before the first);
+ * read by the RNA properties evaluation_time and core_time (rna_modifier.c). */
+extern "C" void MOD_subdaffector_timings(const ModifierData *md,
+                                         float *r_evaluation_ms,
+                                         float *r_core_ms);
+
 namespace {
 
 /** Heavy state of an evaluated modifier, kept across evaluations (see MOD_subsurf.cc): the core's
@@ -74,6 +82,34 @@ struct SubdAffectorRuntime {
   /** Why the stored binding could not be loaded, empty when it could. */
   std::string load_error;
   std::vector<float> cage, translation, rotation, influence;
+  /** Seconds spent in core calls during the current evaluation (evaluated modifiers). */
+  double core_seconds = 0.0;
+  /** The last evaluation's timings, kept on the original modifier's runtime for RNA (the panel
+   * and scripts read the original). Only the active depsgraph writes them. */
+  std::atomic<float> evaluation_ms{0.0f};
+  std::atomic<float> core_ms{0.0f};
+};
+
+using Clock = std::chrono::steady_clock;
+
+/** Adds the time until its end to the evaluation's core time. */
+class CoreTimer {
+ public:
+  explicit CoreTimer(SubdAffectorRuntime *rt) : rt_(rt), start_(Clock::now())
+  {
+  }
+  ~CoreTimer()
+  {
+    if (rt_ != nullptr) {
+      rt_->core_seconds += std::chrono::duration<double>(Clock::now() - start_).count();
+    }
+  }
+  CoreTimer(const CoreTimer &) = delete;
+  CoreTimer &operator=(const CoreTimer &) = delete;
+
+ private:
+  SubdAffectorRuntime *rt_;
+  Clock::time_point start_;
 };
 
 SubdAffectorRuntime *runtime_ensure(SubdAffectorModifierData *smd)
@@ -244,14 +280,24 @@ void bind_to_affector(SubdAffectorModifierData *smd_orig,
       }
       return true;
     };
-    std::shared_ptr<const ptf::LimitSurface> surface;
-    auto table = std::make_shared<const ptf::BindTable>(ptf::bind_to_limit_surface(
-        cage, ptf::Span<const float>(&vertexCos[0][0], size_t(verts_num) * 3), options, &surface));
-    const std::vector<uint8_t> blob = ptf::serialize_bind_table(*table);
-    /* The deformer of the new binding, from the bind's own table and limit surface: the next
-     * evaluation finds it in the runtime (keyed by the blob's checksum and size) instead of
-     * parsing the blob and building the limit surface again. */
-    auto deformer = std::make_unique<ptf::Deformer>(table, std::move(surface));
+    SubdAffectorRuntime *rt = runtime_ensure(smd);
+    std::shared_ptr<const ptf::BindTable> table;
+    std::vector<uint8_t> blob;
+    std::unique_ptr<ptf::Deformer> deformer;
+    {
+      CoreTimer timer(rt);
+      std::shared_ptr<const ptf::LimitSurface> surface;
+      table = std::make_shared<const ptf::BindTable>(ptf::bind_to_limit_surface(
+          cage,
+          ptf::Span<const float>(&vertexCos[0][0], size_t(verts_num) * 3),
+          options,
+          &surface));
+      blob = ptf::serialize_bind_table(*table);
+      /* The deformer of the new binding, from the bind's own table and limit surface: the next
+       * evaluation finds it in the runtime (keyed by the blob's checksum and size) instead of
+       * parsing the blob and building the limit surface again. */
+      deformer = std::make_unique<ptf::Deformer>(table, std::move(surface));
+    }
 
     void *data = MEM_mallocN(blob.size(), "SubdAffector bind data");
     memcpy(data, blob.data(), blob.size());
@@ -262,7 +308,7 @@ void bind_to_affector(SubdAffectorModifierData *smd_orig,
     smd_orig->bind_data_size = int(blob.size());
     /* The blob's checksum (header bytes 24..27) identifies the binding for runtime caches. */
     memcpy(&smd_orig->bind_id, blob.data() + 24, sizeof(smd_orig->bind_id));
-    if (SubdAffectorRuntime *rt = runtime_ensure(smd)) {
+    if (rt != nullptr) {
       rt->deformer = std::move(deformer);
       rt->load_error.clear();
       rt->bind_id = smd_orig->bind_id;
@@ -301,6 +347,7 @@ const ptf::Deformer *deformer_for(SubdAffectorModifierData *smd, Object *ob)
     rt->bind_id = smd->bind_id;
     rt->bind_data_size = smd->bind_data_size;
     try {
+      CoreTimer timer(rt);
       auto table = std::make_shared<const ptf::BindTable>(ptf::deserialize_bind_table(
           static_cast<const uint8_t *>(smd->bind_data), size_t(smd->bind_data_size)));
       rt->deformer = std::make_unique<ptf::Deformer>(table);
@@ -472,7 +519,10 @@ void subd_affector_do(ModifierData *md,
     in.offsets = (smd->flags & MOD_SUBDAFF_DYNAMIC_BIND) ? ptf::OffsetSource::Input :
                                                            ptf::OffsetSource::Bind;
     /* In place: the core validates everything before it writes. */
-    deformer->deform(in, ptf::Span<float>(&vertexCos[0][0], size_t(verts_num) * 3));
+    {
+      CoreTimer timer(rt);
+      deformer->deform(in, ptf::Span<float>(&vertexCos[0][0], size_t(verts_num) * 3));
+    }
     if (missing != nullptr) {
       BKE_modifier_set_warning(ob,
                                md,
@@ -492,7 +542,47 @@ void subd_affector_do(ModifierData *md,
   }
 }
 
+/** Evaluates the modifier and, for the active depsgraph, keeps the timings on the original. */
+void subd_affector_timed(ModifierData *md,
+                         const ModifierEvalContext *ctx,
+                         BMEditMesh *em,
+                         Mesh *mesh,
+                         float (*vertexCos)[3],
+                         const int verts_num)
+{
+  const Clock::time_point start = Clock::now();
+  SubdAffectorRuntime *rt = runtime_ensure(reinterpret_cast<SubdAffectorModifierData *>(md));
+  if (rt != nullptr) {
+    rt->core_seconds = 0.0;
+  }
+  Mesh *mesh_src = MOD_deform_mesh_eval_get(ctx->object, em, mesh, nullptr, verts_num, false);
+  if (em != nullptr && mesh_src != nullptr) {
+    BKE_mesh_wrapper_ensure_mdata(mesh_src);
+  }
+  subd_affector_do(md, ctx, mesh_src, vertexCos, verts_num);
+  if (!ELEM(mesh_src, nullptr, mesh)) {
+    BKE_id_free(nullptr, mesh_src);
+  }
+  if (rt == nullptr || !DEG_is_active(ctx->depsgraph)) {
+    return;
+  }
+  SubdAffectorModifierData *smd_orig = reinterpret_cast<SubdAffectorModifierData *>(
+      BKE_modifier_get_original(ctx->object, md));
+  if (SubdAffectorRuntime *rt_orig = runtime_ensure(smd_orig)) {
+    const double seconds = std::chrono::duration<double>(Clock::now() - start).count();
+    rt_orig->evaluation_ms.store(float(seconds * 1e3), std::memory_order_relaxed);
+    rt_orig->core_ms.store(float(rt->core_seconds * 1e3), std::memory_order_relaxed);
+  }
+}
+
 }  // namespace
+
+void MOD_subdaffector_timings(const ModifierData *md, float *r_evaluation_ms, float *r_core_ms)
+{
+  const auto *rt = static_cast<const SubdAffectorRuntime *>(md->runtime);
+  *r_evaluation_ms = rt ? rt->evaluation_ms.load(std::memory_order_relaxed) : 0.0f;
+  *r_core_ms = rt ? rt->core_ms.load(std::memory_order_relaxed) : 0.0f;
+}
 
 static void initData(ModifierData *md)
 {
@@ -574,11 +664,7 @@ static void deformVerts(ModifierData *md,
                         float (*vertexCos)[3],
                         int verts_num)
 {
-  Mesh *mesh_src = MOD_deform_mesh_eval_get(ctx->object, nullptr, mesh, nullptr, verts_num, false);
-  subd_affector_do(md, ctx, mesh_src, vertexCos, verts_num);
-  if (!ELEM(mesh_src, nullptr, mesh)) {
-    BKE_id_free(nullptr, mesh_src);
-  }
+  subd_affector_timed(md, ctx, nullptr, mesh, vertexCos, verts_num);
 }
 
 static void deformVertsEM(ModifierData *md,
@@ -588,14 +674,7 @@ static void deformVertsEM(ModifierData *md,
                           float (*vertexCos)[3],
                           int verts_num)
 {
-  Mesh *mesh_src = MOD_deform_mesh_eval_get(ctx->object, em, mesh, nullptr, verts_num, false);
-  if (mesh_src != nullptr) {
-    BKE_mesh_wrapper_ensure_mdata(mesh_src);
-  }
-  subd_affector_do(md, ctx, mesh_src, vertexCos, verts_num);
-  if (!ELEM(mesh_src, nullptr, mesh)) {
-    BKE_id_free(nullptr, mesh_src);
-  }
+  subd_affector_timed(md, ctx, em, mesh, vertexCos, verts_num);
 }
 
 static void panel_draw(const bContext * /*C*/, Panel *panel)
@@ -638,6 +717,17 @@ static void panel_draw(const bContext * /*C*/, Panel *panel)
   else {
     uiLayoutSetActive(col, !RNA_pointer_is_null(&affector_ptr));
     uiItemO(col, IFACE_("Bind"), ICON_NONE, "OBJECT_OT_subd_affector_bind");
+  }
+  const float evaluation_ms = RNA_float_get(ptr, "evaluation_time");
+  if (is_bound && evaluation_ms > 0.0f) {
+    /* What the modifier costs per frame, and how much of it is the core's deformation. */
+    char text[128];
+    BLI_snprintf(text,
+                 sizeof(text),
+                 TIP_("Last evaluation %.2f ms, core %.2f ms"),
+                 evaluation_ms,
+                 RNA_float_get(ptr, "core_time"));
+    uiItemL(col, text, ICON_TIME);
   }
   modifier_panel_end(layout, ptr);
 }

@@ -51,8 +51,19 @@ want=$(sha1sum "$patch_file" | cut -d' ' -f1)
 have=$(cat "$src/.ptf-patch" 2>/dev/null || true)
 if [ "$want" != "$have" ]; then
   say "applying blender_modifier/subd_affector.patch"
+  # Files the old patch touched are reset and patched again; those that come out with the same
+  # content get their old mtime back, so a patch edit recompiles only what it really changed (a
+  # touched DNA header would otherwise rebuild most of Blender).
+  keep=$(mktemp -d)
+  git -C "$src" diff --name-only | while read -r f; do
+    mkdir -p "$keep/$(dirname "$f")" && cp -p "$src/$f" "$keep/$f"
+  done
   git -C "$src" checkout -q -- .
   git -C "$src" apply --whitespace=nowarn "$patch_file"
+  (cd "$keep" && find . -type f) | while read -r f; do
+    if cmp -s "$keep/$f" "$src/$f"; then touch -r "$keep/$f" "$src/$f"; fi
+  done
+  rm -rf "$keep"
   echo "$want" > "$src/.ptf-patch"
 fi
 # The modifier, the core and the core's CMake file for Blender's build are copied in by content: a

@@ -9,7 +9,8 @@ affector's limit surface) and an affector cage (a quad torus of ~1k or ~10k face
 same with every quad split in two and creases on a ring: "irregular") — and times, per contender:
   - bind: the bind operator, wall time;
   - deform: one depsgraph update with the affector moving, modifier on minus modifier off, best of
-    --frames frames.
+    --frames frames; for the SubD Affector also its own evaluation_time and core_time of that frame,
+    whose difference is the modifier's glue over the core (affector mesh, vertex groups, checks).
 Contenders: SubD Affector (POLY, LIMIT, POLY_TRANSLATION), Surface Deform bound to the cage, and
 Surface Deform bound to the cage with a level-2 Subdivision Surface modifier on it (what Blender
 riggers do today to follow a smooth affector), and a floor: the bound SubD Affector at strength 0,
@@ -105,7 +106,8 @@ def timed_bind(skin, mod):
 
 
 def frame_time(skin, cage, mod, frames):
-    """Best per-frame depsgraph update with the modifier on, minus the same with it off."""
+    """Best per-frame depsgraph update with the modifier on, minus the same with it off; and for
+    the SubD Affector, its own timings of that best frame (evaluation_time, core_time: seconds)."""
     def best(show):
         mod.show_viewport = show
         update()
@@ -115,11 +117,12 @@ def frame_time(skin, cage, mod, frames):
             t0 = time.perf_counter()
             dg = update()
             skin.evaluated_get(dg).data.vertices[0].co  # make sure the skin was evaluated
-            times.append(time.perf_counter() - t0)
+            own = (mod.evaluation_time * 1e-3, mod.core_time * 1e-3) if mod.type == 'SUBD_AFFECTOR' else (None, None)
+            times.append((time.perf_counter() - t0,) + own)
         return min(times)
     on, off = best(True), best(False)
     mod.show_viewport = True
-    return max(on - off, 0.0)
+    return max(on[0] - off[0], 0.0), on[1], on[2]
 
 
 # The bound modifier at strength 0 (the identity, no per-vertex work): what Blender's evaluation of
@@ -152,10 +155,10 @@ def run_case(cage_kind, faces, size, frames):
         bound = mod.is_bound
         if label == FLOOR:
             mod.strength = 0.0
-        deform = frame_time(skin, cage, mod, frames) if bound else float("nan")
+        deform, modifier, core = frame_time(skin, cage, mod, frames) if bound else (float("nan"), None, None)
         results.append({"contender": label, "cage": cage_kind, "cage_faces": len(cage.data.polygons),
                         "vertices": size, "bind_s": bind, "deform_s": deform, "bound": bound,
-                        "error": getattr(mod, "error", "")})
+                        "modifier_s": modifier, "core_s": core, "error": getattr(mod, "error", "")})
         print("[bench] %-28s %-9s %6d faces %8d verts: bind %8.3f s  deform %8.2f ms  %s"
               % (label, cage_kind, len(cage.data.polygons), size, bind, deform * 1e3,
                  "" if bound else "NOT BOUND"), flush=True)
@@ -175,6 +178,14 @@ def machine():
             "blender": bpy.app.version_string, "threads": bpy.context.scene.render.threads}
 
 
+def glue_share(r):
+    """The modifier's own share of its evaluation: everything but the core's time (affector mesh,
+    vertex groups, checks), from the modifier's evaluation_time and core_time; None when unknown."""
+    if not r or not r.get("modifier_s"):
+        return None
+    return max(r["modifier_s"] - r["core_s"], 0.0) / r["modifier_s"]
+
+
 def summary(results, m, path):
     """One row per scene: SubD Affector's frame types against Surface Deform and the floor."""
     def get(contender, scene):
@@ -182,8 +193,8 @@ def summary(results, m, path):
                      and (r["cage"], r["cage_faces"], r["vertices"]) == scene), None)
     scenes = list(dict.fromkeys((r["cage"], r["cage_faces"], r["vertices"]) for r in results))
     rows = ["| cage | faces | skin vertices | deform ns/vertex: SubD POLY / LIMIT / PT | Surface Deform | SD + Subsurf 2 "
-            "| floor | SubD × SD | bind µs/vertex: SubD (worst type) | Surface Deform | SubD × SD |",
-            "|---|---:|---:|---|---:|---:|---:|---|---:|---:|---|"]
+            "| floor | SubD × SD | modifier glue | bind µs/vertex: SubD (worst type) | Surface Deform | SubD × SD |",
+            "|---|---:|---:|---|---:|---:|---:|---|---:|---:|---:|---|"]
     for scene in scenes:
         subd = [get("SubD Affector " + ft, scene) for ft in ("POLY", "LIMIT", "POLY_TRANSLATION")]
         sd, sub, floor = get("Surface Deform", scene), get("Surface Deform + Subsurf 2", scene), get(FLOOR, scene)
@@ -193,9 +204,11 @@ def summary(results, m, path):
         us = lambda r: r["bind_s"] / r["vertices"] * 1e6
         ratios = [sd["deform_s"] / r["deform_s"] for r in subd if r["deform_s"] > 0]
         worst_bind = max(subd, key=lambda r: r["bind_s"])
-        rows.append("| %s | %d | %d | %s | %.0f | %.0f | %.0f | %.1f–%.1f× | %.2f | %.2f | %.1f× |" % (
+        glue = [glue_share(r) for r in subd if glue_share(r) is not None]
+        rows.append("| %s | %d | %d | %s | %.0f | %.0f | %.0f | %.1f–%.1f× | %s | %.2f | %.2f | %.1f× |" % (
             scene[0], scene[1], scene[2], " / ".join("%.0f" % ns(r) for r in subd), ns(sd), ns(sub), ns(floor),
-            min(ratios), max(ratios), us(worst_bind), us(sd), sd["bind_s"] / worst_bind["bind_s"]))
+            min(ratios), max(ratios), "%.1f %%" % (100 * max(glue)) if glue else "–",
+            us(worst_bind), us(sd), sd["bind_s"] / worst_bind["bind_s"]))
     rows += ["", "%s, %d cores, %s, Blender %s, %d threads." % (m["cpu"], m["cores"], m["system"], m["blender"],
                                                               m["threads"])]
     with open(path, "w") as f:
@@ -209,8 +222,9 @@ def report(results, out):
     lines = []
     print("\n%-34s %-9s %6s %8s %10s %12s %8s %9s" % ("contender", "cage", "faces", "verts", "bind us/v",
                                                      "deform ns/v", "bind x", "deform x"))
-    lines.append("| contender | cage | faces | skin vertices | bind µs/vertex | deform ns/vertex | bind × SD | deform × SD |")
-    lines.append("|---|---|---:|---:|---:|---:|---:|---:|")
+    lines.append("| contender | cage | faces | skin vertices | bind µs/vertex | deform ns/vertex | bind × SD | deform × SD "
+                 "| modifier ms (core ms) |")
+    lines.append("|---|---|---:|---:|---:|---:|---:|---:|---:|")
     for r in results:
         sd = next(x for x in results if x["contender"] == "Surface Deform" and x["cage"] == r["cage"]
                   and x["cage_faces"] == r["cage_faces"] and x["vertices"] == r["vertices"])
@@ -218,7 +232,8 @@ def report(results, out):
                r["deform_s"] / r["vertices"] * 1e9, sd["bind_s"] / r["bind_s"],
                sd["deform_s"] / r["deform_s"] if r["deform_s"] > 0 else float("nan"))
         print("%-34s %-9s %6d %8d %10.2f %12.1f %8.1f %9.1f" % row)
-        lines.append("| %s | %s | %d | %d | %.2f | %.1f | %.1f | %.1f |" % row)
+        own = ("%.2f (%.2f)" % (r["modifier_s"] * 1e3, r["core_s"] * 1e3)) if r.get("modifier_s") else "–"
+        lines.append("| %s | %s | %d | %d | %.2f | %.1f | %.1f | %.1f | %s |" % (row + (own,)))
     m = machine()
     lines.append("")
     lines.append("%s, %d cores, %s, Blender %s, %d threads." % (m["cpu"], m["cores"], m["system"], m["blender"],

@@ -49,6 +49,26 @@ class Bind(T.unittest.TestCase):
         self.assertLess(T.max_distance(T.evaluated(self.skin), T.input_positions(self.skin)), 1e-9)
 
 
+    def test_timings_of_the_last_evaluation(self):
+        self.assertEqual((self.mod.evaluation_time, self.mod.core_time), (0.0, 0.0))
+        T.bind(self.skin, self.mod)
+        self.cage.data.vertices[0].co.x -= 0.5
+        self.cage.data.update()
+        T.evaluated(self.skin)
+        total, core = self.mod.evaluation_time, self.mod.core_time
+        self.assertGreater(core, 0.0)
+        self.assertLessEqual(core, total)
+        with self.assertRaises(AttributeError):
+            self.mod.evaluation_time = 1.0
+        # An evaluation that stops before the core (an error) records no core time.
+        self.cage.data.vertices.add(1)
+        self.cage.data.update()
+        T.evaluated(self.skin)
+        self.assertIn("Affector vertices changed", self.mod.error)
+        self.assertGreater(self.mod.evaluation_time, 0.0)
+        self.assertEqual(self.mod.core_time, 0.0)
+
+
 class RigidMotion(T.unittest.TestCase):
     def setUp(self):
         T.reset()
