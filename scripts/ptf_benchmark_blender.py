@@ -10,7 +10,10 @@ same with every quad split in two and creases on a ring: "irregular") — and ti
   - bind: the bind operator, wall time;
   - deform: one depsgraph update with the affector moving, modifier on minus modifier off, best of
     --frames frames; for the SubD Affector also its own evaluation_time and core_time of that frame,
-    whose difference is the modifier's glue over the core (affector mesh, vertex groups, checks).
+    whose difference is the modifier's glue over the core (affector mesh, vertex groups, checks);
+  - deform in a rig: the same with an Armature modifier first on the skin and the skin
+    re-evaluated every frame in both states (as in a rig whose armature moves), so that on minus
+    off is the modifier's cost alone.
 Contenders: SubD Affector (POLY, LIMIT, POLY_TRANSLATION), Surface Deform bound to the cage, and
 Surface Deform bound to the cage with a level-2 Subdivision Surface modifier on it (what Blender
 riggers do today to follow a smooth affector), and a floor: the bound SubD Affector at strength 0,
@@ -105,23 +108,52 @@ def timed_bind(skin, mod):
     return time.perf_counter() - t0
 
 
-def frame_time(skin, cage, mod, frames):
+def armature():
+    """An armature with one bone: the skin's rig in the rigged measurement."""
+    arm = bpy.data.armatures.new("rig")
+    ob = bpy.data.objects.new("rig", arm)
+    bpy.context.scene.collection.objects.link(ob)
+    bpy.context.view_layer.objects.active = ob
+    bpy.ops.object.mode_set(mode='EDIT')
+    bone = arm.edit_bones.new("bone")
+    bone.head, bone.tail = (0, 0, 0), (0, 0, 1)
+    bpy.ops.object.mode_set(mode='OBJECT')
+    return ob
+
+
+def frame_time(skin, cage, mod, frames, rigged=False):
     """Best per-frame depsgraph update with the modifier on, minus the same with it off; and for
-    the SubD Affector, its own timings of that best frame (evaluation_time, core_time: seconds)."""
-    def best(show):
-        mod.show_viewport = show
-        update()
-        times = []
-        for f in range(frames):
+    the SubD Affector, its own timings of that best frame (evaluation_time, core_time: seconds).
+    rigged: the skin has an Armature modifier first and is re-evaluated every frame in both states,
+    as in a rig whose armature moves, so the difference is the modifier's cost alone (otherwise,
+    turning the modifier off also spares Blender's evaluation of the skin: coordinate copies,
+    bounds, normals)."""
+    arm = skin.modifiers.get("rig")
+    if rigged and arm is None:
+        arm = skin.modifiers.new("rig", 'ARMATURE')
+        arm.object = armature()
+        with bpy.context.temp_override(object=skin, active_object=skin):
+            bpy.ops.object.modifier_move_to_index(modifier="rig", index=0)
+    if arm is not None:
+        arm.show_viewport = rigged
+
+    # On and off alternate frame by frame (host noise drifts), each timed update preceded by an
+    # untimed one after the toggle (which rebuilds the depsgraph relations).
+    best = {True: (math.inf, None, None), False: (math.inf, None, None)}
+    for f in range(frames):
+        for show in (True, False):
+            mod.show_viewport = show
+            update()
             pose(cage, f)
+            if rigged:
+                skin.update_tag(refresh={'DATA'})
             t0 = time.perf_counter()
             dg = update()
             skin.evaluated_get(dg).data.vertices[0].co  # make sure the skin was evaluated
             own = (mod.evaluation_time * 1e-3, mod.core_time * 1e-3) if mod.type == 'SUBD_AFFECTOR' else (None, None)
-            times.append((time.perf_counter() - t0,) + own)
-        return min(times)
-    on, off = best(True), best(False)
+            best[show] = min(best[show], (time.perf_counter() - t0,) + own, key=lambda x: x[0])
     mod.show_viewport = True
+    on, off = best[True], best[False]
     return max(on[0] - off[0], 0.0), on[1], on[2]
 
 
@@ -156,11 +188,13 @@ def run_case(cage_kind, faces, size, frames):
         if label == FLOOR:
             mod.strength = 0.0
         deform, modifier, core = frame_time(skin, cage, mod, frames) if bound else (float("nan"), None, None)
+        rig = frame_time(skin, cage, mod, frames, rigged=True)[0] if bound else float("nan")
         results.append({"contender": label, "cage": cage_kind, "cage_faces": len(cage.data.polygons),
-                        "vertices": size, "bind_s": bind, "deform_s": deform, "bound": bound,
-                        "modifier_s": modifier, "core_s": core, "error": getattr(mod, "error", "")})
-        print("[bench] %-28s %-9s %6d faces %8d verts: bind %8.3f s  deform %8.2f ms  %s"
-              % (label, cage_kind, len(cage.data.polygons), size, bind, deform * 1e3,
+                        "vertices": size, "bind_s": bind, "deform_s": deform, "deform_rig_s": rig,
+                        "bound": bound, "modifier_s": modifier, "core_s": core,
+                        "error": getattr(mod, "error", "")})
+        print("[bench] %-28s %-9s %6d faces %8d verts: bind %8.3f s  deform %8.2f ms  in a rig %8.2f ms  %s"
+              % (label, cage_kind, len(cage.data.polygons), size, bind, deform * 1e3, rig * 1e3,
                  "" if bound else "NOT BOUND"), flush=True)
     return results
 
@@ -193,8 +227,9 @@ def summary(results, m, path):
                      and (r["cage"], r["cage_faces"], r["vertices"]) == scene), None)
     scenes = list(dict.fromkeys((r["cage"], r["cage_faces"], r["vertices"]) for r in results))
     rows = ["| cage | faces | skin vertices | deform ns/vertex: SubD POLY / LIMIT / PT | Surface Deform | SD + Subsurf 2 "
-            "| floor | SubD × SD | modifier glue | bind µs/vertex: SubD (worst type) | Surface Deform | SubD × SD |",
-            "|---|---:|---:|---|---:|---:|---:|---|---:|---:|---:|---|"]
+            "| floor | SubD × SD | in a rig: SubD × SD | modifier glue | bind µs/vertex: SubD (worst type) "
+            "| Surface Deform | SubD × SD |",
+            "|---|---:|---:|---|---:|---:|---:|---|---|---:|---:|---:|---|"]
     for scene in scenes:
         subd = [get("SubD Affector " + ft, scene) for ft in ("POLY", "LIMIT", "POLY_TRANSLATION")]
         sd, sub, floor = get("Surface Deform", scene), get("Surface Deform + Subsurf 2", scene), get(FLOOR, scene)
@@ -205,9 +240,12 @@ def summary(results, m, path):
         ratios = [sd["deform_s"] / r["deform_s"] for r in subd if r["deform_s"] > 0]
         worst_bind = max(subd, key=lambda r: r["bind_s"])
         glue = [glue_share(r) for r in subd if glue_share(r) is not None]
-        rows.append("| %s | %d | %d | %s | %.0f | %.0f | %.0f | %.1f–%.1f× | %s | %.2f | %.2f | %.1f× |" % (
+        rig = [sd["deform_rig_s"] / r["deform_rig_s"] for r in subd
+               if r.get("deform_rig_s", 0) > 0 and sd.get("deform_rig_s")]
+        rows.append("| %s | %d | %d | %s | %.0f | %.0f | %.0f | %.1f–%.1f× | %s | %s | %.2f | %.2f | %.1f× |" % (
             scene[0], scene[1], scene[2], " / ".join("%.0f" % ns(r) for r in subd), ns(sd), ns(sub), ns(floor),
-            min(ratios), max(ratios), "%.1f %%" % (100 * max(glue)) if glue else "–",
+            min(ratios), max(ratios), "%.1f–%.1f×" % (min(rig), max(rig)) if rig else "–",
+            "%.1f %%" % (100 * max(glue)) if glue else "–",
             us(worst_bind), us(sd), sd["bind_s"] / worst_bind["bind_s"]))
     rows += ["", "%s, %d cores, %s, Blender %s, %d threads." % (m["cpu"], m["cores"], m["system"], m["blender"],
                                                               m["threads"])]
@@ -223,8 +261,8 @@ def report(results, out):
     print("\n%-34s %-9s %6s %8s %10s %12s %8s %9s" % ("contender", "cage", "faces", "verts", "bind us/v",
                                                      "deform ns/v", "bind x", "deform x"))
     lines.append("| contender | cage | faces | skin vertices | bind µs/vertex | deform ns/vertex | bind × SD | deform × SD "
-                 "| modifier ms (core ms) |")
-    lines.append("|---|---|---:|---:|---:|---:|---:|---:|---:|")
+                 "| in a rig ns/vertex | in a rig × SD | modifier ms (core ms) |")
+    lines.append("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in results:
         sd = next(x for x in results if x["contender"] == "Surface Deform" and x["cage"] == r["cage"]
                   and x["cage_faces"] == r["cage_faces"] and x["vertices"] == r["vertices"])
@@ -233,7 +271,9 @@ def report(results, out):
                sd["deform_s"] / r["deform_s"] if r["deform_s"] > 0 else float("nan"))
         print("%-34s %-9s %6d %8d %10.2f %12.1f %8.1f %9.1f" % row)
         own = ("%.2f (%.2f)" % (r["modifier_s"] * 1e3, r["core_s"] * 1e3)) if r.get("modifier_s") else "–"
-        lines.append("| %s | %s | %d | %d | %.2f | %.1f | %.1f | %.1f | %s |" % (row + (own,)))
+        rig, sd_rig = r.get("deform_rig_s", float("nan")), sd.get("deform_rig_s", float("nan"))
+        lines.append("| %s | %s | %d | %d | %.2f | %.1f | %.1f | %.1f | %.1f | %s | %s |" % (
+            row + (rig / r["vertices"] * 1e9, "%.1f" % (sd_rig / rig) if rig > 0 else "–", own)))
     m = machine()
     lines.append("")
     lines.append("%s, %d cores, %s, Blender %s, %d threads." % (m["cpu"], m["cores"], m["system"], m["blender"],
