@@ -18,6 +18,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <memory>
+#include <mutex>
 #include <string>
 
 #include "deform_kernel.h"
@@ -41,14 +43,14 @@ using detail::quat_nlerp;
 /// Per-patch data the kernel needs, flattened out of Far::PatchTable.
 struct PatchInfo {
   Far::PatchTable::PatchHandle handle;
-  int cv_offset = 0;      ///< into the patch table's control vertex table
-  int compact_offset = 0; ///< into Deformer::Impl::patch_cvs
-  int ncv = 0;            ///< control vertices of the patch (16 regular, 20 Gregory)
-  bool regular = false;   ///< bicubic B-spline (16 CVs): the specialised path
-  uint8_t boundary = 0;   ///< PatchParam boundary mask (phantom rows folded into the basis)
-  float u0 = 0, v0 = 0;   ///< patch origin in ptex parameters
-  float scale = 1;        ///< patch parameter per ptex parameter (2^(depth - nonquad))
-  int ptex = -1;          ///< the ptex face the patch lies in
+  int cv_offset = 0;       ///< into the patch table's control vertex table
+  int compact_offset = 0;  ///< into Deformer::Impl::patch_cvs
+  int ncv = 0;             ///< control vertices of the patch (16 regular, 20 Gregory)
+  bool regular = false;    ///< bicubic B-spline (16 CVs): the specialised path
+  uint8_t boundary = 0;    ///< PatchParam boundary mask (phantom rows folded into the basis)
+  float u0 = 0, v0 = 0;    ///< patch origin in ptex parameters
+  float scale = 1;         ///< patch parameter per ptex parameter (2^(depth - nonquad))
+  int ptex = -1;           ///< the ptex face the patch lies in
 };
 
 /// Per bound vertex: where to evaluate.
@@ -74,12 +76,20 @@ inline void bspline_basis(float s, bool lo, bool hi, v4sf& B, v4sf& D) {
   B = k0 + s * (k1 + s * (k2 + s * k3));
   D = k1 + s * (2.0f * k2 + s * (3.0f * k3));
   if (lo) {
-    B[1] += 2.0f * B[0]; B[2] -= B[0]; B[0] = 0.0f;
-    D[1] += 2.0f * D[0]; D[2] -= D[0]; D[0] = 0.0f;
+    B[1] += 2.0f * B[0];
+    B[2] -= B[0];
+    B[0] = 0.0f;
+    D[1] += 2.0f * D[0];
+    D[2] -= D[0];
+    D[0] = 0.0f;
   }
   if (hi) {
-    B[2] += 2.0f * B[3]; B[1] -= B[3]; B[3] = 0.0f;
-    D[2] += 2.0f * D[3]; D[1] -= D[3]; D[3] = 0.0f;
+    B[2] += 2.0f * B[3];
+    B[1] -= B[3];
+    B[3] = 0.0f;
+    D[2] += 2.0f * D[3];
+    D[1] -= D[3];
+    D[3] = 0.0f;
   }
 }
 
@@ -115,8 +125,7 @@ void check_unit_weights(Span<const float> w, size_t n, const char* what) {
   if (w.empty()) return;
   if (w.size != n)
     throw Error(ErrorCode::SizeMismatch, std::string(what) + " has " + std::to_string(w.size) +
-                                             " values for " + std::to_string(n) +
-                                             " skin vertices");
+                                             " values for " + std::to_string(n) + " skin vertices");
   // A branch-free (vectorised, parallel) pass first; NaN fails both comparisons.
   const bool all_ok = tbb::parallel_reduce(
       tbb::blocked_range<size_t>(0, n, 1 << 16), true,
@@ -140,8 +149,9 @@ void check_unit_weights(Span<const float> w, size_t n, const char* what) {
 /// Everything deform needs from one cage pose, computed once per pose (cost proportional to the
 /// cage, not the skin).
 struct CageState {
-  std::vector<double> cp;        ///< the control points bound patches use (compact; double: see local_cvs)
-  std::vector<float> corners;    ///< #ptex*12 cage sub-quad corners
+  std::vector<double>
+      cp;  ///< the control points bound patches use (compact; double: see local_cvs)
+  std::vector<float> corners;  ///< #ptex*12 cage sub-quad corners
   /// Per regular patch in use: its 16 control points relative to the patch's first one, in float.
   /// Patches deep in an isolated region span 2^-8 of a face; relative coordinates keep their
   /// derivatives exact in float where absolute ones would not.
@@ -160,8 +170,8 @@ struct Deformer::Impl {
   std::vector<int> patch_cvs;  ///< per patch (PatchInfo::compact_offset), compact slots
   /// The used control points' stencils over cage vertices, copied contiguously in slot order so a
   /// pose streams through them (the full table is scattered over every refinement level).
-  std::vector<int> stencil_begin;      ///< #used+1
-  std::vector<int> stencil_vertex;     ///< cage vertex per weight
+  std::vector<int> stencil_begin;   ///< #used+1
+  std::vector<int> stencil_vertex;  ///< cage vertex per weight
   std::vector<double> stencil_weight;
 
   /// Bound skin vertices in slots: sorted by patch, kernel::kLanes slots per group, padding slots
@@ -169,12 +179,12 @@ struct Deformer::Impl {
   const kernel::Kernel* kern = nullptr;
   std::vector<kernel::Patch> kernel_patches;  ///< per PatchInfo
   std::vector<kernel::Group> groups;
-  std::vector<int32_t> slot_vertex;  ///< #slots skin vertex
-  std::vector<int32_t> slot_patch;   ///< #slots patch (index into patches)
-  std::vector<float> slot_u, slot_v; ///< #slots ptex parameters
-  std::vector<float> rest;           ///< kernel::kRestPlanes planes of #slots floats
-  std::vector<float> bind_offsets;   ///< kernel::kOffsetPlanes planes of #slots floats
-  std::vector<int32_t> unbound;      ///< skin vertices without a binding (passed through)
+  std::vector<int32_t> slot_vertex;   ///< #slots skin vertex
+  std::vector<int32_t> slot_patch;    ///< #slots patch (index into patches)
+  std::vector<float> slot_u, slot_v;  ///< #slots ptex parameters
+  std::vector<float> rest;            ///< kernel::kRestPlanes planes of #slots floats
+  std::vector<float> bind_offsets;    ///< kernel::kOffsetPlanes planes of #slots floats
+  std::vector<int32_t> unbound;       ///< skin vertices without a binding (passed through)
 
   size_t slot_count() const { return slot_vertex.size(); }
   VertexSite site(size_t slot) const {
@@ -206,17 +216,34 @@ struct Deformer::Impl {
     }
   }
   kernel::Layout layout() const {
-    return {groups.data(), kernel_patches.data(), slot_vertex.data(), slot_patch.data(), slot_u.data(),
-            slot_v.data(), rest.data(), bind_offsets.data(), slot_count()};
+    return {groups.data(),     kernel_patches.data(), slot_vertex.data(),
+            slot_patch.data(), slot_u.data(),         slot_v.data(),
+            rest.data(),       bind_offsets.data(),   slot_count()};
   }
 
   void prepare(const float* cage_P, CageState& st) const;
+
+  /// The last pose's state, lent to the next deform: its buffers are reused instead of
+  /// allocated, faulted in and zeroed every frame (for a cage with many extraordinary vertices
+  /// that is tens of MB and a third of the frame). A deform that finds it lent (a concurrent
+  /// one) builds its own.
+  mutable std::mutex spare_mutex;
+  mutable std::unique_ptr<CageState> spare_state;
+  std::unique_ptr<CageState> borrow_state() const {
+    std::unique_lock<std::mutex> lock(spare_mutex, std::try_to_lock);
+    if (lock.owns_lock() && spare_state) return std::move(spare_state);
+    return std::make_unique<CageState>();
+  }
+  void return_state(std::unique_ptr<CageState> st) const {
+    std::lock_guard<std::mutex> lock(spare_mutex);
+    if (!spare_state) spare_state = std::move(st);
+  }
   void build_slots(const BindTable& t, const std::vector<int>& vertex_patch);
   void build_rest_frames(const float* rest_cage, const float* rest_skin);
 
   /// Limit position and first derivatives at a site.
-  __attribute__((always_inline)) void eval_limit(const VertexSite& site, const CageState& st, float P[3], float Du[3],
-                  float Dv[3]) const {
+  __attribute__((always_inline)) void eval_limit(const VertexSite& site, const CageState& st,
+                                                 float P[3], float Du[3], float Dv[3]) const {
     const PatchInfo& pi = patches[site.patch];
     const int slot = regular_slot[site.patch];
     if (slot >= 0) {
@@ -226,7 +253,8 @@ struct Deformer::Impl {
       bspline_basis(s, pi.boundary & 8, pi.boundary & 2, Bs, Ds);
       bspline_basis(t, pi.boundary & 1, pi.boundary & 4, Bt, Dt);
       // Tensor product, one control point per 4-float vector (SSE on any x86-64).
-      const v4sf_unaligned* x = reinterpret_cast<const v4sf_unaligned*>(&st.local_cvs[64 * static_cast<size_t>(slot)]);
+      const v4sf_unaligned* x =
+          reinterpret_cast<const v4sf_unaligned*>(&st.local_cvs[64 * static_cast<size_t>(slot)]);
       v4sf p = {0, 0, 0, 0}, du = p, dv = p;
       for (int i = 0; i < 4; ++i, x += 4) {
         const v4sf rp = Bs[0] * x[0] + Bs[1] * x[1] + Bs[2] * x[2] + Bs[3] * x[3];
@@ -247,7 +275,8 @@ struct Deformer::Impl {
     const int* cvs = &patch_cvs[pi.compact_offset];
     double wP[20], wDu[20], wDv[20];
     surface->impl().patches->EvaluateBasis(pi.handle, double(site.u), double(site.v), wP, wDu, wDv);
-    const int ncv = surface->impl().patches->GetPatchArrayDescriptor(pi.handle.arrayIndex)
+    const int ncv = surface->impl()
+                        .patches->GetPatchArrayDescriptor(pi.handle.arrayIndex)
                         .GetNumControlVertices();
     const double corr = LimitSurface::Impl::derivative_correction(
         surface->impl().patches->GetPatchParam(pi.handle));
@@ -282,7 +311,8 @@ inline void eval_cage(const float* q, float u, float v, float C[3], float Cu[3],
 /// eval_cage's point alone (same arithmetic, so the same result).
 inline void cage_point(const float* q, float u, float v, float C[3]) {
   for (int c = 0; c < 3; ++c)
-    C[c] = (1 - u) * (1 - v) * q[c] + u * (1 - v) * q[3 + c] + u * v * q[6 + c] + (1 - u) * v * q[9 + c];
+    C[c] = (1 - u) * (1 - v) * q[c] + u * (1 - v) * q[3 + c] + u * v * q[6 + c] +
+           (1 - u) * v * q[9 + c];
 }
 
 /// Sub-quad Newell normal fallback for a cage frame whose bilinear derivatives degenerate.
@@ -464,7 +494,8 @@ void Deformer::Impl::build_slots(const BindTable& t, const std::vector<int>& ver
                              sorted.begin() + static_cast<std::ptrdiff_t>(first[p + 1]));
   }
   for (size_t b = 0; b < rest_of_patches.size(); b += kernel::kLanes)
-    add_group(-1, &rest_of_patches[b], static_cast<int>(std::min<size_t>(kernel::kLanes, rest_of_patches.size() - b)));
+    add_group(-1, &rest_of_patches[b],
+              static_cast<int>(std::min<size_t>(kernel::kLanes, rest_of_patches.size() - b)));
   const size_t nslots = slot_vertex.size();
   rest.resize(kernel::kRestPlanes * nslots);
   bind_offsets.resize(kernel::kOffsetPlanes * nslots);
@@ -478,56 +509,61 @@ void Deformer::Impl::build_rest_frames(const float* rest_cage, const float* rest
   kernel::Pose pose{st.local_cvs.data(), st.origins.data(), st.corners.data()};
   const kernel::Layout L = layout();
   constexpr size_t kChunk = 64;
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, groups.size(), kChunk),
-                    [&](const tbb::blocked_range<size_t>& r) {
-    std::vector<kernel::GroupFrames> frames(kChunk);
-    for (size_t g0 = r.begin(); g0 < r.end(); g0 += kChunk) {
-      const size_t g1 = std::min(r.end(), g0 + kChunk);
-      kern->frames(L, pose, g0, g1, frames.data());
-      for (size_t g = g0; g < g1; ++g) {
-        const kernel::GroupFrames& f = frames[g - g0];
-        // Mixed groups clear limit_ok on Gregory lanes themselves.
-        const bool regular = groups[g].patch < 0 || kernel_patches[static_cast<size_t>(groups[g].patch)].regular >= 0;
-        for (int l = 0; l < kernel::kLanes; ++l) {
-          const size_t slot = kernel::kLanes * g + static_cast<size_t>(l);
-          VertexFrames vf;
-          if (regular && (f.limit_ok >> l & 1u) && (f.cage_ok >> l & 1u)) {
-            for (int k = 0; k < 9; ++k) {
-              vf.Rl[k / 3][k % 3] = f.Rl[k][l];
-              vf.Rc[k / 3][k % 3] = f.Rc[k][l];
+  tbb::parallel_for(
+      tbb::blocked_range<size_t>(0, groups.size(), kChunk),
+      [&](const tbb::blocked_range<size_t>& r) {
+        std::vector<kernel::GroupFrames> frames(kChunk);
+        for (size_t g0 = r.begin(); g0 < r.end(); g0 += kChunk) {
+          const size_t g1 = std::min(r.end(), g0 + kChunk);
+          kern->frames(L, pose, g0, g1, frames.data());
+          for (size_t g = g0; g < g1; ++g) {
+            const kernel::GroupFrames& f = frames[g - g0];
+            // Mixed groups clear limit_ok on Gregory lanes themselves.
+            const bool regular = groups[g].patch < 0 ||
+                                 kernel_patches[static_cast<size_t>(groups[g].patch)].regular >= 0;
+            for (int l = 0; l < kernel::kLanes; ++l) {
+              const size_t slot = kernel::kLanes * g + static_cast<size_t>(l);
+              VertexFrames vf;
+              if (regular && (f.limit_ok >> l & 1u) && (f.cage_ok >> l & 1u)) {
+                for (int k = 0; k < 9; ++k) {
+                  vf.Rl[k / 3][k % 3] = f.Rl[k][l];
+                  vf.Rc[k / 3][k % 3] = f.Rc[k][l];
+                }
+                for (int c = 0; c < 3; ++c) {
+                  vf.xl[c] = f.xl[c][l];
+                  vf.xc[c] = f.xc[c][l];
+                }
+              } else {
+                vertex_frames(*this, site(slot), st, vf);
+              }
+              RestFrames rf;
+              quat_from_matrix(vf.Rl, rf.ql);
+              quat_from_matrix(vf.Rc, rf.qc);
+              std::memcpy(rf.xl, vf.xl, sizeof rf.xl);
+              std::memcpy(rf.xc, vf.xc, sizeof rf.xc);
+              set_rest_frames(slot, rf);
+              // The bind-time skin's offsets in the four pure rest frames (deform_kernel.h).
+              const float* skin = rest_skin + 3 * static_cast<size_t>(slot_vertex[slot]);
+              const float* rotations[2] = {rf.ql, rf.qc};
+              const float* origins[2] = {rf.xl, rf.xc};
+              for (int r = 0; r < 2; ++r)
+                for (int o = 0; o < 2; ++o) {
+                  float d[3], off[3];
+                  for (int c = 0; c < 3; ++c) d[c] = skin[c] - origins[o][c];
+                  detail::rotate_by_inverse(rotations[r], d, off);
+                  for (int c = 0; c < 3; ++c)
+                    bind_offsets[static_cast<size_t>(kernel::kOffLL + 3 * (2 * r + o) + c) *
+                                     slot_count() +
+                                 slot] = off[c];
+                }
             }
-            for (int c = 0; c < 3; ++c) {
-              vf.xl[c] = f.xl[c][l];
-              vf.xc[c] = f.xc[c][l];
-            }
-          } else {
-            vertex_frames(*this, site(slot), st, vf);
           }
-          RestFrames rf;
-          quat_from_matrix(vf.Rl, rf.ql);
-          quat_from_matrix(vf.Rc, rf.qc);
-          std::memcpy(rf.xl, vf.xl, sizeof rf.xl);
-          std::memcpy(rf.xc, vf.xc, sizeof rf.xc);
-          set_rest_frames(slot, rf);
-          // The bind-time skin's offsets in the four pure rest frames (deform_kernel.h).
-          const float* skin = rest_skin + 3 * static_cast<size_t>(slot_vertex[slot]);
-          const float* rotations[2] = {rf.ql, rf.qc};
-          const float* origins[2] = {rf.xl, rf.xc};
-          for (int r = 0; r < 2; ++r)
-            for (int o = 0; o < 2; ++o) {
-              float d[3], off[3];
-              for (int c = 0; c < 3; ++c) d[c] = skin[c] - origins[o][c];
-              detail::rotate_by_inverse(rotations[r], d, off);
-              for (int c = 0; c < 3; ++c)
-                bind_offsets[static_cast<size_t>(kernel::kOffLL + 3 * (2 * r + o) + c) * slot_count() + slot] = off[c];
-            }
         }
-      }
-    }
-  });
+      });
 }
 
-Deformer::Deformer(std::shared_ptr<const BindTable> table, std::shared_ptr<const LimitSurface> surface)
+Deformer::Deformer(std::shared_ptr<const BindTable> table,
+                   std::shared_ptr<const LimitSurface> surface)
     : table_(std::move(table)), impl_(std::make_unique<Impl>()) {
   if (!table_) throw Error(ErrorCode::EmptyMesh, "no bind table");
   Impl& m = *impl_;
@@ -536,7 +572,8 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table, std::shared_ptr<const
   if (surface) {
     if (surface->options().isolation_level != t.surface_options().isolation_level ||
         surface->options().smooth_level != t.surface_options().smooth_level)
-      throw Error(ErrorCode::TopologyMismatch, "the limit surface was built with other options than the binding");
+      throw Error(ErrorCode::TopologyMismatch,
+                  "the limit surface was built with other options than the binding");
     check_same_topology(t.rest_cage().topology, surface->topology());
     m.surface = std::move(surface);
   } else {
@@ -551,12 +588,14 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table, std::shared_ptr<const
   std::vector<int> cv_slot(static_cast<size_t>(m.surface->control_point_count()), -1);
   // The patch lookups (a quadtree descent each) in parallel, the slot numbering in skin order.
   std::vector<const Far::PatchTable::PatchHandle*> handle(n, nullptr);
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& r) {
-    for (size_t i = r.begin(); i < r.end(); ++i) {
-      const BoundLocation& l = t.locations()[i];
-      if (l.ptex_face >= 0) handle[i] = &m.surface->impl().find_patch(l.ptex_face, l.u, l.v);
-    }
-  });
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096),
+                    [&](const tbb::blocked_range<size_t>& r) {
+                      for (size_t i = r.begin(); i < r.end(); ++i) {
+                        const BoundLocation& l = t.locations()[i];
+                        if (l.ptex_face >= 0)
+                          handle[i] = &m.surface->impl().find_patch(l.ptex_face, l.u, l.v);
+                      }
+                    });
   for (size_t i = 0; i < n; ++i) {
     const BoundLocation& l = t.locations()[i];
     if (l.ptex_face < 0) continue;
@@ -567,8 +606,8 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table, std::shared_ptr<const
       pi.handle = h;
       pi.cv_offset = h.vertIndex;
       const Far::PatchParam& param = pt.GetPatchParam(h);
-      pi.regular = pt.GetPatchArrayDescriptor(h.arrayIndex).GetType() ==
-                   Far::PatchDescriptor::REGULAR;
+      pi.regular =
+          pt.GetPatchArrayDescriptor(h.arrayIndex).GetType() == Far::PatchDescriptor::REGULAR;
       pi.boundary = static_cast<uint8_t>(param.GetBoundary());
       pi.scale = 1.0f / param.GetParamFraction();
       pi.u0 = float(param.GetU());
@@ -588,7 +627,8 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table, std::shared_ptr<const
       }
       m.patches.push_back(pi);
       m.regular_slot.push_back(pi.regular ? m.regular_count++ : -1);
-      m.kernel_patches.push_back({pi.u0, pi.v0, pi.scale, pi.boundary, m.regular_slot.back(), pi.ptex});
+      m.kernel_patches.push_back(
+          {pi.u0, pi.v0, pi.scale, pi.boundary, m.regular_slot.back(), pi.ptex});
     }
     vertex_patch[i] = slot;
   }
@@ -600,7 +640,8 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table, std::shared_ptr<const
     m.stencil_begin.push_back(0);
     for (int i : m.used_cvs) {
       const int o = st.GetOffsets()[i], n = st.GetSizes()[i];
-      m.stencil_vertex.insert(m.stencil_vertex.end(), &st.GetControlIndices()[o], &st.GetControlIndices()[o] + n);
+      m.stencil_vertex.insert(m.stencil_vertex.end(), &st.GetControlIndices()[o],
+                              &st.GetControlIndices()[o] + n);
       m.stencil_weight.insert(m.stencil_weight.end(), &st.GetWeights()[o], &st.GetWeights()[o] + n);
       m.stencil_begin.push_back(static_cast<int>(m.stencil_vertex.size()));
     }
@@ -610,12 +651,15 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table, std::shared_ptr<const
 
 Deformer::~Deformer() = default;
 
-const char* Deformer::kernel_isa() const { return impl_->kern->isa; }
+const char* Deformer::kernel_isa() const {
+  return impl_->kern->isa;
+}
 
 namespace {
 
 /// The scalar deform of one slot (everything the vectorised kernel defers).
-void deform_slot(const Deformer::Impl& m, const CageState& st, const kernel::Inputs& in, size_t slot) {
+void deform_slot(const Deformer::Impl& m, const CageState& st, const kernel::Inputs& in,
+                 size_t slot) {
   const size_t i = static_cast<size_t>(m.slot_vertex[slot]);
   const float vin[3] = {in.skin[3 * i], in.skin[3 * i + 1], in.skin[3 * i + 2]};
   const float blend = in.influence ? in.strength * in.influence[i] : in.strength;
@@ -733,8 +777,13 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
   k.strength = in.strength;
   k.out = out.data;
 
-  // Per-frame state proportional to the cage, not the skin.
-  CageState st;
+  // Per-frame state proportional to the cage, not the skin, in reused buffers.
+  struct Lent {
+    const Deformer::Impl& m;
+    std::unique_ptr<CageState> st;
+    ~Lent() { m.return_state(std::move(st)); }
+  } lent{m, m.borrow_state()};
+  CageState& st = *lent.st;
   m.prepare(in.cage_positions.data, st);
   const kernel::Pose pose{st.local_cvs.data(), st.origins.data(), st.corners.data()};
   const kernel::Layout L = m.layout();
@@ -742,16 +791,18 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
   constexpr size_t kChunk = 64;  // groups per kernel call: the deferred slots fit on the stack
   tbb::parallel_for(tbb::blocked_range<size_t>(0, m.groups.size(), kChunk),
                     [&](const tbb::blocked_range<size_t>& r) {
-    int32_t deferred[kChunk * kernel::kLanes];
-    for (size_t g0 = r.begin(); g0 < r.end(); g0 += kChunk) {
-      const size_t g1 = std::min(r.end(), g0 + kChunk);
-      const size_t nd = m.kern->deform(L, pose, k, g0, g1, deferred);
-      for (size_t j = 0; j < nd; ++j) deform_slot(m, st, k, static_cast<size_t>(deferred[j]));
-    }
-  });
+                      int32_t deferred[kChunk * kernel::kLanes];
+                      for (size_t g0 = r.begin(); g0 < r.end(); g0 += kChunk) {
+                        const size_t g1 = std::min(r.end(), g0 + kChunk);
+                        const size_t nd = m.kern->deform(L, pose, k, g0, g1, deferred);
+                        for (size_t j = 0; j < nd; ++j)
+                          deform_slot(m, st, k, static_cast<size_t>(deferred[j]));
+                      }
+                    });
   if (out.data != skin)
     for (const int32_t i : m.unbound)
-      std::memcpy(out.data + 3 * static_cast<size_t>(i), skin + 3 * static_cast<size_t>(i), 3 * sizeof(float));
+      std::memcpy(out.data + 3 * static_cast<size_t>(i), skin + 3 * static_cast<size_t>(i),
+                  3 * sizeof(float));
 }
 
 }  // namespace ptf

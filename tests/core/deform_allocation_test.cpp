@@ -1,6 +1,6 @@
-// The deform hot path allocates nothing proportional to the skin: every heap byte operator new
-// hands out during deform() is counted, and must stay far below one float per skin vertex. (A
-// separate test binary: it replaces the global operator new.)
+// The deform hot path allocates nothing proportional to the skin, and after the first frame next to
+// nothing at all: every heap byte operator new hands out during deform() is counted. (A separate
+// test binary: it replaces the global operator new.)
 #include <gtest/gtest.h>
 
 #include <atomic>
@@ -48,10 +48,10 @@ TEST(DeformAllocation, NothingProportionalToTheSkinPerFrame) {
     g_counting = true;
     d.deform(in, out);
     g_counting = false;
-    // The per-pose state is proportional to the cage (192 faces here: 65 KB measured); a quarter
-    // float per skin vertex is 200 KB.
-    EXPECT_LT(g_bytes.load(), n * sizeof(float) / 4)
-        << (source == OffsetSource::Bind ? "bind" : "input");
+    // The per-pose state (proportional to the cage: 65 KB for these 192 faces) is kept from the
+    // warm-up and reused, so a frame allocates next to nothing; 4 KB leaves room for TBB's own
+    // bookkeeping and is 200 times less than a float per skin vertex.
+    EXPECT_LT(g_bytes.load(), 4096u) << (source == OffsetSource::Bind ? "bind" : "input");
   }
 }
 

@@ -1,20 +1,24 @@
 // Deformation properties: rest pose identity, rigid motion, weights after binding, strength and
 // influence, thread determinism, and validation before any write.
+#include "ptframes/deformer.h"
+
 #include <gtest/gtest.h>
 #include <tbb/task_arena.h>
 
 #include <cmath>
 #include <cstring>
 #include <random>
+#include <thread>
 
 #include "fixtures.h"
-#include "ptframes/deformer.h"
 #include "ptframes/error.h"
 
 namespace ptf {
 namespace {
 
-double diag_of(const Cage& c) { return bounding_box_diagonal(c.positions.data(), c.positions.size() / 3); }
+double diag_of(const Cage& c) {
+  return bounding_box_diagonal(c.positions.data(), c.positions.size() / 3);
+}
 
 std::vector<float> deform(const Deformer& d, const std::vector<float>& cage, DeformInputs in = {}) {
   in.cage_positions = cage;
@@ -46,7 +50,8 @@ TEST(Deformer, RestPoseReproducesInputForEveryFrameType) {
       o.default_weights = frame_type_weights(type);
       auto t = std::make_shared<BindTable>(bind_to_limit_surface(sc.cage, sc.skin, o));
       const Deformer d(t);
-      EXPECT_LT(test::max_distance(deform(d, sc.cage.positions), sc.skin), kRestTolerance * diag_of(sc.cage))
+      EXPECT_LT(test::max_distance(deform(d, sc.cage.positions), sc.skin),
+                kRestTolerance * diag_of(sc.cage))
           << frame_type_name(type);
     }
 }
@@ -63,7 +68,8 @@ TEST(Deformer, RestPoseReproducesInputForRandomWeights) {
     DeformInputs in;
     in.translation_weights = tw;
     in.rotation_weights = rw;
-    EXPECT_LT(test::max_distance(deform(d, sc.cage.positions, in), sc.skin), kRestTolerance * diag_of(sc.cage));
+    EXPECT_LT(test::max_distance(deform(d, sc.cage.positions, in), sc.skin),
+              kRestTolerance * diag_of(sc.cage));
   }
 }
 
@@ -164,7 +170,8 @@ TEST(Deformer, OffsetSourceDecidesHowUpstreamMotionComposes) {
   for (float& x : shifted) x += 1.0f;
   in.skin_positions = shifted;
   const auto half = deform(d, cage.positions, in);
-  for (size_t i = 0; i < skin.size(); ++i) EXPECT_NEAR(half[i], 0.5f * (skin[i] + shifted[i]), 1e-5);
+  for (size_t i = 0; i < skin.size(); ++i)
+    EXPECT_NEAR(half[i], 0.5f * (skin[i] + shifted[i]), 1e-5);
 }
 
 TEST(Deformer, UnboundVerticesPassThrough) {
@@ -225,6 +232,30 @@ TEST(Deformer, OutputIsBitIdenticalAcrossThreadCounts) {
   EXPECT_EQ(std::memcmp(results[0].data(), results[1].data(), results[0].size() * 4), 0);
   EXPECT_EQ(std::memcmp(results[0].data(), results[2].data(), results[0].size() * 4), 0);
   for (float x : results[0]) ASSERT_TRUE(std::isfinite(x));
+}
+
+TEST(Deformer, ConcurrentDeformsOfOneDeformerMatchSerialOnes) {
+  // deform() lends its per-pose buffers to the next call; calls that overlap must each get their
+  // own (the contract says const and thread-safe). Two threads deform different poses, many times.
+  const Cage cage = test::fan(7);
+  const std::vector<float> skin = test::random_points_around(cage, 5000, 0.1, 23);
+  auto t = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
+  const Deformer d(t);
+  std::vector<float> pose[2] = {cage.positions, cage.positions};
+  for (size_t k = 0; k < pose[1].size(); k += 3)
+    pose[0][k + 2] += 0.2f * pose[0][k], pose[1][k] -= 0.3f * pose[1][k + 1];
+  const std::vector<float> expected[2] = {deform(d, pose[0]), deform(d, pose[1])};
+  ASSERT_NE(std::memcmp(expected[0].data(), expected[1].data(), expected[0].size() * 4), 0);
+  int mismatches[2] = {0, 0};
+  std::thread workers[2];
+  for (int w = 0; w < 2; ++w)
+    workers[w] = std::thread([&, w] {
+      for (int rep = 0; rep < 50; ++rep)
+        if (deform(d, pose[w]) != expected[w]) ++mismatches[w];
+    });
+  for (std::thread& w : workers) w.join();
+  EXPECT_EQ(mismatches[0], 0);
+  EXPECT_EQ(mismatches[1], 0);
 }
 
 TEST(Deformer, CollapsedCageGivesFiniteOutput) {
@@ -338,8 +369,8 @@ TEST(Deformer, SharesTheBindsLimitSurface) {
                ErrorCode::TopologyMismatch, "affector creases changed");
   LimitSurfaceOptions o;
   o.smooth_level = 4;
-  expect_error([&] { Deformer(table, LimitSurface::create(cage.topology, o)); }, ErrorCode::TopologyMismatch,
-               "other options");
+  expect_error([&] { Deformer(table, LimitSurface::create(cage.topology, o)); },
+               ErrorCode::TopologyMismatch, "other options");
 }
 
 TEST_F(DeformerBadInput, WeightsWrongLengthOrRange) {

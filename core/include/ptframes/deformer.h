@@ -13,9 +13,11 @@
 // blend, as Blender's Surface Deform does; use it when the skin's upstream deformers also drive the
 // affector, e.g. one armature deforming both).
 //
-// A Deformer is the runtime cache of a table: the limit surface and the rest frames, built once.
-// deform() is const and thread-safe; it runs in parallel (TBB) and its output is bit-identical
-// whatever the number of threads (on one CPU: the vectorised kernel uses FMA where the CPU has it).
+// A Deformer is the runtime cache of a table: the limit surface and the rest frames, built once,
+// and the buffers of the last pose (proportional to the cage), which the next deform() reuses.
+// deform() is const and thread-safe (overlapping calls each get their own buffers); it runs in
+// parallel (TBB) and its output is bit-identical whatever the number of threads (on one CPU: the
+// vectorised kernel uses FMA where the CPU has it).
 #pragma once
 
 #include <memory>

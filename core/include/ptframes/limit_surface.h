@@ -19,9 +19,11 @@ struct LimitSurfaceOptions {
   /// isolation_level >= ceil(s); infinitely sharp creases are exact at any level (1..10).
   int isolation_level = 8;
   /// Isolation depth of smooth extraordinary vertices (1..isolation_level), where Gregory patches
-  /// represent the limit surface. At 8 the surface is within 1e-6 of the bounding-box diagonal of
-  /// deeper evaluations; 4 is within ~3e-3 and makes binding cages with many extraordinary
-  /// vertices cheaper (a pose only updates the patches that hold skin vertices either way).
+  /// represent the limit surface. Against depth 10 (bounding-box diagonals, cube / valence-9 fan /
+  /// all-triangle torus): at 8, within 1e-6 farther than 0.01 of a face from an extraordinary
+  /// vertex and 1e-5 / 3e-4 / 1.4e-4 inside the last 2^-8 of it; at 4, 4.5e-4 / 3.5e-3 / 1.9e-3.
+  /// Lower depths make binding cages with many extraordinary vertices cheaper (time and memory
+  /// of OpenSubdiv's refinement and stencils grow about linearly with the depth).
   int smooth_level = 8;
 };
 
