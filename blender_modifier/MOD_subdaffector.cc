@@ -82,6 +82,8 @@ struct SubdAffectorRuntime {
   /** Why the stored binding could not be loaded, empty when it could. */
   std::string load_error;
   std::vector<float> cage, translation, rotation, influence;
+  /** The affector's topology this frame, checked against the bound one. */
+  ptf::CageTopology topology;
   /** Seconds spent in core calls during the current evaluation (evaluated modifiers). */
   double core_seconds = 0.0;
   /** The last evaluation's timings, kept on the original modifier's runtime for RNA (the panel
@@ -164,10 +166,14 @@ void affector_to_skin(const Object *skin, const Object *affector, float r_mat[4]
 
 /** The cage topology (faces, creases as sharpness c*c*10, as the Subdivision Surface modifier
  * maps them) of an affector mesh. */
-ptf::CageTopology cage_topology(const Mesh *mesh)
+void cage_topology(const Mesh *mesh, ptf::CageTopology &topology)
 {
-  ptf::CageTopology topology;
+  /* Cleared, not reallocated: every frame checks the affector's topology into the same buffers. */
   topology.vertex_count = mesh->totvert;
+  topology.face_sizes.clear();
+  topology.face_vertices.clear();
+  topology.edge_sharpness.clear();
+  topology.vertex_sharpness.clear();
   const blender::Span<MPoly> polys = mesh->polys();
   const blender::Span<MLoop> loops = mesh->loops();
   topology.face_sizes.reserve(polys.size());
@@ -199,10 +205,66 @@ ptf::CageTopology cage_topology(const Mesh *mesh)
       }
     }
   }
-  return topology;
 }
 
 /** Cage vertex positions in skin space. */
+/** Whether the affector mesh has exactly the bound topology (what cage_topology would build),
+ * read in place: the per-frame check allocates and copies nothing. */
+bool same_topology(const Mesh *mesh, const ptf::CageTopology &bound)
+{
+  const blender::Span<MPoly> polys = mesh->polys();
+  const blender::Span<MLoop> loops = mesh->loops();
+  if (mesh->totvert != bound.vertex_count || polys.size() != bound.face_count() ||
+      loops.size() != int64_t(bound.face_vertices.size())) {
+    return false;
+  }
+  const int *face_vertex = bound.face_vertices.data();
+  for (const int f : polys.index_range()) {
+    const MPoly &poly = polys[f];
+    if (poly.totloop != bound.face_sizes[size_t(f)]) {
+      return false;
+    }
+    for (int i = 0; i < poly.totloop; i++) {
+      if (int(loops[poly.loopstart + i].v) != *face_vertex++) {
+        return false;
+      }
+    }
+  }
+  size_t next_edge = 0;
+  if (const float *crease = static_cast<const float *>(
+          CustomData_get_layer(&mesh->edata, CD_CREASE))) {
+    const blender::Span<MEdge> edges = mesh->edges();
+    for (const int i : edges.index_range()) {
+      if (crease[i] > 0.0f) {
+        const ptf::EdgeSharpness now = {
+            int(edges[i].v1), int(edges[i].v2), BKE_subdiv_crease_to_sharpness_f(crease[i])};
+        if (next_edge >= bound.edge_sharpness.size() ||
+            !(bound.edge_sharpness[next_edge] == now)) {
+          return false;
+        }
+        next_edge++;
+      }
+    }
+  }
+  size_t next_vertex = 0;
+  if (const float *crease = static_cast<const float *>(
+          CustomData_get_layer(&mesh->vdata, CD_CREASE))) {
+    for (int i = 0; i < mesh->totvert; i++) {
+      if (crease[i] > 0.0f) {
+        const ptf::VertexSharpness now = {i, BKE_subdiv_crease_to_sharpness_f(crease[i])};
+        if (next_vertex >= bound.vertex_sharpness.size() ||
+            !(bound.vertex_sharpness[next_vertex] == now)) {
+          return false;
+        }
+        next_vertex++;
+      }
+    }
+  }
+  return next_edge == bound.edge_sharpness.size() &&
+         next_vertex == bound.vertex_sharpness.size() &&
+         bound.boundary == ptf::CageTopology().boundary;
+}
+
 void cage_positions(const Mesh *mesh, const float mat[4][4], std::vector<float> &r_positions)
 {
   const blender::Span<MVert> verts = mesh->verts();
@@ -266,7 +328,7 @@ void bind_to_affector(SubdAffectorModifierData *smd_orig,
 {
   try {
     ptf::Cage cage;
-    cage.topology = cage_topology(cage_mesh);
+    cage_topology(cage_mesh, cage.topology);
     cage_positions(cage_mesh, mat, cage.positions);
     ptf::BindOptions options;
     options.default_weights = frame_weights(smd->frame_type);
@@ -465,7 +527,12 @@ void subd_affector_do(ModifierData *md,
   }
   SubdAffectorRuntime *rt = static_cast<SubdAffectorRuntime *>(md->runtime);
   try {
-    ptf::check_same_topology(deformer->table().rest_cage().topology, cage_topology(cage_mesh));
+    const ptf::CageTopology &bound = deformer->table().rest_cage().topology;
+    if (!same_topology(cage_mesh, bound)) {
+      /* The core's check names what changed. */
+      cage_topology(cage_mesh, rt->topology);
+      ptf::check_same_topology(bound, rt->topology);
+    }
     cage_positions(cage_mesh, mat, rt->cage);
 
     ptf::DeformInputs in;

@@ -2,18 +2,18 @@
 
     build/blender/bin/blender -b --factory-startup --python scripts/ptf_benchmark_blender.py -- \\
         [--sizes 10000 100000 1000000] [--cages regular irregular] [--faces 1000 10000] \\
-        [--frames 5] [--out build/benchmark]
+        [--frames 8] [--out build/benchmark]
 
 Builds the same scenes for every contender in one process — a skin (a dense torus shell near the
 affector's limit surface) and an affector cage (a quad torus of ~1k or ~10k faces: "regular", or the
 same with every quad split in two and creases on a ring: "irregular") — and times, per contender:
   - bind: the bind operator, wall time;
   - deform: one depsgraph update with the affector moving, modifier on minus modifier off, best of
-    --frames frames; for the SubD Affector also its own evaluation_time and core_time of that frame,
+    --frames frames (on and off alternating); for the SubD Affector also its own evaluation_time and core_time of that frame,
     whose difference is the modifier's glue over the core (affector mesh, vertex groups, checks);
   - deform in a rig: the same with an Armature modifier first on the skin and the skin
     re-evaluated every frame in both states (as in a rig whose armature moves), so that on minus
-    off is the modifier's cost alone.
+    off is the modifier's cost alone (best of 2 × --frames).
 Contenders: SubD Affector (POLY, LIMIT, POLY_TRANSLATION), Surface Deform bound to the cage, and
 Surface Deform bound to the cage with a level-2 Subdivision Surface modifier on it (what Blender
 riggers do today to follow a smooth affector), and a floor: the bound SubD Affector at strength 0,
@@ -38,7 +38,7 @@ def parse_args():
     ap.add_argument("--sizes", type=int, nargs="+", default=[10000, 100000, 1000000])
     ap.add_argument("--cages", nargs="+", default=["regular", "irregular"])
     ap.add_argument("--faces", type=int, nargs="+", default=[1000, 10000])
-    ap.add_argument("--frames", type=int, default=5)
+    ap.add_argument("--frames", type=int, default=8)
     ap.add_argument("--out", default=os.path.join(os.getcwd(), "build", "benchmark"))
     ap.add_argument("--report-only", metavar="JSON",
                     help="re-render the table, summary and plot from an earlier benchmark.json")
@@ -188,7 +188,9 @@ def run_case(cage_kind, faces, size, frames):
         if label == FLOOR:
             mod.strength = 0.0
         deform, modifier, core = frame_time(skin, cage, mod, frames) if bound else (float("nan"), None, None)
-        rig = frame_time(skin, cage, mod, frames, rigged=True)[0] if bound else float("nan")
+        # Twice the frames: both states carry the skin's whole evaluation, so the difference is a
+        # small one between two larger, noisier times.
+        rig = frame_time(skin, cage, mod, 2 * frames, rigged=True)[0] if bound else float("nan")
         results.append({"contender": label, "cage": cage_kind, "cage_faces": len(cage.data.polygons),
                         "vertices": size, "bind_s": bind, "deform_s": deform, "deform_rig_s": rig,
                         "bound": bound, "modifier_s": modifier, "core_s": core,

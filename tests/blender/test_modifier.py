@@ -382,6 +382,27 @@ class Errors(T.unittest.TestCase):
         me.update()
         self.assert_passthrough("Affector faces changed from 6 to 5")
 
+    def test_affector_face_changed_with_the_same_counts(self):
+        T.bind(self.skin, self.mod)
+        import bmesh
+        bm = bmesh.new()
+        bm.from_mesh(self.cage.data)
+        bmesh.ops.reverse_faces(bm, faces=bm.faces[:])  # same counts, every face reordered
+        bm.to_mesh(self.cage.data)
+        bm.free()
+        self.cage.data.update()
+        self.assert_passthrough("Affector face 0 changed")
+
+    def test_affector_creases_changed(self):
+        T.bind(self.skin, self.mod)
+        self.cage.data.edges[0].crease = 0.5
+        self.cage.data.update()
+        self.assert_passthrough("Affector creases changed since bind")
+        self.cage.data.edges[0].crease = 0.0  # back as bound: deforms again
+        self.cage.data.update()
+        T.evaluated(self.skin)
+        self.assertEqual(self.mod.error, "")
+
     def test_skin_vertex_count_changed(self):
         T.bind(self.skin, self.mod)
         self.skin.data.vertices.add(1)
