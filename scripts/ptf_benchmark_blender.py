@@ -121,6 +121,18 @@ def armature():
     return ob
 
 
+def skin_displacement(skin):
+    """Largest distance between the skin's evaluated and input positions."""
+    import numpy as np
+    dg = update()
+    evaluated = skin.evaluated_get(dg).data.vertices
+    a = np.empty(3 * len(evaluated), np.float32)
+    evaluated.foreach_get("co", a)
+    b = np.empty(3 * len(skin.data.vertices), np.float32)
+    skin.data.vertices.foreach_get("co", b)
+    return float(np.abs(a - b).max()) if a.shape == b.shape else math.inf
+
+
 def frame_time(skin, cage, mod, frames, rigged=False):
     """Best per-frame depsgraph update with the modifier on, minus the same with it off; and for
     the SubD Affector, its own timings of that best frame (evaluation_time, core_time: seconds).
@@ -188,16 +200,22 @@ def run_case(cage_kind, faces, size, frames):
         if label == FLOOR:
             mod.strength = 0.0
         deform, modifier, core = frame_time(skin, cage, mod, frames) if bound else (float("nan"), None, None)
+        # A bound modifier that leaves the skin where it was did no work worth timing (Surface
+        # Deform can fail after binding without saying so through Python): no figure for it.
+        effect = skin_displacement(skin) if bound else 0.0
+        working = bound and (effect > 0.0 or label == FLOOR)
+        if not working:
+            deform = float("nan")
         # Twice the frames: both states carry the skin's whole evaluation, so the difference is a
         # small one between two larger, noisier times.
-        rig = frame_time(skin, cage, mod, 2 * frames, rigged=True)[0] if bound else float("nan")
+        rig = frame_time(skin, cage, mod, 2 * frames, rigged=True)[0] if working else float("nan")
         results.append({"contender": label, "cage": cage_kind, "cage_faces": len(cage.data.polygons),
                         "vertices": size, "bind_s": bind, "deform_s": deform, "deform_rig_s": rig,
-                        "bound": bound, "modifier_s": modifier, "core_s": core,
+                        "bound": bound, "moved_skin": working, "modifier_s": modifier, "core_s": core,
                         "error": getattr(mod, "error", "")})
         print("[bench] %-28s %-9s %6d faces %8d verts: bind %8.3f s  deform %8.2f ms  in a rig %8.2f ms  %s"
               % (label, cage_kind, len(cage.data.polygons), size, bind, deform * 1e3, rig * 1e3,
-                 "" if bound else "NOT BOUND"), flush=True)
+                 "" if working else "NOT BOUND" if not bound else "DID NOT MOVE THE SKIN"), flush=True)
     return results
 
 
@@ -212,6 +230,11 @@ def machine():
     u = os.uname()
     return {"cpu": cpu, "cores": os.cpu_count(), "system": "%s %s" % (u.sysname, u.release),
             "blender": bpy.app.version_string, "threads": bpy.context.scene.render.threads}
+
+
+def num(x, fmt="%.0f"):
+    """A figure, or a dash where there is none (a contender that did not move the skin)."""
+    return "–" if x != x else fmt % x
 
 
 def glue_share(r):
@@ -244,8 +267,9 @@ def summary(results, m, path):
         glue = [glue_share(r) for r in subd if glue_share(r) is not None]
         rig = [sd["deform_rig_s"] / r["deform_rig_s"] for r in subd
                if r.get("deform_rig_s", 0) > 0 and sd.get("deform_rig_s")]
-        rows.append("| %s | %d | %d | %s | %.0f | %.0f | %.0f | %.1f–%.1f× | %s | %s | %.2f | %.2f | %.1f× |" % (
-            scene[0], scene[1], scene[2], " / ".join("%.0f" % ns(r) for r in subd), ns(sd), ns(sub), ns(floor),
+        rows.append("| %s | %d | %d | %s | %s | %s | %s | %.1f–%.1f× | %s | %s | %.2f | %.2f | %.1f× |" % (
+            scene[0], scene[1], scene[2], " / ".join(num(ns(r)) for r in subd), num(ns(sd)), num(ns(sub)),
+            num(ns(floor)),
             min(ratios), max(ratios), "%.1f–%.1f×" % (min(rig), max(rig)) if rig else "–",
             "%.1f %%" % (100 * max(glue)) if glue else "–",
             us(worst_bind), us(sd), sd["bind_s"] / worst_bind["bind_s"]))
@@ -274,8 +298,9 @@ def report(results, out):
         print("%-34s %-9s %6d %8d %10.2f %12.1f %8.1f %9.1f" % row)
         own = ("%.2f (%.2f)" % (r["modifier_s"] * 1e3, r["core_s"] * 1e3)) if r.get("modifier_s") else "–"
         rig, sd_rig = r.get("deform_rig_s", float("nan")), sd.get("deform_rig_s", float("nan"))
-        lines.append("| %s | %s | %d | %d | %.2f | %.1f | %.1f | %.1f | %.1f | %s | %s |" % (
-            row + (rig / r["vertices"] * 1e9, "%.1f" % (sd_rig / rig) if rig > 0 else "–", own)))
+        lines.append("| %s | %s | %d | %d | %.2f | %s | %.1f | %s | %s | %s | %s |" % (
+            row[:5] + (num(row[5], "%.1f"), row[6], num(row[7], "%.1f"), num(rig / r["vertices"] * 1e9, "%.1f"),
+                       "%.1f" % (sd_rig / rig) if rig > 0 else "–", own)))
     m = machine()
     lines.append("")
     lines.append("%s, %d cores, %s, Blender %s, %d threads." % (m["cpu"], m["cores"], m["system"], m["blender"],
