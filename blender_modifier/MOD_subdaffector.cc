@@ -207,7 +207,6 @@ void cage_topology(const Mesh *mesh, ptf::CageTopology &topology)
   }
 }
 
-/** Cage vertex positions in skin space. */
 /** Whether the affector mesh has exactly the bound topology (what cage_topology would build),
  * read in place: the per-frame check allocates and copies nothing. */
 bool same_topology(const Mesh *mesh, const ptf::CageTopology &bound)
@@ -265,6 +264,7 @@ bool same_topology(const Mesh *mesh, const ptf::CageTopology &bound)
          bound.boundary == ptf::CageTopology().boundary;
 }
 
+/** Cage vertex positions in skin space. */
 void cage_positions(const Mesh *mesh, const float mat[4][4], std::vector<float> &r_positions)
 {
   const blender::Span<MVert> verts = mesh->verts();

@@ -149,8 +149,7 @@ void check_unit_weights(Span<const float> w, size_t n, const char* what) {
 /// Everything deform needs from one cage pose, computed once per pose (cost proportional to the
 /// cage, not the skin).
 struct CageState {
-  std::vector<double>
-      cp;  ///< the control points bound patches use (compact; double: see local_cvs)
+  std::vector<double> cp;      ///< control points the bound patches use (compact, double)
   std::vector<float> corners;  ///< #ptex*12 cage sub-quad corners
   /// Per regular patch in use: its 16 control points relative to the patch's first one, in float.
   /// Patches deep in an isolated region span 2^-8 of a face; relative coordinates keep their
