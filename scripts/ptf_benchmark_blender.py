@@ -322,7 +322,7 @@ def report(results, out):
     for ax, (cage, faces) in zip(axes.flat, configs):
         for contender in dict.fromkeys(r["contender"] for r in results):
             rows = sorted((r for r in results if (r["contender"], r["cage"], r["cage_faces"]) == (contender, cage, faces)
-                           and r["deform_s"] == r["deform_s"]), key=lambda r: r["vertices"])
+                           and r["deform_s"] > 0), key=lambda r: r["vertices"])  # log axes: no 0 or NaN
             if rows:
                 ax.plot([r["vertices"] for r in rows], [r["deform_s"] / r["vertices"] * 1e9 for r in rows],
                         marker="o", label=contender, linestyle=":" if contender == FLOOR else "-")
