@@ -24,9 +24,9 @@ ptf::Cage torus_cage(int n, bool triangulate) {
   for (int j = 0; j < n; ++j)
     for (int i = 0; i < n; ++i) {
       const double a = 2 * M_PI * i / n, b = 2 * M_PI * j / n;
-      c.positions.insert(c.positions.end(), {float((R + r * std::cos(b)) * std::cos(a)),
-                                             float((R + r * std::cos(b)) * std::sin(a)),
-                                             float(r * std::sin(b))});
+      c.positions.insert(c.positions.end(),
+                         {float((R + r * std::cos(b)) * std::cos(a)),
+                          float((R + r * std::cos(b)) * std::sin(a)), float(r * std::sin(b))});
     }
   c.topology.vertex_count = n * n;
   for (int j = 0; j < n; ++j)
@@ -35,7 +35,8 @@ ptf::Cage torus_cage(int n, bool triangulate) {
       const int q[4] = {j * n + i, j * n + i1, j1 * n + i1, j1 * n + i};
       if (triangulate) {
         c.topology.face_sizes.insert(c.topology.face_sizes.end(), {3, 3});
-        c.topology.face_vertices.insert(c.topology.face_vertices.end(), {q[0], q[1], q[2], q[0], q[2], q[3]});
+        c.topology.face_vertices.insert(c.topology.face_vertices.end(),
+                                        {q[0], q[1], q[2], q[0], q[2], q[3]});
       } else {
         c.topology.face_sizes.push_back(4);
         c.topology.face_vertices.insert(c.topology.face_vertices.end(), q, q + 4);
@@ -51,8 +52,8 @@ std::vector<float> torus_skin(size_t count) {
   for (size_t k = 0; k < count; ++k) {
     const double a = 2 * M_PI * double(k % side) / side, b = 2 * M_PI * double(k / side) / side;
     const double R = 2.0, r = 0.75 * 0.94;  // near the limit surface (which shrinks the cage tube)
-    P.insert(P.end(), {float((R + r * std::cos(b)) * std::cos(a)), float((R + r * std::cos(b)) * std::sin(a)),
-                       float(r * std::sin(b))});
+    P.insert(P.end(), {float((R + r * std::cos(b)) * std::cos(a)),
+                       float((R + r * std::cos(b)) * std::sin(a)), float(r * std::sin(b))});
   }
   return P;
 }
@@ -93,7 +94,8 @@ void BM_Bind(benchmark::State& state) {
   const std::vector<float> skin = torus_skin(n);
   tbb::task_arena arena(threads);
   for (auto _ : state)
-    arena.execute([&] { benchmark::DoNotOptimize(ptf::bind_to_limit_surface(cage(irregular), skin)); });
+    arena.execute(
+        [&] { benchmark::DoNotOptimize(ptf::bind_to_limit_surface(cage(irregular), skin)); });
   per_vertex(state, n);
   state.SetLabel(std::string(irregular ? "irregular" : "regular") + " cage");
 }
@@ -121,12 +123,15 @@ void BM_Deform(benchmark::State& state) {
   tbb::task_arena arena(threads);
   for (auto _ : state) arena.execute([&] { b.deformer->deform(in, out); });
   per_vertex(state, n);
-  state.SetLabel(std::string(irregular ? "irregular" : "regular") + " cage, " + ptf::frame_type_name(type) +
-                 (from_input ? ", offsets from input" : ", offsets from bind") + ", " + b.deformer->kernel_isa());
+  state.SetLabel(std::string(irregular ? "irregular" : "regular") + " cage, " +
+                 ptf::frame_type_name(type) +
+                 (from_input ? ", offsets from input" : ", offsets from bind") + ", " +
+                 b.deformer->kernel_isa());
 }
 
-/// Building the runtime cache of a binding (limit surface, slots, rest frames): paid once per bind
-/// and per file load, on top of BM_Bind.
+/// Building the runtime cache of a binding from its table (slots, rest frames) while the cage's
+/// limit surface is alive (held by the deform benchmarks' deformer), as for a second modifier on
+/// the same affector; a first one after a file load adds BM_LimitSurface.
 void BM_DeformerBuild(benchmark::State& state) {
   const bool irregular = state.range(0);
   const size_t n = static_cast<size_t>(state.range(1));
@@ -136,6 +141,16 @@ void BM_DeformerBuild(benchmark::State& state) {
   for (auto _ : state) arena.execute([&] { benchmark::DoNotOptimize(ptf::Deformer(b.table)); });
   per_vertex(state, n);
   state.SetLabel(std::string(irregular ? "irregular" : "regular") + " cage");
+}
+
+/// Building a cage's limit surface (OpenSubdiv refinement, patches, stencils), cold: registered
+/// first, so no other benchmark holds a surface that LimitSurface::create could share.
+void BM_LimitSurface(benchmark::State& state) {
+  const bool irregular = state.range(0);
+  for (auto _ : state)
+    benchmark::DoNotOptimize(ptf::LimitSurface::create(cage(irregular).topology));
+  state.SetLabel(std::string(irregular ? "irregular" : "regular") + " cage, " +
+                 std::to_string(cage(irregular).topology.face_count()) + " faces");
 }
 
 void bind_args(benchmark::internal::Benchmark* b) {
@@ -155,6 +170,12 @@ void deform_args(benchmark::internal::Benchmark* b) {
   b->Unit(benchmark::kMillisecond)->MinTime(0.2);
 }
 
+BENCHMARK(BM_LimitSurface)
+    ->ArgName("irregular")
+    ->Arg(0)
+    ->Arg(1)
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(3);
 BENCHMARK(BM_Bind)->Apply(bind_args);
 BENCHMARK(BM_Deform)->Apply(deform_args);
 BENCHMARK(BM_DeformerBuild)->Apply(bind_args);

@@ -3,13 +3,15 @@
 #include <opensubdiv/far/ptexIndices.h>
 #include <opensubdiv/far/stencilTableFactory.h>
 #include <opensubdiv/far/topologyDescriptor.h>
-
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <mutex>
 #include <string>
+#include <unordered_map>
 
 #include "limit_surface_impl.h"
 #include "ptframes/error.h"
@@ -53,10 +55,8 @@ std::unique_ptr<Far::TopologyRefiner> make_refiner(const CageTopology& t,
   desc.cornerWeights = corner_weights.data();
 
   using Factory = Far::TopologyRefinerFactory<Far::TopologyDescriptor>;
-  Far::TopologyRefiner* refiner =
-      Factory::Create(desc, Factory::Options(Sdc::SCHEME_CATMARK, sdc));
-  if (!refiner)
-    throw Error(ErrorCode::NonManifold, "OpenSubdiv rejected the affector topology");
+  Far::TopologyRefiner* refiner = Factory::Create(desc, Factory::Options(Sdc::SCHEME_CATMARK, sdc));
+  if (!refiner) throw Error(ErrorCode::NonManifold, "OpenSubdiv rejected the affector topology");
   return std::unique_ptr<Far::TopologyRefiner>(refiner);
 }
 
@@ -65,12 +65,88 @@ std::unique_ptr<Far::TopologyRefiner> make_refiner(const CageTopology& t,
 LimitSurface::LimitSurface() : impl_(std::make_unique<Impl>()) {}
 LimitSurface::~LimitSurface() = default;
 
+namespace {
+
+/// The surfaces alive in this process, by a hash of topology and options. Weak references: the
+/// cache shares a surface while someone holds it and never keeps one alive.
+struct LiveSurfaces {
+  std::mutex mutex;
+  std::unordered_multimap<uint64_t, std::weak_ptr<const LimitSurface>> by_key;
+
+  /// A live surface of exactly this topology and these options, or null. Forgets dead entries.
+  std::shared_ptr<const LimitSurface> find(uint64_t key, const CageTopology& t,
+                                           const LimitSurfaceOptions& o) {
+    for (auto it = by_key.begin(); it != by_key.end();) {
+      if (it->second.expired()) {
+        it = by_key.erase(it);
+        continue;
+      }
+      if (it->first == key)
+        if (std::shared_ptr<const LimitSurface> s = it->second.lock())
+          if (s->options().isolation_level == o.isolation_level &&
+              s->options().smooth_level == o.smooth_level && s->topology() == t)
+            return s;
+      ++it;
+    }
+    return nullptr;
+  }
+};
+
+LiveSurfaces& live_surfaces() {
+  static LiveSurfaces live;
+  return live;
+}
+
+/// FNV-1a over everything the surface depends on.
+uint64_t surface_key(const CageTopology& t, const LimitSurfaceOptions& o) {
+  uint64_t h = 1469598103934665603ull;
+  const auto mix = [&h](const void* data, size_t bytes) {
+    const auto* p = static_cast<const unsigned char*>(data);
+    for (size_t i = 0; i < bytes; ++i) h = (h ^ p[i]) * 1099511628211ull;
+  };
+  const int head[5] = {t.vertex_count, static_cast<int>(t.boundary), o.isolation_level,
+                       o.smooth_level, t.face_count()};
+  mix(head, sizeof head);
+  mix(t.face_sizes.data(), t.face_sizes.size() * sizeof(int));
+  mix(t.face_vertices.data(), t.face_vertices.size() * sizeof(int));
+  for (const EdgeSharpness& e : t.edge_sharpness) {
+    mix(&e.v0, sizeof e.v0);
+    mix(&e.v1, sizeof e.v1);
+    mix(&e.sharpness, sizeof e.sharpness);
+  }
+  for (const VertexSharpness& c : t.vertex_sharpness) {
+    mix(&c.vertex, sizeof c.vertex);
+    mix(&c.sharpness, sizeof c.sharpness);
+  }
+  return h;
+}
+
+}  // namespace
+
 std::shared_ptr<const LimitSurface> LimitSurface::create(const CageTopology& topology,
                                                          const LimitSurfaceOptions& options) {
+  const uint64_t key = surface_key(topology, options);
+  LiveSurfaces& live = live_surfaces();
+  {
+    std::lock_guard<std::mutex> lock(live.mutex);
+    if (std::shared_ptr<const LimitSurface> s = live.find(key, topology, options)) return s;
+  }
+  // Built outside the lock; if another thread built the same surface meanwhile, its one is kept
+  // and shared, so every caller ends up with the same object.
+  std::shared_ptr<const LimitSurface> built = build(topology, options);
+  std::lock_guard<std::mutex> lock(live.mutex);
+  if (std::shared_ptr<const LimitSurface> s = live.find(key, topology, options)) return s;
+  live.by_key.emplace(key, built);
+  return built;
+}
+
+std::shared_ptr<const LimitSurface> LimitSurface::build(const CageTopology& topology,
+                                                        const LimitSurfaceOptions& options) {
   validate_topology(topology);
   if (options.isolation_level < 1 || options.isolation_level > 10)
-    throw Error(ErrorCode::OutOfRange, "isolation level " + std::to_string(options.isolation_level) +
-                                           " is outside [1, 10]");
+    throw Error(
+        ErrorCode::OutOfRange,
+        "isolation level " + std::to_string(options.isolation_level) + " is outside [1, 10]");
   if (options.smooth_level < 1 || options.smooth_level > options.isolation_level)
     throw Error(ErrorCode::OutOfRange, "smooth isolation level " +
                                            std::to_string(options.smooth_level) +
@@ -88,7 +164,8 @@ std::shared_ptr<const LimitSurface> LimitSurface::create(const CageTopology& top
   Far::PatchTableFactory::Options popt(static_cast<unsigned>(options.isolation_level));
   popt.SetEndCapType(Far::PatchTableFactory::Options::ENDCAP_GREGORY_BASIS);
   popt.useInfSharpPatch = true;
-  popt.useSingleCreasePatch = false;  // creases are isolated instead: every patch is B-spline/Gregory
+  popt.useSingleCreasePatch =
+      false;  // creases are isolated instead: every patch is B-spline/Gregory
   popt.SetPatchPrecision<double>();
   Far::TopologyRefiner::AdaptiveOptions aopt = popt.GetRefineAdaptiveOptions();
   aopt.SetSecondaryLevel(options.smooth_level);
@@ -139,13 +216,27 @@ std::shared_ptr<const LimitSurface> LimitSurface::create(const CageTopology& top
   return surface;
 }
 
-const CageTopology& LimitSurface::topology() const { return impl_->topology; }
-const LimitSurfaceOptions& LimitSurface::options() const { return impl_->options; }
-int LimitSurface::ptex_face_count() const { return static_cast<int>(impl_->ptex_to_face.size()); }
-int LimitSurface::first_ptex_of_face(int f) const { return impl_->ptex_first.at(f); }
-int LimitSurface::face_of_ptex(int p) const { return impl_->ptex_to_face.at(p); }
-int LimitSurface::control_point_count() const { return impl_->control_stencils->GetNumStencils(); }
-int LimitSurface::ptex_neighbor(int p, int e) const { return impl_->ptex_adjacent.at(p).at(e); }
+const CageTopology& LimitSurface::topology() const {
+  return impl_->topology;
+}
+const LimitSurfaceOptions& LimitSurface::options() const {
+  return impl_->options;
+}
+int LimitSurface::ptex_face_count() const {
+  return static_cast<int>(impl_->ptex_to_face.size());
+}
+int LimitSurface::first_ptex_of_face(int f) const {
+  return impl_->ptex_first.at(f);
+}
+int LimitSurface::face_of_ptex(int p) const {
+  return impl_->ptex_to_face.at(p);
+}
+int LimitSurface::control_point_count() const {
+  return impl_->control_stencils->GetNumStencils();
+}
+int LimitSurface::ptex_neighbor(int p, int e) const {
+  return impl_->ptex_adjacent.at(p).at(e);
+}
 
 namespace {
 template <class Out>
@@ -182,9 +273,11 @@ void LimitSurface::compute_control_points(const float* cage_P, float* out) const
   apply_stencils(*impl_->control_stencils, cage_P, out);
 }
 
-const Far::PatchTable::PatchHandle& LimitSurface::Impl::find_patch(int p, double u, double v) const {
+const Far::PatchTable::PatchHandle& LimitSurface::Impl::find_patch(int p, double u,
+                                                                   double v) const {
   const Far::PatchTable::PatchHandle* h = patch_map->FindPatch(p, u, v);
-  if (!h) throw Error(ErrorCode::DegenerateGeometry, "no limit patch for ptex face " + std::to_string(p));
+  if (!h)
+    throw Error(ErrorCode::DegenerateGeometry, "no limit patch for ptex face " + std::to_string(p));
   return *h;
 }
 
@@ -215,8 +308,8 @@ void bspline_basis(double s, bool lo, bool hi, double B[4], double D[4], double 
 /// A regular (bicubic B-spline) patch evaluated in tensor-product form: the generic basis of
 /// PatchTable::EvaluateBasis costs several times more and dominates binding.
 template <bool second>
-void evaluate_regular(const Far::PatchParam& param, Far::ConstIndexArray cvs, const double* cp, double u,
-                      double v, SurfaceSample& out) {
+void evaluate_regular(const Far::PatchParam& param, Far::ConstIndexArray cvs, const double* cp,
+                      double u, double v, SurfaceSample& out) {
   const double scale = 1.0 / param.GetParamFraction();  // patch parameter per ptex parameter
   const double s = std::clamp(u * scale - param.GetU(), 0.0, 1.0);
   const double t = std::clamp(v * scale - param.GetV(), 0.0, 1.0);
@@ -268,14 +361,16 @@ void LimitSurface::evaluate(const double* cp, const SurfaceLocation& at, Surface
   const Far::PatchTable::PatchHandle& h = m.find_patch(at.ptex_face, u, v);
   if (m.patches->GetPatchArrayDescriptor(h.arrayIndex).GetType() == Far::PatchDescriptor::REGULAR) {
     if (second)
-      evaluate_regular<true>(m.patches->GetPatchParam(h), m.patches->GetPatchVertices(h), cp, u, v, out);
+      evaluate_regular<true>(m.patches->GetPatchParam(h), m.patches->GetPatchVertices(h), cp, u, v,
+                             out);
     else
-      evaluate_regular<false>(m.patches->GetPatchParam(h), m.patches->GetPatchVertices(h), cp, u, v, out);
+      evaluate_regular<false>(m.patches->GetPatchParam(h), m.patches->GetPatchVertices(h), cp, u, v,
+                              out);
     return;
   }
   double wP[20], wDu[20], wDv[20], wDuu[20], wDuv[20], wDvv[20];
-  m.patches->EvaluateBasis(h, u, v, wP, wDu, wDv, second ? wDuu : nullptr,
-                           second ? wDuv : nullptr, second ? wDvv : nullptr);
+  m.patches->EvaluateBasis(h, u, v, wP, wDu, wDv, second ? wDuu : nullptr, second ? wDuv : nullptr,
+                           second ? wDvv : nullptr);
   const Far::ConstIndexArray cvs = m.patches->GetPatchVertices(h);
   const double s1 = Impl::derivative_correction(m.patches->GetPatchParam(h));
   for (int c = 0; c < 3; ++c) {

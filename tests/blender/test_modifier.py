@@ -69,6 +69,27 @@ class Bind(T.unittest.TestCase):
         self.assertEqual(self.mod.core_time, 0.0)
 
 
+class SharedAffector(T.unittest.TestCase):
+    def test_skins_on_one_affector_deform_independently(self):
+        # Bindings to one affector share its limit surface in the core; removing one modifier
+        # (freeing its share) must not change the other's deformation.
+        T.reset()
+        cage = T.cube_cage()
+        big = T.sphere_skin("big", radius=0.8)
+        small = T.sphere_skin("small", radius=0.5, segments=16, rings=8)
+        mods = [T.add_affector_modifier(skin, cage) for skin in (big, small)]
+        for skin, mod in zip((big, small), mods):
+            T.bind(skin, mod)
+            self.assertTrue(mod.is_bound)
+        cage.data.vertices[6].co += Vector((0.3, 0.2, 0.4))
+        cage.data.update()
+        before = T.evaluated(small)
+        self.assertGreater(T.max_distance(before, T.input_positions(small)), 1e-3)
+        big.modifiers.remove(big.modifiers[0])
+        T.evaluated(big)
+        self.assertLess(T.max_distance(T.evaluated(small), before), 1e-9)
+
+
 class RigidMotion(T.unittest.TestCase):
     def setUp(self):
         T.reset()

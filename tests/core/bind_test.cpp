@@ -61,6 +61,18 @@ double worst_excess(const Cage& cage, const std::vector<float>& skin) {
 
 constexpr double kBindAccuracy = 1e-4;  // of the bounding-box diagonal
 
+TEST(Bind, SkinsBoundToOneCageShareItsLimitSurface) {
+  // A TD binding many skins to one affector: while a binding's surface is alive (a Deformer holds
+  // it), the next bind to the same cage uses it instead of building it again.
+  const Cage cage = test::creased_cube();
+  std::shared_ptr<const LimitSurface> first, second;
+  bind_to_limit_surface(cage, test::random_points_around(cage, 200, 0.1, 31), {}, &first);
+  const BindTable t =
+      bind_to_limit_surface(cage, test::random_points_around(cage, 300, 0.1, 32), {}, &second);
+  EXPECT_EQ(first, second);
+  EXPECT_EQ(t.skin_vertex_count(), 300u);
+}
+
 TEST(Bind, ClosestPointOnCubeWithExtraordinaryVertices) {
   const Cage c = test::cube();
   EXPECT_LT(worst_excess(c, test::random_points_around(c, 300, 0.2, 1)), kBindAccuracy);
@@ -105,8 +117,9 @@ TEST(Bind, PointsOnTheSurfaceBindToThemselves) {
     SurfaceSample x;
     const BoundLocation& l = t.locations()[i];
     s->evaluate(cp.data(), {l.ptex_face, l.u, l.v}, x);
-    const double d = std::sqrt(std::pow(x.P[0] - skin[3 * i], 2) + std::pow(x.P[1] - skin[3 * i + 1], 2) +
-                               std::pow(x.P[2] - skin[3 * i + 2], 2));
+    const double d =
+        std::sqrt(std::pow(x.P[0] - skin[3 * i], 2) + std::pow(x.P[1] - skin[3 * i + 1], 2) +
+                  std::pow(x.P[2] - skin[3 * i + 2], 2));
     EXPECT_LT(d, 1e-5) << "vertex " << i;
   }
 }
@@ -130,7 +143,8 @@ TEST(Bind, BorderVerticesBindToTheLowerPtexFace) {
           const double uv[4][2] = {{a, 0}, {1, a}, {1 - a, 1}, {0, 1 - a}};
           SurfaceSample x;
           s->evaluate(cp.data(), {p, uv[e][0], uv[e][1]}, x);
-          double n[3] = {x.Du[1] * x.Dv[2] - x.Du[2] * x.Dv[1], x.Du[2] * x.Dv[0] - x.Du[0] * x.Dv[2],
+          double n[3] = {x.Du[1] * x.Dv[2] - x.Du[2] * x.Dv[1],
+                         x.Du[2] * x.Dv[0] - x.Du[0] * x.Dv[2],
                          x.Du[0] * x.Dv[1] - x.Du[1] * x.Dv[0]};
           const double len = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
           for (int k = 0; k < 3; ++k) skin.push_back(float(x.P[k] + 0.05 * n[k] / len));
@@ -138,7 +152,8 @@ TEST(Bind, BorderVerticesBindToTheLowerPtexFace) {
         }
       }
     const BindTable t = bind_to_limit_surface(c, skin);
-    for (size_t i = 0; i < want.size(); ++i) EXPECT_EQ(t.locations()[i].ptex_face, want[i]) << "vertex " << i;
+    for (size_t i = 0; i < want.size(); ++i)
+      EXPECT_EQ(t.locations()[i].ptex_face, want[i]) << "vertex " << i;
   }
 }
 
@@ -160,7 +175,8 @@ TEST(Bind, TessellationRateChangesCostNotResult) {
         const BoundLocation& l = t.locations()[i];
         SurfaceSample x;
         s->evaluate(cp.data(), {l.ptex_face, l.u, l.v}, x);
-        d.push_back(std::sqrt(std::pow(x.P[0] - skin[3 * i], 2) + std::pow(x.P[1] - skin[3 * i + 1], 2) +
+        d.push_back(std::sqrt(std::pow(x.P[0] - skin[3 * i], 2) +
+                              std::pow(x.P[1] - skin[3 * i + 1], 2) +
                               std::pow(x.P[2] - skin[3 * i + 2], 2)));
       }
       return d;
@@ -169,7 +185,8 @@ TEST(Bind, TessellationRateChangesCostNotResult) {
     const std::vector<double> want = distances(8);
     for (int rate : {0, 1, 2, 4}) {
       const std::vector<double> got = distances(rate);
-      for (size_t i = 0; i < want.size(); ++i) ASSERT_NEAR(got[i], want[i], 1e-6 * diag) << "rate " << rate << " vertex " << i;
+      for (size_t i = 0; i < want.size(); ++i)
+        ASSERT_NEAR(got[i], want[i], 1e-6 * diag) << "rate " << rate << " vertex " << i;
     }
   }
 }
@@ -248,8 +265,11 @@ TEST(BindBadInput, HugeCoordinates) {
                "skin vertex 0 has a coordinate of 2.1e+38, beyond +-1e9");
   Cage c = test::cube();
   c.positions[5] = -3e9f;
-  expect_error([&] { bind_to_limit_surface(c, std::vector<float>{0, 0, 0}); }, ErrorCode::OutOfRange,
-               "affector vertex 1 has a coordinate");
+  expect_error(
+      [&] {
+        bind_to_limit_surface(c, std::vector<float>{0, 0, 0});
+      },
+      ErrorCode::OutOfRange, "affector vertex 1 has a coordinate");
   // The largest accepted scale still binds and deforms to finite values.
   Cage big = test::cube();
   for (float& x : big.positions) x *= 1e8f;
@@ -265,8 +285,11 @@ TEST(BindBadInput, HugeCoordinates) {
 TEST(BindBadInput, BadCage) {
   Cage c = test::cube();
   c.positions[0] = INFINITY;
-  expect_error([&] { bind_to_limit_surface(c, std::vector<float>{0, 0, 0}); }, ErrorCode::NonFinite,
-               "affector vertex 0");
+  expect_error(
+      [&] {
+        bind_to_limit_surface(c, std::vector<float>{0, 0, 0});
+      },
+      ErrorCode::NonFinite, "affector vertex 0");
 }
 TEST(BindBadInput, WeightsOfWrongLength) {
   const std::vector<float> skin = {0.f, 0.f, 2.f}, w = {0.5f, 0.5f};

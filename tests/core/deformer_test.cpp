@@ -361,10 +361,20 @@ TEST(Deformer, SharesTheBindsLimitSurface) {
   std::shared_ptr<const LimitSurface> surface;
   auto table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin, {}, &surface));
   ASSERT_NE(surface, nullptr);
-  const Deformer shared(table, surface), fresh(table);
   std::vector<float> posed = cage.positions;
   for (size_t k = 0; k < posed.size(); k += 3) posed[k + 1] += 0.1f * posed[k];
-  EXPECT_EQ(deform(shared, posed), deform(fresh, posed));
+  std::vector<float> via_shared;
+  {
+    const Deformer shared(table, surface);
+    via_shared = deform(shared, posed);
+  }
+  // With the bind's surface gone, the next Deformer builds its own (LimitSurface::create shares
+  // live surfaces only), and deforms identically.
+  std::weak_ptr<const LimitSurface> bind_surface = surface;
+  surface.reset();
+  ASSERT_TRUE(bind_surface.expired());
+  const Deformer fresh(table);
+  EXPECT_EQ(deform(fresh, posed), via_shared);
   expect_error([&] { Deformer(table, LimitSurface::create(test::cube().topology)); },
                ErrorCode::TopologyMismatch, "affector creases changed");
   LimitSurfaceOptions o;

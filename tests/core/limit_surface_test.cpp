@@ -1,5 +1,7 @@
 // The limit surface against an independent OpenSubdiv evaluation path (Bfr, which evaluates base
 // faces directly instead of through Far's adaptive patch table), and the cage's ptex convention.
+#include "ptframes/limit_surface.h"
+
 #include <gtest/gtest.h>
 #include <opensubdiv/bfr/refinerSurfaceFactory.h>
 #include <opensubdiv/bfr/surface.h>
@@ -7,10 +9,10 @@
 
 #include <cmath>
 #include <memory>
+#include <thread>
 
 #include "fixtures.h"
 #include "ptframes/error.h"
-#include "ptframes/limit_surface.h"
 
 namespace ptf {
 namespace {
@@ -93,9 +95,9 @@ double max_deviation_from_bfr(const Cage& cage, int samples, LimitSurfaceOptions
         surface->evaluate(cp.data(), {p, u, v}, s);
         double r[3];
         ref.evaluate(f, sub, u, v, r);
-        worst = std::max(worst, std::sqrt((s.P[0] - r[0]) * (s.P[0] - r[0]) +
-                                          (s.P[1] - r[1]) * (s.P[1] - r[1]) +
-                                          (s.P[2] - r[2]) * (s.P[2] - r[2])));
+        worst = std::max(
+            worst, std::sqrt((s.P[0] - r[0]) * (s.P[0] - r[0]) + (s.P[1] - r[1]) * (s.P[1] - r[1]) +
+                             (s.P[2] - r[2]) * (s.P[2] - r[2])));
       }
   }
   return worst / bounding_box_diagonal(cage.positions.data(), cage.positions.size() / 3);
@@ -153,7 +155,8 @@ TEST(LimitSurface, DerivativesMatchFiniteDifferences) {
 // on regular patches (the tensor-product path, boundary rows folded in on the grid, isolated
 // sub-patches on the creased cube) and on Gregory patches. Tolerance 1e-4 absolute + relative.
 TEST(LimitSurface, SecondDerivativesMatchFiniteDifferences) {
-  for (const Cage& cage : {test::torus(8, 6), test::grid(5, 4), test::creased_cube(), test::cube()}) {
+  for (const Cage& cage :
+       {test::torus(8, 6), test::grid(5, 4), test::creased_cube(), test::cube()}) {
     auto surface = LimitSurface::create(cage.topology);
     std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
     surface->compute_control_points(cage.positions.data(), cp.data());
@@ -169,9 +172,12 @@ TEST(LimitSurface, SecondDerivativesMatchFiniteDifferences) {
         for (int c = 0; c < 3; ++c) {
           const double duu = (up.Du[c] - um.Du[c]) / (2 * h), duv = (vp.Du[c] - vm.Du[c]) / (2 * h);
           const double dvv = (vp.Dv[c] - vm.Dv[c]) / (2 * h);
-          EXPECT_NEAR(duu, s.Duu[c], 1e-4 * (1 + std::abs(duu))) << "ptex " << p << " at " << u << "," << v;
-          EXPECT_NEAR(duv, s.Duv[c], 1e-4 * (1 + std::abs(duv))) << "ptex " << p << " at " << u << "," << v;
-          EXPECT_NEAR(dvv, s.Dvv[c], 1e-4 * (1 + std::abs(dvv))) << "ptex " << p << " at " << u << "," << v;
+          EXPECT_NEAR(duu, s.Duu[c], 1e-4 * (1 + std::abs(duu)))
+              << "ptex " << p << " at " << u << "," << v;
+          EXPECT_NEAR(duv, s.Duv[c], 1e-4 * (1 + std::abs(duv)))
+              << "ptex " << p << " at " << u << "," << v;
+          EXPECT_NEAR(dvv, s.Dvv[c], 1e-4 * (1 + std::abs(dvv)))
+              << "ptex " << p << " at " << u << "," << v;
         }
       }
   }
@@ -210,7 +216,8 @@ TEST(LimitSurface, NgonSubQuadsFollowThePtexConvention) {
 }
 
 TEST(LimitSurface, PtexNeighboursAreMutual) {
-  for (const Cage& cage : {test::cube(), test::pentagon_pyramid(), test::fan(6), test::grid(3, 2)}) {
+  for (const Cage& cage :
+       {test::cube(), test::pentagon_pyramid(), test::fan(6), test::grid(3, 2)}) {
     auto surface = LimitSurface::create(cage.topology);
     for (int p = 0; p < surface->ptex_face_count(); ++p)
       for (int e = 0; e < 4; ++e) {
@@ -221,6 +228,34 @@ TEST(LimitSurface, PtexNeighboursAreMutual) {
         EXPECT_TRUE(back) << "ptex " << p << " edge " << e;
       }
   }
+}
+
+TEST(LimitSurface, LiveSurfacesAreSharedByTopologyAndOptions) {
+  const Cage cube = test::cube(), creased = test::creased_cube();
+  auto a = LimitSurface::create(cube.topology);
+  auto b = LimitSurface::create(cube.topology);
+  EXPECT_EQ(a, b);  // the same object: built once
+  EXPECT_NE(a, LimitSurface::create(cube.topology, {8, 4}));
+  EXPECT_NE(a, LimitSurface::create(creased.topology));
+  CageTopology moved_crease = creased.topology;
+  moved_crease.edge_sharpness[0].sharpness = 1.2345f;  // a sharpness the fixture does not use
+  EXPECT_NE(LimitSurface::create(creased.topology), LimitSurface::create(moved_crease));
+  // Nothing keeps a surface alive but its users.
+  std::weak_ptr<const LimitSurface> weak = a;
+  a.reset();
+  b.reset();
+  EXPECT_TRUE(weak.expired());
+  EXPECT_EQ(LimitSurface::create(cube.topology).use_count(), 1);
+}
+
+TEST(LimitSurface, ConcurrentCreatesOfOneTopologyShareOneSurface) {
+  const Cage fan = test::fan(11);
+  std::shared_ptr<const LimitSurface> got[4];
+  std::thread threads[4];
+  for (int k = 0; k < 4; ++k)
+    threads[k] = std::thread([&, k] { got[k] = LimitSurface::create(fan.topology); });
+  for (std::thread& t : threads) t.join();
+  for (int k = 1; k < 4; ++k) EXPECT_EQ(got[k], got[0]);
 }
 
 TEST(LimitSurface, RejectsBadIsolationLevel) {

@@ -4,8 +4,8 @@
 // next vertex and v toward the previous one, (1,1) at the face centre.
 //
 // A LimitSurface is built once per cage topology (OpenSubdiv Far adaptive patches, creases honoured
-// up to their sharpness, Gregory end caps at extraordinary vertices) and is immutable; evaluation is
-// stateless over caller buffers of control points, so posed cages need no rebuild.
+// up to their sharpness, Gregory end caps at extraordinary vertices) and is immutable; evaluation
+// is stateless over caller buffers of control points, so posed cages need no rebuild.
 #pragma once
 
 #include <memory>
@@ -46,8 +46,11 @@ struct SurfaceSample {
 
 class LimitSurface {
  public:
-  /// Builds the limit surface of a topology. Validates it first (validate_topology) and throws
-  /// ptf::Error on bad topology or options.
+  /// The limit surface of a topology. While a surface of the same topology and options is alive
+  /// anywhere in the process, that one is returned (surfaces are immutable and shared across
+  /// threads): binding many skins to one cage, or loading a file where several modifiers use one
+  /// affector, builds it once. Otherwise it is built, after validating the topology
+  /// (validate_topology); throws ptf::Error on bad topology or options.
   static std::shared_ptr<const LimitSurface> create(const CageTopology& topology,
                                                     const LimitSurfaceOptions& options = {});
   ~LimitSurface();
@@ -95,6 +98,9 @@ class LimitSurface {
 
  private:
   LimitSurface();
+  /// create() without looking for a live surface.
+  static std::shared_ptr<const LimitSurface> build(const CageTopology& topology,
+                                                   const LimitSurfaceOptions& options);
   std::unique_ptr<Impl> impl_;
 };
 
