@@ -2,7 +2,7 @@
 
     build/blender/bin/blender -b --factory-startup --python scripts/ptf_benchmark_blender.py -- \\
         [--sizes 10000 100000 1000000] [--cages regular irregular] [--faces 1000 10000] \\
-        [--frames 8] [--out build/benchmark]
+        [--frames 8] [--out build/benchmark] [--shared-affector N]
 
 Builds the same scenes for every contender in one process — a skin (a dense torus shell near the
 affector's limit surface) and an affector cage (a quad torus of ~1k or ~10k faces: "regular", or the
@@ -40,6 +40,9 @@ def parse_args():
     ap.add_argument("--faces", type=int, nargs="+", default=[1000, 10000])
     ap.add_argument("--frames", type=int, default=8)
     ap.add_argument("--out", default=os.path.join(os.getcwd(), "build", "benchmark"))
+    ap.add_argument("--shared-affector", type=int, default=0, metavar="N",
+                    help="instead, per scene bind N meshes one after the other to one affector and time "
+                         "each bind (later binds share the affector's limit surface): OUT/benchmark_shared.md")
     ap.add_argument("--report-only", metavar="JSON",
                     help="re-render the table, summary and plot from an earlier benchmark.json")
     return ap.parse_args(argv)
@@ -219,6 +222,24 @@ def run_case(cage_kind, faces, size, frames):
     return results
 
 
+def shared_affector(cage_kind, faces, size, count):
+    """Bind times of `count` SubD Affector meshes bound one after the other to one affector."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    n = max(4, int(round(math.sqrt(faces / (2 if cage_kind == "irregular" else 1)))))
+    cage = torus_cage("cage", n, cage_kind == "irregular")
+    times = []
+    for k in range(count):
+        skin = torus_skin("skin%d" % k, size)
+        mod = skin.modifiers.new("SubD Affector", 'SUBD_AFFECTOR')
+        mod.affector = cage
+        times.append(timed_bind(skin, mod))
+        if not mod.is_bound:
+            raise RuntimeError("bind failed: %s" % mod.error)
+    print("[bench] shared affector %-9s %6d faces %8d verts: binds %s s" % (
+        cage_kind, len(cage.data.polygons), size, " / ".join("%.3f" % t for t in times)), flush=True)
+    return {"cage": cage_kind, "cage_faces": len(cage.data.polygons), "vertices": size, "bind_s": times}
+
+
 def machine():
     """What the figures came from."""
     cpu = ""
@@ -346,6 +367,22 @@ def main():
     if args.report_only:
         with open(args.report_only) as f:
             report(json.load(f)["results"], args.out)
+        return
+    if args.shared_affector:
+        rows = [shared_affector(c, f, n, args.shared_affector)
+                for c in args.cages for f in args.faces for n in args.sizes]
+        os.makedirs(args.out, exist_ok=True)
+        m = machine()
+        with open(os.path.join(args.out, "benchmark_shared.json"), "w") as f:
+            json.dump({"machine": m, "results": rows}, f, indent=1)
+        lines = ["| cage | faces | skin vertices | bind s: 1st / 2nd / … mesh on the affector |",
+                 "|---|---:|---:|---|"]
+        lines += ["| %s | %d | %d | %s |" % (r["cage"], r["cage_faces"], r["vertices"],
+                                           " / ".join("%.2f" % t for t in r["bind_s"])) for r in rows]
+        lines += ["", "%s, %d cores, %s, Blender %s, %d threads." % (m["cpu"], m["cores"], m["system"],
+                                                                   m["blender"], m["threads"])]
+        with open(os.path.join(args.out, "benchmark_shared.md"), "w") as f:
+            f.write("\n".join(lines) + "\n")
         return
     results = []
     for cage_kind in args.cages:
