@@ -1,7 +1,8 @@
+#include "ptframes/bind_table.h"
+
 #include <cmath>
 #include <string>
 
-#include "ptframes/bind_table.h"
 #include "ptframes/error.h"
 
 namespace ptf {
@@ -39,7 +40,8 @@ BindTable::BindTable(Cage rest_cage, LimitSurfaceOptions surface, std::vector<fl
   size_t total = 0;
   for (size_t f = 0; f < skin_face_sizes_.size(); ++f) {
     if (skin_face_sizes_[f] < 3)
-      throw Error(ErrorCode::InvalidFace, "skin face " + std::to_string(f) + " has fewer than 3 vertices");
+      throw Error(ErrorCode::InvalidFace,
+                  "skin face " + std::to_string(f) + " has fewer than 3 vertices");
     total += static_cast<size_t>(skin_face_sizes_[f]);
   }
   if (total != skin_face_vertices_.size())
@@ -83,10 +85,9 @@ bool BindTable::operator==(const BindTable& o) const {
     return true;
   };
   return rest_cage_.topology == o.rest_cage_.topology &&
-         rest_cage_.positions == o.rest_cage_.positions &&
-         surface_.isolation_level == o.surface_.isolation_level &&
-         surface_.smooth_level == o.surface_.smooth_level && rest_skin_ == o.rest_skin_ &&
-         same_locations() && translation_weights_ == o.translation_weights_ &&
+         rest_cage_.positions == o.rest_cage_.positions && surface_ == o.surface_ &&
+         rest_skin_ == o.rest_skin_ && same_locations() &&
+         translation_weights_ == o.translation_weights_ &&
          rotation_weights_ == o.rotation_weights_ && skin_face_sizes_ == o.skin_face_sizes_ &&
          skin_face_vertices_ == o.skin_face_vertices_;
 }

@@ -75,21 +75,9 @@ inline void bspline_basis(float s, bool lo, bool hi, v4sf& B, v4sf& D) {
   const v4sf k2 = {0.5f, -1.0f, 0.5f, 0.0f}, k3 = {-1.0f / 6, 0.5f, -0.5f, 1.0f / 6};
   B = k0 + s * (k1 + s * (k2 + s * k3));
   D = k1 + s * (2.0f * k2 + s * (3.0f * k3));
-  if (lo) {
-    B[1] += 2.0f * B[0];
-    B[2] -= B[0];
-    B[0] = 0.0f;
-    D[1] += 2.0f * D[0];
-    D[2] -= D[0];
-    D[0] = 0.0f;
-  }
-  if (hi) {
-    B[2] += 2.0f * B[3];
-    B[1] -= B[3];
-    B[3] = 0.0f;
-    D[2] += 2.0f * D[3];
-    D[1] -= D[3];
-    D[3] = 0.0f;
+  for (v4sf* w : {&B, &D}) {
+    if (lo) (*w)[1] += 2.0f * (*w)[0], (*w)[2] -= (*w)[0], (*w)[0] = 0.0f;
+    if (hi) (*w)[2] += 2.0f * (*w)[3], (*w)[1] -= (*w)[3], (*w)[3] = 0.0f;
   }
 }
 
@@ -569,8 +557,7 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table,
   const BindTable& t = *table_;
   m.kern = &kernel::kernel_for_this_cpu();
   if (surface) {
-    if (surface->options().isolation_level != t.surface_options().isolation_level ||
-        surface->options().smooth_level != t.surface_options().smooth_level)
+    if (surface->options() != t.surface_options())
       throw Error(ErrorCode::TopologyMismatch,
                   "the limit surface was built with other options than the binding");
     check_same_topology(t.rest_cage().topology, surface->topology());

@@ -8,10 +8,9 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdint>
 #include <mutex>
 #include <string>
-#include <unordered_map>
+#include <vector>
 
 #include "limit_surface_impl.h"
 #include "ptframes/error.h"
@@ -67,28 +66,25 @@ LimitSurface::~LimitSurface() = default;
 
 namespace {
 
-/// The surfaces alive in this process, by a hash of topology and options. Weak references: the
-/// cache shares a surface while someone holds it and never keeps one alive.
+/// The surfaces alive in this process (one per affector in use, so a list). Weak references: it
+/// shares a surface while someone holds it and never keeps one alive.
 struct LiveSurfaces {
   std::mutex mutex;
-  std::unordered_multimap<uint64_t, std::weak_ptr<const LimitSurface>> by_key;
+  std::vector<std::weak_ptr<const LimitSurface>> surfaces;
 
   /// A live surface of exactly this topology and these options, or null. Forgets dead entries.
-  std::shared_ptr<const LimitSurface> find(uint64_t key, const CageTopology& t,
-                                           const LimitSurfaceOptions& o) {
-    for (auto it = by_key.begin(); it != by_key.end();) {
-      if (it->second.expired()) {
-        it = by_key.erase(it);
+  std::shared_ptr<const LimitSurface> find(const CageTopology& t, const LimitSurfaceOptions& o) {
+    std::shared_ptr<const LimitSurface> found;
+    for (auto it = surfaces.begin(); it != surfaces.end();) {
+      std::shared_ptr<const LimitSurface> s = it->lock();
+      if (!s) {
+        it = surfaces.erase(it);
         continue;
       }
-      if (it->first == key)
-        if (std::shared_ptr<const LimitSurface> s = it->second.lock())
-          if (s->options().isolation_level == o.isolation_level &&
-              s->options().smooth_level == o.smooth_level && s->topology() == t)
-            return s;
+      if (!found && s->options() == o && s->topology() == t) found = std::move(s);
       ++it;
     }
-    return nullptr;
+    return found;
   }
 };
 
@@ -97,46 +93,21 @@ LiveSurfaces& live_surfaces() {
   return live;
 }
 
-/// FNV-1a over everything the surface depends on.
-uint64_t surface_key(const CageTopology& t, const LimitSurfaceOptions& o) {
-  uint64_t h = 1469598103934665603ull;
-  const auto mix = [&h](const void* data, size_t bytes) {
-    const auto* p = static_cast<const unsigned char*>(data);
-    for (size_t i = 0; i < bytes; ++i) h = (h ^ p[i]) * 1099511628211ull;
-  };
-  const int head[5] = {t.vertex_count, static_cast<int>(t.boundary), o.isolation_level,
-                       o.smooth_level, t.face_count()};
-  mix(head, sizeof head);
-  mix(t.face_sizes.data(), t.face_sizes.size() * sizeof(int));
-  mix(t.face_vertices.data(), t.face_vertices.size() * sizeof(int));
-  for (const EdgeSharpness& e : t.edge_sharpness) {
-    mix(&e.v0, sizeof e.v0);
-    mix(&e.v1, sizeof e.v1);
-    mix(&e.sharpness, sizeof e.sharpness);
-  }
-  for (const VertexSharpness& c : t.vertex_sharpness) {
-    mix(&c.vertex, sizeof c.vertex);
-    mix(&c.sharpness, sizeof c.sharpness);
-  }
-  return h;
-}
-
 }  // namespace
 
 std::shared_ptr<const LimitSurface> LimitSurface::create(const CageTopology& topology,
                                                          const LimitSurfaceOptions& options) {
-  const uint64_t key = surface_key(topology, options);
   LiveSurfaces& live = live_surfaces();
   {
     std::lock_guard<std::mutex> lock(live.mutex);
-    if (std::shared_ptr<const LimitSurface> s = live.find(key, topology, options)) return s;
+    if (std::shared_ptr<const LimitSurface> s = live.find(topology, options)) return s;
   }
   // Built outside the lock; if another thread built the same surface meanwhile, its one is kept
   // and shared, so every caller ends up with the same object.
   std::shared_ptr<const LimitSurface> built = build(topology, options);
   std::lock_guard<std::mutex> lock(live.mutex);
-  if (std::shared_ptr<const LimitSurface> s = live.find(key, topology, options)) return s;
-  live.by_key.emplace(key, built);
+  if (std::shared_ptr<const LimitSurface> s = live.find(topology, options)) return s;
+  live.surfaces.push_back(built);
   return built;
 }
 

@@ -25,6 +25,11 @@ struct LimitSurfaceOptions {
   /// Lower depths make binding cages with many extraordinary vertices cheaper (time and memory
   /// of OpenSubdiv's refinement and stencils grow about linearly with the depth).
   int smooth_level = 8;
+
+  bool operator==(const LimitSurfaceOptions& o) const {
+    return isolation_level == o.isolation_level && smooth_level == o.smooth_level;
+  }
+  bool operator!=(const LimitSurfaceOptions& o) const { return !(*this == o); }
 };
 
 /// A location on the surface: ptex face and (u,v) in [0,1]^2.
