@@ -621,14 +621,13 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table,
   m.build_slots(t, vertex_patch);
 
   {
-    const Far::StencilTableReal<double>& st = *m.surface->impl().control_stencils;
+    const ControlStencils& st = m.surface->impl().control_stencils;
     m.stencil_begin.reserve(m.used_cvs.size() + 1);
     m.stencil_begin.push_back(0);
     for (int i : m.used_cvs) {
-      const int o = st.GetOffsets()[i], n = st.GetSizes()[i];
-      m.stencil_vertex.insert(m.stencil_vertex.end(), &st.GetControlIndices()[o],
-                              &st.GetControlIndices()[o] + n);
-      m.stencil_weight.insert(m.stencil_weight.end(), &st.GetWeights()[o], &st.GetWeights()[o] + n);
+      const ControlStencils::Stencil s = st[i];
+      m.stencil_vertex.insert(m.stencil_vertex.end(), s.vertex, s.vertex + s.size);
+      m.stencil_weight.insert(m.stencil_weight.end(), s.weight, s.weight + s.size);
       m.stencil_begin.push_back(static_cast<int>(m.stencil_vertex.size()));
     }
   }

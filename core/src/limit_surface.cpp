@@ -1,13 +1,19 @@
 // Limit surface construction and evaluation over OpenSubdiv Far (adaptive patches).
 #include <opensubdiv/far/patchTableFactory.h>
+#include <opensubdiv/far/primvarRefiner.h>
 #include <opensubdiv/far/ptexIndices.h>
-#include <opensubdiv/far/stencilTableFactory.h>
+#include <opensubdiv/far/stencilTable.h>
 #include <opensubdiv/far/topologyDescriptor.h>
 #include <tbb/blocked_range.h>
+#include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_invoke.h>
+#include <tbb/partitioner.h>
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <limits>
 #include <mutex>
 #include <string>
 #include <vector>
@@ -57,6 +63,229 @@ std::unique_ptr<Far::TopologyRefiner> make_refiner(const CageTopology& t,
   Far::TopologyRefiner* refiner = Factory::Create(desc, Factory::Options(Sdc::SCHEME_CATMARK, sdc));
   if (!refiner) throw Error(ErrorCode::NonManifold, "OpenSubdiv rejected the affector topology");
   return std::unique_ptr<Far::TopologyRefiner>(refiner);
+}
+
+/// One refinement level's subdivision masks as recorded from Far::PrimvarRefiner: child vertex c
+/// of the level is the weighted sum of entries [begin[c], end[c]) of control points given by their
+/// index over all levels (parents in the level above, or face points of the same level).
+struct LevelMasks {
+  std::vector<int> begin, end;
+  std::vector<int> source;
+  std::vector<double> weight;
+  int open = -1;             ///< child whose entries are being recorded
+  bool interleaved = false;  ///< a child's entries were not contiguous (never seen with Catmark)
+};
+
+/// Adapters that let Far::PrimvarRefiner "interpolate" indices: a source names its control point,
+/// a destination records the weights it is given.
+struct RecordedPoint {
+  int index;
+};
+struct RecordedLevel {
+  int first;  ///< index of the level's first vertex over all levels
+  RecordedPoint operator[](int i) const { return {first + i}; }
+};
+struct RecordingPoint {
+  LevelMasks* masks;
+  int child;  ///< within the level
+  int index;  ///< over all levels
+  void Clear() {
+    masks->open = child;
+    masks->begin[child] = masks->end[child] = static_cast<int>(masks->source.size());
+  }
+  void add(int source, double w) {
+    if (masks->open != child) masks->interleaved = true;
+    masks->source.push_back(source);
+    masks->weight.push_back(w);
+    masks->end[child] = static_cast<int>(masks->source.size());
+  }
+  void AddWithWeight(const RecordedPoint& p, double w) { add(p.index, w); }
+  void AddWithWeight(const RecordingPoint& p, double w) { add(p.index, w); }
+};
+struct RecordingLevel {
+  LevelMasks* masks;
+  int first;
+  RecordingPoint operator[](int i) { return {masks, i, first + i}; }
+};
+
+/// Dense accumulator over cage vertices: a stamp per vertex tells whether it is in the stencil
+/// being built, so nothing is cleared between stencils.
+struct StencilScratch {
+  std::vector<double> acc;
+  std::vector<std::uint32_t> stamp;
+  std::vector<int> touched;
+  std::uint32_t current = 0;
+  ControlStencils::Block block;  ///< a chunk's stencils, copied out at their exact size (fresh
+                                 ///< pages cost more than the copy; growing blocks touched twice)
+};
+
+/// Stencils of `points` (control point indices) from their recorded masks, in parallel over fixed
+/// chunks that each become a block: the table is the same for any thread count. A mask entry must
+/// name a control point whose stencil is already final.
+template <class MaskOf>
+void factorize_points(const std::vector<int>& points, int cage_vertices, const MaskOf& mask_of,
+                      tbb::enumerable_thread_specific<StencilScratch>& scratch,
+                      ControlStencils& out) {
+  constexpr int kChunk = 4096;
+  const int n = static_cast<int>(points.size());
+  const int chunks = (n + kChunk - 1) / kChunk;
+  const int first_block = static_cast<int>(out.blocks.size());
+  out.blocks.resize(out.blocks.size() + static_cast<size_t>(chunks));
+  tbb::parallel_for(
+      tbb::blocked_range<int>(0, chunks, 1),
+      [&](const tbb::blocked_range<int>& r) {
+        StencilScratch& s = scratch.local();
+        if (s.acc.empty()) {
+          s.acc.assign(static_cast<size_t>(cage_vertices), 0.0);
+          s.stamp.assign(static_cast<size_t>(cage_vertices), 0);
+        }
+        for (int c = r.begin(); c < r.end(); ++c) {
+          const int block = first_block + c;
+          ControlStencils::Block& res = s.block;
+          res.vertex.clear();
+          res.weight.clear();
+          const int last = std::min(n, (c + 1) * kChunk);
+          for (int k = c * kChunk; k < last; ++k) {
+            if (++s.current == 0) {  // stamps wrapped around: forget them all
+              std::fill(s.stamp.begin(), s.stamp.end(), 0);
+              s.current = 1;
+            }
+            s.touched.clear();
+            mask_of(points[static_cast<size_t>(k)], [&](int source, double w) {
+              const ControlStencils::Stencil src = out[source];
+              for (int j = 0; j < src.size; ++j) {
+                const size_t v = static_cast<size_t>(src.vertex[j]);
+                if (s.stamp[v] != s.current) {
+                  s.stamp[v] = s.current;
+                  s.acc[v] = 0.0;
+                  s.touched.push_back(src.vertex[j]);
+                }
+                s.acc[v] += w * src.weight[j];
+              }
+            });
+            const size_t point = static_cast<size_t>(points[static_cast<size_t>(k)]);
+            if (res.vertex.size() + s.touched.size() >
+                static_cast<size_t>(std::numeric_limits<int>::max()))
+              throw Error(ErrorCode::ResourceLimit,
+                          "the affector's limit surface has a stencil block over 2^31 weights");
+            out.block[point] = block;
+            out.offset[point] = static_cast<int>(res.vertex.size());
+            out.size[point] = static_cast<int>(s.touched.size());
+            for (int v : s.touched) {
+              res.vertex.push_back(v);
+              res.weight.push_back(s.acc[static_cast<size_t>(v)]);
+            }
+          }
+          out.blocks[static_cast<size_t>(block)] = res;  // copy-assigned: exact capacity
+        }
+      },
+      tbb::simple_partitioner());
+}
+
+/// Factorized stencils of the refined vertices of every level over the cage vertices (the first
+/// part of the control points; factorize_local_points adds the rest). OpenSubdiv's
+/// StencilTableFactory does the same but merges weights by linear search, and appending the local
+/// points copies its table: on a 10082-triangle cage isolated to depth 8 (4.3M refined vertices,
+/// 47M weights) those took 7 s where this and the local points take 1.5. The subdivision masks
+/// come from Far::PrimvarRefiner itself, so the rules (creases, boundaries) are OpenSubdiv's.
+void factorize_refined_vertices(const Far::TopologyRefiner& refiner,
+                                tbb::enumerable_thread_specific<StencilScratch>& scratch,
+                                ControlStencils& out) {
+  const int cage_vertices = refiner.GetLevel(0).GetNumVertices();
+  const size_t points = static_cast<size_t>(refiner.GetNumVerticesTotal());
+  out.block.assign(points, 0);
+  out.offset.assign(points, 0);
+  out.size.assign(points, 1);
+  out.blocks.resize(1);  // the cage vertices themselves
+  for (int v = 0; v < cage_vertices; ++v) {
+    out.offset[static_cast<size_t>(v)] = v;
+    out.blocks[0].vertex.push_back(v);
+    out.blocks[0].weight.push_back(1.0);
+  }
+
+  Far::PrimvarRefinerReal<double> primvar(refiner);
+  int parents_first = 0;
+  for (int level = 1; level <= refiner.GetMaxLevel(); ++level) {
+    const int first = parents_first + refiner.GetLevel(level - 1).GetNumVertices();
+    const int children = refiner.GetLevel(level).GetNumVertices();
+    LevelMasks masks;
+    masks.begin.assign(static_cast<size_t>(children), -1);
+    masks.end.assign(static_cast<size_t>(children), -1);
+    RecordedLevel parents{parents_first};
+    RecordingLevel recorder{&masks, first};
+    primvar.Interpolate(level, parents, recorder);
+    if (masks.interleaved)
+      throw Error(ErrorCode::DegenerateGeometry,
+                  "OpenSubdiv interleaved the subdivision masks of "
+                  "refinement level " +
+                      std::to_string(level));
+
+    // Face points depend on the level above only; edge and vertex points also on face points of
+    // their own level, so those are factorized second.
+    std::vector<int> from_parents, from_level;
+    for (int c = 0; c < children; ++c) {
+      if (masks.begin[static_cast<size_t>(c)] < 0)
+        throw Error(ErrorCode::DegenerateGeometry, "OpenSubdiv left refined vertex " +
+                                                       std::to_string(c) + " of level " +
+                                                       std::to_string(level) + " undefined");
+      bool own_level = false;
+      for (int e = masks.begin[static_cast<size_t>(c)]; e < masks.end[static_cast<size_t>(c)]; ++e)
+        own_level |= masks.source[static_cast<size_t>(e)] >= first;
+      (own_level ? from_level : from_parents).push_back(first + c);
+    }
+    std::vector<char> first_pass(static_cast<size_t>(children), 0);
+    for (int p : from_parents) first_pass[static_cast<size_t>(p - first)] = 1;
+    for (int p : from_level)
+      for (int e = masks.begin[static_cast<size_t>(p - first)];
+           e < masks.end[static_cast<size_t>(p - first)]; ++e) {
+        const int src = masks.source[static_cast<size_t>(e)];
+        if (src >= first && !first_pass[static_cast<size_t>(src - first)])
+          throw Error(ErrorCode::DegenerateGeometry,
+                      "a subdivision mask of level " + std::to_string(level) +
+                          " depends on an edge or vertex point of its own level");
+      }
+    const auto mask_of = [&](int point, const auto& add) {
+      const size_t c = static_cast<size_t>(point - first);
+      for (int e = masks.begin[c]; e < masks.end[c]; ++e)
+        add(masks.source[static_cast<size_t>(e)], masks.weight[static_cast<size_t>(e)]);
+    };
+    factorize_points(from_parents, cage_vertices, mask_of, scratch, out);
+    factorize_points(from_level, cage_vertices, mask_of, scratch, out);
+    parents_first = first;
+  }
+}
+
+/// Appends the stencils of the patch table's local points (Gregory end caps, given over refined
+/// vertices) to those of the refined vertices.
+void factorize_local_points(const Far::TopologyRefiner& refiner, const Far::PatchTable& patches,
+                            tbb::enumerable_thread_specific<StencilScratch>& scratch,
+                            ControlStencils& out) {
+  const int cage_vertices = refiner.GetLevel(0).GetNumVertices();
+  const int refined = refiner.GetNumVerticesTotal();
+  const Far::StencilTableReal<double>* local = patches.GetLocalPointStencilTable<double>();
+  const int locals = local ? local->GetNumStencils() : 0;
+  if (locals > 0) {
+    const size_t points = static_cast<size_t>(refined) + static_cast<size_t>(locals);
+    out.block.resize(points, 0);
+    out.offset.resize(points, 0);
+    out.size.resize(points, 0);
+    std::vector<int> local_points(static_cast<size_t>(locals));
+    for (int i = 0; i < locals; ++i) local_points[static_cast<size_t>(i)] = refined + i;
+    const int* sizes = local->GetSizes().data();
+    const Far::Index* offsets = local->GetOffsets().data();
+    const Far::Index* indices = local->GetControlIndices().data();
+    const double* weights = local->GetWeights().data();
+    for (int i = 0; i < locals; ++i)
+      for (int k = 0; k < sizes[i]; ++k)
+        if (indices[offsets[i] + k] < 0 || indices[offsets[i] + k] >= refined)
+          throw Error(ErrorCode::DegenerateGeometry,
+                      "an OpenSubdiv local point refers to a point that is not a refined vertex");
+    const auto mask_of = [&](int point, const auto& add) {
+      const int i = point - refined;
+      for (int k = 0; k < sizes[i]; ++k) add(indices[offsets[i] + k], weights[offsets[i] + k]);
+    };
+    factorize_points(local_points, cage_vertices, mask_of, scratch, out);
+  }
 }
 
 }  // namespace
@@ -141,23 +370,16 @@ std::shared_ptr<const LimitSurface> LimitSurface::build(const CageTopology& topo
   Far::TopologyRefiner::AdaptiveOptions aopt = popt.GetRefineAdaptiveOptions();
   aopt.SetSecondaryLevel(options.smooth_level);
   m.refiner->RefineAdaptive(aopt);
-  m.patches.reset(Far::PatchTableFactory::Create(*m.refiner, popt));
-  m.patch_map = std::make_unique<Far::PatchMap>(*m.patches);
-
-  Far::StencilTableFactoryReal<double>::Options sopt;
-  sopt.generateOffsets = true;
-  sopt.generateControlVerts = true;
-  sopt.generateIntermediateLevels = true;
-  sopt.factorizeIntermediateLevels = true;
-  std::unique_ptr<const Far::StencilTableReal<double>> refined(
-      Far::StencilTableFactoryReal<double>::Create(*m.refiner, sopt));
-  const Far::StencilTableReal<double>* local = m.patches->GetLocalPointStencilTable<double>();
-  if (local && local->GetNumStencils() > 0) {
-    m.control_stencils.reset(Far::StencilTableFactoryReal<double>::AppendLocalPointStencilTable(
-        *m.refiner, refined.get(), local, true));
-  } else {
-    m.control_stencils = std::move(refined);
-  }
+  // The patch table and the refined vertices' stencils only read the refiner: built side by
+  // side (the factory is serial).
+  tbb::enumerable_thread_specific<StencilScratch> scratch;
+  tbb::parallel_invoke(
+      [&] {
+        m.patches.reset(Far::PatchTableFactory::Create(*m.refiner, popt));
+        m.patch_map = std::make_unique<Far::PatchMap>(*m.patches);
+      },
+      [&] { factorize_refined_vertices(*m.refiner, scratch, m.control_stencils); });
+  factorize_local_points(*m.refiner, *m.patches, scratch, m.control_stencils);
 
   const int nf = topology.face_count();
   m.face_offset.resize(nf);
@@ -203,7 +425,7 @@ int LimitSurface::face_of_ptex(int p) const {
   return impl_->ptex_to_face.at(p);
 }
 int LimitSurface::control_point_count() const {
-  return impl_->control_stencils->GetNumStencils();
+  return impl_->control_stencils.count();
 }
 int LimitSurface::ptex_neighbor(int p, int e) const {
   return impl_->ptex_adjacent.at(p).at(e);
@@ -211,37 +433,32 @@ int LimitSurface::ptex_neighbor(int p, int e) const {
 
 namespace {
 template <class Out>
-void apply_stencils(const Far::StencilTableReal<double>& st, const float* cage_P, Out* out) {
-  const int n = st.GetNumStencils();
-  const int* sizes = st.GetSizes().data();
-  const Far::Index* offsets = st.GetOffsets().data();
-  const Far::Index* indices = st.GetControlIndices().data();
-  const double* weights = st.GetWeights().data();
+void apply_stencils(const ControlStencils& st, const float* cage_P, Out* out) {
+  const int n = st.count();
   // Each control point is independent: the parallel result equals the serial one bit for bit.
   tbb::parallel_for(tbb::blocked_range<int>(0, n, 1024), [&](const tbb::blocked_range<int>& r) {
     for (int i = r.begin(); i < r.end(); ++i) {
+      const ControlStencils::Stencil s = st[i];
       double acc[3] = {0, 0, 0};
-      const int o = offsets[i];
-      for (int k = 0; k < sizes[i]; ++k) {
-        const float* src = cage_P + 3 * indices[o + k];
-        const double w = weights[o + k];
-        acc[0] += w * src[0];
-        acc[1] += w * src[1];
-        acc[2] += w * src[2];
+      for (int k = 0; k < s.size; ++k) {
+        const float* src = cage_P + 3 * static_cast<size_t>(s.vertex[k]);
+        acc[0] += s.weight[k] * src[0];
+        acc[1] += s.weight[k] * src[1];
+        acc[2] += s.weight[k] * src[2];
       }
-      out[3 * i + 0] = static_cast<Out>(acc[0]);
-      out[3 * i + 1] = static_cast<Out>(acc[1]);
-      out[3 * i + 2] = static_cast<Out>(acc[2]);
+      out[3 * static_cast<size_t>(i) + 0] = static_cast<Out>(acc[0]);
+      out[3 * static_cast<size_t>(i) + 1] = static_cast<Out>(acc[1]);
+      out[3 * static_cast<size_t>(i) + 2] = static_cast<Out>(acc[2]);
     }
   });
 }
 }  // namespace
 
 void LimitSurface::compute_control_points(const float* cage_P, double* out) const {
-  apply_stencils(*impl_->control_stencils, cage_P, out);
+  apply_stencils(impl_->control_stencils, cage_P, out);
 }
 void LimitSurface::compute_control_points(const float* cage_P, float* out) const {
-  apply_stencils(*impl_->control_stencils, cage_P, out);
+  apply_stencils(impl_->control_stencils, cage_P, out);
 }
 
 const Far::PatchTable::PatchHandle& LimitSurface::Impl::find_patch(int p, double u,

@@ -3,7 +3,6 @@
 
 #include <opensubdiv/far/patchMap.h>
 #include <opensubdiv/far/patchTable.h>
-#include <opensubdiv/far/stencilTable.h>
 #include <opensubdiv/far/topologyRefiner.h>
 
 #include <array>
@@ -16,6 +15,33 @@ namespace ptf {
 
 namespace Far = OpenSubdiv::Far;
 
+/// Every control point (the refined vertices of all levels, then OpenSubdiv's local points) as a
+/// weighted sum of cage vertices. Stencils live in blocks in the order they were built (so the
+/// table is never reallocated while it grows); stencil i is entries [offset[i], offset[i] +
+/// size[i]) of block block[i].
+struct ControlStencils {
+  struct Block {
+    std::vector<int> vertex;     ///< cage vertex per weight
+    std::vector<double> weight;  ///< weight per entry
+  };
+  std::vector<Block> blocks;
+  std::vector<int> block;   ///< #control points
+  std::vector<int> offset;  ///< #control points
+  std::vector<int> size;    ///< #control points
+
+  struct Stencil {
+    const int* vertex;
+    const double* weight;
+    int size;
+  };
+  Stencil operator[](int i) const {
+    const Block& b = blocks[static_cast<size_t>(block[static_cast<size_t>(i)])];
+    const size_t o = static_cast<size_t>(offset[static_cast<size_t>(i)]);
+    return {b.vertex.data() + o, b.weight.data() + o, size[static_cast<size_t>(i)]};
+  }
+  int count() const { return static_cast<int>(size.size()); }
+};
+
 struct LimitSurface::Impl {
   CageTopology topology;
   LimitSurfaceOptions options;
@@ -24,7 +50,7 @@ struct LimitSurface::Impl {
   std::unique_ptr<Far::PatchTable> patches;
   std::unique_ptr<Far::PatchMap> patch_map;
   /// Base cage vertices -> every control point the patches index (refined levels + local points).
-  std::unique_ptr<const Far::StencilTableReal<double>> control_stencils;
+  ControlStencils control_stencils;
 
   std::vector<int> face_offset;   ///< #F offset of each face in topology.face_vertices
   std::vector<int> ptex_first;    ///< #F first ptex id of each face

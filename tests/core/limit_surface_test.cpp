@@ -5,7 +5,10 @@
 #include <gtest/gtest.h>
 #include <opensubdiv/bfr/refinerSurfaceFactory.h>
 #include <opensubdiv/bfr/surface.h>
+#include <opensubdiv/far/patchTableFactory.h>
+#include <opensubdiv/far/stencilTableFactory.h>
 #include <opensubdiv/far/topologyDescriptor.h>
+#include <tbb/global_control.h>
 
 #include <cmath>
 #include <memory>
@@ -256,6 +259,132 @@ TEST(LimitSurface, ConcurrentCreatesOfOneTopologyShareOneSurface) {
     threads[k] = std::thread([&, k] { got[k] = LimitSurface::create(fan.topology); });
   for (std::thread& t : threads) t.join();
   for (int k = 1; k < 4; ++k) EXPECT_EQ(got[k], got[0]);
+}
+
+/// Control points from OpenSubdiv's own stencil pipeline (StencilTableFactory factorized over all
+/// levels, then AppendLocalPointStencilTable), which ptframes replaced with a faster one: the
+/// refiner and patch table are rebuilt here with the options limit_surface.cpp documents.
+std::vector<double> control_points_by_osd_stencils(const Cage& c, LimitSurfaceOptions o) {
+  const CageTopology& t = c.topology;
+  Sdc::Options sdc;
+  sdc.SetVtxBoundaryInterpolation(Sdc::Options::VTX_BOUNDARY_EDGE_ONLY);
+  sdc.SetFVarLinearInterpolation(Sdc::Options::FVAR_LINEAR_ALL);
+  Far::TopologyDescriptor d;
+  d.numVertices = t.vertex_count;
+  d.numFaces = t.face_count();
+  d.numVertsPerFace = t.face_sizes.data();
+  d.vertIndicesPerFace = t.face_vertices.data();
+  std::vector<int> pairs, corners;
+  std::vector<float> pair_w, corner_w;
+  for (const auto& e : t.edge_sharpness) {
+    pairs.push_back(e.v0);
+    pairs.push_back(e.v1);
+    pair_w.push_back(e.sharpness);
+  }
+  for (const auto& v : t.vertex_sharpness) {
+    corners.push_back(v.vertex);
+    corner_w.push_back(v.sharpness);
+  }
+  d.numCreases = static_cast<int>(pair_w.size());
+  d.creaseVertexIndexPairs = pairs.data();
+  d.creaseWeights = pair_w.data();
+  d.numCorners = static_cast<int>(corner_w.size());
+  d.cornerVertexIndices = corners.data();
+  d.cornerWeights = corner_w.data();
+  using F = Far::TopologyRefinerFactory<Far::TopologyDescriptor>;
+  std::unique_ptr<Far::TopologyRefiner> refiner(F::Create(d, F::Options(Sdc::SCHEME_CATMARK, sdc)));
+  Far::PatchTableFactory::Options popt(static_cast<unsigned>(o.isolation_level));
+  popt.SetEndCapType(Far::PatchTableFactory::Options::ENDCAP_GREGORY_BASIS);
+  popt.useInfSharpPatch = true;
+  popt.useSingleCreasePatch = false;
+  popt.SetPatchPrecision<double>();
+  Far::TopologyRefiner::AdaptiveOptions aopt = popt.GetRefineAdaptiveOptions();
+  aopt.SetSecondaryLevel(o.smooth_level);
+  refiner->RefineAdaptive(aopt);
+  std::unique_ptr<Far::PatchTable> patches(Far::PatchTableFactory::Create(*refiner, popt));
+  Far::StencilTableFactoryReal<double>::Options sopt;
+  sopt.generateOffsets = true;
+  sopt.generateControlVerts = true;
+  sopt.generateIntermediateLevels = true;
+  sopt.factorizeIntermediateLevels = true;
+  std::unique_ptr<const Far::StencilTableReal<double>> st(
+      Far::StencilTableFactoryReal<double>::Create(*refiner, sopt));
+  if (const auto* local = patches->GetLocalPointStencilTable<double>();
+      local && local->GetNumStencils() > 0)
+    st.reset(Far::StencilTableFactoryReal<double>::AppendLocalPointStencilTable(*refiner, st.get(),
+                                                                                local, true));
+  std::vector<double> out;
+  for (int i = 0; i < st->GetNumStencils(); ++i) {
+    const auto s = st->GetStencil(i);
+    double acc[3] = {0, 0, 0};
+    for (int k = 0; k < s.GetSize(); ++k)
+      for (int j = 0; j < 3; ++j)
+        acc[j] +=
+            s.GetWeights()[k] * c.positions[3 * static_cast<size_t>(s.GetVertexIndices()[k]) + j];
+    out.insert(out.end(), acc, acc + 3);
+  }
+  return out;
+}
+
+/// A torus of triangles (every vertex extraordinary after one step) with a semi-sharp ring, an
+/// infinitely sharp edge and a sharp corner: creases, Gregory end caps and deep isolation at once.
+Cage creased_triangle_torus() {
+  Cage quads = test::torus(6, 5);
+  Cage c;
+  c.positions = quads.positions;
+  c.topology.vertex_count = quads.topology.vertex_count;
+  for (int f = 0; f < quads.topology.face_count(); ++f) {
+    const int* q = &quads.topology.face_vertices[4 * static_cast<size_t>(f)];
+    c.topology.face_sizes.insert(c.topology.face_sizes.end(), {3, 3});
+    c.topology.face_vertices.insert(c.topology.face_vertices.end(),
+                                    {q[0], q[1], q[2], q[0], q[2], q[3]});
+  }
+  for (int i = 0; i < 6; ++i) c.topology.edge_sharpness.push_back({i, (i + 1) % 6, 2.5f});
+  c.topology.edge_sharpness.push_back({12, 13, 10.0f});
+  c.topology.vertex_sharpness.push_back({20, 3.0f});
+  return c;
+}
+
+TEST(LimitSurface, ControlPointsMatchOpenSubdivStencilTables) {
+  // Same subdivision rules, different order of summation: 1e-12 of the bounding-box diagonal.
+  const std::pair<Cage, LimitSurfaceOptions> cases[] = {
+      {test::creased_cube(), {}},     {test::fan(9), {}},
+      {test::pentagon_pyramid(), {}}, {test::grid(4, 3), {}},
+      {creased_triangle_torus(), {}}, {creased_triangle_torus(), {6, 3}},
+      {test::torus(8, 6), {}}};
+  for (const auto& [cage, options] : cases) {
+    auto surface = LimitSurface::create(cage.topology, options);
+    std::vector<double> ours(3 * static_cast<size_t>(surface->control_point_count()));
+    surface->compute_control_points(cage.positions.data(), ours.data());
+    const std::vector<double> theirs = control_points_by_osd_stencils(cage, options);
+    ASSERT_EQ(ours.size(), theirs.size());
+    const double tol =
+        1e-12 * bounding_box_diagonal(cage.positions.data(), cage.positions.size() / 3);
+    double worst = 0;
+    for (size_t i = 0; i < ours.size(); ++i) worst = std::max(worst, std::abs(ours[i] - theirs[i]));
+    EXPECT_LT(worst, tol) << cage.topology.face_count() << " faces, " << ours.size() / 3
+                          << " control points";
+  }
+}
+
+TEST(LimitSurface, StencilsAreTheSameForAnyThreadCount) {
+  // The stencils are factorized in parallel chunks: a surface built on one thread and one built
+  // on all of them give the same control points bit for bit.
+  const Cage cage = creased_triangle_torus();
+  const auto control_points = [&] {
+    auto surface = LimitSurface::create(cage.topology);
+    std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
+    surface->compute_control_points(cage.positions.data(), cp.data());
+    return cp;  // the surface dies here, so the next call builds a new one
+  };
+  std::vector<double> serial;
+  {
+    tbb::global_control one(tbb::global_control::max_allowed_parallelism, 1);
+    serial = control_points();
+  }
+  const std::vector<double> parallel = control_points();
+  ASSERT_GT(serial.size(), 3u * 3 * 4096) << "too few control points for several chunks";
+  EXPECT_EQ(serial, parallel);
 }
 
 TEST(LimitSurface, RejectsBadIsolationLevel) {
