@@ -81,19 +81,25 @@ class LimitTessellation {
       for (int j = 0; j < row; ++j)
         for (int i = 0; i < row; ++i)
           for (int c = 0; c < 3; ++c)
-            grid[3 * (j * row + i) + c] = float(half[3 * (static_cast<size_t>(2 * j) * fine + 2 * i) + c]);
+            grid[3 * (j * row + i) + c] =
+                float(half[3 * (static_cast<size_t>(2 * j) * fine + 2 * i) + c]);
       unsigned* t = &tris_[static_cast<size_t>(p) * rate * rate * 6];
       const unsigned base = static_cast<unsigned>(p) * row * row;
       for (int j = 0; j < rate; ++j)
         for (int i = 0; i < rate; ++i) {
           const unsigned v00 = base + j * row + i, v10 = v00 + 1, v01 = v00 + row, v11 = v01 + 1;
-          *t++ = v00; *t++ = v10; *t++ = v11;
-          *t++ = v00; *t++ = v11; *t++ = v01;
+          *t++ = v00;
+          *t++ = v10;
+          *t++ = v11;
+          *t++ = v00;
+          *t++ = v11;
+          *t++ = v01;
           // Deviation at the cell centre and edge midpoints from the bilinear cell, with margin.
           double dev = 0;
           const double mids[5][2] = {{0.5, 0.5}, {0.5, 0}, {0.5, 1}, {0, 0.5}, {1, 0.5}};
           for (const auto& m : mids) {
-            const double* P = &half[3 * (static_cast<size_t>(2 * j + int(2 * m[1])) * fine + 2 * i + int(2 * m[0]))];
+            const double* P = &half[3 * (static_cast<size_t>(2 * j + int(2 * m[1])) * fine + 2 * i +
+                                         int(2 * m[0]))];
             for (int c = 0; c < 3; ++c) {
               const double bil = (1 - m[0]) * (1 - m[1]) * grid[3 * (j * row + i) + c] +
                                  m[0] * (1 - m[1]) * grid[3 * (j * row + i + 1) + c] +
@@ -149,7 +155,9 @@ class LimitTessellation {
     // most |x - near| + max_sagitta_ away, best_upper at most that + max_sagitta_, and no
     // candidate that can matter (distance <= best_upper + its sagitta) lies beyond
     // |x - near| + 3 max_sagitta_.
-    pq.radius = near ? float((std::sqrt(detail::distance_squared3(x, near)) + 3.0 * max_sagitta_) * (1 + 1e-5)) + 1e-30f
+    pq.radius = near ? float((std::sqrt(detail::distance_squared3(x, near)) + 3.0 * max_sagitta_) *
+                             (1 + 1e-5)) +
+                           1e-30f
                      : INFINITY;
     RTCPointQueryContext ctx;
     rtcInitPointQueryContext(&ctx);
@@ -157,7 +165,8 @@ class LimitTessellation {
     if (q.count == 0 && near) return starts(x);  // unreachable by the bound above; stay safe
     // Insertion sort of at most kMaxStarts candidates, nearest first.
     for (int i = 1; i < q.count; ++i)
-      for (int j = i; j > 0 && q.cand[j].d < q.cand[j - 1].d; --j) std::swap(q.cand[j], q.cand[j - 1]);
+      for (int j = i; j > 0 && q.cand[j].d < q.cand[j - 1].d; --j)
+        std::swap(q.cand[j], q.cand[j - 1]);
     Starts out;
     for (int k = 0; k < q.count && out.count < kMaxStarts; ++k)
       if (k == 0 || q.cand[k].d - q.cand[k].sagitta <= q.best_upper) {
@@ -194,11 +203,19 @@ class LimitTessellation {
     const double u00 = double(i) / rate_, v00 = double(j) / rate_, h = 1.0 / rate_;
     double uv[3][2];
     if (local % 2 == 0) {
-      uv[0][0] = u00; uv[0][1] = v00; uv[1][0] = u00 + h; uv[1][1] = v00;
-      uv[2][0] = u00 + h; uv[2][1] = v00 + h;
+      uv[0][0] = u00;
+      uv[0][1] = v00;
+      uv[1][0] = u00 + h;
+      uv[1][1] = v00;
+      uv[2][0] = u00 + h;
+      uv[2][1] = v00 + h;
     } else {
-      uv[0][0] = u00; uv[0][1] = v00; uv[1][0] = u00 + h; uv[1][1] = v00 + h;
-      uv[2][0] = u00; uv[2][1] = v00 + h;
+      uv[0][0] = u00;
+      uv[0][1] = v00;
+      uv[1][0] = u00 + h;
+      uv[1][1] = v00 + h;
+      uv[2][0] = u00;
+      uv[2][1] = v00 + h;
     }
     SurfaceLocation at;
     at.ptex_face = p;
@@ -263,8 +280,8 @@ class LimitTessellation {
 
 struct LocalMin {
   SurfaceLocation at;
-  double f = INFINITY;  ///< half squared distance
-  int exit_edge = -1;   ///< ptex edge the minimum would continue across, -1 when interior
+  double f = INFINITY;      ///< half squared distance
+  int exit_edge = -1;       ///< ptex edge the minimum would continue across, -1 when interior
   double P[3] = {0, 0, 0};  ///< the limit point at `at`
 };
 
@@ -419,8 +436,10 @@ LocalMin closest_point_from(const LimitSurface& surface, const double* cp, const
       for (int e = 0; e < 4; ++e)
         for (int k = 0; k <= 8; ++k) try_seed(on_edge(e, k / 8.0));
     cur = newton_in_face(surface, cp, x, seed, max_iterations);
-    if (preferred(cur, best)) best = cur;
-    else if (cur.f > best.f * (1 + 1e-12) + 1e-300) break;  // no better over there: stop
+    if (preferred(cur, best))
+      best = cur;
+    else if (cur.f > best.f * (1 + 1e-12) + 1e-300)
+      break;  // no better over there: stop
   }
   return best;
 }
@@ -465,9 +484,13 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
 
     auto surface = LimitSurface::create(cage.topology, opt.surface);
     const double per_ptex = double(n) / surface->ptex_face_count();
+    // Measured on 1024- and 10000-quad and 968- and 10082-triangle cages with 10k..1M skins: these
+    // thresholds pick the fastest rate or one within 5 % of it (the previous 4 / 16 ones cost up
+    // to 45 % on sparse skins: the index is built per ptex face, searched per vertex).
     const int rate = opt.tessellation_rate > 0 ? opt.tessellation_rate
-                     : per_ptex < 4            ? 2
-                     : per_ptex < 16           ? 3
+                     : per_ptex < 2            ? 1
+                     : per_ptex < 20           ? 2
+                     : per_ptex < 200          ? 3
                                                : 4;
     if (opt.memory_limit_bytes > 0) {
       // The search index (grid points, triangles, cell bounds) and the per-vertex results.
@@ -487,9 +510,8 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
     const LimitTessellation tess(*surface, cp.data(), rate);
 
     std::vector<BoundLocation> locations(n);
-    const double max_f = std::isinf(opt.max_distance)
-                             ? INFINITY
-                             : 0.5 * opt.max_distance * opt.max_distance;
+    const double max_f =
+        std::isinf(opt.max_distance) ? INFINITY : 0.5 * opt.max_distance * opt.max_distance;
     // Batches between progress reports; the callback always runs on the calling thread.
     const size_t batch = std::max<size_t>(4096, n / 200);
     auto last_report = std::chrono::steady_clock::now();
@@ -506,9 +528,9 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
                             double near[3];
                             for (size_t i = b0; i < b1; ++i) {
                               const double x[3] = {skin[3 * i], skin[3 * i + 1], skin[3 * i + 2]};
-                              const LocalMin m = closest_point(*surface, cp.data(), x,
-                                                               tess.starts(x, i > b0 ? near : nullptr),
-                                                               opt.max_newton_iterations);
+                              const LocalMin m = closest_point(
+                                  *surface, cp.data(), x, tess.starts(x, i > b0 ? near : nullptr),
+                                  opt.max_newton_iterations);
                               std::memcpy(near, m.P, sizeof near);
                               if (m.f <= max_f)
                                 locations[i] = {m.at.ptex_face, float(m.at.u), float(m.at.v)};
@@ -538,8 +560,8 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
                      std::vector<int>(opt.skin_face_vertices.data,
                                       opt.skin_face_vertices.data + opt.skin_face_vertices.size));
   } catch (const std::bad_alloc&) {
-    throw Error(ErrorCode::ResourceLimit, "out of memory while binding " +
-                                              std::to_string(skin.size / 3) + " skin vertices");
+    throw Error(ErrorCode::ResourceLimit,
+                "out of memory while binding " + std::to_string(skin.size / 3) + " skin vertices");
   }
 }
 

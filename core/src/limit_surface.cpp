@@ -211,6 +211,10 @@ void factorize_refined_vertices(const Far::TopologyRefiner& refiner,
     LevelMasks masks;
     masks.begin.assign(static_cast<size_t>(children), -1);
     masks.end.assign(static_cast<size_t>(children), -1);
+    // About 5 weights per child on Catmark (face points 3-4, edge points 6, vertex points 2n+1):
+    // reserving skips most regrowth of the level's largest arrays.
+    masks.source.reserve(6 * static_cast<size_t>(children));
+    masks.weight.reserve(6 * static_cast<size_t>(children));
     RecordedLevel parents{parents_first};
     RecordingLevel recorder{&masks, first};
     primvar.Interpolate(level, parents, recorder);

@@ -23,9 +23,9 @@ struct BindOptions {
   /// Limit surface evaluation (isolation depth).
   LimitSurfaceOptions surface;
   /// Grid cells per ptex-face side of the tessellation that seeds the closest-point search, 1..64;
-  /// 0: by skin density (2 below 4 skin vertices per ptex face, 3 below 16, else 4), so that a
-  /// sparse skin on a dense cage does not pay for an index it barely uses. Any rate gives the same
-  /// closest points (the search is bounded by each cell's sagitta); only the cost differs.
+  /// 0: by skin density (1 below 2 skin vertices per ptex face, 2 below 20, 3 below 200, else 4),
+  /// so that a sparse skin on a dense cage does not pay for an index it barely uses. Any rate gives
+  /// the same closest points (the search is bounded by each cell's sagitta); only the cost differs.
   int tessellation_rate = 0;
   /// Newton iterations per ptex face visited while refining a closest point.
   int max_newton_iterations = 40;
