@@ -1,9 +1,9 @@
 // bind_to_limit_surface: closest points of the limit surface for every skin vertex.
 //
-// 1. Tessellate every ptex face of the limit surface into a (G+1)^2 grid and put the triangles in
-//    an Embree scene; rtcPointQuery gives each skin vertex its nearest triangles and so starts
-//    (ptex face, u, v): one per face that, given how far the surface strays from its triangles,
-//    could hold the closest point.
+// 1. Tessellate every ptex face of the limit surface into a (G+1)^2 grid and put its cells in an
+//    Embree scene, each bounded by its two triangles grown by how far the surface strays from them
+//    (the cell's sagitta); rtcPointQuery gives each skin vertex its nearest triangles and so
+//    starts (ptex face, u, v): one per face that could hold the closest point.
 // 2. Newton iterations (exact Hessian from second derivatives, Gauss-Newton when it is not positive
 //    definite, backtracking line search, the box [0,1]^2 as bounds) minimize |S(u,v) - x|^2.
 // 3. When the minimum sits on a ptex border with the gradient pointing out, the search continues in
@@ -112,16 +112,19 @@ class LimitTessellation {
               float(2.0 * std::sqrt(3.0) * dev);
         }
     });
-    max_sagitta_ = 0;
-    for (float x : sagitta_) max_sagitta_ = std::max(max_sagitta_, x);
     device_ = rtcNewDevice("verbose=0");
     if (!device_) throw Error(ErrorCode::ResourceLimit, "Embree device could not be created");
     scene_ = rtcNewScene(device_);
-    RTCGeometry geom = rtcNewGeometry(device_, RTC_GEOMETRY_TYPE_TRIANGLE);
-    rtcSetSharedGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, verts_.data(), 0,
-                               3 * sizeof(float), nverts);
-    rtcSetSharedGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, tris_.data(), 0,
-                               3 * sizeof(unsigned), tris_.size() / 3);
+    // One user primitive per cell, bounded by its triangles grown by its own sagitta: a query
+    // then reaches exactly the cells that could hold a closer surface point, instead of every
+    // triangle within the largest sagitta of the whole cage (on a creased, irregular cage the
+    // largest is 8x the median and as long as a cell).
+    RTCGeometry geom = rtcNewGeometry(device_, RTC_GEOMETRY_TYPE_USER);
+    rtcSetGeometryUserPrimitiveCount(geom, static_cast<unsigned>(sagitta_.size()));
+    rtcSetGeometryUserData(geom, this);
+    rtcSetGeometryBoundsFunction(geom, &LimitTessellation::cell_bounds, this);
+    rtcSetGeometryIntersectFunction(geom, [](const RTCIntersectFunctionNArguments*) {});
+    rtcSetGeometryOccludedFunction(geom, [](const RTCOccludedFunctionNArguments*) {});
     rtcCommitGeometry(geom);
     rtcAttachGeometry(scene_, geom);
     rtcReleaseGeometry(geom);
@@ -136,13 +139,21 @@ class LimitTessellation {
   LimitTessellation(const LimitTessellation&) = delete;
   LimitTessellation& operator=(const LimitTessellation&) = delete;
 
+  /// Sagitta of the cell holding a location.
+  double sagitta_at(const SurfaceLocation& at) const {
+    const int i = std::clamp(static_cast<int>(at.u * rate_), 0, rate_ - 1);
+    const int j = std::clamp(static_cast<int>(at.v * rate_), 0, rate_ - 1);
+    return sagitta_[static_cast<size_t>(at.ptex_face) * rate_ * rate_ + j * rate_ + i];
+  }
+
   /// Start locations for a query point: in every ptex face whose triangles could hold the closest
   /// surface point (triangle distance - sagitta below the best triangle distance + sagitta), the
   /// nearest triangle point, nearest faces first.
-  ///   near  a limit point (a neighbour's closest point): the query starts with the radius it
-  ///         implies instead of an unbounded one, which spares the BVH traversal most triangles
-  ///         (null: unbounded)
-  Starts starts(const double x[3], const double* near = nullptr) const {
+  ///   near  a limit point (a neighbour's closest point), at `near_at`: the query starts with the
+  ///         radius it implies instead of an unbounded one, which spares the BVH traversal most
+  ///         cells (null: unbounded)
+  Starts starts(const double x[3], const double* near = nullptr,
+                const SurfaceLocation& near_at = {}) const {
     Query q;
     q.self = this;
     q.x = x;
@@ -151,14 +162,15 @@ class LimitTessellation {
     pq.y = float(x[1]);
     pq.z = float(x[2]);
     pq.time = 0.0f;
-    // A limit point lies within max_sagitta_ of the tessellation, so the nearest triangle is at
-    // most |x - near| + max_sagitta_ away, best_upper at most that + max_sagitta_, and no
-    // candidate that can matter (distance <= best_upper + its sagitta) lies beyond
-    // |x - near| + 3 max_sagitta_.
-    pq.radius = near ? float((std::sqrt(detail::distance_squared3(x, near)) + 3.0 * max_sagitta_) *
-                             (1 + 1e-5)) +
-                           1e-30f
-                     : INFINITY;
+    // `near` lies within its cell's sagitta s of that cell's triangles, so one of them is at most
+    // |x - near| + s away and best_upper (min of distance + sagitta) is at most |x - near| + 2 s.
+    // A candidate that can matter (distance - its sagitta <= best_upper) has its grown cell
+    // bounds within best_upper of x.
+    pq.radius =
+        near ? float((std::sqrt(detail::distance_squared3(x, near)) + 2.0 * sagitta_at(near_at)) *
+                     (1 + 1e-5)) +
+                   1e-30f
+             : INFINITY;
     RTCPointQueryContext ctx;
     rtcInitPointQueryContext(&ctx);
     rtcPointQuery(scene_, &pq, &ctx, &LimitTessellation::visit, &q);
@@ -224,10 +236,43 @@ class LimitTessellation {
     return at;
   }
 
+  /// Bounds of cell primID: its four grid corners grown by its sagitta (and a float's rounding).
+  static void cell_bounds(const RTCBoundsFunctionArguments* args) {
+    const auto& self = *static_cast<const LimitTessellation*>(args->geometryUserPtr);
+    const unsigned* t = &self.tris_[6 * static_cast<size_t>(args->primID)];
+    float lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+    for (int k : {0, 1, 2, 5})  // the cell's two triangles share 0 and 2: corners 0, 1, 2, 5
+      for (int c = 0; c < 3; ++c) {
+        const float x = self.verts_[3 * static_cast<size_t>(t[k]) + c];
+        lo[c] = std::min(lo[c], x);
+        hi[c] = std::max(hi[c], x);
+      }
+    const float grow = self.sagitta_[args->primID];
+    for (int c = 0; c < 3; ++c) {
+      const float pad = grow + 1e-6f * (std::abs(lo[c]) + std::abs(hi[c])) + 1e-30f;
+      lo[c] -= pad;
+      hi[c] += pad;
+    }
+    RTCBounds& b = *args->bounds_o;
+    b.lower_x = lo[0];
+    b.lower_y = lo[1];
+    b.lower_z = lo[2];
+    b.upper_x = hi[0];
+    b.upper_y = hi[1];
+    b.upper_z = hi[2];
+  }
+
   static bool visit(RTCPointQueryFunctionArguments* args) {
+    bool shrunk = false;
+    for (unsigned tri = 2 * args->primID; tri < 2 * args->primID + 2; ++tri)
+      shrunk |= visit_triangle(args, tri);
+    return shrunk;
+  }
+
+  static bool visit_triangle(RTCPointQueryFunctionArguments* args, unsigned prim) {
     Query& q = *static_cast<Query*>(args->userPtr);
     const LimitTessellation& self = *q.self;
-    const unsigned* t = &self.tris_[3 * static_cast<size_t>(args->primID)];
+    const unsigned* t = &self.tris_[3 * static_cast<size_t>(prim)];
     double a[3], b[3], c[3];
     for (int k = 0; k < 3; ++k) {
       a[k] = self.verts_[3 * t[0] + k];
@@ -235,12 +280,12 @@ class LimitTessellation {
       c[k] = self.verts_[3 * t[2] + k];
     }
     Candidate cand;
-    cand.prim = static_cast<int>(args->primID);
+    cand.prim = static_cast<int>(prim);
     detail::closest_point_on_triangle(q.x, a, b, c, cand.w);
     double cpt[3];
     for (int k = 0; k < 3; ++k) cpt[k] = cand.w[0] * a[k] + cand.w[1] * b[k] + cand.w[2] * c[k];
     cand.d = std::sqrt(detail::distance_squared3(cpt, q.x));
-    cand.sagitta = self.sagitta_[args->primID / 2];
+    cand.sagitta = self.sagitta_[prim / 2];
     if (cand.d - cand.sagitta > q.best_upper) return false;
     const double old_upper = q.best_upper;
     q.best_upper = std::min(q.best_upper, cand.d + cand.sagitta);
@@ -260,8 +305,8 @@ class LimitTessellation {
         if (q.cand[k].d > q.cand[worst].d) worst = k;
       if (cand.d < q.cand[worst].d) q.cand[worst] = cand;
     }
-    // Nothing farther than best_upper + the largest sagitta can matter.
-    const float radius = float((q.best_upper + self.max_sagitta_) * (1 + 1e-6)) + 1e-30f;
+    // Cells whose grown bounds lie farther than best_upper cannot matter.
+    const float radius = float(q.best_upper * (1 + 1e-6)) + 1e-30f;
     if (q.best_upper < old_upper && radius < args->query->radius) {
       args->query->radius = radius;
       return true;
@@ -273,7 +318,6 @@ class LimitTessellation {
   std::vector<float> verts_;
   std::vector<unsigned> tris_;
   std::vector<float> sagitta_;  ///< per grid cell
-  float max_sagitta_ = 0;
   RTCDevice device_ = nullptr;
   RTCScene scene_ = nullptr;
 };
@@ -526,12 +570,15 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
                           for (size_t blk = blocks.begin(); blk < blocks.end(); ++blk) {
                             const size_t b0 = begin + blk * kBlock, b1 = std::min(end, b0 + kBlock);
                             double near[3];
+                            SurfaceLocation near_at;
                             for (size_t i = b0; i < b1; ++i) {
                               const double x[3] = {skin[3 * i], skin[3 * i + 1], skin[3 * i + 2]};
-                              const LocalMin m = closest_point(
-                                  *surface, cp.data(), x, tess.starts(x, i > b0 ? near : nullptr),
-                                  opt.max_newton_iterations);
+                              const LocalMin m =
+                                  closest_point(*surface, cp.data(), x,
+                                                tess.starts(x, i > b0 ? near : nullptr, near_at),
+                                                opt.max_newton_iterations);
                               std::memcpy(near, m.P, sizeof near);
+                              near_at = m.at;
                               if (m.f <= max_f)
                                 locations[i] = {m.at.ptex_face, float(m.at.u), float(m.at.v)};
                             }
