@@ -435,18 +435,34 @@ bool preferred(const LocalMin& a, const LocalMin& b) {
   return a.f <= b.f + tie && a.at.ptex_face < b.at.ptex_face;
 }
 
-/// Closest point from a start location, following the minimum across ptex borders.
+/// Ptex faces a vertex's search has already minimized in, from any start.
+struct SearchedFaces {
+  static constexpr int kMax = 64;
+  int face[kMax];
+  int count = 0;
+  bool contains(int p) const { return std::find(face, face + count, p) != face + count; }
+  void add(int p) {
+    if (count < kMax) face[count++] = p;
+  }
+};
+
+/// Closest point from a start location, following the minimum across ptex borders. A walk stops
+/// at a face an earlier walk of this vertex minimized in: it would descend to the minimum found
+/// there again.
 LocalMin closest_point_from(const LimitSurface& surface, const double* cp, const double x[3],
-                            SurfaceLocation start, int max_iterations) {
+                            SurfaceLocation start, int max_iterations, SearchedFaces& searched) {
   LocalMin best = newton_in_face(surface, cp, x, start, max_iterations);
   int visited[16];
   int nvisited = 0;
   visited[nvisited++] = best.at.ptex_face;
+  searched.add(best.at.ptex_face);
   LocalMin cur = best;
   while (cur.exit_edge >= 0 && nvisited < 16) {
     const int next = surface.ptex_neighbor(cur.at.ptex_face, cur.exit_edge);
     if (next < 0 || std::find(visited, visited + nvisited, next) != visited + nvisited) break;
+    if (searched.contains(next)) break;
     visited[nvisited++] = next;
+    searched.add(next);
     // Seed in the neighbour: where the exit point lies on the shared edge. Edges are walked
     // counter-clockwise (edge 0: v = 0, 1: u = 1, 2: v = 1, 3: u = 0), so a shared edge runs the
     // other way in the neighbour; both ends of the correspondence are tried, which keeps the
@@ -492,10 +508,13 @@ LocalMin closest_point_from(const LimitSurface& surface, const double* cp, const
 LocalMin closest_point(const LimitSurface& surface, const double* cp, const double x[3],
                        const Starts& starts, int max_iterations) {
   LocalMin best;
+  SearchedFaces searched;
   for (int k = 0; k < starts.count; ++k) {
-    // Starts come nearest first; one whose region cannot beat the best distance found is skipped.
+    // Starts come nearest first; one whose region cannot beat the best distance found is skipped,
+    // and so is one in a face already searched.
     if (k > 0 && starts.lower_bound[k] >= std::sqrt(2.0 * best.f)) continue;
-    const LocalMin m = closest_point_from(surface, cp, x, starts.at[k], max_iterations);
+    if (searched.contains(starts.at[k].ptex_face)) continue;
+    const LocalMin m = closest_point_from(surface, cp, x, starts.at[k], max_iterations, searched);
     if (preferred(m, best)) best = m;
   }
   return best;
