@@ -139,11 +139,11 @@ class LimitTessellation {
   LimitTessellation(const LimitTessellation&) = delete;
   LimitTessellation& operator=(const LimitTessellation&) = delete;
 
-  /// Sagitta of the cell holding a location.
-  double sagitta_at(const SurfaceLocation& at) const {
+  /// The grid cell holding a location.
+  unsigned cell_at(const SurfaceLocation& at) const {
     const int i = std::clamp(static_cast<int>(at.u * rate_), 0, rate_ - 1);
     const int j = std::clamp(static_cast<int>(at.v * rate_), 0, rate_ - 1);
-    return sagitta_[static_cast<size_t>(at.ptex_face) * rate_ * rate_ + j * rate_ + i];
+    return static_cast<unsigned>(at.ptex_face * rate_ * rate_ + j * rate_ + i);
   }
 
   /// Start locations for a query point: in every ptex face whose triangles could hold the closest
@@ -162,19 +162,19 @@ class LimitTessellation {
     pq.y = float(x[1]);
     pq.z = float(x[2]);
     pq.time = 0.0f;
-    // `near` lies within its cell's sagitta s of that cell's triangles, so one of them is at most
-    // |x - near| + s away and best_upper (min of distance + sagitta) is at most |x - near| + 2 s.
-    // A candidate that can matter (distance - its sagitta <= best_upper) has its grown cell
-    // bounds within best_upper of x.
-    pq.radius =
-        near ? float((std::sqrt(detail::distance_squared3(x, near)) + 2.0 * sagitta_at(near_at)) *
-                     (1 + 1e-5)) +
-                   1e-30f
-             : INFINITY;
+    // A candidate that can matter (distance - its sagitta <= best_upper) has its grown cell bounds
+    // within best_upper of x, so the query starts from the best_upper of the cell that holds the
+    // neighbour's closest point: near x for a skin in order, it spares the traversal most cells.
+    pq.radius = INFINITY;
+    if (near) {
+      const unsigned cell = cell_at(near_at);
+      consider(q, 2 * cell);
+      consider(q, 2 * cell + 1);
+      pq.radius = radius_for(q.best_upper);
+    }
     RTCPointQueryContext ctx;
     rtcInitPointQueryContext(&ctx);
     rtcPointQuery(scene_, &pq, &ctx, &LimitTessellation::visit, &q);
-    if (q.count == 0 && near) return starts(x);  // unreachable by the bound above; stay safe
     // Insertion sort of at most kMaxStarts candidates, nearest first.
     for (int i = 1; i < q.count; ++i)
       for (int j = i; j > 0 && q.cand[j].d < q.cand[j - 1].d; --j)
@@ -262,15 +262,24 @@ class LimitTessellation {
     b.upper_z = hi[2];
   }
 
+  /// Query radius beyond which no cell can hold a candidate: best_upper and a float's rounding.
+  static float radius_for(double best_upper) { return float(best_upper * (1 + 1e-6)) + 1e-30f; }
+
+  /// Embree's callback for a cell: both its triangles, then the query shrinks to what can matter.
   static bool visit(RTCPointQueryFunctionArguments* args) {
-    bool shrunk = false;
-    for (unsigned tri = 2 * args->primID; tri < 2 * args->primID + 2; ++tri)
-      shrunk |= visit_triangle(args, tri);
-    return shrunk;
+    Query& q = *static_cast<Query*>(args->userPtr);
+    consider(q, 2 * args->primID);
+    consider(q, 2 * args->primID + 1);
+    const float radius = radius_for(q.best_upper);
+    if (radius < args->query->radius) {
+      args->query->radius = radius;
+      return true;
+    }
+    return false;
   }
 
-  static bool visit_triangle(RTCPointQueryFunctionArguments* args, unsigned prim) {
-    Query& q = *static_cast<Query*>(args->userPtr);
+  /// Adds triangle `prim` to the query's candidates and bound.
+  static void consider(Query& q, unsigned prim) {
     const LimitTessellation& self = *q.self;
     const unsigned* t = &self.tris_[3 * static_cast<size_t>(prim)];
     double a[3], b[3], c[3];
@@ -286,8 +295,7 @@ class LimitTessellation {
     for (int k = 0; k < 3; ++k) cpt[k] = cand.w[0] * a[k] + cand.w[1] * b[k] + cand.w[2] * c[k];
     cand.d = std::sqrt(detail::distance_squared3(cpt, q.x));
     cand.sagitta = self.sagitta_[prim / 2];
-    if (cand.d - cand.sagitta > q.best_upper) return false;
-    const double old_upper = q.best_upper;
+    if (cand.d - cand.sagitta > q.best_upper) return;
     q.best_upper = std::min(q.best_upper, cand.d + cand.sagitta);
     // Keep the nearest triangle per ptex face, and the kMaxStarts nearest faces.
     const int per_ptex = self.rate_ * self.rate_ * 2;
@@ -305,13 +313,6 @@ class LimitTessellation {
         if (q.cand[k].d > q.cand[worst].d) worst = k;
       if (cand.d < q.cand[worst].d) q.cand[worst] = cand;
     }
-    // Cells whose grown bounds lie farther than best_upper cannot matter.
-    const float radius = float(q.best_upper * (1 + 1e-6)) + 1e-30f;
-    if (q.best_upper < old_upper && radius < args->query->radius) {
-      args->query->radius = radius;
-      return true;
-    }
-    return false;
   }
 
   int rate_;
