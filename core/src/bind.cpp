@@ -546,7 +546,7 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
     check_weights(opt.translation_weights, n, "translation");
     check_weights(opt.rotation_weights, n, "rotation");
 
-    auto surface = LimitSurface::create(cage.topology, opt.surface);
+    auto surface = LimitSurface::create(cage.topology, opt.surface, true);  // validated above
     const double per_ptex = double(n) / surface->ptex_face_count();
     // Measured on 1024- and 10000-quad and 968- and 10082-triangle cages with 10k..1M skins: these
     // thresholds pick the fastest rate or one within 5 % of it (the previous 4 / 16 ones cost up
@@ -620,8 +620,9 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
     if (!opt.rotation_weights.empty())
       r.assign(opt.rotation_weights.data, opt.rotation_weights.data + n);
     if (surface_out != nullptr) *surface_out = surface;
-    return BindTable(cage, opt.surface, std::vector<float>(skin.data, skin.data + skin.size),
-                     std::move(locations), std::move(t), std::move(r),
+    return BindTable(BindTable::CageValidated{}, cage, opt.surface,
+                     std::vector<float>(skin.data, skin.data + skin.size), std::move(locations),
+                     std::move(t), std::move(r),
                      std::vector<int>(opt.skin_face_sizes.data,
                                       opt.skin_face_sizes.data + opt.skin_face_sizes.size),
                      std::vector<int>(opt.skin_face_vertices.data,

@@ -330,13 +330,21 @@ LiveSurfaces& live_surfaces() {
 
 std::shared_ptr<const LimitSurface> LimitSurface::create(const CageTopology& topology,
                                                          const LimitSurfaceOptions& options) {
+  return create(topology, options, false);
+}
+
+std::shared_ptr<const LimitSurface> LimitSurface::create(const CageTopology& topology,
+                                                         const LimitSurfaceOptions& options,
+                                                         bool topology_validated) {
   LiveSurfaces& live = live_surfaces();
   {
     std::lock_guard<std::mutex> lock(live.mutex);
     if (std::shared_ptr<const LimitSurface> s = live.find(topology, options)) return s;
   }
   // Built outside the lock; if another thread built the same surface meanwhile, its one is kept
-  // and shared, so every caller ends up with the same object.
+  // and shared, so every caller ends up with the same object. A live surface's topology was
+  // validated when it was built, so only a new one validates.
+  if (!topology_validated) validate_topology(topology);
   std::shared_ptr<const LimitSurface> built = build(topology, options);
   std::lock_guard<std::mutex> lock(live.mutex);
   if (std::shared_ptr<const LimitSurface> s = live.find(topology, options)) return s;
@@ -346,7 +354,6 @@ std::shared_ptr<const LimitSurface> LimitSurface::create(const CageTopology& top
 
 std::shared_ptr<const LimitSurface> LimitSurface::build(const CageTopology& topology,
                                                         const LimitSurfaceOptions& options) {
-  validate_topology(topology);
   if (options.isolation_level < 1 || options.isolation_level > 10)
     throw Error(
         ErrorCode::OutOfRange,

@@ -1,9 +1,10 @@
 // ptframes — binding a skin to the limit surface of an affector cage.
 //
-// bind_to_limit_surface() is the factory; BindTable is the immutable table it builds: for every skin
-// vertex the closest point of the limit surface (ptex face, u, v), plus everything needed to deform
-// later without the original inputs (rest cage, bind-time skin, default frame weights). Deforming is
-// evaluating the table (deformer.h); the table serializes to the versioned format of bind_io.h.
+// bind_to_limit_surface() is the factory; BindTable is the immutable table it builds: for every
+// skin vertex the closest point of the limit surface (ptex face, u, v), plus everything needed to
+// deform later without the original inputs (rest cage, bind-time skin, default frame weights).
+// Deforming is evaluating the table (deformer.h); the table serializes to the versioned format of
+// bind_io.h.
 #pragma once
 
 #include <cstdint>
@@ -41,8 +42,8 @@ struct BindOptions {
   Span<const float> translation_weights;
   /// Optional per-vertex rotation weights r (#N values in [0,1]); empty: default_weights.
   Span<const float> rotation_weights;
-  /// Optional skin faces (#F sizes, sum(sizes) indices into the skin), stored with the table only so
-  /// that tools can write the deformed skin as a mesh without the original file (`ptf deform`
+  /// Optional skin faces (#F sizes, sum(sizes) indices into the skin), stored with the table only
+  /// so that tools can write the deformed skin as a mesh without the original file (`ptf deform`
   /// without --mesh). The binding itself never uses them.
   Span<const int> skin_face_sizes;
   Span<const int> skin_face_vertices;
@@ -95,12 +96,23 @@ class BindTable {
   std::vector<float> rotation_weights_;
   std::vector<int> skin_face_sizes_;
   std::vector<int> skin_face_vertices_;
+
+  /// The constructor without validating the cage again (the bind validated it).
+  struct CageValidated {};
+  BindTable(CageValidated, Cage rest_cage, LimitSurfaceOptions surface,
+            std::vector<float> rest_skin, std::vector<BoundLocation> locations,
+            std::vector<float> translation_weights, std::vector<float> rotation_weights,
+            std::vector<int> skin_face_sizes, std::vector<int> skin_face_vertices);
+  void validate_parts(bool cage) const;
+  friend BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin_positions,
+                                         const BindOptions& options,
+                                         std::shared_ptr<const LimitSurface>* surface_out);
 };
 
 /// Binds every skin vertex to the closest point of the cage's limit surface: a tessellation of the
 /// limit surface in an Embree BVH gives the start, Newton iterations on the patches (crossing ptex
-/// borders) refine it. The result's distance exceeds the true minimum by at most ~1e-4 of the cage's
-/// bounding-box diagonal (see tests/core/bind_test.cpp).
+/// borders) refine it. The result's distance exceeds the true minimum by at most ~1e-4 of the
+/// cage's bounding-box diagonal (see tests/core/bind_test.cpp).
 ///   cage           validated here (validate_cage); positions are the rest pose
 ///   skin_positions #N*3 skin vertex positions, N >= 1, finite
 ///   surface_out    if not null, receives the limit surface the bind built: hand it to the

@@ -14,6 +14,11 @@
 
 namespace ptf {
 
+class BindTable;
+struct BindOptions;
+template <class T>
+struct Span;
+
 struct LimitSurfaceOptions {
   /// Adaptive isolation depth of sharp features: a semi-sharp crease of sharpness s is exact when
   /// isolation_level >= ceil(s); infinitely sharp creases are exact at any level (1..10).
@@ -103,9 +108,18 @@ class LimitSurface {
 
  private:
   LimitSurface();
-  /// create() without looking for a live surface.
+  /// create(), optionally without validating the topology again.
+  static std::shared_ptr<const LimitSurface> create(const CageTopology& topology,
+                                                    const LimitSurfaceOptions& options,
+                                                    bool topology_validated);
+  /// Builds a surface of a validated topology (create() without looking for a live surface).
   static std::shared_ptr<const LimitSurface> build(const CageTopology& topology,
                                                    const LimitSurfaceOptions& options);
+  // The bind validates its cage first and creates the surface without repeating that (OpenMesh
+  // connectivity: 3 ms on a 10000-face cage, a tenth of binding 10k vertices to it).
+  friend BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin_positions,
+                                         const BindOptions& options,
+                                         std::shared_ptr<const LimitSurface>* surface_out);
   std::unique_ptr<Impl> impl_;
 };
 
