@@ -62,8 +62,7 @@ class LimitTessellation {
     const int nptex = surface.ptex_face_count();
     const int row = rate + 1;
     const size_t nverts = static_cast<size_t>(nptex) * row * row;
-    // +1 vertex of padding: Embree reads vertex buffers in 16-byte loads.
-    verts_.resize(3 * (nverts + 1));
+    verts_.resize(3 * nverts);
     tris_.resize(static_cast<size_t>(nptex) * rate * rate * 2 * 3);
     sagitta_.resize(static_cast<size_t>(nptex) * rate * rate);
     tbb::parallel_for(0, nptex, [&](int p) {

@@ -186,8 +186,9 @@ void factorize_points(const std::vector<int>& points, int cage_vertices, const M
 /// part of the control points; factorize_local_points adds the rest). OpenSubdiv's
 /// StencilTableFactory does the same but merges weights by linear search, and appending the local
 /// points copies its table: on a 10082-triangle cage isolated to depth 8 (4.3M refined vertices,
-/// 47M weights) those took 7 s where this and the local points take 1.5. The subdivision masks
-/// come from Far::PrimvarRefiner itself, so the rules (creases, boundaries) are OpenSubdiv's.
+/// 57M weights) those took 7 of the surface's 8.3 s, which is now 3.0 s with this running beside
+/// the patch table. The subdivision masks come from Far::PrimvarRefiner itself, so the rules
+/// (creases, boundaries) are OpenSubdiv's.
 void factorize_refined_vertices(const Far::TopologyRefiner& refiner,
                                 tbb::enumerable_thread_specific<StencilScratch>& scratch,
                                 ControlStencils& out) {
@@ -219,9 +220,8 @@ void factorize_refined_vertices(const Far::TopologyRefiner& refiner,
     RecordingLevel recorder{&masks, first};
     primvar.Interpolate(level, parents, recorder);
     if (masks.interleaved)
-      throw Error(ErrorCode::DegenerateGeometry,
-                  "OpenSubdiv interleaved the subdivision masks of "
-                  "refinement level " +
+      throw Error(ErrorCode::DegenerateGeometry,  // never seen: refuse rather than guess
+                  "OpenSubdiv interleaved the subdivision masks of refinement level " +
                       std::to_string(level));
 
     // Face points depend on the level above only; edge and vertex points also on face points of
