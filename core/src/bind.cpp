@@ -80,8 +80,8 @@ class LimitTessellation {
       for (int j = 0; j < row; ++j)
         for (int i = 0; i < row; ++i)
           for (int c = 0; c < 3; ++c)
-            grid[3 * (j * row + i) + c] =
-                float(half[3 * (static_cast<size_t>(2 * j) * fine + 2 * i) + c]);
+            grid[3 * (j * row + i) + c] = float(
+                half[3 * (static_cast<size_t>(2 * j) * fine + 2 * static_cast<size_t>(i)) + c]);
       unsigned* t = &tris_[static_cast<size_t>(p) * rate * rate * 6];
       const unsigned base = static_cast<unsigned>(p) * row * row;
       for (int j = 0; j < rate; ++j)
@@ -97,8 +97,9 @@ class LimitTessellation {
           double dev = 0;
           const double mids[5][2] = {{0.5, 0.5}, {0.5, 0}, {0.5, 1}, {0, 0.5}, {1, 0.5}};
           for (const auto& m : mids) {
-            const double* P = &half[3 * (static_cast<size_t>(2 * j + int(2 * m[1])) * fine + 2 * i +
-                                         int(2 * m[0]))];
+            const int row_j = 2 * j + int(2 * m[1]);
+            const double* P = &half[3 * (static_cast<size_t>(row_j) * fine +
+                                         static_cast<size_t>(2 * i + int(2 * m[0])))];
             for (int c = 0; c < 3; ++c) {
               const double bil = (1 - m[0]) * (1 - m[1]) * grid[3 * (j * row + i) + c] +
                                  m[0] * (1 - m[1]) * grid[3 * (j * row + i + 1) + c] +
@@ -107,7 +108,7 @@ class LimitTessellation {
               dev = std::max(dev, std::abs(P[c] - bil));
             }
           }
-          sagitta_[static_cast<size_t>(p) * rate * rate + j * rate + i] =
+          sagitta_[static_cast<size_t>(p) * rate * rate + static_cast<size_t>(j * rate + i)] =
               float(2.0 * std::sqrt(3.0) * dev);
         }
     });

@@ -521,7 +521,7 @@ void evaluate_regular(const Far::PatchParam& param, Far::ConstIndexArray cvs, co
   for (int i = 0; i < 4; ++i) {  // rows along v, columns along u
     double row[3] = {0, 0, 0}, row_u[3] = {0, 0, 0}, row_uu[3] = {0, 0, 0};
     for (int j = 0; j < 4; ++j) {
-      const double* x = cp + 3 * cvs[4 * i + j];
+      const double* x = cp + 3 * static_cast<size_t>(cvs[4 * i + j]);
       for (int c = 0; c < 3; ++c) {
         row[c] += Bs[j] * x[c];
         row_u[c] += Ds[j] * x[c];
