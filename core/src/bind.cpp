@@ -339,6 +339,7 @@ LocalMin newton_in_face(const LimitSurface& surface, const double* cp, const dou
     detail::sub3(s.P, x, d);
     return 0.5 * dot3(d, d);
   };
+  if (!std::isfinite(at.u) || !std::isfinite(at.v)) at = {at.ptex_face, 0.5, 0.5};
   at.u = std::clamp(at.u, 0.0, 1.0);
   at.v = std::clamp(at.v, 0.0, 1.0);
   SurfaceSample s;
@@ -574,6 +575,14 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
     const LimitTessellation tess(*surface, cp.data(), rate);
 
     std::vector<BoundLocation> locations(n);
+    // A vertex whose search found no finite closest point is an error, never a silently unbound
+    // vertex; the lowest such index is reported, whatever the thread count.
+    std::atomic<size_t> lost{n};
+    const auto note_lost = [&lost](size_t i) {
+      size_t seen = lost.load();
+      while (i < seen && !lost.compare_exchange_weak(seen, i)) {
+      }
+    };
     const double max_f =
         std::isinf(opt.max_distance) ? INFINITY : 0.5 * opt.max_distance * opt.max_distance;
     // Batches between progress reports; the callback always runs on the calling thread.
@@ -591,19 +600,28 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
                             const size_t b0 = begin + blk * kBlock, b1 = std::min(end, b0 + kBlock);
                             double near[3];
                             SurfaceLocation near_at;
+                            bool have_near = false;  // the previous vertex found a closest point
                             for (size_t i = b0; i < b1; ++i) {
                               const double x[3] = {skin[3 * i], skin[3 * i + 1], skin[3 * i + 2]};
                               const LocalMin m =
                                   closest_point(*surface, cp.data(), x,
-                                                tess.starts(x, i > b0 ? near : nullptr, near_at),
+                                                tess.starts(x, have_near ? near : nullptr, near_at),
                                                 opt.max_newton_iterations);
+                              have_near = m.at.ptex_face >= 0 && std::isfinite(m.f);
                               std::memcpy(near, m.P, sizeof near);
                               near_at = m.at;
                               if (m.f <= max_f)
                                 locations[i] = {m.at.ptex_face, float(m.at.u), float(m.at.v)};
+                              else if (!have_near)
+                                note_lost(i);
                             }
                           }
                         });
+      if (lost.load() < n)
+        throw Error(ErrorCode::DegenerateGeometry,
+                    "skin vertex " + std::to_string(lost.load()) +
+                        " found no closest point on the affector's limit surface (its patches "
+                        "evaluate to non-finite values there)");
       if (opt.progress) {
         const auto now = std::chrono::steady_clock::now();
         if (end == n || now - last_report > std::chrono::milliseconds(200)) {

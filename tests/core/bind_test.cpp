@@ -191,6 +191,31 @@ TEST(Bind, TessellationRateChangesCostNotResult) {
   }
 }
 
+// Found by fuzz_affector: a quad with two coincident corners has tessellation triangles with a
+// zero-length edge, whose closest point came out NaN and left a vertex silently unbound.
+TEST(Bind, QuadWithCoincidentCornersBindsEveryVertex) {
+  Cage c;
+  c.positions = {-1, -1, -1, -1, -1, -1, 4, 6, 0, -1, -1, 6};
+  c.topology.vertex_count = 4;
+  c.topology.face_sizes = {4};
+  c.topology.face_vertices = {0, 1, 2, 3};
+  c.topology.boundary = BoundaryInterpolation::EdgeAndCorner;
+  const std::vector<float> skin = {0, 0, 0, -1, -1, -1, -2, -2, -2, 10, -40, 0, 12, 10, 8};
+  BindOptions o;
+  o.surface.isolation_level = 4;
+  o.surface.smooth_level = 3;
+  for (int rate : {1, 2, 4}) {
+    o.tessellation_rate = rate;
+    const BindTable t = bind_to_limit_surface(c, skin, o);
+    for (size_t i = 0; i < t.skin_vertex_count(); ++i) {
+      const BoundLocation& l = t.locations()[i];
+      EXPECT_EQ(l.ptex_face, 0) << "rate " << rate << " vertex " << i;
+      EXPECT_TRUE(std::isfinite(l.u) && std::isfinite(l.v)) << "rate " << rate << " vertex " << i;
+    }
+  }
+  EXPECT_LT(worst_excess(c, skin), kBindAccuracy);
+}
+
 TEST(Bind, FarAwayVerticesStillBind) {
   const Cage c = test::cube();
   const std::vector<float> skin = {1e6f, 2e6f, -3e6f, 0.f, 0.f, 1e7f};
