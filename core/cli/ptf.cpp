@@ -30,7 +30,8 @@ const char* kUsage =
     "             [--translation-weights FILE] [--rotation-weights FILE] [--max-distance D]\n"
     "             [--boundary edge-only|edge-and-corner] [--quiet] -o BIND.ptfb\n"
     "  ptf deform BIND.ptfb --affector POSED_CAGE.obj [--mesh SKIN_INPUT.obj]\n"
-    "             [--translation-weights FILE] [--rotation-weights FILE] [--strength S] -o OUT.obj\n"
+    "             [--translation-weights FILE] [--rotation-weights FILE] [--strength S] -o "
+    "OUT.obj\n"
     "  ptf info   BIND.ptfb\n";
 
 struct UsageError : std::runtime_error {
@@ -115,14 +116,15 @@ int cmd_bind(int argc, char** argv) {
          {"--quiet"});
   if (!a.positional.empty()) throw UsageError("unexpected argument " + a.positional[0]);
   const std::string out = a.has("-o") ? a.get("-o") : a.get("--output");
-  const ptf::BoundaryInterpolation boundary =
-      a.has("--boundary") ? parse_boundary(a.get("--boundary"))
-                          : ptf::BoundaryInterpolation::EdgeOnly;
+  const ptf::BoundaryInterpolation boundary = a.has("--boundary")
+                                                  ? parse_boundary(a.get("--boundary"))
+                                                  : ptf::BoundaryInterpolation::EdgeOnly;
   const ptf::Cage cage = ptf::read_obj_cage(a.get("--affector"), boundary);
   const ptf::PolyMesh skin = ptf::read_obj(a.get("--mesh"));
   ptf::BindOptions opt;
   if (a.has("--frame-type"))
-    opt.default_weights = ptf::frame_type_weights(ptf::parse_frame_type(a.get("--frame-type").c_str()));
+    opt.default_weights =
+        ptf::frame_type_weights(ptf::parse_frame_type(a.get("--frame-type").c_str()));
   std::vector<float> tw, rw;
   if (a.has("--translation-weights"))
     tw = ptf::read_weights(a.get("--translation-weights"), skin.vertex_count());
@@ -130,7 +132,8 @@ int cmd_bind(int argc, char** argv) {
     rw = ptf::read_weights(a.get("--rotation-weights"), skin.vertex_count());
   opt.translation_weights = tw;
   opt.rotation_weights = rw;
-  if (a.has("--max-distance")) opt.max_distance = parse_number(a.get("--max-distance"), "max distance");
+  if (a.has("--max-distance"))
+    opt.max_distance = parse_number(a.get("--max-distance"), "max distance");
   opt.skin_face_sizes = skin.face_sizes;
   opt.skin_face_vertices = skin.face_vertices;
   ProgressBar bar(!a.has("--quiet"));
@@ -148,7 +151,8 @@ int cmd_deform(int argc, char** argv) {
   if (a.positional.size() != 1) throw UsageError("deform takes one bind file");
   const std::string out = a.has("-o") ? a.get("-o") : a.get("--output");
   auto table = std::make_shared<const ptf::BindTable>(ptf::load_bind_table(a.positional[0]));
-  const ptf::Cage posed = ptf::read_obj_cage(a.get("--affector"), table->rest_cage().topology.boundary);
+  const ptf::Cage posed =
+      ptf::read_obj_cage(a.get("--affector"), table->rest_cage().topology.boundary);
   ptf::check_same_topology(table->rest_cage().topology, posed.topology);
   ptf::PolyMesh skin;
   if (a.has("--mesh")) {
@@ -186,10 +190,14 @@ int cmd_info(int argc, char** argv) {
   size_t poly = 0, limit = 0, poly_translation = 0, mixed = 0;
   for (size_t i = 0; i < t.skin_vertex_count(); ++i) {
     const float tw = t.translation_weights()[i], rw = t.rotation_weights()[i];
-    if (tw == 1 && rw == 1) ++poly;
-    else if (tw == 0 && rw == 0) ++limit;
-    else if (tw == 1 && rw == 0) ++poly_translation;
-    else ++mixed;
+    if (tw == 1 && rw == 1)
+      ++poly;
+    else if (tw == 0 && rw == 0)
+      ++limit;
+    else if (tw == 1 && rw == 0)
+      ++poly_translation;
+    else
+      ++mixed;
   }
   const ptf::CageTopology& c = t.rest_cage().topology;
   std::printf(
@@ -200,7 +208,8 @@ int cmd_info(int argc, char** argv) {
       "  \"unbound_vertices\": %zu,\n"
       "  \"affector\": {\"vertices\": %d, \"faces\": %d, \"creases\": %zu, \"corners\": %zu, "
       "\"boundary\": \"%s\", \"isolation_level\": %d, \"smooth_level\": %d},\n"
-      "  \"frame_types\": {\"poly\": %zu, \"limit\": %zu, \"poly_translation\": %zu, \"mixed\": %zu}\n"
+      "  \"frame_types\": {\"poly\": %zu, \"limit\": %zu, \"poly_translation\": %zu, \"mixed\": "
+      "%zu}\n"
       "}\n",
       ptf::kBindFormatVersion, t.skin_vertex_count(), t.skin_vertex_count() - t.unbound_count(),
       t.unbound_count(), c.vertex_count, c.face_count(), c.edge_sharpness.size(),

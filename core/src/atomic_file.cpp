@@ -14,13 +14,13 @@
 
 namespace ptf::detail {
 
-void write_file_atomically(const std::string& path, const std::function<void(std::ostream&)>& write) {
+void write_file_atomically(const std::string& path,
+                           const std::function<void(std::ostream&)>& write) {
   std::vector<char> tmpl(path.begin(), path.end());
   const char suffix[] = ".tmp-XXXXXX";
   tmpl.insert(tmpl.end(), suffix, suffix + sizeof suffix);  // includes the terminating NUL
   const int fd = mkstemp(tmpl.data());
-  if (fd < 0)
-    throw Error(ErrorCode::Io, "cannot write '" + path + "': " + std::strerror(errno));
+  if (fd < 0) throw Error(ErrorCode::Io, "cannot write '" + path + "': " + std::strerror(errno));
   fchmod(fd, 0644);  // mkstemp creates 0600; outputs are ordinary files
   close(fd);
   const std::string tmp(tmpl.data());
@@ -33,8 +33,8 @@ void write_file_atomically(const std::string& path, const std::function<void(std
       if (!os) throw Error(ErrorCode::Io, "writing '" + path + "' failed (disk full?)");
     }
     if (std::rename(tmp.c_str(), path.c_str()) != 0)
-      throw Error(ErrorCode::Io, "cannot move the new file to '" + path + "': " +
-                                     std::strerror(errno));
+      throw Error(ErrorCode::Io,
+                  "cannot move the new file to '" + path + "': " + std::strerror(errno));
   } catch (...) {
     std::remove(tmp.c_str());
     throw;

@@ -10,6 +10,7 @@ namespace ptf::detail {
 
 /// Calls `write` with a stream on a temporary file next to `path`, then renames it to `path`.
 /// Throws ptf::Error(Io) naming the path on any failure; the temporary is removed.
-void write_file_atomically(const std::string& path, const std::function<void(std::ostream&)>& write);
+void write_file_atomically(const std::string& path,
+                           const std::function<void(std::ostream&)>& write);
 
 }  // namespace ptf::detail

@@ -109,10 +109,11 @@ std::vector<uint8_t> serialize_bind_table(const BindTable& t) {
   const CageTopology& topo = t.rest_cage().topology;
   Writer w;
   const size_t n = t.skin_vertex_count();
-  w.buf.reserve(kHeaderSize + 4 * (8 + 2 * 3 + topo.face_sizes.size() + topo.face_vertices.size() +
-                                   3 * topo.edge_sharpness.size() + 2 * topo.vertex_sharpness.size() +
-                                   t.rest_cage().positions.size() + 8 * n + t.skin_face_sizes().size() +
-                                   t.skin_face_vertices().size()));
+  w.buf.reserve(kHeaderSize +
+                4 * (8 + 2 * 3 + topo.face_sizes.size() + topo.face_vertices.size() +
+                     3 * topo.edge_sharpness.size() + 2 * topo.vertex_sharpness.size() +
+                     t.rest_cage().positions.size() + 8 * n + t.skin_face_sizes().size() +
+                     t.skin_face_vertices().size()));
   w.buf.resize(kHeaderSize);  // filled in below, once the payload's checksum is known
   w.u32(static_cast<uint32_t>(topo.vertex_count));
   w.u32(static_cast<uint32_t>(topo.face_count()));
@@ -172,22 +173,22 @@ BindTable deserialize_bind_table(const uint8_t* data, size_t size) {
   const uint32_t version = h.u32();
   if (version == 0) throw Error(ErrorCode::BindDataCorrupt, "bind data has format version 0");
   if (version > kBindFormatVersion)
-    throw Error(ErrorCode::BindDataVersion,
-                "bind data format version " + std::to_string(version) +
-                    " is newer than this ptframes reads (up to " +
-                    std::to_string(kBindFormatVersion) + "); update ptframes or rebind");
+    throw Error(ErrorCode::BindDataVersion, "bind data format version " + std::to_string(version) +
+                                                " is newer than this ptframes reads (up to " +
+                                                std::to_string(kBindFormatVersion) +
+                                                "); update ptframes or rebind");
   const uint32_t header_size = h.u32();
   if (header_size != kHeaderSize)
-    throw Error(ErrorCode::BindDataCorrupt, "bind data header size " +
-                                                std::to_string(header_size) + " is invalid");
+    throw Error(ErrorCode::BindDataCorrupt,
+                "bind data header size " + std::to_string(header_size) + " is invalid");
   h.u32();  // flags: none defined in version 1
   const uint64_t payload_size = h.u64();
   const uint32_t crc = h.u32();
   h.u32();
   if (payload_size > size - kHeaderSize)
-    throw Error(ErrorCode::BindDataTruncated,
-                "bind data is truncated (" + std::to_string(size - kHeaderSize) + " of " +
-                    std::to_string(payload_size) + " payload bytes)");
+    throw Error(ErrorCode::BindDataTruncated, "bind data is truncated (" +
+                                                  std::to_string(size - kHeaderSize) + " of " +
+                                                  std::to_string(payload_size) + " payload bytes)");
   if (payload_size < size - kHeaderSize)
     throw Error(ErrorCode::BindDataCorrupt, "bind data has trailing bytes after its payload");
   const uint8_t* payload = data + kHeaderSize;
@@ -201,12 +202,12 @@ BindTable deserialize_bind_table(const uint8_t* data, size_t size) {
   if (nv > kMaxCount || nf > kMaxCount || nfv > kMaxCount || ne > kMaxCount || nc > kMaxCount ||
       ns > kMaxCount || nsf > kMaxCount || nsfv > kMaxCount)
     throw Error(ErrorCode::BindDataCorrupt, "bind data counts are implausible");
-  const uint64_t expected = r.pos + 4 * (nf + nfv + 3 * ne + 2 * nc + 3 * nv + 3 * ns + 3 * ns +
-                                         2 * ns + nsf + nsfv);
+  const uint64_t expected =
+      r.pos + 4 * (nf + nfv + 3 * ne + 2 * nc + 3 * nv + 3 * ns + 3 * ns + 2 * ns + nsf + nsfv);
   if (expected != payload_size)
-    throw Error(ErrorCode::BindDataCorrupt, "bind data sizes are inconsistent (payload of " +
-                                                std::to_string(payload_size) + " bytes, counts need " +
-                                                std::to_string(expected) + ")");
+    throw Error(ErrorCode::BindDataCorrupt,
+                "bind data sizes are inconsistent (payload of " + std::to_string(payload_size) +
+                    " bytes, counts need " + std::to_string(expected) + ")");
   if (boundary > 1) throw Error(ErrorCode::BindDataCorrupt, "bind data boundary rule is unknown");
 
   Cage cage;

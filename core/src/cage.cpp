@@ -1,18 +1,18 @@
 // Cage validation. OpenSubdiv accepts degenerate input silently (zero-area faces, NaN, repeated
 // vertices), so everything a limit surface needs is checked here, with messages naming the culprit.
-#include <OpenMesh/Core/Mesh/PolyConnectivity.hh>
-#include <OpenMesh/Core/System/omstream.hh>
+#include "ptframes/cage.h"
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_reduce.h>
 
+#include <OpenMesh/Core/Mesh/PolyConnectivity.hh>
+#include <OpenMesh/Core/System/omstream.hh>
 #include <algorithm>
 #include <cmath>
 #include <mutex>
 #include <string>
 #include <unordered_set>
 
-#include "ptframes/cage.h"
 #include "ptframes/error.h"
 #include "vec.h"
 
@@ -62,8 +62,8 @@ void check_manifold(const CageTopology& t) {
 
 void validate_topology(const CageTopology& t) {
   if (t.vertex_count <= 0 || t.face_sizes.empty())
-    throw Error(ErrorCode::EmptyMesh, "affector has no " +
-                                          std::string(t.vertex_count <= 0 ? "vertices" : "faces"));
+    throw Error(ErrorCode::EmptyMesh,
+                "affector has no " + std::string(t.vertex_count <= 0 ? "vertices" : "faces"));
   size_t total = 0;
   for (int f = 0; f < t.face_count(); ++f) {
     if (t.face_sizes[f] < 3)
@@ -82,9 +82,8 @@ void validate_topology(const CageTopology& t) {
     for (int k = 0; k < n; ++k) {
       const int v = t.face_vertices[offset + k];
       if (v < 0 || v >= t.vertex_count)
-        throw Error(ErrorCode::InvalidFace, "affector face " + std::to_string(f) +
-                                                " uses vertex " + std::to_string(v) +
-                                                ", out of range [0, " +
+        throw Error(ErrorCode::InvalidFace, "affector face " + std::to_string(f) + " uses vertex " +
+                                                std::to_string(v) + ", out of range [0, " +
                                                 std::to_string(t.vertex_count) + ")");
       for (int j = 0; j < k; ++j)
         if (t.face_vertices[offset + j] == v)

@@ -285,8 +285,8 @@ PTF_INLINE void eval_cage_mixed(const MixedLanes& m, vf u, vf v, V3& C, V3& Cu, 
 
 /// A group's limit point and derivatives: from its patch's shared control points, or per lane for
 /// a mixed group (`lanes` is only read then).
-PTF_INLINE void group_limit(const Layout& L, const Pose& pose, const Group& grp, const MixedLanes& lanes,
-                            vf u, vf v, V3& P, V3& Du, V3& Dv) {
+PTF_INLINE void group_limit(const Layout& L, const Pose& pose, const Group& grp,
+                            const MixedLanes& lanes, vf u, vf v, V3& P, V3& Du, V3& Dv) {
   if (grp.patch < 0)
     eval_limit_mixed(lanes, u, v, P, Du, Dv);
   else
@@ -294,8 +294,8 @@ PTF_INLINE void group_limit(const Layout& L, const Pose& pose, const Group& grp,
 }
 
 /// A group's cage point and derivatives, likewise.
-PTF_INLINE void group_cage(const Layout& L, const Pose& pose, const Group& grp, const MixedLanes& lanes,
-                           vf u, vf v, V3& C, V3& Cu, V3& Cv) {
+PTF_INLINE void group_cage(const Layout& L, const Pose& pose, const Group& grp,
+                           const MixedLanes& lanes, vf u, vf v, V3& C, V3& Cu, V3& Cv) {
   if (grp.patch < 0)
     eval_cage_mixed(lanes, u, v, C, Cu, Cv);
   else

@@ -1,9 +1,10 @@
+#include "ptframes/frame.h"
+
 #include <cmath>
 #include <cstring>
 #include <string>
 
 #include "ptframes/error.h"
-#include "ptframes/frame.h"
 #include "ptframes/limit_surface.h"
 #include "vec.h"
 
@@ -25,9 +26,12 @@ FrameType parse_frame_type(const char* name) {
 
 const char* frame_type_name(FrameType type) {
   switch (type) {
-    case FrameType::Poly: return "poly";
-    case FrameType::Limit: return "limit";
-    case FrameType::PolyTranslation: return "poly-translation";
+    case FrameType::Poly:
+      return "poly";
+    case FrameType::Limit:
+      return "limit";
+    case FrameType::PolyTranslation:
+      return "poly-translation";
   }
   return "poly-translation";
 }

@@ -8,7 +8,6 @@
 #include <OpenMesh/Core/IO/MeshIO.hh>
 #include <OpenMesh/Core/IO/importer/BaseImporter.hh>
 #include <OpenMesh/Core/System/omstream.hh>
-
 #include <cctype>
 #include <cerrno>
 #include <cmath>
@@ -114,7 +113,7 @@ ObjSideInfo scan_obj(const std::string& path) {
     // Records are recognised as OpenMesh's reader does: trim " \t\r\n", skip empty lines,
     // comments and lines starting with other whitespace, then the keyword is the first token.
     const size_t first = line.find_first_not_of(" \t\r\n");
-    if (first == std::string::npos || line[first] == '#' ) continue;
+    if (first == std::string::npos || line[first] == '#') continue;
     const size_t last = line.find_last_not_of(" \t\r\n");
     const std::string record = line.substr(first, last - first + 1);
     if (std::isspace(static_cast<unsigned char>(record[0]))) continue;
@@ -169,12 +168,12 @@ static PolyMesh read_obj_with(const std::string& path, const ObjSideInfo& info) 
   for (size_t i = 0; i < mesh.face_vertices.size(); ++i)
     if (mesh.face_vertices[i] >= static_cast<int>(mesh.vertex_count()))
       throw Error(ErrorCode::Parse, "'" + path + "' has a face using vertex " +
-                                        std::to_string(mesh.face_vertices[i] + 1) +
-                                        " but only " + std::to_string(mesh.vertex_count()) +
-                                        " vertices");
+                                        std::to_string(mesh.face_vertices[i] + 1) + " but only " +
+                                        std::to_string(mesh.vertex_count()) + " vertices");
   if (mesh.face_sizes.size() != info.face_lines.size())
     throw Error(ErrorCode::Parse,
-                "'" + path + "': " + std::to_string(info.face_lines.size() - mesh.face_sizes.size()) +
+                "'" + path +
+                    "': " + std::to_string(info.face_lines.size() - mesh.face_sizes.size()) +
                     " face record(s) have fewer than three distinct vertices (a repeated or "
                     "missing index); fix the file");
   for (float x : mesh.positions)
@@ -183,7 +182,9 @@ static PolyMesh read_obj_with(const std::string& path, const ObjSideInfo& info) 
   return mesh;
 }
 
-PolyMesh read_obj(const std::string& path) { return read_obj_with(path, scan_obj(path)); }
+PolyMesh read_obj(const std::string& path) {
+  return read_obj_with(path, scan_obj(path));
+}
 
 Cage read_obj_cage(const std::string& path, BoundaryInterpolation boundary) {
   const ObjSideInfo info = scan_obj(path);
@@ -210,7 +211,8 @@ Cage read_obj_cage(const std::string& path, BoundaryInterpolation boundary) {
       throw fail("tag '" + name + "' has invalid counts '" + counts + "'");
     if (name == "crease") {
       if (ni % 2 != 0 || nf < 1 || ns != 0)
-        throw fail("crease tag needs 2k vertex indices and one sharpness, e.g. 't crease 2/1/0 A B S'");
+        throw fail(
+            "crease tag needs 2k vertex indices and one sharpness, e.g. 't crease 2/1/0 A B S'");
       std::vector<int> idx(static_cast<size_t>(ni));
       for (int& v : idx)
         if (!(ss >> v)) throw fail("crease tag is missing a vertex index");
@@ -231,7 +233,8 @@ Cage read_obj_cage(const std::string& path, BoundaryInterpolation boundary) {
       for (float& s : sharp)
         if (!(ss >> s)) throw fail("corner tag is missing its sharpness");
       for (int k = 0; k < ni; ++k)
-        cage.topology.vertex_sharpness.push_back({idx[k], sharp[nf == 1 ? 0 : std::min(k, nf - 1)]});
+        cage.topology.vertex_sharpness.push_back(
+            {idx[k], sharp[nf == 1 ? 0 : std::min(k, nf - 1)]});
     } else {
       throw fail("unsupported tag '" + name + "' (ptframes reads crease and corner)");
     }
@@ -278,11 +281,11 @@ std::vector<float> read_weights(const std::string& path, size_t expected_count) 
     const double x = std::strtod(line.c_str() + b, &end);
     const size_t rest = end ? std::string(end).find_first_not_of(" \t\r") : 0;
     if (end == line.c_str() + b || errno == ERANGE || rest != std::string::npos)
-      throw Error(ErrorCode::Parse, path + ":" + std::to_string(no) + ": '" + line +
-                                        "' is not a number");
+      throw Error(ErrorCode::Parse,
+                  path + ":" + std::to_string(no) + ": '" + line + "' is not a number");
     if (!(x >= 0.0 && x <= 1.0))
-      throw Error(ErrorCode::OutOfRange, path + ":" + std::to_string(no) + ": weight " + line +
-                                             " is outside [0, 1]");
+      throw Error(ErrorCode::OutOfRange,
+                  path + ":" + std::to_string(no) + ": weight " + line + " is outside [0, 1]");
     w.push_back(static_cast<float>(x));
   }
   if (is.bad()) throw Error(ErrorCode::Io, "cannot read weight file '" + path + "'");

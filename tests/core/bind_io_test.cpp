@@ -1,4 +1,6 @@
 // The bind-data format: exact round trip, and a specific error for every kind of damage.
+#include "ptframes/bind_io.h"
+
 #include <gtest/gtest.h>
 #include <zlib.h>
 
@@ -8,7 +10,6 @@
 #include <fstream>
 
 #include "fixtures.h"
-#include "ptframes/bind_io.h"
 #include "ptframes/deformer.h"
 #include "ptframes/error.h"
 
@@ -77,16 +78,25 @@ TEST(BindIo, LayoutOfVersionOneIsLittleEndianFieldByField) {
     at += 4;
     return x;
   };
-  auto u64 = [&] { const uint64_t lo = u32(); return lo | uint64_t(u32()) << 32; };
-  auto f32 = [&] { const uint32_t x = u32(); float f; std::memcpy(&f, &x, 4); return f; };
+  auto u64 = [&] {
+    const uint64_t lo = u32();
+    return lo | uint64_t(u32()) << 32;
+  };
+  auto f32 = [&] {
+    const uint32_t x = u32();
+    float f;
+    std::memcpy(&f, &x, 4);
+    return f;
+  };
   EXPECT_EQ(std::string(b.begin(), b.begin() + 4), "PTFB");
   at = 4;
   EXPECT_EQ(u32(), 1u);   // version
   EXPECT_EQ(u32(), 32u);  // header size
   EXPECT_EQ(u32(), 0u);   // flags
   EXPECT_EQ(u64(), b.size() - 32);
-  EXPECT_EQ(u32(), static_cast<uint32_t>(crc32(0, b.data() + 32, static_cast<uInt>(b.size() - 32))));
-  EXPECT_EQ(u32(), 0u);   // reserved
+  EXPECT_EQ(u32(),
+            static_cast<uint32_t>(crc32(0, b.data() + 32, static_cast<uInt>(b.size() - 32))));
+  EXPECT_EQ(u32(), 0u);  // reserved
   const CageTopology& topo = t.rest_cage().topology;
   EXPECT_EQ(u32(), uint32_t(topo.vertex_count));
   EXPECT_EQ(u32(), uint32_t(topo.face_count()));
@@ -126,11 +136,10 @@ TEST(BindIo, LayoutOfVersionOneIsLittleEndianFieldByField) {
 
 TEST(BindIo, BytesPerVertexWithinBudget) {
   const BindTable t = sample_table();
-  const size_t cage_bytes = 4 * (t.rest_cage().topology.face_sizes.size() +
-                                 t.rest_cage().topology.face_vertices.size() +
-                                 t.rest_cage().positions.size() +
-                                 3 * t.rest_cage().topology.edge_sharpness.size() +
-                                 2 * t.rest_cage().topology.vertex_sharpness.size());
+  const size_t cage_bytes =
+      4 * (t.rest_cage().topology.face_sizes.size() + t.rest_cage().topology.face_vertices.size() +
+           t.rest_cage().positions.size() + 3 * t.rest_cage().topology.edge_sharpness.size() +
+           2 * t.rest_cage().topology.vertex_sharpness.size());
   const size_t blob = serialize_bind_table(t).size();
   // header 32 bytes, counts and options 56 bytes, the two test skin faces 9 ints
   const double per_vertex = double(blob - cage_bytes - 32 - 56 - 36) / t.skin_vertex_count();
@@ -145,7 +154,8 @@ TEST(BindIo, FileRoundTripAndNoPartialFile) {
   save_bind_table(t, dir + "/a.ptfb");
   EXPECT_TRUE(load_bind_table(dir + "/a.ptfb") == t);
   // Writing into a missing folder fails cleanly and leaves nothing behind.
-  expect_error([&] { save_bind_table(t, dir + "/missing/b.ptfb"); }, ErrorCode::Io, "missing/b.ptfb");
+  expect_error([&] { save_bind_table(t, dir + "/missing/b.ptfb"); }, ErrorCode::Io,
+               "missing/b.ptfb");
   size_t files = 0;
   for (auto& e : std::filesystem::directory_iterator(dir)) files += e.is_regular_file();
   EXPECT_EQ(files, 1u);
@@ -159,7 +169,8 @@ TEST(BindIo, TruncatedAtEveryLengthIsRejected) {
       deserialize_bind_table(blob.data(), n);
       FAIL() << "accepted " << n << " of " << blob.size() << " bytes";
     } catch (const Error& e) {
-      EXPECT_TRUE(e.code() == ErrorCode::BindDataTruncated || e.code() == ErrorCode::BindDataCorrupt)
+      EXPECT_TRUE(e.code() == ErrorCode::BindDataTruncated ||
+                  e.code() == ErrorCode::BindDataCorrupt)
           << e.what();
     }
   }
@@ -170,45 +181,45 @@ TEST(BindIo, TruncatedAtEveryLengthIsRejected) {
 TEST(BindIo, BadMagicIsRejected) {
   std::vector<uint8_t> blob = serialize_bind_table(sample_table());
   blob[0] = 'X';
-  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); }, ErrorCode::BindDataCorrupt,
-               "bad magic");
+  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); },
+               ErrorCode::BindDataCorrupt, "bad magic");
 }
 
 TEST(BindIo, FlippedByteFailsTheChecksum) {
   std::vector<uint8_t> blob = serialize_bind_table(sample_table());
   blob[blob.size() / 2] ^= 0x10;
-  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); }, ErrorCode::BindDataCorrupt,
-               "checksum");
+  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); },
+               ErrorCode::BindDataCorrupt, "checksum");
 }
 
 TEST(BindIo, FutureVersionIsRefusedClearly) {
   std::vector<uint8_t> blob = serialize_bind_table(sample_table());
   put_u32(blob, 4, kBindFormatVersion + 1);
-  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); }, ErrorCode::BindDataVersion,
-               "is newer than this ptframes reads");
+  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); },
+               ErrorCode::BindDataVersion, "is newer than this ptframes reads");
   put_u32(blob, 4, 0);
-  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); }, ErrorCode::BindDataCorrupt,
-               "version 0");
+  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); },
+               ErrorCode::BindDataCorrupt, "version 0");
 }
 
 TEST(BindIo, TrailingBytesAreRejected) {
   std::vector<uint8_t> blob = serialize_bind_table(sample_table());
   blob.push_back(0);
-  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); }, ErrorCode::BindDataCorrupt,
-               "trailing bytes");
+  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); },
+               ErrorCode::BindDataCorrupt, "trailing bytes");
 }
 
 TEST(BindIo, InconsistentCountsBehindAValidChecksumAreRejected) {
   std::vector<uint8_t> blob = serialize_bind_table(sample_table());
   put_u32(blob, 32 + 4, 7);  // face count 6 -> 7
   reseal(blob);
-  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); }, ErrorCode::BindDataCorrupt,
-               "sizes are inconsistent");
+  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); },
+               ErrorCode::BindDataCorrupt, "sizes are inconsistent");
   blob = serialize_bind_table(sample_table());
   put_u32(blob, 32, 0xFFFFFFFFu);  // absurd vertex count
   reseal(blob);
-  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); }, ErrorCode::BindDataCorrupt,
-               "implausible");
+  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); },
+               ErrorCode::BindDataCorrupt, "implausible");
 }
 
 TEST(BindIo, InvalidContentBehindAValidChecksumIsRejected) {
@@ -218,16 +229,16 @@ TEST(BindIo, InvalidContentBehindAValidChecksumIsRejected) {
   const size_t face_vertices_at = 32 + 56 + 4 * t.rest_cage().topology.face_sizes.size();
   put_u32(blob, face_vertices_at, 99);
   reseal(blob);
-  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); }, ErrorCode::BindDataCorrupt,
-               "out of range");
+  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); },
+               ErrorCode::BindDataCorrupt, "out of range");
   // A NaN rest-skin coordinate.
   blob = serialize_bind_table(t);
   const size_t n = t.skin_vertex_count();
   const size_t weights_at = blob.size() - 8 * n - 36;
   put_u32(blob, weights_at, 0x7FC00000u);  // NaN translation weight of vertex 0
   reseal(blob);
-  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); }, ErrorCode::BindDataCorrupt,
-               "weight of skin vertex 0");
+  expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); },
+               ErrorCode::BindDataCorrupt, "weight of skin vertex 0");
 }
 
 }  // namespace

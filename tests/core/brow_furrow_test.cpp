@@ -31,7 +31,8 @@ FurrowResult furrow(FrameType type, double depth) {
   const PolyMesh skin = test::skin_grid(0.0, 8.0, nx, 0.2, 1.8, ny, 0.25);
   BindOptions o;
   o.default_weights = frame_type_weights(type);
-  auto table = std::make_shared<BindTable>(bind_to_limit_surface(test::brow_strip(8, 0.0), skin.positions, o));
+  auto table = std::make_shared<BindTable>(
+      bind_to_limit_surface(test::brow_strip(8, 0.0), skin.positions, o));
   const Deformer d(table);
   const Cage posed = test::brow_strip(8, depth);
   DeformInputs in;
@@ -75,8 +76,8 @@ TEST(BrowFurrow, PolyTranslationKeepsDepthWithoutCrunching) {
 TEST(BrowFurrow, ReportTheFigures) {
   for (FrameType t : {FrameType::Poly, FrameType::Limit, FrameType::PolyTranslation}) {
     const FurrowResult r = furrow(t, 1.0);
-    std::printf("  %-17s inverted faces %4d   depth kept %.3f\n", frame_type_name(t), r.inverted_faces,
-                r.depth_kept);
+    std::printf("  %-17s inverted faces %4d   depth kept %.3f\n", frame_type_name(t),
+                r.inverted_faces, r.depth_kept);
   }
 }
 

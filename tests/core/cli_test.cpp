@@ -38,7 +38,8 @@ class Cli : public ::testing::Test {
     std::ofstream(dir + "/posed.obj", std::ios::app) << "t crease 2/1/0 4 5 10\n";
   }
   CliRun ptf(const std::string& args) {
-    const std::string cmd = std::string(PTF_BINARY) + " " + args + " >" + dir + "/out.txt 2>" + dir + "/err.txt";
+    const std::string cmd =
+        std::string(PTF_BINARY) + " " + args + " >" + dir + "/out.txt 2>" + dir + "/err.txt";
     const int rc = std::system(cmd.c_str());
     auto slurp = [](const std::string& p) {
       std::ifstream is(p);
@@ -65,7 +66,8 @@ class Cli : public ::testing::Test {
 };
 
 TEST_F(Cli, BindInfoDeformRoundTrip) {
-  CliRun r = ptf("bind --affector " + dir + "/cage.obj --mesh " + dir + "/skin.obj --frame-type poly -o " + dir + "/b.ptfb");
+  CliRun r = ptf("bind --affector " + dir + "/cage.obj --mesh " + dir +
+                 "/skin.obj --frame-type poly -o " + dir + "/b.ptfb");
   ASSERT_EQ(r.status, 0) << r.err;
   EXPECT_EQ(r.err, "");  // not a terminal: no progress bar
   r = ptf("info " + dir + "/b.ptfb");
@@ -79,13 +81,15 @@ TEST_F(Cli, BindInfoDeformRoundTrip) {
   const PolyMesh skin = read_obj(dir + "/skin.obj"), out = read_obj(dir + "/out.obj");
   ASSERT_EQ(out.vertex_count(), skin.vertex_count());
   EXPECT_EQ(out.face_vertices, skin.face_vertices);
-  for (size_t i = 0; i < skin.positions.size(); ++i) EXPECT_NEAR(out.positions[i], skin.positions[i] + 0.5f, 1e-5);
+  for (size_t i = 0; i < skin.positions.size(); ++i)
+    EXPECT_NEAR(out.positions[i], skin.positions[i] + 0.5f, 1e-5);
   // --mesh: explicit input positions, and weight files.
   {
     std::ofstream w(dir + "/t.txt");
     for (int i = 0; i < 49; ++i) w << "1\n";
   }
-  r = ptf("deform " + dir + "/b.ptfb --affector " + dir + "/posed.obj --mesh " + dir + "/skin.obj --translation-weights " + dir + "/t.txt -o " + dir + "/out2.obj");
+  r = ptf("deform " + dir + "/b.ptfb --affector " + dir + "/posed.obj --mesh " + dir +
+          "/skin.obj --translation-weights " + dir + "/t.txt -o " + dir + "/out2.obj");
   EXPECT_EQ(r.status, 0) << r.err;
 }
 
@@ -99,41 +103,56 @@ TEST_F(Cli, UsageErrorsExitTwo) {
 
 TEST_F(Cli, MissingInputLeavesNoOutput) {
   const size_t before = files();
-  expect_failure(ptf("bind --affector " + dir + "/nope.obj --mesh " + dir + "/skin.obj -o " + dir + "/b.ptfb"), "nope.obj");
+  expect_failure(
+      ptf("bind --affector " + dir + "/nope.obj --mesh " + dir + "/skin.obj -o " + dir + "/b.ptfb"),
+      "nope.obj");
   EXPECT_FALSE(exists("b.ptfb"));
   EXPECT_EQ(files(), before + 2);  // only out.txt / err.txt of the run
 }
 
 TEST_F(Cli, BadWeightsFile) {
   std::ofstream(dir + "/w.txt") << "0.5\n0.5\n";
-  expect_failure(ptf("bind --affector " + dir + "/cage.obj --mesh " + dir + "/skin.obj --rotation-weights " + dir + "/w.txt -o " + dir + "/b.ptfb"),
+  expect_failure(ptf("bind --affector " + dir + "/cage.obj --mesh " + dir +
+                     "/skin.obj --rotation-weights " + dir + "/w.txt -o " + dir + "/b.ptfb"),
                  "2 weights for 49 skin vertices");
   EXPECT_FALSE(exists("b.ptfb"));
 }
 
 TEST_F(Cli, BadFrameType) {
-  expect_failure(ptf("bind --affector " + dir + "/cage.obj --mesh " + dir + "/skin.obj --frame-type smooth -o " + dir + "/b.ptfb"),
+  expect_failure(ptf("bind --affector " + dir + "/cage.obj --mesh " + dir +
+                     "/skin.obj --frame-type smooth -o " + dir + "/b.ptfb"),
                  "unknown frame type 'smooth'");
 }
 
 TEST_F(Cli, ChangedAffectorIsNamedAndNothingWritten) {
-  ASSERT_EQ(ptf("bind --affector " + dir + "/cage.obj --mesh " + dir + "/skin.obj -o " + dir + "/b.ptfb").status, 0);
+  ASSERT_EQ(
+      ptf("bind --affector " + dir + "/cage.obj --mesh " + dir + "/skin.obj -o " + dir + "/b.ptfb")
+          .status,
+      0);
   std::ofstream(dir + "/posed.obj", std::ios::app) << "v 5 5 5\n";
-  expect_failure(ptf("deform " + dir + "/b.ptfb --affector " + dir + "/posed.obj -o " + dir + "/out.obj"),
-                 "affector vertices changed from 8 to 9");
+  expect_failure(
+      ptf("deform " + dir + "/b.ptfb --affector " + dir + "/posed.obj -o " + dir + "/out.obj"),
+      "affector vertices changed from 8 to 9");
   EXPECT_FALSE(exists("out.obj"));
 }
 
 TEST_F(Cli, CorruptBindFile) {
-  ASSERT_EQ(ptf("bind --affector " + dir + "/cage.obj --mesh " + dir + "/skin.obj -o " + dir + "/b.ptfb").status, 0);
+  ASSERT_EQ(
+      ptf("bind --affector " + dir + "/cage.obj --mesh " + dir + "/skin.obj -o " + dir + "/b.ptfb")
+          .status,
+      0);
   fs::resize_file(dir + "/b.ptfb", fs::file_size(dir + "/b.ptfb") - 10);
   expect_failure(ptf("info " + dir + "/b.ptfb"), "truncated");
-  expect_failure(ptf("deform " + dir + "/b.ptfb --affector " + dir + "/posed.obj -o " + dir + "/out.obj"), "truncated");
+  expect_failure(
+      ptf("deform " + dir + "/b.ptfb --affector " + dir + "/posed.obj -o " + dir + "/out.obj"),
+      "truncated");
   EXPECT_FALSE(exists("out.obj"));
 }
 
 TEST_F(Cli, OutputIntoMissingFolderFailsCleanly) {
-  expect_failure(ptf("bind --affector " + dir + "/cage.obj --mesh " + dir + "/skin.obj -o " + dir + "/no/such/b.ptfb"), "no/such/b.ptfb");
+  expect_failure(ptf("bind --affector " + dir + "/cage.obj --mesh " + dir + "/skin.obj -o " + dir +
+                     "/no/such/b.ptfb"),
+                 "no/such/b.ptfb");
 }
 
 }  // namespace

@@ -25,7 +25,8 @@ Cage cube() {
 
 Cage creased_cube() {
   Cage c = cube();
-  c.topology.edge_sharpness = {{4, 5, 10.f}, {5, 6, 10.f}, {6, 7, 10.f}, {7, 4, 10.f}, {0, 1, 2.5f}};
+  c.topology.edge_sharpness = {
+      {4, 5, 10.f}, {5, 6, 10.f}, {6, 7, 10.f}, {7, 4, 10.f}, {0, 1, 2.5f}};
   return c;
 }
 
@@ -156,7 +157,8 @@ void random_rigid(std::mt19937& rng, double R[3][3], double t[3], double s) {
 double max_distance(const std::vector<float>& a, const std::vector<float>& b) {
   double m = 0;
   for (size_t i = 0; i + 2 < a.size() && i + 2 < b.size(); i += 3) {
-    const double d[3] = {double(a[i]) - b[i], double(a[i + 1]) - b[i + 1], double(a[i + 2]) - b[i + 2]};
+    const double d[3] = {double(a[i]) - b[i], double(a[i + 1]) - b[i + 1],
+                         double(a[i + 2]) - b[i + 2]};
     m = std::max(m, std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]));
   }
   return m;

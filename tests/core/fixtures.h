@@ -1,13 +1,12 @@
 // Procedural test fixtures: cages and skins built in code (no binary fixtures).
 #pragma once
 
-#include <array>
-#include <random>
-#include <vector>
-
 #include <gtest/gtest.h>
 
+#include <array>
+#include <random>
 #include <string>
+#include <vector>
 
 #include "ptframes/cage.h"
 #include "ptframes/error.h"
@@ -25,8 +24,9 @@ Cage grid(int nx, int ny);
 Cage torus(int nu, int nv, double R = 2.0, double r = 0.7);
 /// A closed pyramid-like cage with a pentagon base and five triangles (n-gon + triangles).
 Cage pentagon_pyramid();
-/// A disk of one hexagon surrounded by quads and a valence-6 centre... : an n-gon fan of n triangles
-/// around a centre vertex plus an outer ring of quads (high-valence vertex in the middle).
+/// A disk of one hexagon surrounded by quads and a valence-6 centre... : an n-gon fan of n
+/// triangles around a centre vertex plus an outer ring of quads (high-valence vertex in the
+/// middle).
 Cage fan(int n);
 /// The brow-furrow strip: a grid of nx by 2 quads in x/y whose middle row of vertices (y = 1) is
 /// pushed down by `depth` along -z: a fold that deepens with depth.

@@ -1,12 +1,13 @@
 // Frames: orthonormal, right-handed, finite and not flipped at the places where limit derivatives
 // misbehave: extraordinary vertices, creases, boundary corners, n-gon centres, high valence.
+#include "ptframes/frame.h"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
 
 #include "fixtures.h"
 #include "ptframes/error.h"
-#include "ptframes/frame.h"
 #include "ptframes/limit_surface.h"
 
 namespace ptf {
@@ -48,13 +49,16 @@ void check_frames(const Cage& cage, const std::vector<std::pair<double, double>>
       for (auto& row : poison.R) row[0] = row[1] = row[2] = 0;
       const Frame lf = limit_frame_at(*s, cp.data(), {p, u, v}, poison);
       // Continuity: the frame here agrees with one evaluated a little way inside the face.
-      const Frame inside = limit_frame_at(*s, cp.data(), {p, u + (0.5 - u) * 0.02, v + (0.5 - v) * 0.02}, poison);
-      const double agree = lf.R[0][2] * inside.R[0][2] + lf.R[1][2] * inside.R[1][2] + lf.R[2][2] * inside.R[2][2];
+      const Frame inside =
+          limit_frame_at(*s, cp.data(), {p, u + (0.5 - u) * 0.02, v + (0.5 - v) * 0.02}, poison);
+      const double agree =
+          lf.R[0][2] * inside.R[0][2] + lf.R[1][2] * inside.R[1][2] + lf.R[2][2] * inside.R[2][2];
       EXPECT_GT(agree, 0.95) << where;
       expect_proper_rotation(lf.R, where + " limit");
       expect_proper_rotation(cf.R, where + " cage");
       // The limit normal and the cage sub-quad normal point to the same side.
-      const double dot = lf.R[0][2] * cf.R[0][2] + lf.R[1][2] * cf.R[1][2] + lf.R[2][2] * cf.R[2][2];
+      const double dot =
+          lf.R[0][2] * cf.R[0][2] + lf.R[1][2] * cf.R[1][2] + lf.R[2][2] * cf.R[2][2];
       EXPECT_GT(dot, 0.0) << where;
     }
 }
@@ -62,15 +66,21 @@ void check_frames(const Cage& cage, const std::vector<std::pair<double, double>>
 const std::vector<std::pair<double, double>> kCornersAndEdges = {
     {0, 0}, {1, 0}, {1, 1}, {0, 1}, {0.5, 0}, {0, 0.5}, {0.5, 0.5}, {1e-7, 1e-7}};
 
-TEST(Frames, AtExtraordinaryVerticesOfACube) { check_frames(test::cube(), kCornersAndEdges, "cube"); }
+TEST(Frames, AtExtraordinaryVerticesOfACube) {
+  check_frames(test::cube(), kCornersAndEdges, "cube");
+}
 TEST(Frames, OnCreasesAndSemiSharpEdges) {
   check_frames(test::creased_cube(), kCornersAndEdges, "creased cube");
 }
-TEST(Frames, AtBoundaryCornersAndEdges) { check_frames(test::grid(3, 2), kCornersAndEdges, "grid"); }
+TEST(Frames, AtBoundaryCornersAndEdges) {
+  check_frames(test::grid(3, 2), kCornersAndEdges, "grid");
+}
 TEST(Frames, AtNgonCentresAndTriangles) {
   check_frames(test::pentagon_pyramid(), kCornersAndEdges, "pentagon pyramid");
 }
-TEST(Frames, AtAHighValenceVertex) { check_frames(test::fan(11), kCornersAndEdges, "fan"); }
+TEST(Frames, AtAHighValenceVertex) {
+  check_frames(test::fan(11), kCornersAndEdges, "fan");
+}
 
 TEST(Frames, DegenerateDerivativesFallBack) {
   SurfaceSample s{};

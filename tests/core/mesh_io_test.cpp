@@ -1,5 +1,7 @@
 // OBJ and weight-file input: vertex order and faces kept exactly, crease tags read, every problem
 // reported instead of silently dropped.
+#include "ptframes/mesh_io.h"
+
 #include <gtest/gtest.h>
 
 #include <filesystem>
@@ -7,7 +9,6 @@
 
 #include "fixtures.h"
 #include "ptframes/error.h"
-#include "ptframes/mesh_io.h"
 
 namespace ptf {
 namespace {
@@ -48,8 +49,13 @@ TEST(MeshIo, NonManifoldSkinFacesSurvive) {
   const PolyMesh m = read_obj(temp_file(
       "fin.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 -1 0\nv 0 0 1\nf 1 2 3\nf 2 1 4\nf 1 2 5\n"));
   EXPECT_EQ(m.face_sizes.size(), 3u);
-  expect_error([&] { read_obj_cage(temp_file("fin_cage.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 -1 0\nv 0 0 1\nf 1 2 3\nf 2 1 4\nf 1 2 5\n")); },
-               ErrorCode::NonManifold, "non-manifold");
+  expect_error(
+      [&] {
+        read_obj_cage(
+            temp_file("fin_cage.obj",
+                      "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 -1 0\nv 0 0 1\nf 1 2 3\nf 2 1 4\nf 1 2 5\n"));
+      },
+      ErrorCode::NonManifold, "non-manifold");
 }
 
 TEST(MeshIo, DroppedFaceIsReported) {
@@ -61,24 +67,37 @@ TEST(MeshIo, BadInputsAreNamed) {
   expect_error([&] { read_obj(::testing::TempDir() + "/nope.obj"); }, ErrorCode::Io, "cannot open");
   expect_error([&] { read_obj(temp_file("oob.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n")); },
                ErrorCode::Parse, "vertex 9");
-  expect_error([&] { read_obj_cage(temp_file("tag.obj", std::string(kCubeObj) + "t crease 2/1/0 1 7 10\n")); },
-               ErrorCode::InvalidFace, "not an edge");
-  expect_error([&] { read_obj_cage(temp_file("tag2.obj", std::string(kCubeObj) + "t hole 1/0/0 1\n")); },
-               ErrorCode::Parse, "unsupported tag 'hole'");
-  expect_error([&] { read_obj_cage(temp_file("tag3.obj", std::string(kCubeObj) + "t crease 2/1/0 1\n")); },
-               ErrorCode::Parse, "missing");
+  expect_error(
+      [&] {
+        read_obj_cage(temp_file("tag.obj", std::string(kCubeObj) + "t crease 2/1/0 1 7 10\n"));
+      },
+      ErrorCode::InvalidFace, "not an edge");
+  expect_error(
+      [&] { read_obj_cage(temp_file("tag2.obj", std::string(kCubeObj) + "t hole 1/0/0 1\n")); },
+      ErrorCode::Parse, "unsupported tag 'hole'");
+  expect_error(
+      [&] { read_obj_cage(temp_file("tag3.obj", std::string(kCubeObj) + "t crease 2/1/0 1\n")); },
+      ErrorCode::Parse, "missing");
   // Found by fuzz_obj_reader: a negative count threw std::length_error past the error handling.
-  expect_error([&] { read_obj_cage(temp_file("tag4.obj", std::string(kCubeObj) + "t crease -2/1/0 1 2 3\n")); },
-               ErrorCode::Parse, "invalid counts '-2/1/0'");
+  expect_error(
+      [&] {
+        read_obj_cage(temp_file("tag4.obj", std::string(kCubeObj) + "t crease -2/1/0 1 2 3\n"));
+      },
+      ErrorCode::Parse, "invalid counts '-2/1/0'");
 }
 
 TEST(MeshIo, FaceCornerWithoutVertexIndexIsRefused) {
   // Found by fuzz_obj_reader: OpenMesh's reader aborts (an assert) on such a corner.
-  expect_error([&] { read_obj(temp_file("corner.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 /1 3/1\n")); },
-               ErrorCode::Parse, ":5: face corner '/1' does not start with a vertex index");
-  // Found by fuzz_obj_reader again: a vertical tab after the keyword (OpenMesh splits on any space).
-  expect_error([&] { read_obj(temp_file("corner_vt.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf\v/0 2/0 /\n")); },
-               ErrorCode::Parse, ":4: face corner '/0' does not start with a vertex index");
+  expect_error(
+      [&] {
+        read_obj(temp_file("corner.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 /1 3/1\n"));
+      },
+      ErrorCode::Parse, ":5: face corner '/1' does not start with a vertex index");
+  // Found by fuzz_obj_reader again: a vertical tab after the keyword (OpenMesh splits on any
+  // space).
+  expect_error(
+      [&] { read_obj(temp_file("corner_vt.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf\v/0 2/0 /\n")); },
+      ErrorCode::Parse, ":4: face corner '/0' does not start with a vertex index");
 }
 
 TEST(MeshIo, WritesAndReadsBackExactly) {
@@ -92,11 +111,16 @@ TEST(MeshIo, WritesAndReadsBackExactly) {
 }
 
 TEST(MeshIo, WeightFiles) {
-  EXPECT_EQ(read_weights(temp_file("w.txt", "# t\n0\n0.5\n\n1\n"), 3), (std::vector<float>{0, 0.5f, 1}));
-  expect_error([&] { read_weights(temp_file("w2.txt", "0\n1.5\n"), 2); }, ErrorCode::OutOfRange, ":2: weight 1.5");
-  expect_error([&] { read_weights(temp_file("w3.txt", "0\nabc\n"), 2); }, ErrorCode::Parse, "not a number");
-  expect_error([&] { read_weights(temp_file("w4.txt", "0\n1\n"), 3); }, ErrorCode::SizeMismatch, "2 weights for 3");
-  expect_error([&] { read_weights(temp_file("w5.txt", "nan\n"), 1); }, ErrorCode::OutOfRange, "outside");
+  EXPECT_EQ(read_weights(temp_file("w.txt", "# t\n0\n0.5\n\n1\n"), 3),
+            (std::vector<float>{0, 0.5f, 1}));
+  expect_error([&] { read_weights(temp_file("w2.txt", "0\n1.5\n"), 2); }, ErrorCode::OutOfRange,
+               ":2: weight 1.5");
+  expect_error([&] { read_weights(temp_file("w3.txt", "0\nabc\n"), 2); }, ErrorCode::Parse,
+               "not a number");
+  expect_error([&] { read_weights(temp_file("w4.txt", "0\n1\n"), 3); }, ErrorCode::SizeMismatch,
+               "2 weights for 3");
+  expect_error([&] { read_weights(temp_file("w5.txt", "nan\n"), 1); }, ErrorCode::OutOfRange,
+               "outside");
 }
 
 }  // namespace

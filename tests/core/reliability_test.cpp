@@ -114,10 +114,12 @@ TEST(ReliabilityMatrix, MemoryBudgetIsEnforced) {
     FAIL() << "no error";
   } catch (const Error& e) {
     EXPECT_EQ(e.code(), ErrorCode::ResourceLimit);
-    EXPECT_NE(std::string(e.what()).find("over the limit of 268 MB"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("over the limit of 268 MB"), std::string::npos)
+        << e.what();
   }
   o.tessellation_rate = 4;  // the same cage within budget binds
-  EXPECT_NO_THROW(bind_to_limit_surface(test::torus(64, 64), std::vector<float>{2.7f, 0.f, 0.f}, o));
+  EXPECT_NO_THROW(
+      bind_to_limit_surface(test::torus(64, 64), std::vector<float>{2.7f, 0.f, 0.f}, o));
 }
 
 #if !defined(__SANITIZE_ADDRESS__)
@@ -157,13 +159,15 @@ long status_kb(const std::string& field) {
   std::ifstream is("/proc/self/status");
   std::string line;
   while (std::getline(is, line))
-    if (line.compare(0, field.size() + 1, field + ":") == 0) return std::stol(line.substr(field.size() + 1));
+    if (line.compare(0, field.size() + 1, field + ":") == 0)
+      return std::stol(line.substr(field.size() + 1));
   return -1;
 }
 
 // Binding 1M skin vertices on a 1024-face cage needs under 128 MB of memory on top of its input
 // (measured in a forked child as peak minus starting resident set; a Release build needs 30-40 MB).
-// The ASan build is allowed 1 GB: its shadow memory, redzones and quarantine multiply the footprint.
+// The ASan build is allowed 1 GB: its shadow memory, redzones and quarantine multiply the
+// footprint.
 TEST(ReliabilityMatrix, MillionVertexBindStaysWithinMemoryBound) {
 #if defined(__SANITIZE_ADDRESS__)
   constexpr long kBoundKb = 1024 * 1024;

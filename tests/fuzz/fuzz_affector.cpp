@@ -3,14 +3,14 @@
 //   vertex count (1 byte, <= 24), face count (1 byte, <= 12), per face a size (3..6) and indices
 //   (may be out of range), int8 coordinates (scaled by 1/16, some made non-finite or coincident),
 //   crease count and (a, b, sharpness) triples, skin point count and int8 coordinates.
+#include <tbb/global_control.h>
+
 #include <cmath>
 #include <cstdint>
 #include <limits>
 #include <memory>
 #include <new>
 #include <vector>
-
-#include <tbb/global_control.h>
 
 #include "ptframes/ptframes.h"
 

@@ -1,6 +1,7 @@
 // libFuzzer target: the bind-data reader (deserialize_bind_table) and, for blobs it accepts, the
 // deformer built from them. Half of the inputs get their checksum recomputed first, so mutations
 // reach the payload parser instead of stopping at the CRC check.
+#include <tbb/global_control.h>
 #include <zlib.h>
 
 #include <cstdint>
@@ -8,8 +9,6 @@
 #include <memory>
 #include <new>
 #include <vector>
-
-#include <tbb/global_control.h>
 
 #include "ptframes/ptframes.h"
 

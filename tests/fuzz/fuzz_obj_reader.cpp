@@ -1,5 +1,6 @@
 // libFuzzer target: the OBJ reader with OpenSubdiv crease tags (read_obj_cage via OpenMesh) and,
 // for cages it accepts, the limit surface built from them.
+#include <tbb/global_control.h>
 #include <unistd.h>
 
 #include <cstdint>
@@ -8,8 +9,6 @@
 #include <string>
 
 #include "ptframes/mesh_io.h"
-#include <tbb/global_control.h>
-
 #include "ptframes/ptframes.h"
 
 // One thread: every run of a seed explores the same inputs (TBB scheduling would otherwise vary the

@@ -1,5 +1,5 @@
-// ptframes — the bind-data format: one versioned, checksummed binary blob. The CLI's .ptfb files and
-// the Blender modifier's .blend data are this blob.
+// ptframes — the bind-data format: one versioned, checksummed binary blob. The CLI's .ptfb files
+// and the Blender modifier's .blend data are this blob.
 //
 // Layout (little-endian): header {magic "PTFB", u32 format version, u32 header size, u32 flags,
 // u64 payload size, u32 CRC-32 of the payload, u32 reserved} then the payload: counts, options,

@@ -1,15 +1,17 @@
 // ptframes — the affector cage: a polygon mesh whose Catmull-Clark limit surface drives the skin.
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 #include <vector>
 
 namespace ptf {
 
-/// How the limit surface treats open boundaries (OpenSubdiv's Sdc::Options::VtxBoundaryInterpolation).
-/// OpenSubdiv's own default turns every boundary face into a hole; ptframes never uses it.
+/// How the limit surface treats open boundaries (OpenSubdiv's
+/// Sdc::Options::VtxBoundaryInterpolation). OpenSubdiv's own default turns every boundary face into
+/// a hole; ptframes never uses it.
 enum class BoundaryInterpolation : uint8_t {
-  EdgeOnly = 0,       ///< boundary edges are sharp, corners smooth: Blender's Subdivision Surface "All"
+  EdgeOnly = 0,  ///< boundary edges are sharp, corners smooth: Blender's Subdivision Surface "All"
   EdgeAndCorner = 1,  ///< boundary edges sharp and valence-2 corners sharp: "Keep Corners"
 };
 
@@ -36,12 +38,12 @@ struct VertexSharpness {
 /// Connectivity and sharpness of a cage; positions are separate so that a posed cage is just a new
 /// positions buffer over the same topology.
 struct CageTopology {
-  int vertex_count = 0;                         ///< number of cage vertices
-  std::vector<int> face_sizes;                  ///< #F  vertex count of each face (>= 3)
-  std::vector<int> face_vertices;               ///< sum(face_sizes) vertex indices, faces in order,
-                                                ///<     counter-clockwise seen from outside
-  std::vector<EdgeSharpness> edge_sharpness;    ///< optional creases (edges must exist in the faces)
-  std::vector<VertexSharpness> vertex_sharpness;///< optional corners
+  int vertex_count = 0;                       ///< number of cage vertices
+  std::vector<int> face_sizes;                ///< #F  vertex count of each face (>= 3)
+  std::vector<int> face_vertices;             ///< sum(face_sizes) vertex indices, faces in order,
+                                              ///<     counter-clockwise seen from outside
+  std::vector<EdgeSharpness> edge_sharpness;  ///< optional creases (edges must exist in the faces)
+  std::vector<VertexSharpness> vertex_sharpness;  ///< optional corners
   BoundaryInterpolation boundary = BoundaryInterpolation::EdgeOnly;
 
   int face_count() const { return static_cast<int>(face_sizes.size()); }
@@ -60,9 +62,9 @@ struct Cage {
 };
 
 /// Checks the topology alone: at least one face, sizes >= 3, indices in [0, vertex_count), no index
-/// repeated within a face, manifold (every edge used by at most two faces with opposite windings, no
-/// bow-tie vertex), sharpness tags finite, >= 0 and naming existing edges/vertices.
-/// Throws ptf::Error (EmptyMesh, InvalidFace, NonManifold, OutOfRange, NonFinite).
+/// repeated within a face, manifold (every edge used by at most two faces with opposite windings,
+/// no bow-tie vertex), sharpness tags finite, >= 0 and naming existing edges/vertices. Throws
+/// ptf::Error (EmptyMesh, InvalidFace, NonManifold, OutOfRange, NonFinite).
 void validate_topology(const CageTopology& topology);
 
 /// Checks positions against a validated topology: #V*3 finite values, not all coincident, no face

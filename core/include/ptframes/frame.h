@@ -1,9 +1,9 @@
 // ptframes — frames on the affector and the memo's frame types.
 //
 // A frame is a rotation (orthonormal, right-handed: columns tangent, bitangent, normal) and an
-// origin. The limit frame comes from the limit surface's derivatives, the cage frame from the cage's
-// bilinear ptex sub-quad at the same parameters. A frame type mixes the two per vertex with two
-// weights: t (translation) and r (rotation), 0 = limit, 1 = cage.
+// origin. The limit frame comes from the limit surface's derivatives, the cage frame from the
+// cage's bilinear ptex sub-quad at the same parameters. A frame type mixes the two per vertex with
+// two weights: t (translation) and r (rotation), 0 = limit, 1 = cage.
 #pragma once
 
 namespace ptf {
@@ -28,9 +28,12 @@ struct FrameWeights {
 /// The weights a frame type stands for.
 constexpr FrameWeights frame_type_weights(FrameType type) {
   switch (type) {
-    case FrameType::Poly: return {1.0f, 1.0f};
-    case FrameType::Limit: return {0.0f, 0.0f};
-    case FrameType::PolyTranslation: return {1.0f, 0.0f};
+    case FrameType::Poly:
+      return {1.0f, 1.0f};
+    case FrameType::Limit:
+      return {0.0f, 0.0f};
+    case FrameType::PolyTranslation:
+      return {1.0f, 0.0f};
   }
   return {1.0f, 0.0f};
 }
@@ -67,7 +70,7 @@ Frame limit_frame_at(const LimitSurface& surface, const double* control_points,
 /// Cage frame from a cage sample and the ptex sub-quad corners; degenerate derivatives fall back
 /// to the sub-quad's Newell normal, then to `fallback_R`. Returns false only when even the Newell
 /// normal is undefined (a collapsed face), in which case R = fallback_R.
-bool cage_frame(const SurfaceSample& cage, const double corners[4][3], const double fallback_R[3][3],
-                Frame& out);
+bool cage_frame(const SurfaceSample& cage, const double corners[4][3],
+                const double fallback_R[3][3], Frame& out);
 
 }  // namespace ptf

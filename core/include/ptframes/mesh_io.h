@@ -11,14 +11,15 @@ namespace ptf {
 
 /// A polygon mesh as read from a file: vertex order and faces exactly as in the file.
 struct PolyMesh {
-  std::vector<float> positions;   ///< #V*3
-  std::vector<int> face_sizes;    ///< #F
-  std::vector<int> face_vertices; ///< sum(face_sizes), 0-based
+  std::vector<float> positions;    ///< #V*3
+  std::vector<int> face_sizes;     ///< #F
+  std::vector<int> face_vertices;  ///< sum(face_sizes), 0-based
   size_t vertex_count() const { return positions.size() / 3; }
 };
 
-/// Reads an OBJ file (vertices and faces; normals, UVs and materials are ignored). Throws ptf::Error
-/// (Io, Parse) — also when the reader had to drop a face (fewer than three distinct vertices).
+/// Reads an OBJ file (vertices and faces; normals, UVs and materials are ignored). Throws
+/// ptf::Error (Io, Parse) — also when the reader had to drop a face (fewer than three distinct
+/// vertices).
 PolyMesh read_obj(const std::string& path);
 
 /// Reads an OBJ cage with OpenSubdiv shape-file tags: `t crease 2/1/0 A B S` (edge A-B, 0-based,
