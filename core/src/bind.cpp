@@ -638,7 +638,7 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
     if (!opt.rotation_weights.empty())
       r.assign(opt.rotation_weights.data, opt.rotation_weights.data + n);
     if (surface_out != nullptr) *surface_out = surface;
-    return BindTable(BindTable::CageValidated{}, cage, opt.surface,
+    return BindTable(BindTable::CageCheck::AlreadyValidated, cage, opt.surface,
                      std::vector<float>(skin.data, skin.data + skin.size), std::move(locations),
                      std::move(t), std::move(r),
                      std::vector<int>(opt.skin_face_sizes.data,

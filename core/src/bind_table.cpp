@@ -20,18 +20,11 @@ BindTable::BindTable(Cage rest_cage, LimitSurfaceOptions surface, std::vector<fl
                      std::vector<BoundLocation> locations, std::vector<float> translation_weights,
                      std::vector<float> rotation_weights, std::vector<int> skin_face_sizes,
                      std::vector<int> skin_face_vertices)
-    : rest_cage_(std::move(rest_cage)),
-      surface_(surface),
-      rest_skin_(std::move(rest_skin)),
-      locations_(std::move(locations)),
-      translation_weights_(std::move(translation_weights)),
-      rotation_weights_(std::move(rotation_weights)),
-      skin_face_sizes_(std::move(skin_face_sizes)),
-      skin_face_vertices_(std::move(skin_face_vertices)) {
-  validate_parts(true);
-}
+    : BindTable(CageCheck::Validate, std::move(rest_cage), surface, std::move(rest_skin),
+                std::move(locations), std::move(translation_weights), std::move(rotation_weights),
+                std::move(skin_face_sizes), std::move(skin_face_vertices)) {}
 
-BindTable::BindTable(CageValidated, Cage rest_cage, LimitSurfaceOptions surface,
+BindTable::BindTable(CageCheck cage_check, Cage rest_cage, LimitSurfaceOptions surface,
                      std::vector<float> rest_skin, std::vector<BoundLocation> locations,
                      std::vector<float> translation_weights, std::vector<float> rotation_weights,
                      std::vector<int> skin_face_sizes, std::vector<int> skin_face_vertices)
@@ -43,11 +36,7 @@ BindTable::BindTable(CageValidated, Cage rest_cage, LimitSurfaceOptions surface,
       rotation_weights_(std::move(rotation_weights)),
       skin_face_sizes_(std::move(skin_face_sizes)),
       skin_face_vertices_(std::move(skin_face_vertices)) {
-  validate_parts(false);
-}
-
-void BindTable::validate_parts(bool cage) const {
-  if (cage) validate_cage(rest_cage_);
+  if (cage_check == CageCheck::Validate) validate_cage(rest_cage_);
   const size_t n = locations_.size();
   if (n == 0) throw Error(ErrorCode::EmptyMesh, "skin has no vertices");
   if (rest_skin_.size() != 3 * n || translation_weights_.size() != n ||

@@ -24,29 +24,44 @@ namespace Far = OpenSubdiv::Far;
 namespace Bfr = OpenSubdiv::Bfr;
 namespace Sdc = OpenSubdiv::Sdc;
 
+/// An OpenSubdiv refiner of a cage topology built here, independently of limit_surface.cpp (edge
+/// and vertex sharpness, boundary edges sharp: the options the library documents).
+std::unique_ptr<Far::TopologyRefiner> reference_refiner(const CageTopology& t) {
+  Sdc::Options sdc;
+  sdc.SetVtxBoundaryInterpolation(Sdc::Options::VTX_BOUNDARY_EDGE_ONLY);
+  sdc.SetFVarLinearInterpolation(Sdc::Options::FVAR_LINEAR_ALL);
+  Far::TopologyDescriptor d;
+  d.numVertices = t.vertex_count;
+  d.numFaces = t.face_count();
+  d.numVertsPerFace = t.face_sizes.data();
+  d.vertIndicesPerFace = t.face_vertices.data();
+  std::vector<int> pairs, corners;
+  std::vector<float> pair_w, corner_w;
+  for (const auto& e : t.edge_sharpness) {
+    pairs.push_back(e.v0);
+    pairs.push_back(e.v1);
+    pair_w.push_back(e.sharpness);
+  }
+  for (const auto& v : t.vertex_sharpness) {
+    corners.push_back(v.vertex);
+    corner_w.push_back(v.sharpness);
+  }
+  d.numCreases = static_cast<int>(pair_w.size());
+  d.creaseVertexIndexPairs = pairs.data();
+  d.creaseWeights = pair_w.data();
+  d.numCorners = static_cast<int>(corner_w.size());
+  d.cornerVertexIndices = corners.data();
+  d.cornerWeights = corner_w.data();
+  using F = Far::TopologyRefinerFactory<Far::TopologyDescriptor>;  // copies what it reads
+  return std::unique_ptr<Far::TopologyRefiner>(F::Create(d, F::Options(Sdc::SCHEME_CATMARK, sdc)));
+}
+
 /// Reference evaluator: Bfr surfaces of the base faces, approximating irregular regions to the
 /// same depths as the Far patches under test (smooth features to `smooth`, sharp ones to `sharp`).
 class BfrReference {
  public:
-  BfrReference(const Cage& c, int smooth, int sharp) : cage_(c) {
-    Sdc::Options sdc;
-    sdc.SetVtxBoundaryInterpolation(Sdc::Options::VTX_BOUNDARY_EDGE_ONLY);
-    Far::TopologyDescriptor d;
-    const CageTopology& t = c.topology;
-    d.numVertices = t.vertex_count;
-    d.numFaces = t.face_count();
-    d.numVertsPerFace = t.face_sizes.data();
-    d.vertIndicesPerFace = t.face_vertices.data();
-    for (const auto& e : t.edge_sharpness) {
-      pairs_.push_back(e.v0);
-      pairs_.push_back(e.v1);
-      weights_.push_back(e.sharpness);
-    }
-    d.numCreases = static_cast<int>(weights_.size());
-    d.creaseVertexIndexPairs = pairs_.data();
-    d.creaseWeights = weights_.data();
-    using F = Far::TopologyRefinerFactory<Far::TopologyDescriptor>;
-    refiner_.reset(F::Create(d, F::Options(Sdc::SCHEME_CATMARK, sdc)));
+  BfrReference(const Cage& c, int smooth, int sharp)
+      : cage_(c), refiner_(reference_refiner(c.topology)) {
     Bfr::SurfaceFactory::Options o;
     o.SetApproxLevelSmooth(smooth).SetApproxLevelSharp(sharp);
     factory_ = std::make_unique<Bfr::RefinerSurfaceFactory<>>(*refiner_, o);
@@ -74,8 +89,6 @@ class BfrReference {
 
  private:
   Cage cage_;
-  std::vector<int> pairs_;
-  std::vector<float> weights_;
   std::unique_ptr<Far::TopologyRefiner> refiner_;
   std::unique_ptr<Bfr::RefinerSurfaceFactory<>> factory_;
   std::vector<double> P_;
@@ -265,34 +278,7 @@ TEST(LimitSurface, ConcurrentCreatesOfOneTopologyShareOneSurface) {
 /// levels, then AppendLocalPointStencilTable), which ptframes replaced with a faster one: the
 /// refiner and patch table are rebuilt here with the options limit_surface.cpp documents.
 std::vector<double> control_points_by_osd_stencils(const Cage& c, LimitSurfaceOptions o) {
-  const CageTopology& t = c.topology;
-  Sdc::Options sdc;
-  sdc.SetVtxBoundaryInterpolation(Sdc::Options::VTX_BOUNDARY_EDGE_ONLY);
-  sdc.SetFVarLinearInterpolation(Sdc::Options::FVAR_LINEAR_ALL);
-  Far::TopologyDescriptor d;
-  d.numVertices = t.vertex_count;
-  d.numFaces = t.face_count();
-  d.numVertsPerFace = t.face_sizes.data();
-  d.vertIndicesPerFace = t.face_vertices.data();
-  std::vector<int> pairs, corners;
-  std::vector<float> pair_w, corner_w;
-  for (const auto& e : t.edge_sharpness) {
-    pairs.push_back(e.v0);
-    pairs.push_back(e.v1);
-    pair_w.push_back(e.sharpness);
-  }
-  for (const auto& v : t.vertex_sharpness) {
-    corners.push_back(v.vertex);
-    corner_w.push_back(v.sharpness);
-  }
-  d.numCreases = static_cast<int>(pair_w.size());
-  d.creaseVertexIndexPairs = pairs.data();
-  d.creaseWeights = pair_w.data();
-  d.numCorners = static_cast<int>(corner_w.size());
-  d.cornerVertexIndices = corners.data();
-  d.cornerWeights = corner_w.data();
-  using F = Far::TopologyRefinerFactory<Far::TopologyDescriptor>;
-  std::unique_ptr<Far::TopologyRefiner> refiner(F::Create(d, F::Options(Sdc::SCHEME_CATMARK, sdc)));
+  std::unique_ptr<Far::TopologyRefiner> refiner = reference_refiner(c.topology);
   Far::PatchTableFactory::Options popt(static_cast<unsigned>(o.isolation_level));
   popt.SetEndCapType(Far::PatchTableFactory::Options::ENDCAP_GREGORY_BASIS);
   popt.useInfSharpPatch = true;

@@ -97,13 +97,12 @@ class BindTable {
   std::vector<int> skin_face_sizes_;
   std::vector<int> skin_face_vertices_;
 
-  /// The constructor without validating the cage again (the bind validated it).
-  struct CageValidated {};
-  BindTable(CageValidated, Cage rest_cage, LimitSurfaceOptions surface,
+  /// The public constructor validates the cage; the bind, which validated it already, skips that.
+  enum class CageCheck { Validate, AlreadyValidated };
+  BindTable(CageCheck cage_check, Cage rest_cage, LimitSurfaceOptions surface,
             std::vector<float> rest_skin, std::vector<BoundLocation> locations,
             std::vector<float> translation_weights, std::vector<float> rotation_weights,
             std::vector<int> skin_face_sizes, std::vector<int> skin_face_vertices);
-  void validate_parts(bool cage) const;
   friend BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin_positions,
                                          const BindOptions& options,
                                          std::shared_ptr<const LimitSurface>* surface_out);
