@@ -3,17 +3,33 @@
 //   build/bin/ptf_core_benchmark                       everything (minutes: the 1M binds dominate)
 //   build/bin/ptf_core_benchmark --benchmark_filter=Deform
 //
-// Cages: "regular" — a 32 x 32 quad torus (1024 faces, every vertex valence 4);
-//        "irregular" — the same torus with every quad split in two triangles (2048 faces, every
-//        vertex extraordinary for Catmull-Clark, every ptex face an n-gon sub-quad).
-// Skins: N points on a torus shell 0.05 outside the cage's tube, in scanline order.
+// Real-shaped cages first (what riggers bind to), read from the OBJ files in $PTF_BENCHMARK_CAGES
+// (default: the build's benchmark_cages/, written by scripts/benchmark_cages.py at build time, and
+// suzanne.obj when scripts/ptf_benchmark_blender.py --export-cages put it there):
+//   "body" — a quad-dominant torso tube, 716 quads, 84 extraordinary vertices of valence 3 and 5,
+//            three open boundaries; "uvsphere" — Blender's UV sphere (two valence-64 triangle
+//            poles); "catmark_car", "catmark_pawn" — OpenSubdiv's regression shapes (creases).
+//   Skin: N points near the limit surface (a jittered grid in every ptex face, 2 % of the cage's
+//   size off the surface along its normal), in ptex order.
+// Then the two limits, tori:
+//   "regular" — a 32 x 32 quad torus (1024 faces, every vertex valence 4);
+//   "irregular" — the same torus with every quad split in two triangles (2048 faces, every
+//   vertex extraordinary for Catmull-Clark, every ptex face an n-gon sub-quad).
+//   Skin: N points on a torus shell 0.05 outside the cage's tube, in scanline order.
 #include <benchmark/benchmark.h>
 #include <tbb/task_arena.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdlib>
+#include <filesystem>
 #include <map>
 #include <memory>
+#include <random>
+#include <string>
+#include <vector>
 
+#include "ptframes/mesh_io.h"
 #include "ptframes/ptframes.h"
 
 namespace {
@@ -58,9 +74,66 @@ std::vector<float> torus_skin(size_t count) {
   return P;
 }
 
-const ptf::Cage& cage(bool irregular) {
-  static const ptf::Cage regular = torus_cage(32, false), tri = torus_cage(32, true);
-  return irregular ? tri : regular;
+/// `count` points near the limit surface of `cage`: a jittered k x k grid in every ptex face
+/// (k chosen so the total reaches count; the last face's points are cut), moved off the surface
+/// along its normal by up to 2 % of the cage's bounding-box diagonal, either side.
+std::vector<float> surface_skin(const ptf::Cage& cage, size_t count) {
+  const auto surface = ptf::LimitSurface::create(cage.topology);
+  std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
+  surface->compute_control_points(cage.positions.data(), cp.data());
+  float lo[3] = {1e30f, 1e30f, 1e30f}, hi[3] = {-1e30f, -1e30f, -1e30f};
+  for (size_t i = 0; i < cage.positions.size(); ++i)
+    lo[i % 3] = std::min(lo[i % 3], cage.positions[i]), hi[i % 3] = std::max(hi[i % 3], cage.positions[i]);
+  const double diag = std::hypot(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]);
+  const int nptex = surface->ptex_face_count();
+  const int k = std::max(1, static_cast<int>(std::ceil(std::sqrt(double(count) / nptex))));
+  std::mt19937 rng(1234);
+  std::uniform_real_distribution<double> jitter(-0.4, 0.4), off(-0.02, 0.02);
+  std::vector<float> P;
+  P.reserve(3 * count);
+  for (int p = 0; p < nptex && P.size() < 3 * count; ++p)
+    for (int j = 0; j < k && P.size() < 3 * count; ++j)
+      for (int i = 0; i < k && P.size() < 3 * count; ++i) {
+        ptf::SurfaceSample s;
+        surface->evaluate(cp.data(), {p, (i + 0.5 + jitter(rng)) / k, (j + 0.5 + jitter(rng)) / k}, s);
+        double N[3] = {s.Du[1] * s.Dv[2] - s.Du[2] * s.Dv[1], s.Du[2] * s.Dv[0] - s.Du[0] * s.Dv[2],
+                       s.Du[0] * s.Dv[1] - s.Du[1] * s.Dv[0]};
+        const double len = std::sqrt(N[0] * N[0] + N[1] * N[1] + N[2] * N[2]);
+        const double d = len > 0 ? off(rng) * diag / len : 0.0;
+        for (int c = 0; c < 3; ++c) P.push_back(float(s.P[c] + d * N[c]));
+      }
+  return P;
+}
+
+/// A benchmark cage and how its skins are made.
+struct BenchCage {
+  std::string name;
+  ptf::Cage cage;
+  bool torus = false;  ///< skins on the torus shell (the tori) or near the limit surface
+};
+
+std::vector<BenchCage>& cages() {
+  static std::vector<BenchCage> all;
+  return all;
+}
+
+void load_cages() {
+  const char* env = std::getenv("PTF_BENCHMARK_CAGES");
+  const std::filesystem::path dir = env ? env : PTF_DEFAULT_BENCHMARK_CAGES;
+  // The real-shaped cages lead, in this order; any other OBJ in the folder follows.
+  std::vector<std::string> names = {"body", "uvsphere", "suzanne", "catmark_car", "catmark_pawn"};
+  std::error_code ec;
+  for (const auto& e : std::filesystem::directory_iterator(dir, ec))
+    if (e.path().extension() == ".obj" &&
+        std::find(names.begin(), names.end(), e.path().stem().string()) == names.end())
+      names.push_back(e.path().stem().string());
+  for (const std::string& name : names) {
+    const std::filesystem::path path = dir / (name + ".obj");
+    if (!std::filesystem::exists(path)) continue;
+    cages().push_back({name, ptf::read_obj_cage(path.string()), false});
+  }
+  cages().push_back({"regular", torus_cage(32, false), true});
+  cages().push_back({"irregular", torus_cage(32, true), true});
 }
 
 struct Bound {
@@ -69,13 +142,17 @@ struct Bound {
   std::unique_ptr<ptf::Deformer> deformer;
 };
 
+std::vector<float> skin_for(const BenchCage& c, size_t n) {
+  return c.torus ? torus_skin(n) : surface_skin(c.cage, n);
+}
+
 /// Bindings are built once per (cage, size) and shared by the deform benchmarks.
-Bound& bound(bool irregular, size_t n) {
-  static std::map<std::pair<bool, size_t>, Bound> cache;
-  Bound& b = cache[{irregular, n}];
+Bound& bound(const BenchCage& c, size_t n) {
+  static std::map<std::pair<std::string, size_t>, Bound> cache;
+  Bound& b = cache[{c.name, n}];
   if (!b.table) {
-    b.skin = torus_skin(n);
-    b.table = std::make_shared<ptf::BindTable>(ptf::bind_to_limit_surface(cage(irregular), b.skin));
+    b.skin = skin_for(c, n);
+    b.table = std::make_shared<ptf::BindTable>(ptf::bind_to_limit_surface(c.cage, b.skin));
     b.deformer = std::make_unique<ptf::Deformer>(b.table);
   }
   return b;
@@ -87,28 +164,26 @@ void per_vertex(benchmark::State& state, size_t n) {
       double(n), benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
 }
 
-void BM_Bind(benchmark::State& state) {
-  const bool irregular = state.range(0);
-  const size_t n = static_cast<size_t>(state.range(1));
-  const int threads = static_cast<int>(state.range(2));
-  const std::vector<float> skin = torus_skin(n);
+void BM_Bind(benchmark::State& state, const BenchCage* c, size_t n, int threads) {
+  const std::vector<float> skin = skin_for(*c, n);
   tbb::task_arena arena(threads);
   for (auto _ : state)
-    arena.execute(
-        [&] { benchmark::DoNotOptimize(ptf::bind_to_limit_surface(cage(irregular), skin)); });
+    arena.execute([&] { benchmark::DoNotOptimize(ptf::bind_to_limit_surface(c->cage, skin)); });
   per_vertex(state, n);
-  state.SetLabel(std::string(irregular ? "irregular" : "regular") + " cage");
+  state.SetLabel(c->name + " cage");
 }
 
-void BM_Deform(benchmark::State& state) {
-  const bool irregular = state.range(0);
-  const size_t n = static_cast<size_t>(state.range(1));
-  const int threads = static_cast<int>(state.range(2));
-  const ptf::FrameType type = static_cast<ptf::FrameType>(state.range(3));
-  const bool from_input = state.range(4);
-  Bound& b = bound(irregular, n);
-  std::vector<float> posed = cage(irregular).positions;
+/// A posed cage: every vertex moved by a smooth field (0.1 of the cage's size at most).
+std::vector<float> posed_cage(const ptf::Cage& c) {
+  std::vector<float> posed = c.positions;
   for (size_t i = 0; i < posed.size(); i += 3) posed[i + 2] += 0.2f * std::sin(posed[i]);
+  return posed;
+}
+
+void BM_Deform(benchmark::State& state, const BenchCage* c, size_t n, int threads,
+               ptf::FrameType type, bool from_input) {
+  Bound& b = bound(*c, n);
+  const std::vector<float> posed = posed_cage(c->cage);
   const ptf::FrameWeights w = ptf::frame_type_weights(type);
   const std::vector<float> tw(n, w.translation), rw(n, w.rotation);
   std::vector<float> out(3 * n);
@@ -123,63 +198,103 @@ void BM_Deform(benchmark::State& state) {
   tbb::task_arena arena(threads);
   for (auto _ : state) arena.execute([&] { b.deformer->deform(in, out); });
   per_vertex(state, n);
-  state.SetLabel(std::string(irregular ? "irregular" : "regular") + " cage, " +
-                 ptf::frame_type_name(type) +
+  state.SetLabel(c->name + " cage, " + ptf::frame_type_name(type) +
                  (from_input ? ", offsets from input" : ", offsets from bind") + ", " +
                  b.deformer->kernel_isa());
+}
+
+/// A pose of the modifier's default: one uniform weight for every vertex (no weight arrays read
+/// or validated), offsets from the bind-time skin, POLY_TRANSLATION.
+void BM_DeformUniform(benchmark::State& state, const BenchCage* c, size_t n, int threads) {
+  Bound& b = bound(*c, n);
+  const std::vector<float> posed = posed_cage(c->cage);
+  std::vector<float> out(3 * n);
+  ptf::DeformInputs in;
+  in.cage_positions = posed;
+  in.skin_positions = b.skin;
+  in.uniform_translation_weight = 1.0f;
+  in.uniform_rotation_weight = 0.0f;
+  in.offsets = ptf::OffsetSource::Bind;
+  tbb::task_arena arena(threads);
+  for (auto _ : state) arena.execute([&] { b.deformer->deform(in, out); });
+  per_vertex(state, n);
+  state.SetLabel(c->name + " cage, uniform POLY_TRANSLATION, " + b.deformer->kernel_isa());
 }
 
 /// Building the runtime cache of a binding from its table (slots, rest frames) while the cage's
 /// limit surface is alive (held by the deform benchmarks' deformer), as for a second modifier on
 /// the same affector; a first one after a file load adds BM_LimitSurface.
-void BM_DeformerBuild(benchmark::State& state) {
-  const bool irregular = state.range(0);
-  const size_t n = static_cast<size_t>(state.range(1));
-  const int threads = static_cast<int>(state.range(2));
-  Bound& b = bound(irregular, n);
+void BM_DeformerBuild(benchmark::State& state, const BenchCage* c, size_t n, int threads) {
+  Bound& b = bound(*c, n);
   tbb::task_arena arena(threads);
   for (auto _ : state) arena.execute([&] { benchmark::DoNotOptimize(ptf::Deformer(b.table)); });
   per_vertex(state, n);
-  state.SetLabel(std::string(irregular ? "irregular" : "regular") + " cage");
+  state.SetLabel(c->name + " cage");
 }
 
 /// Building a cage's limit surface (OpenSubdiv refinement, patches, stencils), cold: registered
 /// first, so no other benchmark holds a surface that LimitSurface::create could share.
-void BM_LimitSurface(benchmark::State& state) {
-  const bool irregular = state.range(0);
-  for (auto _ : state)
-    benchmark::DoNotOptimize(ptf::LimitSurface::create(cage(irregular).topology));
-  state.SetLabel(std::string(irregular ? "irregular" : "regular") + " cage, " +
-                 std::to_string(cage(irregular).topology.face_count()) + " faces");
+void BM_LimitSurface(benchmark::State& state, const BenchCage* c) {
+  for (auto _ : state) benchmark::DoNotOptimize(ptf::LimitSurface::create(c->cage.topology));
+  state.SetLabel(c->name + " cage, " + std::to_string(c->cage.topology.face_count()) + " faces");
 }
 
-void bind_args(benchmark::internal::Benchmark* b) {
-  b->ArgNames({"irregular", "vertices", "threads"});
-  for (int irr : {0, 1})
-    for (int n : {10000, 100000, 1000000})
-      for (int t : {1, 2}) b->Args({irr, n, t});
-  b->Unit(benchmark::kMillisecond)->Iterations(1)->Repetitions(1);
+std::string args_name(const char* bm, const BenchCage& c, size_t n, int threads) {
+  return std::string(bm) + "/" + c.name + "/vertices:" + std::to_string(n) +
+         "/threads:" + std::to_string(threads);
 }
-void deform_args(benchmark::internal::Benchmark* b) {
-  b->ArgNames({"irregular", "vertices", "threads", "type", "input"});
-  for (int irr : {0, 1})
-    for (int n : {10000, 100000, 1000000})
+
+void register_all() {
+  const std::vector<size_t> real_sizes = {10000, 40000, 100000, 1000000};
+  const std::vector<size_t> torus_sizes = {10000, 100000, 1000000};
+  for (const BenchCage& c : cages())
+    benchmark::RegisterBenchmark(("BM_LimitSurface/" + c.name).c_str(), BM_LimitSurface, &c)
+        ->Unit(benchmark::kMillisecond)
+        ->Iterations(3);
+  for (const BenchCage& c : cages())
+    for (size_t n : c.torus ? torus_sizes : real_sizes)
       for (int t : {1, 2})
+        benchmark::RegisterBenchmark(args_name("BM_Bind", c, n, t).c_str(), BM_Bind, &c, n, t)
+            ->Unit(benchmark::kMillisecond)
+            ->Iterations(1)
+            ->Repetitions(1);
+  for (const BenchCage& c : cages())
+    for (size_t n : c.torus ? torus_sizes : real_sizes)
+      for (int t : {1, 2}) {
+        benchmark::RegisterBenchmark(args_name("BM_DeformUniform", c, n, t).c_str(),
+                                     BM_DeformUniform, &c, n, t)
+            ->Unit(benchmark::kMillisecond)
+            ->MinTime(0.2)
+            ->UseRealTime();
         for (int type : {0, 1, 2})
-          for (int input : {0, 1}) b->Args({irr, n, t, type, input});
-  b->Unit(benchmark::kMillisecond)->MinTime(0.2);
+          for (int input : {0, 1})
+            benchmark::RegisterBenchmark((args_name("BM_Deform", c, n, t) + "/type:" +
+                                          std::to_string(type) + "/input:" + std::to_string(input))
+                                             .c_str(),
+                                         BM_Deform, &c, n, t, static_cast<ptf::FrameType>(type),
+                                         input != 0)
+                ->Unit(benchmark::kMillisecond)
+                ->MinTime(0.2)
+            ->UseRealTime();
+      }
+  for (const BenchCage& c : cages())
+    for (size_t n : c.torus ? torus_sizes : real_sizes)
+      for (int t : {1, 2})
+        benchmark::RegisterBenchmark(args_name("BM_DeformerBuild", c, n, t).c_str(),
+                                     BM_DeformerBuild, &c, n, t)
+            ->Unit(benchmark::kMillisecond)
+            ->Iterations(1)
+            ->Repetitions(1);
 }
-
-BENCHMARK(BM_LimitSurface)
-    ->ArgName("irregular")
-    ->Arg(0)
-    ->Arg(1)
-    ->Unit(benchmark::kMillisecond)
-    ->Iterations(3);
-BENCHMARK(BM_Bind)->Apply(bind_args);
-BENCHMARK(BM_Deform)->Apply(deform_args);
-BENCHMARK(BM_DeformerBuild)->Apply(bind_args);
 
 }  // namespace
 
-BENCHMARK_MAIN();
+int main(int argc, char** argv) {
+  load_cages();
+  register_all();
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

@@ -39,15 +39,42 @@ for p in "${pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
 done
 
-if [ ${#missing[@]} -eq 0 ]; then
-  echo "[deps] all ${#pkgs[@]} packages present"
-  exit 0
-fi
-
 SUDO=""
 [ "$(id -u)" = 0 ] || SUDO="sudo"
-echo "[deps] installing ${#missing[@]} packages: ${missing[*]}"
 export DEBIAN_FRONTEND=noninteractive
-$SUDO apt-get update -q
-$SUDO apt-get install -y -q --no-install-recommends "${missing[@]}"
-echo "[deps] done"
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "[deps] all ${#pkgs[@]} packages present"
+else
+  echo "[deps] installing ${#missing[@]} packages: ${missing[*]}"
+  $SUDO apt-get update -q
+  $SUDO apt-get install -y -q --no-install-recommends "${missing[@]}"
+  echo "[deps] done"
+fi
+
+# Source packages (the Blender build's and OpenSubdiv's regression shapes) come from deb-src lines
+# of the machine's own Debian sources.
+enable_deb_src() {
+  if ! grep -rqs '^Types:.*deb-src' /etc/apt/sources.list.d/ && ! grep -qs '^deb-src' /etc/apt/sources.list; then
+    echo "[deps] enabling deb-src from the machine's existing Debian sources"
+    sed 's/^Types: deb$/Types: deb-src/' /etc/apt/sources.list.d/debian.sources \
+      | $SUDO tee /etc/apt/sources.list.d/ptframes-deb-src.sources >/dev/null
+    $SUDO apt-get update -q
+  fi
+}
+
+# OpenSubdiv's regression shapes (regression/shapes/*.h of its Debian source package): the cages
+# of the shape-suite test and the real-cage benchmarks. Kept in the cache, never in the clone.
+cache=${PTF_CACHE:-$HOME/.cache/ptframes}
+shapes=$cache/opensubdiv/shapes
+if [ ! -f "$shapes/.ptf-extracted" ]; then
+  enable_deb_src
+  echo "[deps] fetching OpenSubdiv's source package for its regression shapes"
+  dl=$cache/opensubdiv/dl
+  rm -rf "$dl" "$shapes" && mkdir -p "$dl" "$shapes"
+  (cd "$dl" && apt-get source -q --download-only opensubdiv=3.5.0-2 >/dev/null 2>&1 \
+     || apt-get source -q --download-only opensubdiv)
+  tar -xJf "$dl"/opensubdiv_*.orig.tar.xz -C "$shapes" --strip-components=3 --wildcards '*/regression/shapes/*.h'
+  rm -rf "$dl"
+  touch "$shapes/.ptf-extracted"
+  echo "[deps] $(ls "$shapes" | grep -c '^catmark_.*\.h$') catmark shapes in $shapes"
+fi
