@@ -83,7 +83,8 @@ std::vector<float> surface_skin(const ptf::Cage& cage, size_t count) {
   surface->compute_control_points(cage.positions.data(), cp.data());
   float lo[3] = {1e30f, 1e30f, 1e30f}, hi[3] = {-1e30f, -1e30f, -1e30f};
   for (size_t i = 0; i < cage.positions.size(); ++i)
-    lo[i % 3] = std::min(lo[i % 3], cage.positions[i]), hi[i % 3] = std::max(hi[i % 3], cage.positions[i]);
+    lo[i % 3] = std::min(lo[i % 3], cage.positions[i]),
+           hi[i % 3] = std::max(hi[i % 3], cage.positions[i]);
   const double diag = std::hypot(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]);
   const int nptex = surface->ptex_face_count();
   const int k = std::max(1, static_cast<int>(std::ceil(std::sqrt(double(count) / nptex))));
@@ -95,7 +96,8 @@ std::vector<float> surface_skin(const ptf::Cage& cage, size_t count) {
     for (int j = 0; j < k && P.size() < 3 * count; ++j)
       for (int i = 0; i < k && P.size() < 3 * count; ++i) {
         ptf::SurfaceSample s;
-        surface->evaluate(cp.data(), {p, (i + 0.5 + jitter(rng)) / k, (j + 0.5 + jitter(rng)) / k}, s);
+        surface->evaluate(cp.data(), {p, (i + 0.5 + jitter(rng)) / k, (j + 0.5 + jitter(rng)) / k},
+                          s);
         double N[3] = {s.Du[1] * s.Dv[2] - s.Du[2] * s.Dv[1], s.Du[2] * s.Dv[0] - s.Du[0] * s.Dv[2],
                        s.Du[0] * s.Dv[1] - s.Du[1] * s.Dv[0]};
         const double len = std::sqrt(N[0] * N[0] + N[1] * N[1] + N[2] * N[2]);
@@ -268,14 +270,14 @@ void register_all() {
             ->UseRealTime();
         for (int type : {0, 1, 2})
           for (int input : {0, 1})
-            benchmark::RegisterBenchmark((args_name("BM_Deform", c, n, t) + "/type:" +
-                                          std::to_string(type) + "/input:" + std::to_string(input))
-                                             .c_str(),
-                                         BM_Deform, &c, n, t, static_cast<ptf::FrameType>(type),
-                                         input != 0)
+            benchmark::RegisterBenchmark(
+                (args_name("BM_Deform", c, n, t) + "/type:" + std::to_string(type) +
+                 "/input:" + std::to_string(input))
+                    .c_str(),
+                BM_Deform, &c, n, t, static_cast<ptf::FrameType>(type), input != 0)
                 ->Unit(benchmark::kMillisecond)
                 ->MinTime(0.2)
-            ->UseRealTime();
+                ->UseRealTime();
       }
   for (const BenchCage& c : cages())
     for (size_t n : c.torus ? torus_sizes : real_sizes)

@@ -28,10 +28,25 @@ struct Patch {
 
 /// Up to kLanes skin vertices occupying slots [kLanes*g, kLanes*g + count): all on one patch
 /// (its control points are shared by the lanes), or, for the vertices left over by a patch's
-/// full groups, on several (patch = -1: each lane gathers its own).
+/// full groups, on several (patch = -1: each lane gathers its own), or (stencil >= 0) all in one
+/// ptex face with their limit position and derivatives as precomputed weights over cage vertices.
 struct Group {
   int patch = 0;
   int count = 0;
+  int stencil = -1;  ///< index into Layout::stencil_groups, -1: evaluated from patch points
+};
+
+/// The limit stencils of one group: for each lane, P, Du and Dv as weighted sums over the same
+/// cage vertices support[0..size), taken relative to support[0] (the weights of support[0] are
+/// implied, so only size - 1 triplets are stored): P = X0 + sum_j wP_j (X_j - X0), and likewise
+/// Du, Dv with their weights (which sum to zero). Relative coordinates keep the derivatives exact
+/// in float near extraordinary vertices, where patches are tiny.
+struct StencilGroup {
+  int ptex = -1;          ///< the ptex face of every lane (cage sub-quad shared)
+  int support_begin = 0;  ///< into Layout::support_vertex
+  int size = 0;           ///< support vertices (>= 1)
+  size_t weights = 0;     ///< into Layout::stencil_weights: (size - 1) * 3 * kLanes floats, per
+                          ///< support vertex j >= 1: wP[kLanes], wDu[kLanes], wDv[kLanes]
 };
 
 /// Rest frames, one plane of floats per component (plane p at rest + p * stride).
@@ -55,6 +70,9 @@ struct Layout {
   const float* rest = nullptr;          ///< kRestPlanes planes of #slots floats
   const float* bind_offsets = nullptr;  ///< kOffsetPlanes planes of #slots floats
   size_t stride = 0;                    ///< #slots
+  const StencilGroup* stencil_groups = nullptr;
+  const int32_t* support_vertex = nullptr;  ///< cage vertices of the stencil groups' supports
+  const float* stencil_weights = nullptr;
 };
 
 /// One cage pose, prepared once per deform (cost proportional to the cage).
@@ -63,6 +81,7 @@ struct Pose {
       nullptr;  ///< #regular*64: 16 control points (x,y,z,0) relative to the origin
   const float* origins = nullptr;  ///< #regular*3
   const float* corners = nullptr;  ///< #ptex*12 cage sub-quad corners
+  const float* cage = nullptr;     ///< #V*3 cage positions (read by the stencil groups)
 };
 
 /// Per-call inputs, indexed by skin vertex.

@@ -283,20 +283,52 @@ PTF_INLINE void eval_cage_mixed(const MixedLanes& m, vf u, vf v, V3& C, V3& Cu, 
   }
 }
 
-/// A group's limit point and derivatives: from its patch's shared control points, or per lane for
-/// a mixed group (`lanes` is only read then).
+/// Limit point and derivatives of a stencil group: weighted sums over its support, relative to
+/// the support's first vertex (deform_kernel.h, StencilGroup).
+PTF_INLINE void eval_limit_stencil(const Layout& L, const Pose& pose, const StencilGroup& sg, V3& P,
+                                   V3& Du, V3& Dv) {
+  const int32_t* sv = L.support_vertex + sg.support_begin;
+  const float* w = L.stencil_weights + sg.weights;
+  const float* x0 = pose.cage + 3 * static_cast<size_t>(sv[0]);
+  V3 p{}, du{}, dv{};
+  for (int j = 1; j < sg.size; ++j, w += 3 * kLanes) {
+    const float* x = pose.cage + 3 * static_cast<size_t>(sv[j]);
+    const float dx = x[0] - x0[0], dy = x[1] - x0[1], dz = x[2] - x0[2];
+    const vf wp = load(w), wu = load(w + kLanes), wv = load(w + 2 * kLanes);
+    p.x += wp * dx;
+    p.y += wp * dy;
+    p.z += wp * dz;
+    du.x += wu * dx;
+    du.y += wu * dy;
+    du.z += wu * dz;
+    dv.x += wv * dx;
+    dv.y += wv * dy;
+    dv.z += wv * dz;
+  }
+  P = {p.x + x0[0], p.y + x0[1], p.z + x0[2]};
+  Du = du;
+  Dv = dv;
+}
+
+/// A group's limit point and derivatives: from its patch's shared control points, its stencils,
+/// or per lane for a mixed group (`lanes` is only read then).
 PTF_INLINE void group_limit(const Layout& L, const Pose& pose, const Group& grp,
                             const MixedLanes& lanes, vf u, vf v, V3& P, V3& Du, V3& Dv) {
-  if (grp.patch < 0)
+  if (grp.stencil >= 0)
+    eval_limit_stencil(L, pose, L.stencil_groups[grp.stencil], P, Du, Dv);
+  else if (grp.patch < 0)
     eval_limit_mixed(lanes, u, v, P, Du, Dv);
   else
     eval_limit(L.patches[grp.patch], pose, u, v, P, Du, Dv);
 }
 
-/// A group's cage point and derivatives, likewise.
+/// A group's cage point and derivatives, likewise (a stencil group's lanes share a ptex face).
 PTF_INLINE void group_cage(const Layout& L, const Pose& pose, const Group& grp,
                            const MixedLanes& lanes, vf u, vf v, V3& C, V3& Cu, V3& Cv) {
-  if (grp.patch < 0)
+  if (grp.stencil >= 0)
+    eval_cage(pose.corners + 12 * static_cast<size_t>(L.stencil_groups[grp.stencil].ptex), u, v, C,
+              Cu, Cv);
+  else if (grp.patch < 0)
     eval_cage_mixed(lanes, u, v, C, Cu, Cv);
   else
     eval_cage(pose.corners + 12 * static_cast<size_t>(L.patches[grp.patch].ptex), u, v, C, Cu, Cv);
@@ -346,9 +378,9 @@ size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, si
     const Group& grp = L.groups[g];
     const size_t slot = static_cast<size_t>(kLanes) * g;
     const int32_t* vertex = L.vertex + slot;
-    const bool mixed = grp.patch < 0;
+    const bool mixed = grp.patch < 0 && grp.stencil < 0;
     const vi valid = lane_index < grp.count;
-    if (!mixed && L.patches[grp.patch].regular < 0) {
+    if (grp.stencil < 0 && !mixed && L.patches[grp.patch].regular < 0) {
       for (int l = 0; l < grp.count; ++l) deferred[n_deferred++] = static_cast<int32_t>(slot) + l;
       continue;
     }
@@ -462,8 +494,8 @@ size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, si
 void frames(const Layout& L, const Pose& pose, size_t g0, size_t g1, GroupFrames* out) {
   for (size_t g = g0; g < g1; ++g) {
     const Group& grp = L.groups[g];
-    const bool mixed = grp.patch < 0;
-    if (!mixed && L.patches[grp.patch].regular < 0) continue;
+    const bool mixed = grp.patch < 0 && grp.stencil < 0;
+    if (grp.stencil < 0 && !mixed && L.patches[grp.patch].regular < 0) continue;
     const size_t slot = static_cast<size_t>(kLanes) * g;
     const vf u = load(L.u + slot), v = load(L.v + slot);
     V3 P, Du, Dv, C, Cu, Cv;

@@ -43,14 +43,15 @@ using detail::quat_nlerp;
 /// Per-patch data the kernel needs, flattened out of Far::PatchTable.
 struct PatchInfo {
   Far::PatchTable::PatchHandle handle;
-  int cv_offset = 0;       ///< into the patch table's control vertex table
-  int compact_offset = 0;  ///< into Deformer::Impl::patch_cvs
-  int ncv = 0;             ///< control vertices of the patch (16 regular, 20 Gregory)
-  bool regular = false;    ///< bicubic B-spline (16 CVs): the specialised path
-  uint8_t boundary = 0;    ///< PatchParam boundary mask (phantom rows folded into the basis)
-  float u0 = 0, v0 = 0;    ///< patch origin in ptex parameters
-  float scale = 1;         ///< patch parameter per ptex parameter (2^(depth - nonquad))
-  int ptex = -1;           ///< the ptex face the patch lies in
+  int cv_offset = 0;        ///< into the patch table's control vertex table
+  int compact_offset = -1;  ///< into Deformer::Impl::patch_cvs; -1: the patch's vertices are
+                            ///< in stencil groups and its points are not computed per pose
+  int ncv = 0;              ///< control vertices of the patch (16 regular, 20 Gregory)
+  bool regular = false;     ///< bicubic B-spline (16 CVs): the specialised path
+  uint8_t boundary = 0;     ///< PatchParam boundary mask (phantom rows folded into the basis)
+  float u0 = 0, v0 = 0;     ///< patch origin in ptex parameters
+  float scale = 1;          ///< patch parameter per ptex parameter (2^(depth - nonquad))
+  int ptex = -1;            ///< the ptex face the patch lies in
 };
 
 /// Per bound vertex: where to evaluate.
@@ -137,8 +138,9 @@ void check_unit_weights(Span<const float> w, size_t n, const char* what) {
 /// Everything deform needs from one cage pose, computed once per pose (cost proportional to the
 /// cage, not the skin).
 struct CageState {
-  std::vector<double> cp;      ///< control points the bound patches use (compact, double)
-  std::vector<float> corners;  ///< #ptex*12 cage sub-quad corners
+  const float* cage = nullptr;  ///< #V*3 the pose's cage positions (the caller's, while in use)
+  std::vector<double> cp;       ///< control points the bound patches use (compact, double)
+  std::vector<float> corners;   ///< #ptex*12 cage sub-quad corners
   /// Per regular patch in use: its 16 control points relative to the patch's first one, in float.
   /// Patches deep in an isolated region span 2^-8 of a face; relative coordinates keep their
   /// derivatives exact in float where absolute ones would not.
@@ -160,6 +162,14 @@ struct Deformer::Impl {
   std::vector<int> stencil_begin;   ///< #used+1
   std::vector<int> stencil_vertex;  ///< cage vertex per weight
   std::vector<double> stencil_weight;
+
+  /// Vertices of patches too sparsely used to pay for their control points every pose (deep
+  /// patches around extraordinary vertices and along semi-sharp creases, Gregory patches) carry
+  /// their limit position and derivatives as weights over cage vertices instead, in groups of one
+  /// ptex face (kernel::StencilGroup).
+  std::vector<kernel::StencilGroup> stencil_groups;
+  std::vector<int32_t> support_vertex;
+  std::vector<float> stencil_weights;
 
   /// Bound skin vertices in slots: sorted by patch, kernel::kLanes slots per group, padding slots
   /// copying a valid one of their group so that every lane computes finite values.
@@ -203,9 +213,9 @@ struct Deformer::Impl {
     }
   }
   kernel::Layout layout() const {
-    return {groups.data(),     kernel_patches.data(), slot_vertex.data(),
-            slot_patch.data(), slot_u.data(),         slot_v.data(),
-            rest.data(),       bind_offsets.data(),   slot_count()};
+    return {groups.data(), kernel_patches.data(), slot_vertex.data(),    slot_patch.data(),
+            slot_u.data(), slot_v.data(),         rest.data(),           bind_offsets.data(),
+            slot_count(),  stencil_groups.data(), support_vertex.data(), stencil_weights.data()};
   }
 
   void prepare(const float* cage_P, CageState& st) const;
@@ -225,7 +235,16 @@ struct Deformer::Impl {
     std::lock_guard<std::mutex> lock(spare_mutex);
     if (!spare_state) spare_state = std::move(st);
   }
-  void build_slots(const BindTable& t, const std::vector<int>& vertex_patch);
+  void build_slots(const BindTable& t, const std::vector<int>& vertex_patch,
+                   const std::vector<char>& patch_in_stencils);
+  void build_stencil_weights();
+  /// Limit position and derivative weights of one site over cage vertices (double), sorted by
+  /// vertex: {vertex, wP, wDu, wDv}.
+  struct SiteWeight {
+    int vertex;
+    double w[3];
+  };
+  void site_stencil(const VertexSite& site, std::vector<SiteWeight>& out) const;
   void build_rest_frames(const float* rest_cage, const float* rest_skin);
 
   /// Limit position and first derivatives at a site.
@@ -258,8 +277,6 @@ struct Deformer::Impl {
       }
       return;
     }
-    const double* cp = st.cp.data();
-    const int* cvs = &patch_cvs[pi.compact_offset];
     double wP[20], wDu[20], wDv[20];
     surface->impl().patches->EvaluateBasis(pi.handle, double(site.u), double(site.v), wP, wDu, wDv);
     const int ncv = surface->impl()
@@ -267,9 +284,26 @@ struct Deformer::Impl {
                         .GetNumControlVertices();
     const double corr = LimitSurface::Impl::derivative_correction(
         surface->impl().patches->GetPatchParam(pi.handle));
+    // A patch of the stencil groups has no points in the pose state: this path only runs for its
+    // vertices when the kernel defers them (degenerate frames, fractional rotation weights), so its
+    // points are computed here from the surface's stencils.
+    double own[20 * 3];
+    if (pi.compact_offset < 0) {
+      const Far::ConstIndexArray idx = surface->impl().patches->GetPatchVertices(pi.handle);
+      for (int k = 0; k < ncv; ++k) {
+        const ControlStencils::Stencil cs = surface->impl().control_stencils[idx[k]];
+        double a[3] = {0, 0, 0};
+        for (int e = 0; e < cs.size; ++e)
+          for (int c = 0; c < 3; ++c) a[c] += cs.weight[e] * double(st.cage[3 * cs.vertex[e] + c]);
+        for (int c = 0; c < 3; ++c) own[3 * k + c] = a[c];
+      }
+    }
     double p[3] = {0, 0, 0}, du[3] = {0, 0, 0}, dv[3] = {0, 0, 0};
     for (int k = 0; k < ncv; ++k) {
-      const double* x = cp + 3 * cvs[k];
+      const double* x =
+          pi.compact_offset < 0
+              ? own + 3 * k
+              : st.cp.data() + 3 * patch_cvs[static_cast<size_t>(pi.compact_offset + k)];
       for (int c = 0; c < 3; ++c) {
         p[c] += wP[k] * x[c];
         du[c] += wDu[k] * x[c];
@@ -403,6 +437,7 @@ inline void vertex_frames_for(const Deformer::Impl& m, const VertexSite& site, c
 }  // namespace
 
 void Deformer::Impl::prepare(const float* cage_P, CageState& st) const {
+  st.cage = cage_P;
   const int nused = static_cast<int>(used_cvs.size());
   st.cp.resize(3 * static_cast<size_t>(nused));
   tbb::parallel_for(tbb::blocked_range<int>(0, nused, 1024), [&](const tbb::blocked_range<int>& r) {
@@ -420,7 +455,7 @@ void Deformer::Impl::prepare(const float* cage_P, CageState& st) const {
   tbb::parallel_for(tbb::blocked_range<int>(0, n, 256), [&](const tbb::blocked_range<int>& r) {
     for (int k = r.begin(); k < r.end(); ++k) {
       const int slot = regular_slot[k];
-      if (slot < 0) continue;
+      if (slot < 0 || patches[k].compact_offset < 0) continue;
       const int* cvs = &patch_cvs[patches[k].compact_offset];
       const double* o = &st.cp[3 * static_cast<size_t>(cvs[0])];
       for (int c = 0; c < 3; ++c) st.origins[3 * static_cast<size_t>(slot) + c] = float(o[c]);
@@ -434,9 +469,10 @@ void Deformer::Impl::prepare(const float* cage_P, CageState& st) const {
   });
 }
 
-void Deformer::Impl::build_slots(const BindTable& t, const std::vector<int>& vertex_patch) {
+void Deformer::Impl::build_slots(const BindTable& t, const std::vector<int>& vertex_patch,
+                                 const std::vector<char>& patch_in_stencils) {
   // Counting sort of the bound vertices by patch (stable: skin order within a patch), then
-  // kLanes slots per group.
+  // kLanes slots per group; vertices of stencil patches are grouped by ptex face afterwards.
   const size_t n = vertex_patch.size(), np = patches.size();
   std::vector<size_t> first(np + 1, 0);
   for (size_t i = 0; i < n; ++i)
@@ -459,8 +495,8 @@ void Deformer::Impl::build_slots(const BindTable& t, const std::vector<int>& ver
   // that full.
   constexpr size_t kMixedBelow = 3;
   std::vector<int32_t> rest_of_patches;
-  auto add_group = [&](int patch, const int32_t* members, int count) {
-    groups.push_back({patch, count});
+  auto add_group = [&](int patch, const int32_t* members, int count, int stencil = -1) {
+    groups.push_back({patch, count, stencil});
     for (int l = 0; l < kernel::kLanes; ++l) {
       const int32_t i = members[l < count ? l : 0];
       const BoundLocation& loc = t.locations()[static_cast<size_t>(i)];
@@ -470,8 +506,14 @@ void Deformer::Impl::build_slots(const BindTable& t, const std::vector<int>& ver
       slot_v.push_back(loc.v);
     }
   };
+  std::vector<int32_t> in_stencils;  // by patch; sorted by ptex face below
   for (size_t p = 0; p < np; ++p) {
     size_t b = first[p];
+    if (patch_in_stencils[p]) {
+      in_stencils.insert(in_stencils.end(), sorted.begin() + static_cast<std::ptrdiff_t>(b),
+                         sorted.begin() + static_cast<std::ptrdiff_t>(first[p + 1]));
+      continue;
+    }
     for (; b + kernel::kLanes <= first[p + 1]; b += kernel::kLanes)
       add_group(static_cast<int>(p), &sorted[b], kernel::kLanes);
     if (first[p + 1] - b >= kMixedBelow)
@@ -483,9 +525,107 @@ void Deformer::Impl::build_slots(const BindTable& t, const std::vector<int>& ver
   for (size_t b = 0; b < rest_of_patches.size(); b += kernel::kLanes)
     add_group(-1, &rest_of_patches[b],
               static_cast<int>(std::min<size_t>(kernel::kLanes, rest_of_patches.size() - b)));
+  // Stencil groups: one ptex face each (its cage sub-quad and most of the support are shared),
+  // skin order within a face.
+  std::stable_sort(in_stencils.begin(), in_stencils.end(), [&](int32_t a, int32_t b) {
+    return t.locations()[static_cast<size_t>(a)].ptex_face <
+           t.locations()[static_cast<size_t>(b)].ptex_face;
+  });
+  for (size_t b = 0; b < in_stencils.size();) {
+    const int ptex = t.locations()[static_cast<size_t>(in_stencils[b])].ptex_face;
+    size_t e = b;
+    while (e < in_stencils.size() && e - b < kernel::kLanes &&
+           t.locations()[static_cast<size_t>(in_stencils[e])].ptex_face == ptex)
+      ++e;
+    kernel::StencilGroup sg;
+    sg.ptex = ptex;
+    add_group(-1, &in_stencils[b], static_cast<int>(e - b),
+              static_cast<int>(stencil_groups.size()));
+    stencil_groups.push_back(sg);
+    b = e;
+  }
   const size_t nslots = slot_vertex.size();
   rest.resize(kernel::kRestPlanes * nslots);
   bind_offsets.resize(kernel::kOffsetPlanes * nslots);
+}
+
+void Deformer::Impl::site_stencil(const VertexSite& site, std::vector<SiteWeight>& out) const {
+  const LimitSurface::Impl& S = surface->impl();
+  const PatchInfo& pi = patches[static_cast<size_t>(site.patch)];
+  double wP[20], wDu[20], wDv[20];
+  S.patches->EvaluateBasis(pi.handle, double(site.u), double(site.v), wP, wDu, wDv);
+  const double corr =
+      LimitSurface::Impl::derivative_correction(S.patches->GetPatchParam(pi.handle));
+  const Far::ConstIndexArray idx = S.patches->GetPatchVertices(pi.handle);
+  out.clear();
+  for (int k = 0; k < pi.ncv; ++k) {
+    const ControlStencils::Stencil cs = S.control_stencils[idx[k]];
+    for (int e = 0; e < cs.size; ++e)
+      out.push_back(
+          {cs.vertex[e],
+           {wP[k] * cs.weight[e], wDu[k] * corr * cs.weight[e], wDv[k] * corr * cs.weight[e]}});
+  }
+  std::sort(out.begin(), out.end(),
+            [](const SiteWeight& a, const SiteWeight& b) { return a.vertex < b.vertex; });
+  size_t w = 0;
+  for (size_t r = 0; r < out.size(); ++r) {
+    if (w > 0 && out[w - 1].vertex == out[r].vertex) {
+      for (int c = 0; c < 3; ++c) out[w - 1].w[c] += out[r].w[c];
+    } else {
+      out[w++] = out[r];
+    }
+  }
+  out.resize(w);
+}
+
+void Deformer::Impl::build_stencil_weights() {
+  // Per group: the union of its lanes' supports (sorted by cage vertex), then each lane's weights
+  // relative to the first support vertex. Built in parallel, concatenated in group order.
+  struct Built {
+    std::vector<int32_t> support;
+    std::vector<float> weights;
+  };
+  std::vector<Built> built(stencil_groups.size());
+  size_t first_group = 0;
+  while (first_group < groups.size() && groups[first_group].stencil < 0) ++first_group;
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, stencil_groups.size(), 16),
+                    [&](const tbb::blocked_range<size_t>& r) {
+                      std::vector<SiteWeight> lane[kernel::kLanes];
+                      for (size_t sgi = r.begin(); sgi < r.end(); ++sgi) {
+                        Built& b = built[sgi];
+                        const size_t g = first_group + sgi;  // stencil groups come last, in order
+                        const size_t slot0 = static_cast<size_t>(kernel::kLanes) * g;
+                        for (int l = 0; l < kernel::kLanes; ++l) {
+                          site_stencil(site(slot0 + static_cast<size_t>(l)), lane[l]);
+                          for (const SiteWeight& w : lane[l]) b.support.push_back(w.vertex);
+                        }
+                        std::sort(b.support.begin(), b.support.end());
+                        b.support.erase(std::unique(b.support.begin(), b.support.end()),
+                                        b.support.end());
+                        const size_t S = b.support.size();
+                        b.weights.assign((S - 1) * 3 * kernel::kLanes, 0.0f);
+                        for (int l = 0; l < kernel::kLanes; ++l) {
+                          size_t j = 0;
+                          for (const SiteWeight& w : lane[l]) {
+                            while (b.support[j] != w.vertex) ++j;
+                            if (j == 0) continue;  // implied by the relative form
+                            for (int c = 0; c < 3; ++c)
+                              b.weights[((j - 1) * 3 + static_cast<size_t>(c)) * kernel::kLanes +
+                                        static_cast<size_t>(l)] = float(w.w[c]);
+                          }
+                        }
+                      }
+                    });
+  for (size_t sgi = 0; sgi < stencil_groups.size(); ++sgi) {
+    kernel::StencilGroup& sg = stencil_groups[sgi];
+    sg.support_begin = static_cast<int>(support_vertex.size());
+    sg.size = static_cast<int>(built[sgi].support.size());
+    sg.weights = stencil_weights.size();
+    support_vertex.insert(support_vertex.end(), built[sgi].support.begin(),
+                          built[sgi].support.end());
+    stencil_weights.insert(stencil_weights.end(), built[sgi].weights.begin(),
+                           built[sgi].weights.end());
+  }
 }
 
 void Deformer::Impl::build_rest_frames(const float* rest_cage, const float* rest_skin) {
@@ -493,7 +633,7 @@ void Deformer::Impl::build_rest_frames(const float* rest_cage, const float* rest
   // vectorised frames where both are regular, the scalar rules (fallbacks included) elsewhere.
   CageState st;
   prepare(rest_cage, st);
-  kernel::Pose pose{st.local_cvs.data(), st.origins.data(), st.corners.data()};
+  kernel::Pose pose{st.local_cvs.data(), st.origins.data(), st.corners.data(), rest_cage};
   const kernel::Layout L = layout();
   constexpr size_t kChunk = 64;
   tbb::parallel_for(
@@ -549,6 +689,47 @@ void Deformer::Impl::build_rest_frames(const float* rest_cage, const float* rest
       });
 }
 
+namespace {
+
+/// Which patches' vertices go into stencil groups (deform_kernel.h): those where evaluating each
+/// vertex from weights over the cage (support size S per vertex) costs less than computing the
+/// patch's control points every pose (the sum C of their stencil sizes). A patch with m vertices
+/// goes there when m * S < C: deep patches around extraordinary vertices and along semi-sharp
+/// creases hold a few vertices each but need 16 points of ~10 weights (~130 near a valence-64
+/// pole); a regular patch of the cage (C = 16 = S) never does. Gregory patches always do (the
+/// patch path evaluates them one vertex at a time).
+std::vector<char> choose_stencil_patches(const Deformer::Impl& m,
+                                         const std::vector<int>& patch_vertices) {
+  const LimitSurface::Impl& S = m.surface->impl();
+  std::vector<char> out(m.patches.size(), 0);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, m.patches.size(), 64),
+                    [&](const tbb::blocked_range<size_t>& r) {
+                      std::vector<int> support;
+                      for (size_t p = r.begin(); p < r.end(); ++p) {
+                        const PatchInfo& pi = m.patches[p];
+                        if (!pi.regular) {
+                          out[p] = 1;
+                          continue;
+                        }
+                        const Far::ConstIndexArray idx = S.patches->GetPatchVertices(pi.handle);
+                        size_t cost = 0;
+                        support.clear();
+                        for (int k = 0; k < pi.ncv; ++k) {
+                          const ControlStencils::Stencil cs = S.control_stencils[idx[k]];
+                          cost += static_cast<size_t>(cs.size);
+                          support.insert(support.end(), cs.vertex, cs.vertex + cs.size);
+                        }
+                        std::sort(support.begin(), support.end());
+                        const size_t size = static_cast<size_t>(
+                            std::unique(support.begin(), support.end()) - support.begin());
+                        out[p] = static_cast<size_t>(patch_vertices[p]) * size < cost;
+                      }
+                    });
+  return out;
+}
+
+}  // namespace
+
 Deformer::Deformer(std::shared_ptr<const BindTable> table,
                    std::shared_ptr<const LimitSurface> surface)
     : table_(std::move(table)), impl_(std::make_unique<Impl>()) {
@@ -582,6 +763,7 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table,
                           handle[i] = &m.surface->impl().find_patch(l.ptex_face, l.u, l.v);
                       }
                     });
+  std::vector<int> patch_vertices;  // bound vertices per PatchInfo
   for (size_t i = 0; i < n; ++i) {
     const BoundLocation& l = t.locations()[i];
     if (l.ptex_face < 0) continue;
@@ -599,10 +781,22 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table,
       pi.u0 = float(param.GetU());
       pi.v0 = float(param.GetV());
       pi.ptex = l.ptex_face;
-      slot = static_cast<int>(m.patches.size());
       pi.ncv = pt.GetPatchArrayDescriptor(h.arrayIndex).GetNumControlVertices();
+      slot = static_cast<int>(m.patches.size());
+      m.patches.push_back(pi);
+      patch_vertices.push_back(0);
+    }
+    ++patch_vertices[static_cast<size_t>(slot)];
+    vertex_patch[i] = slot;
+  }
+  const std::vector<char> in_stencils = choose_stencil_patches(m, patch_vertices);
+  // Control points (shared between patches) only for the patches evaluated from them.
+  for (size_t p = 0; p < m.patches.size(); ++p) {
+    PatchInfo& pi = m.patches[p];
+    const bool own_points = !in_stencils[p];
+    if (own_points) {
       pi.compact_offset = static_cast<int>(m.patch_cvs.size());
-      const Far::ConstIndexArray cvs = pt.GetPatchVertices(h);
+      const Far::ConstIndexArray cvs = pt.GetPatchVertices(pi.handle);
       for (int k = 0; k < pi.ncv; ++k) {
         int& compact = cv_slot[cvs[k]];
         if (compact < 0) {
@@ -611,14 +805,13 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table,
         }
         m.patch_cvs.push_back(compact);
       }
-      m.patches.push_back(pi);
-      m.regular_slot.push_back(pi.regular ? m.regular_count++ : -1);
-      m.kernel_patches.push_back(
-          {pi.u0, pi.v0, pi.scale, pi.boundary, m.regular_slot.back(), pi.ptex});
     }
-    vertex_patch[i] = slot;
+    m.regular_slot.push_back(own_points && pi.regular ? m.regular_count++ : -1);
+    m.kernel_patches.push_back(
+        {pi.u0, pi.v0, pi.scale, pi.boundary, m.regular_slot.back(), pi.ptex});
   }
-  m.build_slots(t, vertex_patch);
+  m.build_slots(t, vertex_patch, in_stencils);
+  m.build_stencil_weights();
 
   {
     const ControlStencils& st = m.surface->impl().control_stencils;
@@ -638,6 +831,25 @@ Deformer::~Deformer() = default;
 
 const char* Deformer::kernel_isa() const {
   return impl_->kern->isa;
+}
+
+DeformerStats Deformer::stats() const {
+  const Impl& m = *impl_;
+  DeformerStats s;
+  s.bound_vertices = table_->skin_vertex_count() - m.unbound.size();
+  for (const kernel::Group& g : m.groups)
+    if (g.stencil >= 0) s.stencil_vertices += static_cast<size_t>(g.count);
+  s.patches = m.patches.size();
+  s.pose_points = m.used_cvs.size();
+  s.pose_weights = m.stencil_vertex.size();
+  auto bytes = [](const auto& v) { return v.size() * sizeof(v[0]); };
+  s.runtime_bytes = bytes(m.patches) + bytes(m.regular_slot) + bytes(m.used_cvs) +
+                    bytes(m.patch_cvs) + bytes(m.stencil_begin) + bytes(m.stencil_vertex) +
+                    bytes(m.stencil_weight) + bytes(m.stencil_groups) + bytes(m.support_vertex) +
+                    bytes(m.stencil_weights) + bytes(m.kernel_patches) + bytes(m.groups) +
+                    bytes(m.slot_vertex) + bytes(m.slot_patch) + bytes(m.slot_u) + bytes(m.slot_v) +
+                    bytes(m.rest) + bytes(m.bind_offsets) + bytes(m.unbound);
+  return s;
 }
 
 namespace {
@@ -770,7 +982,8 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
   } lent{m, m.borrow_state()};
   CageState& st = *lent.st;
   m.prepare(in.cage_positions.data, st);
-  const kernel::Pose pose{st.local_cvs.data(), st.origins.data(), st.corners.data()};
+  const kernel::Pose pose{st.local_cvs.data(), st.origins.data(), st.corners.data(),
+                          in.cage_positions.data};
   const kernel::Layout L = m.layout();
 
   constexpr size_t kChunk = 64;  // groups per kernel call: the deferred slots fit on the stack

@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <cstdlib>
+#include <memory>
 #include <random>
 #include <string>
 
@@ -20,6 +21,18 @@ namespace {
 double diag_of(const Cage& c) {
   return bounding_box_diagonal(c.positions.data(), c.positions.size() / 3);
 }
+
+/// Sets an environment variable for the lifetime of the object.
+struct ScopedEnv {
+  ScopedEnv(const char* name, const char* value) : name_(name) {
+    if (const char* old = std::getenv(name)) old_ = old, had_ = true;
+    setenv(name, value, 1);
+  }
+  ~ScopedEnv() { had_ ? setenv(name_, old_.c_str(), 1) : unsetenv(name_); }
+  const char* name_;
+  std::string old_;
+  bool had_ = false;
+};
 
 // --- The reference: the formula of deformer.h in double, written independently of the kernel. ---
 using M3 = double[3][3];
@@ -69,10 +82,9 @@ struct MixedFrame {
   double R[3][3], x[3];
 };
 
+/// cp: the limit surface's control points for `cage` (compute_control_points).
 MixedFrame mixed_frame(const LimitSurface& s, const std::vector<float>& cage,
-                       const BoundLocation& l, double t, double r) {
-  std::vector<double> cp(3 * static_cast<size_t>(s.control_point_count()));
-  s.compute_control_points(cage.data(), cp.data());
+                       const std::vector<double>& cp, const BoundLocation& l, double t, double r) {
   const SurfaceLocation at{l.ptex_face, l.u, l.v};
   SurfaceSample c;
   s.evaluate_cage(cage.data(), at, c);
@@ -117,6 +129,52 @@ std::vector<float> posed(const Cage& c, unsigned seed) {
   return P;
 }
 
+/// Largest distance between the Deformer's output and the double-precision reference, for the
+/// skin bound in `table` deformed to cage pose `now` with weights `w`, strength 0.9.
+double worst_against_reference(const Cage& cage, const std::vector<float>& skin,
+                               const std::shared_ptr<BindTable>& table, const Deformer& d,
+                               const Weights& w, const std::vector<float>& now,
+                               OffsetSource source) {
+  std::vector<float> input = skin;  // an upstream change to the skin (used by Input)
+  for (size_t k = 0; k < input.size(); k += 3) input[k] += 0.01f * std::sin(float(k));
+  DeformInputs in;
+  in.cage_positions = now;
+  in.skin_positions = input;
+  in.translation_weights = w.t;
+  in.rotation_weights = w.r;
+  in.influence = w.influence;
+  in.strength = 0.9f;
+  in.offsets = source;
+  std::vector<float> out(skin.size());
+  d.deform(in, out);
+
+  auto s = LimitSurface::create(cage.topology);
+  std::vector<double> cp_rest(3 * static_cast<size_t>(s->control_point_count())), cp_now(cp_rest);
+  s->compute_control_points(cage.positions.data(), cp_rest.data());
+  s->compute_control_points(now.data(), cp_now.data());
+  double worst = 0;
+  for (size_t i = 0; i < skin.size() / 3; ++i) {
+    const BoundLocation& l = table->locations()[i];
+    EXPECT_GE(l.ptex_face, 0);
+    if (l.ptex_face < 0) return 1e30;
+    const MixedFrame rest = mixed_frame(*s, cage.positions, cp_rest, l, w.t[i], w.r[i]);
+    const MixedFrame cur = mixed_frame(*s, now, cp_now, l, w.t[i], w.r[i]);
+    const float* src = source == OffsetSource::Bind ? &skin[3 * i] : &input[3 * i];
+    double d_rest[3], off[3];
+    for (int c = 0; c < 3; ++c) d_rest[c] = src[c] - rest.x[c];
+    for (int c = 0; c < 3; ++c)
+      off[c] = rest.R[0][c] * d_rest[0] + rest.R[1][c] * d_rest[1] + rest.R[2][c] * d_rest[2];
+    const double blend = 0.9 * w.influence[i];
+    for (int c = 0; c < 3; ++c) {
+      const double v =
+          cur.R[c][0] * off[0] + cur.R[c][1] * off[1] + cur.R[c][2] * off[2] + cur.x[c];
+      const double want = input[3 * i + c] + blend * (v - input[3 * i + c]);
+      worst = std::max(worst, std::abs(want - out[3 * i + c]));
+    }
+  }
+  return worst;
+}
+
 // The kernel's float result against the double reference: 1e-5 of the diagonal (float rounding of
 // frames and offsets; the limit evaluation is checked at the same tolerance in deformer_test).
 TEST(DeformKernel, MatchesIndependentDoublePrecisionFormula) {
@@ -126,57 +184,44 @@ TEST(DeformKernel, MatchesIndependentDoublePrecisionFormula) {
       const std::vector<float> skin = test::random_points_around(cage, 3000, 0.1, 21);
       auto table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
       const Deformer d(table);
-      const Weights w = mixed_weights(skin.size() / 3, 4);
-      const std::vector<float> now = posed(cage, 8);
-      std::vector<float> input = skin;  // an upstream change to the skin (used by Input)
-      for (size_t k = 0; k < input.size(); k += 3) input[k] += 0.01f * std::sin(float(k));
-      DeformInputs in;
-      in.cage_positions = now;
-      in.skin_positions = input;
-      in.translation_weights = w.t;
-      in.rotation_weights = w.r;
-      in.influence = w.influence;
-      in.strength = 0.9f;
-      in.offsets = source;
-      std::vector<float> out(skin.size());
-      d.deform(in, out);
-
-      auto s = LimitSurface::create(cage.topology);
-      double worst = 0;
-      for (size_t i = 0; i < skin.size() / 3; ++i) {
-        const BoundLocation& l = table->locations()[i];
-        ASSERT_GE(l.ptex_face, 0);
-        const MixedFrame rest = mixed_frame(*s, cage.positions, l, w.t[i], w.r[i]);
-        const MixedFrame cur = mixed_frame(*s, now, l, w.t[i], w.r[i]);
-        const float* src = source == OffsetSource::Bind ? &skin[3 * i] : &input[3 * i];
-        double d_rest[3], off[3];
-        for (int c = 0; c < 3; ++c) d_rest[c] = src[c] - rest.x[c];
-        for (int c = 0; c < 3; ++c)
-          off[c] = rest.R[0][c] * d_rest[0] + rest.R[1][c] * d_rest[1] + rest.R[2][c] * d_rest[2];
-        const double blend = 0.9 * w.influence[i];
-        for (int c = 0; c < 3; ++c) {
-          const double v =
-              cur.R[c][0] * off[0] + cur.R[c][1] * off[1] + cur.R[c][2] * off[2] + cur.x[c];
-          const double want = input[3 * i + c] + blend * (v - input[3 * i + c]);
-          worst = std::max(worst, std::abs(want - out[3 * i + c]));
-        }
-      }
+      const double worst = worst_against_reference(
+          cage, skin, table, d, mixed_weights(skin.size() / 3, 4), posed(cage, 8), source);
       EXPECT_LT(worst, 1e-5 * diag_of(cage)) << cage.positions.size() / 3 << " cage vertices, "
                                              << (source == OffsetSource::Bind ? "bind" : "input");
     }
 }
 
-/// Sets an environment variable for the lifetime of the object.
-struct ScopedEnv {
-  ScopedEnv(const char* name, const char* value) : name_(name) {
-    if (const char* old = std::getenv(name)) old_ = old, had_ = true;
-    setenv(name, value, 1);
-  }
-  ~ScopedEnv() { had_ ? setenv(name_, old_.c_str(), 1) : unsetenv(name_); }
-  const char* name_;
-  std::string old_;
-  bool had_ = false;
-};
+// Vertices on sparsely used patches (around extraordinary vertices, along semi-sharp creases, on
+// Gregory patches) are evaluated from per-vertex limit stencils over the cage: the same 1e-5 of
+// the diagonal against the double reference, on cages with poles of valence 3 to 32, a
+// semi-sharp crease and a boundary, with skins sparse (most vertices in stencil groups) and dense
+// (fewer), both kernels.
+TEST(DeformKernel, StencilGroupsMatchIndependentDoublePrecisionFormula) {
+  Cage semi = test::grid(5, 4);
+  semi.topology.edge_sharpness = {{7, 8, 2.5f}, {8, 9, 2.5f}};
+  for (const Cage& cage : {test::cube(), test::fan(9), test::uv_sphere(32, 12),
+                           test::pentagon_pyramid(), semi, test::creased_cube()})
+    for (size_t count : {300, 5000})
+      for (const char* isa : {"native", "baseline"}) {
+        std::unique_ptr<ScopedEnv> force;
+        if (std::string(isa) == "baseline")
+          force = std::make_unique<ScopedEnv>("PTF_KERNEL", "baseline");
+        const std::vector<float> skin = test::random_points_around(cage, count, 0.05, 31);
+        auto table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
+        const Deformer d(table);
+        const DeformerStats st = d.stats();
+        if (count == 300)
+          EXPECT_GT(st.stencil_vertices, 0u)
+              << cage.positions.size() / 3 << " cage vertices, " << d.kernel_isa();
+        for (OffsetSource source : {OffsetSource::Bind, OffsetSource::Input}) {
+          const double worst = worst_against_reference(
+              cage, skin, table, d, mixed_weights(skin.size() / 3, 6), posed(cage, 9), source);
+          EXPECT_LT(worst, 1e-5 * diag_of(cage))
+              << cage.positions.size() / 3 << " cage vertices, " << count << " skin vertices ("
+              << st.stencil_vertices << " in stencils), " << d.kernel_isa();
+        }
+      }
+}
 
 // Both builds of the kernel compute the same thing; they differ by FMA rounding only (1e-6 of the
 // diagonal). On a CPU without AVX2 both are the baseline kernel and agree exactly.

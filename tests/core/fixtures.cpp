@@ -88,6 +88,27 @@ Cage fan(int n) {
   return make(P, F);
 }
 
+Cage uv_sphere(int segments, int rings) {
+  std::vector<float> P = {0.f, 0.f, 1.f};
+  for (int j = 1; j < rings; ++j)
+    for (int i = 0; i < segments; ++i) {
+      const double polar = M_PI * j / rings, a = 2 * M_PI * i / segments;
+      P.insert(P.end(), {float(std::sin(polar) * std::cos(a)), float(std::sin(polar) * std::sin(a)),
+                         float(std::cos(polar))});
+    }
+  P.insert(P.end(), {0.f, 0.f, -1.f});
+  const int south = static_cast<int>(P.size() / 3) - 1;
+  auto ring = [&](int j, int i) { return 1 + (j - 1) * segments + i % segments; };
+  std::vector<std::vector<int>> F;
+  for (int i = 0; i < segments; ++i) F.push_back({0, ring(1, i), ring(1, i + 1)});
+  for (int j = 1; j < rings - 1; ++j)
+    for (int i = 0; i < segments; ++i)
+      F.push_back({ring(j, i), ring(j + 1, i), ring(j + 1, i + 1), ring(j, i + 1)});
+  for (int i = 0; i < segments; ++i)
+    F.push_back({ring(rings - 1, i + 1), ring(rings - 1, i), south});
+  return make(P, F);
+}
+
 Cage brow_strip(int nx, double depth) {
   Cage c = grid(nx, 2);
   // Middle row (y = 1) forms the furrow; lift the outer rows slightly so it reads as a brow.

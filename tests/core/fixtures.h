@@ -28,6 +28,9 @@ Cage pentagon_pyramid();
 /// triangles around a centre vertex plus an outer ring of quads (high-valence vertex in the
 /// middle).
 Cage fan(int n);
+/// Blender's UV sphere layout: `rings` - 1 vertex rings of `segments` vertices between two poles,
+/// quads between rings and triangle fans at the poles (two valence-`segments` vertices).
+Cage uv_sphere(int segments, int rings);
 /// The brow-furrow strip: a grid of nx by 2 quads in x/y whose middle row of vertices (y = 1) is
 /// pushed down by `depth` along -z: a fold that deepens with depth.
 Cage brow_strip(int nx, double depth);

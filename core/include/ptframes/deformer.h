@@ -56,6 +56,18 @@ struct DeformInputs {
   OffsetSource offsets = OffsetSource::Input;
 };
 
+/// What a Deformer keeps and does per pose (diagnostics for benchmarks and tests).
+struct DeformerStats {
+  size_t bound_vertices = 0;    ///< skin vertices with a binding
+  size_t stencil_vertices = 0;  ///< of those, evaluated from per-vertex limit stencils (sparse
+                                ///< patches: around extraordinary vertices, along creases)
+  size_t patches = 0;           ///< surface patches holding bound vertices
+  size_t pose_points = 0;       ///< patch control points computed per pose
+  size_t pose_weights = 0;      ///< stencil weights those points read per pose
+  size_t runtime_bytes = 0;     ///< the cache's own memory (layout, rest frames, stencils; the
+                                ///< shared limit surface and the table not included)
+};
+
 class Deformer {
  public:
   /// Builds the runtime cache (limit surface, rest frames). Throws ptf::Error.
@@ -80,6 +92,8 @@ class Deformer {
   /// The instruction set the vectorised kernel was built for and runs here ("x86-64-v3" with AVX2
   /// and FMA, else "baseline"; PTF_KERNEL=baseline in the environment forces the latter).
   const char* kernel_isa() const;
+
+  DeformerStats stats() const;
 
   struct Impl;
 
