@@ -107,6 +107,108 @@ std::vector<float> surface_skin(const ptf::Cage& cage, size_t count) {
   return P;
 }
 
+void per_vertex(benchmark::State& state, size_t n) {
+  // Seconds per vertex; the console shows it with an SI prefix ("42.1n" = 42.1 ns).
+  state.counters["per_vertex"] = benchmark::Counter(
+      double(n), benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
+}
+
+/// `count` points near the limit surface either all within 1/8 of a ptex face of an interior
+/// extraordinary vertex (the deep patches around it) or all in quads whose whole neighbourhood is
+/// regular (one bicubic patch each): what a vertex costs on each kind of patch.
+std::vector<float> placed_skin(const ptf::Cage& cage, size_t count, bool near_extraordinary) {
+  const ptf::CageTopology& t = cage.topology;
+  const auto surface = ptf::LimitSurface::create(t);
+  std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
+  surface->compute_control_points(cage.positions.data(), cp.data());
+  // Valence and boundary per vertex from the edges' face counts.
+  std::map<std::pair<int, int>, int> edge_faces;
+  std::vector<std::vector<int>> vertex_faces(static_cast<size_t>(t.vertex_count));
+  std::vector<int> offset(1, 0);
+  for (int f = 0; f < t.face_count(); ++f) offset.push_back(offset.back() + t.face_sizes[f]);
+  for (int f = 0; f < t.face_count(); ++f)
+    for (int k = 0; k < t.face_sizes[f]; ++k) {
+      const int a = t.face_vertices[offset[f] + k];
+      const int b = t.face_vertices[offset[f] + (k + 1) % t.face_sizes[f]];
+      ++edge_faces[{std::min(a, b), std::max(a, b)}];
+      vertex_faces[static_cast<size_t>(a)].push_back(f);
+    }
+  std::vector<int> valence(static_cast<size_t>(t.vertex_count), 0);
+  std::vector<char> boundary(static_cast<size_t>(t.vertex_count), 0);
+  for (const auto& [e, n] : edge_faces) {
+    ++valence[static_cast<size_t>(e.first)], ++valence[static_cast<size_t>(e.second)];
+    if (n == 1)
+      boundary[static_cast<size_t>(e.first)] = boundary[static_cast<size_t>(e.second)] = 1;
+  }
+  auto regular = [&](int v) { return valence[size_t(v)] == 4 && !boundary[size_t(v)]; };
+  // Sample regions: (ptex face, u0, v0, extent).
+  struct Region {
+    int ptex;
+    double u0, v0, extent;
+  };
+  std::vector<Region> regions;
+  static const double corner_uv[4][2] = {{0, 0}, {1, 0}, {1, 1}, {0, 1}};
+  for (int f = 0; f < t.face_count(); ++f) {
+    const int n = t.face_sizes[f];
+    if (near_extraordinary) {
+      for (int k = 0; k < n; ++k) {
+        const int v = t.face_vertices[offset[f] + k];
+        if (boundary[size_t(v)] || valence[size_t(v)] == 4) continue;
+        // Quads: the corner of the one ptex face; n-gons: the (0,0) corner of sub-quad k.
+        const int ptex = surface->first_ptex_of_face(f) + (n == 4 ? 0 : k);
+        const double* c = corner_uv[n == 4 ? k : 0];
+        regions.push_back({ptex, c[0] * (1 - 0.125), c[1] * (1 - 0.125), 0.125});
+      }
+    } else if (n == 4) {
+      bool all = true;
+      for (int k = 0; k < 4 && all; ++k)
+        for (int g : vertex_faces[size_t(t.face_vertices[offset[f] + k])])
+          for (int j = 0; j < t.face_sizes[g] && all; ++j)
+            all = regular(t.face_vertices[offset[g] + j]) && t.face_sizes[g] == 4;
+      if (all) regions.push_back({surface->first_ptex_of_face(f), 0, 0, 1});
+    }
+  }
+  std::mt19937 rng(99);
+  std::uniform_real_distribution<double> unit(0, 1), off(-0.01, 0.01);
+  std::vector<float> P;
+  P.reserve(3 * count);
+  for (size_t i = 0; i < count && !regions.empty(); ++i) {
+    const Region& r = regions[i * regions.size() / count];
+    ptf::SurfaceSample s;
+    surface->evaluate(cp.data(), {r.ptex, r.u0 + r.extent * unit(rng), r.v0 + r.extent * unit(rng)},
+                      s);
+    double N[3] = {s.Du[1] * s.Dv[2] - s.Du[2] * s.Dv[1], s.Du[2] * s.Dv[0] - s.Du[0] * s.Dv[2],
+                   s.Du[0] * s.Dv[1] - s.Du[1] * s.Dv[0]};
+    const double len = std::sqrt(N[0] * N[0] + N[1] * N[1] + N[2] * N[2]);
+    for (int c = 0; c < 3; ++c)
+      P.push_back(float(s.P[c] + (len > 0 ? off(rng) * N[c] / len : 0.0)));
+  }
+  return P;
+}
+
+/// Per-vertex cost by patch kind on one cage: a skin bound near extraordinary vertices against one
+/// on regular patches (same count, one thread, the modifier's default pose).
+void BM_DeformPlacement(benchmark::State& state, const ptf::Cage* cage, bool near_extraordinary,
+                        size_t n) {
+  const std::vector<float> skin = placed_skin(*cage, n, near_extraordinary);
+  auto table = std::make_shared<ptf::BindTable>(ptf::bind_to_limit_surface(*cage, skin));
+  const ptf::Deformer d(table);
+  std::vector<float> posed = cage->positions, out(skin.size());
+  for (size_t i = 0; i < posed.size(); i += 3) posed[i + 2] += 0.2f * std::sin(posed[i]);
+  ptf::DeformInputs in;
+  in.cage_positions = posed;
+  in.skin_positions = skin;
+  in.uniform_translation_weight = 1.0f;
+  in.uniform_rotation_weight = 0.0f;
+  in.offsets = ptf::OffsetSource::Bind;
+  tbb::task_arena arena(1);
+  for (auto _ : state) arena.execute([&] { d.deform(in, out); });
+  per_vertex(state, skin.size() / 3);
+  const ptf::DeformerStats st = d.stats();
+  state.counters["stencil_share"] = double(st.stencil_vertices) / double(st.bound_vertices);
+  state.counters["runtime_bytes_per_vertex"] = double(st.runtime_bytes) / double(st.bound_vertices);
+}
+
 /// A benchmark cage and how its skins are made.
 struct BenchCage {
   std::string name;
@@ -158,12 +260,6 @@ Bound& bound(const BenchCage& c, size_t n) {
     b.deformer = std::make_unique<ptf::Deformer>(b.table);
   }
   return b;
-}
-
-void per_vertex(benchmark::State& state, size_t n) {
-  // Seconds per vertex; the console shows it with an SI prefix ("42.1n" = 42.1 ns).
-  state.counters["per_vertex"] = benchmark::Counter(
-      double(n), benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
 }
 
 void BM_Bind(benchmark::State& state, const BenchCage* c, size_t n, int threads) {
@@ -220,6 +316,9 @@ void BM_DeformUniform(benchmark::State& state, const BenchCage* c, size_t n, int
   tbb::task_arena arena(threads);
   for (auto _ : state) arena.execute([&] { b.deformer->deform(in, out); });
   per_vertex(state, n);
+  const ptf::DeformerStats st = b.deformer->stats();
+  state.counters["stencil_share"] = double(st.stencil_vertices) / double(st.bound_vertices);
+  state.counters["runtime_bytes_per_vertex"] = double(st.runtime_bytes) / double(st.bound_vertices);
   state.SetLabel(c->name + " cage, uniform POLY_TRANSLATION, " + b.deformer->kernel_isa());
 }
 
@@ -279,6 +378,17 @@ void register_all() {
                 ->MinTime(0.2)
                 ->UseRealTime();
       }
+  for (const BenchCage& c : cages())
+    if (!c.torus)
+      for (bool near : {true, false})
+        benchmark::RegisterBenchmark(
+            ("BM_DeformPlacement/" + c.name + (near ? "/near_extraordinary" : "/regular_patches") +
+             "/vertices:40000/threads:1")
+                .c_str(),
+            BM_DeformPlacement, &c.cage, near, size_t(40000))
+            ->Unit(benchmark::kMillisecond)
+            ->MinTime(0.2)
+            ->UseRealTime();
   for (const BenchCage& c : cages())
     for (size_t n : c.torus ? torus_sizes : real_sizes)
       for (int t : {1, 2})

@@ -1,12 +1,12 @@
 """Side-by-side benchmark in the patched Blender: SubD Affector vs Surface Deform.
 
     build/blender/bin/blender -b --factory-startup --python scripts/ptf_benchmark_blender.py -- \\
-        [--sizes 10000 100000 1000000] [--cages regular irregular] [--faces 1000 10000] \\
-        [--frames 8] [--out build/benchmark] [--shared-affector N]
+        [--sizes 10000 40000 100000 1000000] [--cages body uvsphere suzanne regular irregular ...] \\
+        [--faces 1000 10000] [--frames 8] [--out build/benchmark] [--shared-affector N] \\
+        [--export-cages DIR]
 
-Builds the same scenes for every contender in one process — a skin (a dense torus shell near the
-affector's limit surface) and an affector cage (a quad torus of ~1k or ~10k faces: "regular", or the
-same with every quad split in two and creases on a ring: "irregular") — and times, per contender:
+Builds the same scenes for every contender in one process — an affector cage and a skin near its
+limit surface — and times, per contender:
   - bind: the bind operator, wall time;
   - deform: one depsgraph update with the affector moving, modifier on minus modifier off, best of
     --frames frames (on and off alternating); for the SubD Affector also its own evaluation_time and core_time of that frame,
@@ -14,6 +14,18 @@ same with every quad split in two and creases on a ring: "irregular") — and ti
   - deform in a rig: the same with an Armature modifier first on the skin and the skin
     re-evaluated every frame in both states (as in a rig whose armature moves), so that on minus
     off is the modifier's cost alone (best of 2 × --frames).
+Cages, real-shaped first:
+  - "body": a quad-dominant torso tube, 716 quads, 84 extraordinary vertices of valence 3 and 5,
+    three open boundaries (scripts/ptframes_tools/cages.py);
+  - "uvsphere": Blender's UV sphere, 64 segments x 32 rings (two valence-64 poles of triangles);
+  - "suzanne": Blender's monkey (triangles, poles, open boundaries at the eyes);
+  - "catmark_car", "catmark_pawn" (or any catmark_* name): OpenSubdiv's regression shapes, creases
+    included (from the shapes scripts/install_deps.sh fetches);
+  their skin: N vertices sampled from the cage's own Subdivision Surface (limit surface, at the
+  first level with at least N vertices), each moved along its normal by up to 1 % of the cage's
+  size (a character's skin is its subdivided cage, sculpted);
+  - "regular", "irregular": the limits — a quad torus of ~1k or ~10k faces (--faces), or the same
+    with every quad split in two and creases on a ring; their skin a dense torus shell.
 Contenders: SubD Affector (POLY, LIMIT, POLY_TRANSLATION), Surface Deform bound to the cage, and
 Surface Deform bound to the cage with a level-2 Subdivision Surface modifier on it (what Blender
 riggers do today to follow a smooth affector), and a floor: the bound SubD Affector at strength 0,
@@ -35,14 +47,17 @@ import bpy
 def parse_args():
     argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
     ap = argparse.ArgumentParser(prog="ptf_benchmark_blender.py")
-    ap.add_argument("--sizes", type=int, nargs="+", default=[10000, 100000, 1000000])
-    ap.add_argument("--cages", nargs="+", default=["regular", "irregular"])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[10000, 40000, 100000, 1000000])
+    ap.add_argument("--cages", nargs="+", default=["body", "uvsphere", "suzanne", "regular", "irregular"])
     ap.add_argument("--faces", type=int, nargs="+", default=[1000, 10000])
     ap.add_argument("--frames", type=int, default=8)
     ap.add_argument("--out", default=os.path.join(os.getcwd(), "build", "benchmark"))
     ap.add_argument("--shared-affector", type=int, default=0, metavar="N",
                     help="instead, per scene bind N meshes one after the other to one affector and time "
                          "each bind (later binds share the affector's limit surface): OUT/benchmark_shared.md")
+    ap.add_argument("--export-cages", metavar="DIR",
+                    help="write the real-shaped cages as OBJ files into DIR (for the core benchmark's "
+                         "PTF_BENCHMARK_CAGES) and stop")
     ap.add_argument("--report-only", metavar="JSON",
                     help="re-render the table, summary and plot from an earlier benchmark.json")
     return ap.parse_args(argv)
@@ -69,6 +84,114 @@ def torus_cage(name, n, irregular):
     ob = bpy.data.objects.new(name, me)
     bpy.context.scene.collection.objects.link(ob)
     return ob
+
+
+TORI = ("regular", "irregular")
+
+
+def mesh_object(name, verts, faces, creases=()):
+    """A mesh object from vertices, faces and (edge, crease) pairs, linked to the scene."""
+    me = bpy.data.meshes.new(name)
+    me.from_pydata(verts, [], faces)
+    if creases:
+        lookup = {tuple(sorted(e.vertices)): e for e in me.edges}
+        for (a, b), c in creases:
+            lookup[tuple(sorted((a, b)))].crease = c
+    me.update()
+    ob = bpy.data.objects.new(name, me)
+    bpy.context.scene.collection.objects.link(ob)
+    return ob
+
+
+def real_cage(kind, name="cage"):
+    """One of the real-shaped cages (see the module doc), as a mesh object at the origin."""
+    if kind == "body":
+        from ptframes_tools import cages
+        return mesh_object(name, *cages.body_cage())
+    if kind in ("uvsphere", "suzanne"):
+        if kind == "uvsphere":
+            bpy.ops.mesh.primitive_uv_sphere_add(segments=64, ring_count=32)
+        else:
+            bpy.ops.mesh.primitive_monkey_add()
+        ob = bpy.context.active_object
+        ob.name = ob.data.name = name
+        return ob
+    if kind.startswith("catmark_"):
+        from ptframes_tools import osd_shapes
+        path = os.path.join(osd_shapes.DEFAULT_SHAPES_DIR, kind + ".h")
+        with open(path) as f:
+            text = osd_shapes.shape_obj_text(f.read())
+        verts, faces, creases = [], [], []
+        for line in text.splitlines():
+            w = line.split()
+            if not w:
+                continue
+            if w[0] == "v":
+                verts.append(tuple(float(x) for x in w[1:4]))
+            elif w[0] == "f":
+                faces.append(tuple(int(x.split("/")[0]) - 1 for x in w[1:]))
+            elif w[:2] == ["t", "crease"]:
+                # Blender's crease c is OpenSubdiv sharpness c * c * 10.
+                ints = [int(x) for x in w[3:3 + int(w[2].split("/")[1])]]
+                sharp = float(w[-1])
+                c = min(1.0, math.sqrt(max(sharp, 0.0) / 10.0))
+                creases += [((ints[k], ints[k + 1]), c) for k in range(len(ints) - 1)]
+        return mesh_object(name, verts, faces, creases)
+    raise ValueError("unknown cage %r" % kind)
+
+
+def surface_skin(name, cage, count, seed=1):
+    """`count` vertices sampled from the cage's Subdivision Surface (limit surface, the first level
+    with at least `count` vertices), each moved along its normal by up to 1 % of the cage's size."""
+    import numpy as np
+    ob = bpy.data.objects.new(name + "_subdivided", cage.data)
+    bpy.context.scene.collection.objects.link(ob)
+    level = 1
+    while len(cage.data.polygons) * 4 ** level < count and level < 8:
+        level += 1
+    sub = ob.modifiers.new("subsurf", 'SUBSURF')
+    sub.levels = sub.render_levels = level
+    sub.use_limit_surface = True
+    me = ob.evaluated_get(update()).data
+    n = len(me.vertices)
+    co = np.empty(3 * n, np.float32)
+    me.vertices.foreach_get("co", co)
+    normals = np.empty(3 * n, np.float32)
+    me.vertices.foreach_get("normal", normals)
+    co, normals = co.reshape(-1, 3), normals.reshape(-1, 3)
+    rng = np.random.default_rng(seed)
+    pick = np.sort(rng.choice(n, size=min(count, n), replace=False))
+    size = float(np.linalg.norm(co.max(axis=0) - co.min(axis=0)))
+    offset = rng.uniform(-0.01, 0.01, size=(len(pick), 1)).astype(np.float32) * size
+    points = co[pick] + offset * normals[pick]
+    bpy.data.objects.remove(ob)
+    skin_me = bpy.data.meshes.new(name)
+    skin_me.vertices.add(len(points))
+    skin_me.vertices.foreach_set("co", points.ravel())
+    skin_me.update()
+    skin = bpy.data.objects.new(name, skin_me)
+    bpy.context.scene.collection.objects.link(skin)
+    return skin
+
+
+def export_cages(out_dir, kinds):
+    """Writes the real-shaped cages as OBJ files (what the core benchmark reads)."""
+    os.makedirs(out_dir, exist_ok=True)
+    for kind in kinds:
+        if kind in TORI:
+            continue
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        ob = real_cage(kind)
+        me = ob.data
+        lines = ["v %.9g %.9g %.9g" % tuple(v.co) for v in me.vertices]
+        lines += ["f " + " ".join(str(i + 1) for i in p.vertices) for p in me.polygons]
+        lines += ["t crease 2/1/0 %d %d %.6g" % (e.vertices[0], e.vertices[1], 10.0 * e.crease ** 2)
+                  for e in me.edges if e.crease > 0]
+        path = os.path.join(out_dir, kind + ".obj")
+        with open(path + ".tmp", "w") as f:
+            f.write("\n".join(lines) + "\n")
+        os.replace(path + ".tmp", path)
+        print("[bench] wrote %s (%d faces)" % (path, len(me.polygons)))
 
 
 def torus_skin(name, count):
@@ -188,10 +311,14 @@ def run_case(cage_kind, faces, size, frames):
                    (FLOOR, 'SUBD_AFFECTOR', 'POLY_TRANSLATION', False)]
     for label, kind, frame_type, subsurf in contenders:
         bpy.ops.wm.read_factory_settings(use_empty=True)
-        cage = torus_cage("cage", n, cage_kind == "irregular")
+        if cage_kind in TORI:
+            cage = torus_cage("cage", n, cage_kind == "irregular")
+            skin = torus_skin("skin", size)
+        else:
+            cage = real_cage(cage_kind)
+            skin = surface_skin("skin", cage, size)
         if subsurf:
             cage.modifiers.new("subsurf", 'SUBSURF').levels = 2
-        skin = torus_skin("skin", size)
         mod = skin.modifiers.new(label, kind)
         if kind == 'SUBD_AFFECTOR':
             mod.affector = cage
@@ -226,10 +353,10 @@ def shared_affector(cage_kind, faces, size, count):
     """Bind times of `count` SubD Affector meshes bound one after the other to one affector."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
     n = max(4, int(round(math.sqrt(faces / (2 if cage_kind == "irregular" else 1)))))
-    cage = torus_cage("cage", n, cage_kind == "irregular")
+    cage = torus_cage("cage", n, cage_kind == "irregular") if cage_kind in TORI else real_cage(cage_kind)
     times = []
     for k in range(count):
-        skin = torus_skin("skin%d" % k, size)
+        skin = torus_skin("skin%d" % k, size) if cage_kind in TORI else surface_skin("skin%d" % k, cage, size, k)
         mod = skin.modifiers.new("SubD Affector", 'SUBD_AFFECTOR')
         mod.affector = cage
         times.append(timed_bind(skin, mod))
@@ -368,9 +495,12 @@ def main():
         with open(args.report_only) as f:
             report(json.load(f)["results"], args.out)
         return
+    if args.export_cages:
+        export_cages(args.export_cages, args.cages)
+        return
     if args.shared_affector:
         rows = [shared_affector(c, f, n, args.shared_affector)
-                for c in args.cages for f in args.faces for n in args.sizes]
+                for c in args.cages for f in (args.faces if c in TORI else [0]) for n in args.sizes]
         os.makedirs(args.out, exist_ok=True)
         m = machine()
         with open(os.path.join(args.out, "benchmark_shared.json"), "w") as f:
@@ -386,7 +516,7 @@ def main():
         return
     results = []
     for cage_kind in args.cages:
-        for faces in args.faces:
+        for faces in (args.faces if cage_kind in TORI else [0]):
             for size in args.sizes:
                 results += run_case(cage_kind, faces, size, args.frames)
     report(results, args.out)
