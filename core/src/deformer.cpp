@@ -44,8 +44,9 @@ using detail::quat_nlerp;
 struct PatchInfo {
   Far::PatchTable::PatchHandle handle;
   int cv_offset = 0;        ///< into the patch table's control vertex table
-  int compact_offset = -1;  ///< into Deformer::Impl::patch_cvs; -1: the patch's vertices are
-                            ///< in stencil groups and its points are not computed per pose
+  int compact_offset = 0;   ///< into Deformer::Impl::patch_cvs
+  bool pose_points = true;  ///< its points are computed every pose (else its vertices are in
+                            ///< stencil groups)
   int ncv = 0;              ///< control vertices of the patch (16 regular, 20 Gregory)
   bool regular = false;     ///< bicubic B-spline (16 CVs): the specialised path
   uint8_t boundary = 0;     ///< PatchParam boundary mask (phantom rows folded into the basis)
@@ -139,7 +140,8 @@ void check_unit_weights(Span<const float> w, size_t n, const char* what) {
 /// cage, not the skin).
 struct CageState {
   const float* cage = nullptr;  ///< #V*3 the pose's cage positions (the caller's, while in use)
-  std::vector<double> cp;       ///< control points the bound patches use (compact, double)
+  std::vector<double> cp;       ///< the patches' points (Impl::patch_cvs numbering; only those of
+                                ///< Impl::pose_cvs are computed)
   std::vector<float> corners;   ///< #ptex*12 cage sub-quad corners
   /// Per regular patch in use: its 16 control points relative to the patch's first one, in float.
   /// Patches deep in an isolated region span 2^-8 of a face; relative coordinates keep their
@@ -153,13 +155,15 @@ struct Deformer::Impl {
   std::vector<PatchInfo> patches;
   std::vector<int> regular_slot;  ///< per PatchInfo: index of its block in CageState::local_cvs, -1
   int regular_count = 0;
-  /// Only control points of patches that hold a bound vertex are computed per pose: isolating
-  /// many extraordinary vertices to depth 8 creates far more points than a skin ever touches.
-  std::vector<int> used_cvs;   ///< compact slot -> control point index of the LimitSurface
-  std::vector<int> patch_cvs;  ///< per patch (PatchInfo::compact_offset), compact slots
-  /// The used control points' stencils over cage vertices, copied contiguously in slot order so a
-  /// pose streams through them (the full table is scattered over every refinement level).
-  std::vector<int> stencil_begin;   ///< #used+1
+  /// The control points of the patches that hold a bound vertex (isolating many extraordinary
+  /// vertices to depth 8 creates far more than a skin ever touches), numbered compactly, and
+  /// their stencils over cage vertices (factorized for these points alone).
+  std::vector<int> patch_cvs;      ///< per patch (PatchInfo::compact_offset), compact points
+  ControlStencils point_stencils;  ///< per compact point
+  /// Of those, the points computed per pose (those of patches with pose_points), and their
+  /// stencils copied contiguously in that order so a pose streams through them.
+  std::vector<int> pose_cvs;        ///< compact points
+  std::vector<int> stencil_begin;   ///< #pose_cvs+1
   std::vector<int> stencil_vertex;  ///< cage vertex per weight
   std::vector<double> stencil_weight;
 
@@ -288,10 +292,10 @@ struct Deformer::Impl {
     // vertices when the kernel defers them (degenerate frames, fractional rotation weights), so its
     // points are computed here from the surface's stencils.
     double own[20 * 3];
-    if (pi.compact_offset < 0) {
-      const Far::ConstIndexArray idx = surface->impl().patches->GetPatchVertices(pi.handle);
+    const int* cvs = &patch_cvs[static_cast<size_t>(pi.compact_offset)];
+    if (!pi.pose_points) {
       for (int k = 0; k < ncv; ++k) {
-        const ControlStencils::Stencil cs = surface->impl().control_stencils[idx[k]];
+        const ControlStencils::Stencil cs = point_stencils[cvs[k]];
         double a[3] = {0, 0, 0};
         for (int e = 0; e < cs.size; ++e)
           for (int c = 0; c < 3; ++c) a[c] += cs.weight[e] * double(st.cage[3 * cs.vertex[e] + c]);
@@ -300,10 +304,7 @@ struct Deformer::Impl {
     }
     double p[3] = {0, 0, 0}, du[3] = {0, 0, 0}, dv[3] = {0, 0, 0};
     for (int k = 0; k < ncv; ++k) {
-      const double* x =
-          pi.compact_offset < 0
-              ? own + 3 * k
-              : st.cp.data() + 3 * patch_cvs[static_cast<size_t>(pi.compact_offset + k)];
+      const double* x = pi.pose_points ? st.cp.data() + 3 * cvs[k] : own + 3 * k;
       for (int c = 0; c < 3; ++c) {
         p[c] += wP[k] * x[c];
         du[c] += wDu[k] * x[c];
@@ -438,14 +439,14 @@ inline void vertex_frames_for(const Deformer::Impl& m, const VertexSite& site, c
 
 void Deformer::Impl::prepare(const float* cage_P, CageState& st) const {
   st.cage = cage_P;
-  const int nused = static_cast<int>(used_cvs.size());
-  st.cp.resize(3 * static_cast<size_t>(nused));
+  const int nused = static_cast<int>(pose_cvs.size());
+  st.cp.resize(3 * static_cast<size_t>(point_stencils.count()));
   tbb::parallel_for(tbb::blocked_range<int>(0, nused, 1024), [&](const tbb::blocked_range<int>& r) {
     for (int k = r.begin(); k < r.end(); ++k) {
       double acc[3] = {0, 0, 0};
       for (int j = stencil_begin[k]; j < stencil_begin[k + 1]; ++j)
         for (int c = 0; c < 3; ++c) acc[c] += stencil_weight[j] * cage_P[3 * stencil_vertex[j] + c];
-      for (int c = 0; c < 3; ++c) st.cp[3 * static_cast<size_t>(k) + c] = acc[c];
+      for (int c = 0; c < 3; ++c) st.cp[3 * static_cast<size_t>(pose_cvs[k]) + c] = acc[c];
     }
   });
   ptex_corners(*surface, cage_P, st.corners);
@@ -455,7 +456,7 @@ void Deformer::Impl::prepare(const float* cage_P, CageState& st) const {
   tbb::parallel_for(tbb::blocked_range<int>(0, n, 256), [&](const tbb::blocked_range<int>& r) {
     for (int k = r.begin(); k < r.end(); ++k) {
       const int slot = regular_slot[k];
-      if (slot < 0 || patches[k].compact_offset < 0) continue;
+      if (slot < 0) continue;
       const int* cvs = &patch_cvs[patches[k].compact_offset];
       const double* o = &st.cp[3 * static_cast<size_t>(cvs[0])];
       for (int c = 0; c < 3; ++c) st.origins[3 * static_cast<size_t>(slot) + c] = float(o[c]);
@@ -556,10 +557,10 @@ void Deformer::Impl::site_stencil(const VertexSite& site, std::vector<SiteWeight
   S.patches->EvaluateBasis(pi.handle, double(site.u), double(site.v), wP, wDu, wDv);
   const double corr =
       LimitSurface::Impl::derivative_correction(S.patches->GetPatchParam(pi.handle));
-  const Far::ConstIndexArray idx = S.patches->GetPatchVertices(pi.handle);
+  const int* cvs = &patch_cvs[static_cast<size_t>(pi.compact_offset)];
   out.clear();
   for (int k = 0; k < pi.ncv; ++k) {
-    const ControlStencils::Stencil cs = S.control_stencils[idx[k]];
+    const ControlStencils::Stencil cs = point_stencils[cvs[k]];
     for (int e = 0; e < cs.size; ++e)
       out.push_back(
           {cs.vertex[e],
@@ -700,7 +701,6 @@ namespace {
 /// patch path evaluates them one vertex at a time).
 std::vector<char> choose_stencil_patches(const Deformer::Impl& m,
                                          const std::vector<int>& patch_vertices) {
-  const LimitSurface::Impl& S = m.surface->impl();
   std::vector<char> out(m.patches.size(), 0);
   tbb::parallel_for(tbb::blocked_range<size_t>(0, m.patches.size(), 64),
                     [&](const tbb::blocked_range<size_t>& r) {
@@ -711,11 +711,11 @@ std::vector<char> choose_stencil_patches(const Deformer::Impl& m,
                           out[p] = 1;
                           continue;
                         }
-                        const Far::ConstIndexArray idx = S.patches->GetPatchVertices(pi.handle);
+                        const int* cvs = &m.patch_cvs[static_cast<size_t>(pi.compact_offset)];
                         size_t cost = 0;
                         support.clear();
                         for (int k = 0; k < pi.ncv; ++k) {
-                          const ControlStencils::Stencil cs = S.control_stencils[idx[k]];
+                          const ControlStencils::Stencil cs = m.point_stencils[cvs[k]];
                           cost += static_cast<size_t>(cs.size);
                           support.insert(support.end(), cs.vertex, cs.vertex + cs.size);
                         }
@@ -789,40 +789,45 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table,
     ++patch_vertices[static_cast<size_t>(slot)];
     vertex_patch[i] = slot;
   }
+  // The patches' points, numbered compactly (shared between patches), and their stencils.
+  std::vector<int> points;
+  for (PatchInfo& pi : m.patches) {
+    pi.compact_offset = static_cast<int>(m.patch_cvs.size());
+    const Far::ConstIndexArray cvs = pt.GetPatchVertices(pi.handle);
+    for (int k = 0; k < pi.ncv; ++k) {
+      int& compact = cv_slot[cvs[k]];
+      if (compact < 0) {
+        compact = static_cast<int>(points.size());
+        points.push_back(cvs[k]);
+      }
+      m.patch_cvs.push_back(compact);
+    }
+  }
+  m.point_stencils = m.surface->impl().factorize(points);
   const std::vector<char> in_stencils = choose_stencil_patches(m, patch_vertices);
-  // Control points (shared between patches) only for the patches evaluated from them.
+  // Points computed every pose: those of the patches evaluated from them.
+  std::vector<char> per_pose(points.size(), 0);
   for (size_t p = 0; p < m.patches.size(); ++p) {
     PatchInfo& pi = m.patches[p];
-    const bool own_points = !in_stencils[p];
-    if (own_points) {
-      pi.compact_offset = static_cast<int>(m.patch_cvs.size());
-      const Far::ConstIndexArray cvs = pt.GetPatchVertices(pi.handle);
-      for (int k = 0; k < pi.ncv; ++k) {
-        int& compact = cv_slot[cvs[k]];
-        if (compact < 0) {
-          compact = static_cast<int>(m.used_cvs.size());
-          m.used_cvs.push_back(cvs[k]);
-        }
-        m.patch_cvs.push_back(compact);
-      }
-    }
-    m.regular_slot.push_back(own_points && pi.regular ? m.regular_count++ : -1);
+    pi.pose_points = !in_stencils[p];
+    if (pi.pose_points)
+      for (int k = 0; k < pi.ncv; ++k)
+        per_pose[static_cast<size_t>(m.patch_cvs[static_cast<size_t>(pi.compact_offset + k)])] = 1;
+    m.regular_slot.push_back(pi.pose_points && pi.regular ? m.regular_count++ : -1);
     m.kernel_patches.push_back(
         {pi.u0, pi.v0, pi.scale, pi.boundary, m.regular_slot.back(), pi.ptex});
   }
   m.build_slots(t, vertex_patch, in_stencils);
   m.build_stencil_weights();
 
-  {
-    const ControlStencils& st = m.surface->impl().control_stencils;
-    m.stencil_begin.reserve(m.used_cvs.size() + 1);
-    m.stencil_begin.push_back(0);
-    for (int i : m.used_cvs) {
-      const ControlStencils::Stencil s = st[i];
-      m.stencil_vertex.insert(m.stencil_vertex.end(), s.vertex, s.vertex + s.size);
-      m.stencil_weight.insert(m.stencil_weight.end(), s.weight, s.weight + s.size);
-      m.stencil_begin.push_back(static_cast<int>(m.stencil_vertex.size()));
-    }
+  m.stencil_begin.push_back(0);
+  for (size_t i = 0; i < points.size(); ++i) {
+    if (!per_pose[i]) continue;
+    m.pose_cvs.push_back(static_cast<int>(i));
+    const ControlStencils::Stencil s = m.point_stencils[static_cast<int>(i)];
+    m.stencil_vertex.insert(m.stencil_vertex.end(), s.vertex, s.vertex + s.size);
+    m.stencil_weight.insert(m.stencil_weight.end(), s.weight, s.weight + s.size);
+    m.stencil_begin.push_back(static_cast<int>(m.stencil_vertex.size()));
   }
   m.build_rest_frames(t.rest_cage().positions.data(), t.rest_skin().data());
 }
@@ -840,15 +845,17 @@ DeformerStats Deformer::stats() const {
   for (const kernel::Group& g : m.groups)
     if (g.stencil >= 0) s.stencil_vertices += static_cast<size_t>(g.count);
   s.patches = m.patches.size();
-  s.pose_points = m.used_cvs.size();
+  s.pose_points = m.pose_cvs.size();
   s.pose_weights = m.stencil_vertex.size();
   auto bytes = [](const auto& v) { return v.size() * sizeof(v[0]); };
-  s.runtime_bytes = bytes(m.patches) + bytes(m.regular_slot) + bytes(m.used_cvs) +
-                    bytes(m.patch_cvs) + bytes(m.stencil_begin) + bytes(m.stencil_vertex) +
-                    bytes(m.stencil_weight) + bytes(m.stencil_groups) + bytes(m.support_vertex) +
-                    bytes(m.stencil_weights) + bytes(m.kernel_patches) + bytes(m.groups) +
-                    bytes(m.slot_vertex) + bytes(m.slot_patch) + bytes(m.slot_u) + bytes(m.slot_v) +
-                    bytes(m.rest) + bytes(m.bind_offsets) + bytes(m.unbound);
+  s.runtime_bytes = bytes(m.patches) + bytes(m.regular_slot) + bytes(m.pose_cvs) +
+                    bytes(m.patch_cvs) + bytes(m.point_stencils.blocks[0].vertex) +
+                    bytes(m.point_stencils.blocks[0].weight) + bytes(m.point_stencils.size) * 3 +
+                    bytes(m.stencil_begin) + bytes(m.stencil_vertex) + bytes(m.stencil_weight) +
+                    bytes(m.stencil_groups) + bytes(m.support_vertex) + bytes(m.stencil_weights) +
+                    bytes(m.kernel_patches) + bytes(m.groups) + bytes(m.slot_vertex) +
+                    bytes(m.slot_patch) + bytes(m.slot_u) + bytes(m.slot_v) + bytes(m.rest) +
+                    bytes(m.bind_offsets) + bytes(m.unbound);
   return s;
 }
 

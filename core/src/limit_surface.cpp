@@ -65,13 +65,9 @@ std::unique_ptr<Far::TopologyRefiner> make_refiner(const CageTopology& t,
   return std::unique_ptr<Far::TopologyRefiner>(refiner);
 }
 
-/// One refinement level's subdivision masks as recorded from Far::PrimvarRefiner: child vertex c
-/// of the level is the weighted sum of entries [begin[c], end[c]) of control points given by their
-/// index over all levels (parents in the level above, or face points of the same level).
-struct LevelMasks {
-  std::vector<int> begin, end;
-  std::vector<int> source;
-  std::vector<double> weight;
+/// A level's masks while they are recorded.
+struct RecordingMasks {
+  LevelMasks* masks;
   int open = -1;             ///< child whose entries are being recorded
   bool interleaved = false;  ///< a child's entries were not contiguous (never seen with Catmark)
 };
@@ -86,26 +82,28 @@ struct RecordedLevel {
   RecordedPoint operator[](int i) const { return {first + i}; }
 };
 struct RecordingPoint {
-  LevelMasks* masks;
+  RecordingMasks* rec;
   int child;  ///< within the level
   int index;  ///< over all levels
   void Clear() {
-    masks->open = child;
-    masks->begin[child] = masks->end[child] = static_cast<int>(masks->source.size());
+    rec->open = child;
+    LevelMasks& m = *rec->masks;
+    m.begin[child] = m.end[child] = static_cast<int>(m.source.size());
   }
   void add(int source, double w) {
-    if (masks->open != child) masks->interleaved = true;
-    masks->source.push_back(source);
-    masks->weight.push_back(w);
-    masks->end[child] = static_cast<int>(masks->source.size());
+    if (rec->open != child) rec->interleaved = true;
+    LevelMasks& m = *rec->masks;
+    m.source.push_back(source);
+    m.weight.push_back(w);
+    m.end[child] = static_cast<int>(m.source.size());
   }
   void AddWithWeight(const RecordedPoint& p, double w) { add(p.index, w); }
   void AddWithWeight(const RecordingPoint& p, double w) { add(p.index, w); }
 };
 struct RecordingLevel {
-  LevelMasks* masks;
+  RecordingMasks* rec;
   int first;
-  RecordingPoint operator[](int i) { return {masks, i, first + i}; }
+  RecordingPoint operator[](int i) { return {rec, i, first + i}; }
 };
 
 /// Dense accumulator over cage vertices: a stamp per vertex tells whether it is in the stencil
@@ -182,51 +180,37 @@ void factorize_points(const std::vector<int>& points, int cage_vertices, const M
       tbb::simple_partitioner());
 }
 
-/// Factorized stencils of the refined vertices of every level over the cage vertices (the first
-/// part of the control points; factorize_local_points adds the rest). OpenSubdiv's
-/// StencilTableFactory does the same but merges weights by linear search, and appending the local
-/// points copies its table: on a 10082-triangle cage isolated to depth 8 (4.3M refined vertices,
-/// 57M weights) those took 7 of the surface's 8.3 s, which is now 3.0 s with this running beside
-/// the patch table. The subdivision masks come from Far::PrimvarRefiner itself, so the rules
-/// (creases, boundaries) are OpenSubdiv's.
-void factorize_refined_vertices(const Far::TopologyRefiner& refiner,
-                                tbb::enumerable_thread_specific<StencilScratch>& scratch,
-                                ControlStencils& out) {
-  const int cage_vertices = refiner.GetLevel(0).GetNumVertices();
-  const size_t points = static_cast<size_t>(refiner.GetNumVerticesTotal());
-  out.block.assign(points, 0);
-  out.offset.assign(points, 0);
-  out.size.assign(points, 1);
-  out.blocks.resize(1);  // the cage vertices themselves
-  for (int v = 0; v < cage_vertices; ++v) {
-    out.offset[static_cast<size_t>(v)] = v;
-    out.blocks[0].vertex.push_back(v);
-    out.blocks[0].weight.push_back(1.0);
-  }
-
+/// Records the subdivision masks of every refinement level from Far::PrimvarRefiner itself, so the
+/// rules (creases, boundaries) are OpenSubdiv's; with them, control points are refined level by
+/// level (a few weights per point, where stencils flattened over the cage carry up to 2N+8 around a
+/// valence-N vertex) and stencils are factorized only for the points a deformer reads.
+std::vector<LevelMasks> record_masks(const Far::TopologyRefiner& refiner) {
   Far::PrimvarRefinerReal<double> primvar(refiner);
+  std::vector<LevelMasks> levels;
   int parents_first = 0;
   for (int level = 1; level <= refiner.GetMaxLevel(); ++level) {
     const int first = parents_first + refiner.GetLevel(level - 1).GetNumVertices();
     const int children = refiner.GetLevel(level).GetNumVertices();
     LevelMasks masks;
+    masks.first = first;
     masks.begin.assign(static_cast<size_t>(children), -1);
     masks.end.assign(static_cast<size_t>(children), -1);
     // About 5 weights per child on Catmark (face points 3-4, edge points 6, vertex points 2n+1):
     // reserving skips most regrowth of the level's largest arrays.
     masks.source.reserve(6 * static_cast<size_t>(children));
     masks.weight.reserve(6 * static_cast<size_t>(children));
+    RecordingMasks rec{&masks};
     RecordedLevel parents{parents_first};
-    RecordingLevel recorder{&masks, first};
+    RecordingLevel recorder{&rec, first};
     primvar.Interpolate(level, parents, recorder);
-    if (masks.interleaved)
+    if (rec.interleaved)
       throw Error(ErrorCode::DegenerateGeometry,  // never seen: refuse rather than guess
                   "OpenSubdiv interleaved the subdivision masks of refinement level " +
                       std::to_string(level));
 
     // Face points depend on the level above only; edge and vertex points also on face points of
-    // their own level, so those are factorized second.
-    std::vector<int> from_parents, from_level;
+    // their own level, so those come second.
+    std::vector<int> from_level;
     for (int c = 0; c < children; ++c) {
       if (masks.begin[static_cast<size_t>(c)] < 0)
         throw Error(ErrorCode::DegenerateGeometry, "OpenSubdiv left refined vertex " +
@@ -235,64 +219,140 @@ void factorize_refined_vertices(const Far::TopologyRefiner& refiner,
       bool own_level = false;
       for (int e = masks.begin[static_cast<size_t>(c)]; e < masks.end[static_cast<size_t>(c)]; ++e)
         own_level |= masks.source[static_cast<size_t>(e)] >= first;
-      (own_level ? from_level : from_parents).push_back(first + c);
+      (own_level ? from_level : masks.order).push_back(c);
     }
+    masks.from_parents = static_cast<int>(masks.order.size());
     std::vector<char> first_pass(static_cast<size_t>(children), 0);
-    for (int p : from_parents) first_pass[static_cast<size_t>(p - first)] = 1;
-    for (int p : from_level)
-      for (int e = masks.begin[static_cast<size_t>(p - first)];
-           e < masks.end[static_cast<size_t>(p - first)]; ++e) {
+    for (int c : masks.order) first_pass[static_cast<size_t>(c)] = 1;
+    for (int c : from_level)
+      for (int e = masks.begin[static_cast<size_t>(c)]; e < masks.end[static_cast<size_t>(c)];
+           ++e) {
         const int src = masks.source[static_cast<size_t>(e)];
         if (src >= first && !first_pass[static_cast<size_t>(src - first)])
           throw Error(ErrorCode::DegenerateGeometry,
                       "a subdivision mask of level " + std::to_string(level) +
                           " depends on an edge or vertex point of its own level");
       }
-    const auto mask_of = [&](int point, const auto& add) {
-      const size_t c = static_cast<size_t>(point - first);
-      for (int e = masks.begin[c]; e < masks.end[c]; ++e)
-        add(masks.source[static_cast<size_t>(e)], masks.weight[static_cast<size_t>(e)]);
-    };
-    factorize_points(from_parents, cage_vertices, mask_of, scratch, out);
-    factorize_points(from_level, cage_vertices, mask_of, scratch, out);
+    masks.order.insert(masks.order.end(), from_level.begin(), from_level.end());
+    masks.source.shrink_to_fit();
+    masks.weight.shrink_to_fit();
+    levels.push_back(std::move(masks));
     parents_first = first;
   }
+  return levels;
 }
 
-/// Appends the stencils of the patch table's local points (Gregory end caps, given over refined
-/// vertices) to those of the refined vertices.
-void factorize_local_points(const Far::TopologyRefiner& refiner, const Far::PatchTable& patches,
-                            tbb::enumerable_thread_specific<StencilScratch>& scratch,
-                            ControlStencils& out) {
-  const int cage_vertices = refiner.GetLevel(0).GetNumVertices();
-  const int refined = refiner.GetNumVerticesTotal();
+/// The local points' stencils (over refined vertices), checked once.
+const Far::StencilTableReal<double>* checked_local_points(const Far::PatchTable& patches,
+                                                          int refined) {
   const Far::StencilTableReal<double>* local = patches.GetLocalPointStencilTable<double>();
-  const int locals = local ? local->GetNumStencils() : 0;
-  if (locals > 0) {
-    const size_t points = static_cast<size_t>(refined) + static_cast<size_t>(locals);
-    out.block.resize(points, 0);
-    out.offset.resize(points, 0);
-    out.size.resize(points, 0);
-    std::vector<int> local_points(static_cast<size_t>(locals));
-    for (int i = 0; i < locals; ++i) local_points[static_cast<size_t>(i)] = refined + i;
+  if (!local) return nullptr;
+  const int* sizes = local->GetSizes().data();
+  const Far::Index* offsets = local->GetOffsets().data();
+  const Far::Index* indices = local->GetControlIndices().data();
+  for (int i = 0; i < local->GetNumStencils(); ++i)
+    for (int k = 0; k < sizes[i]; ++k)
+      if (indices[offsets[i] + k] < 0 || indices[offsets[i] + k] >= refined)
+        throw Error(ErrorCode::DegenerateGeometry,
+                    "an OpenSubdiv local point refers to a point that is not a refined vertex");
+  return local;
+}
+
+}  // namespace
+
+ControlStencils LimitSurface::Impl::factorize(const std::vector<int>& points) const {
+  const size_t total = static_cast<size_t>(refined_vertices) + static_cast<size_t>(local_points);
+  const Far::StencilTableReal<double>* local =
+      local_points > 0 ? patches->GetLocalPointStencilTable<double>() : nullptr;
+  // What the requested points depend on, down to the cage.
+  std::vector<char> needed(total, 0);
+  std::vector<int> stack;
+  for (int p : points) {
+    if (p < 0 || static_cast<size_t>(p) >= total)
+      throw Error(ErrorCode::OutOfRange, "control point " + std::to_string(p) + " does not exist");
+    if (!needed[static_cast<size_t>(p)]) needed[static_cast<size_t>(p)] = 1, stack.push_back(p);
+  }
+  auto level_of = [&](int p) {  // index into levels of a refined vertex past the cage
+    size_t l = 0;
+    while (l + 1 < levels.size() && p >= levels[l + 1].first) ++l;
+    return l;
+  };
+  while (!stack.empty()) {
+    const int p = stack.back();
+    stack.pop_back();
+    auto need = [&](int q) {
+      if (!needed[static_cast<size_t>(q)]) needed[static_cast<size_t>(q)] = 1, stack.push_back(q);
+    };
+    if (p >= refined_vertices) {
+      const int i = p - refined_vertices;
+      const int o = local->GetOffsets()[static_cast<size_t>(i)];
+      for (int k = 0; k < local->GetSizes()[static_cast<size_t>(i)]; ++k)
+        need(local->GetControlIndices()[static_cast<size_t>(o + k)]);
+    } else if (p >= cage_vertices) {
+      const LevelMasks& L = levels[level_of(p)];
+      const size_t c = static_cast<size_t>(p - L.first);
+      for (int e = L.begin[c]; e < L.end[c]; ++e) need(L.source[static_cast<size_t>(e)]);
+    }
+  }
+
+  // Stencils of the needed points, level by level (the parallel factorization of whole levels,
+  // restricted to what is needed), then the local points.
+  ControlStencils all;
+  all.block.assign(total, 0);
+  all.offset.assign(total, 0);
+  all.size.assign(total, 1);
+  all.blocks.resize(1);  // the cage vertices themselves
+  for (int v = 0; v < cage_vertices; ++v) {
+    all.offset[static_cast<size_t>(v)] = v;
+    all.blocks[0].vertex.push_back(v);
+    all.blocks[0].weight.push_back(1.0);
+  }
+  tbb::enumerable_thread_specific<StencilScratch> scratch;
+  for (const LevelMasks& L : levels) {
+    std::vector<int> pass[2];
+    for (size_t k = 0; k < L.order.size(); ++k) {
+      const int p = L.first + L.order[k];
+      if (needed[static_cast<size_t>(p)])
+        pass[k < static_cast<size_t>(L.from_parents) ? 0 : 1].push_back(p);
+    }
+    const auto mask_of = [&](int point, const auto& add) {
+      const size_t c = static_cast<size_t>(point - L.first);
+      for (int e = L.begin[c]; e < L.end[c]; ++e)
+        add(L.source[static_cast<size_t>(e)], L.weight[static_cast<size_t>(e)]);
+    };
+    factorize_points(pass[0], cage_vertices, mask_of, scratch, all);
+    factorize_points(pass[1], cage_vertices, mask_of, scratch, all);
+  }
+  if (local) {
+    std::vector<int> local_needed;
+    for (size_t p = static_cast<size_t>(refined_vertices); p < total; ++p)
+      if (needed[p]) local_needed.push_back(static_cast<int>(p));
     const int* sizes = local->GetSizes().data();
     const Far::Index* offsets = local->GetOffsets().data();
     const Far::Index* indices = local->GetControlIndices().data();
     const double* weights = local->GetWeights().data();
-    for (int i = 0; i < locals; ++i)
-      for (int k = 0; k < sizes[i]; ++k)
-        if (indices[offsets[i] + k] < 0 || indices[offsets[i] + k] >= refined)
-          throw Error(ErrorCode::DegenerateGeometry,
-                      "an OpenSubdiv local point refers to a point that is not a refined vertex");
     const auto mask_of = [&](int point, const auto& add) {
-      const int i = point - refined;
+      const int i = point - refined_vertices;
       for (int k = 0; k < sizes[i]; ++k) add(indices[offsets[i] + k], weights[offsets[i] + k]);
     };
-    factorize_points(local_points, cage_vertices, mask_of, scratch, out);
+    factorize_points(local_needed, cage_vertices, mask_of, scratch, all);
   }
+
+  // The requested ones, compact and in request order.
+  ControlStencils out;
+  out.blocks.resize(1);
+  for (int p : points) {
+    const ControlStencils::Stencil s = all[p];
+    out.block.push_back(0);
+    out.offset.push_back(static_cast<int>(out.blocks[0].vertex.size()));
+    out.size.push_back(s.size);
+    out.blocks[0].vertex.insert(out.blocks[0].vertex.end(), s.vertex, s.vertex + s.size);
+    out.blocks[0].weight.insert(out.blocks[0].weight.end(), s.weight, s.weight + s.size);
+  }
+  return out;
 }
 
-}  // namespace
+namespace {}  // namespace
 
 LimitSurface::LimitSurface() : impl_(std::make_unique<Impl>()) {}
 LimitSurface::~LimitSurface() = default;
@@ -370,7 +430,8 @@ std::shared_ptr<const LimitSurface> LimitSurface::build(const CageTopology& topo
 
   std::vector<int> crease_pairs, corner_ids;
   std::vector<float> crease_weights, corner_weights;
-  m.refiner = make_refiner(topology, crease_pairs, crease_weights, corner_ids, corner_weights);
+  std::unique_ptr<Far::TopologyRefiner> refiner =
+      make_refiner(topology, crease_pairs, crease_weights, corner_ids, corner_weights);
 
   Far::PatchTableFactory::Options popt(static_cast<unsigned>(options.isolation_level));
   popt.SetEndCapType(Far::PatchTableFactory::Options::ENDCAP_GREGORY_BASIS);
@@ -380,22 +441,24 @@ std::shared_ptr<const LimitSurface> LimitSurface::build(const CageTopology& topo
   popt.SetPatchPrecision<double>();
   Far::TopologyRefiner::AdaptiveOptions aopt = popt.GetRefineAdaptiveOptions();
   aopt.SetSecondaryLevel(options.smooth_level);
-  m.refiner->RefineAdaptive(aopt);
-  // The patch table and the refined vertices' stencils only read the refiner: built side by
-  // side (the factory is serial).
-  tbb::enumerable_thread_specific<StencilScratch> scratch;
+  refiner->RefineAdaptive(aopt);
+  // The patch table and the subdivision masks only read the refiner: built side by side (the
+  // factory is serial).
   tbb::parallel_invoke(
       [&] {
-        m.patches.reset(Far::PatchTableFactory::Create(*m.refiner, popt));
+        m.patches.reset(Far::PatchTableFactory::Create(*refiner, popt));
         m.patch_map = std::make_unique<Far::PatchMap>(*m.patches);
       },
-      [&] { factorize_refined_vertices(*m.refiner, scratch, m.control_stencils); });
-  factorize_local_points(*m.refiner, *m.patches, scratch, m.control_stencils);
+      [&] { m.levels = record_masks(*refiner); });
+  m.cage_vertices = refiner->GetLevel(0).GetNumVertices();
+  m.refined_vertices = refiner->GetNumVerticesTotal();
+  const Far::StencilTableReal<double>* local = checked_local_points(*m.patches, m.refined_vertices);
+  m.local_points = local ? local->GetNumStencils() : 0;
 
   const int nf = topology.face_count();
   m.face_offset.resize(nf);
   m.ptex_first.resize(nf);
-  Far::PtexIndices ptex(*m.refiner);
+  Far::PtexIndices ptex(*refiner);
   int offset = 0;
   for (int f = 0; f < nf; ++f) {
     m.face_offset[f] = offset;
@@ -413,7 +476,7 @@ std::shared_ptr<const LimitSurface> LimitSurface::build(const CageTopology& topo
       m.ptex_to_face[p] = f;
       m.ptex_sub[p] = n == 4 ? -1 : k;
       int adj_faces[4], adj_edges[4];
-      ptex.GetAdjacency(*m.refiner, f, k, adj_faces, adj_edges);
+      ptex.GetAdjacency(*refiner, f, k, adj_faces, adj_edges);
       for (int e = 0; e < 4; ++e) m.ptex_adjacent[p][e] = adj_faces[e];
     }
   }
@@ -436,40 +499,74 @@ int LimitSurface::face_of_ptex(int p) const {
   return impl_->ptex_to_face.at(p);
 }
 int LimitSurface::control_point_count() const {
-  return impl_->control_stencils.count();
+  return impl_->refined_vertices + impl_->local_points;
 }
 int LimitSurface::ptex_neighbor(int p, int e) const {
   return impl_->ptex_adjacent.at(p).at(e);
 }
 
 namespace {
+/// Every control point from the cage: refined level by level with the recorded masks (each pass
+/// in parallel; every point is computed alone, so the result is the same for any thread count),
+/// then the local points. Computed in double whatever Out is.
 template <class Out>
-void apply_stencils(const ControlStencils& st, const float* cage_P, Out* out) {
-  const int n = st.count();
-  // Each control point is independent: the parallel result equals the serial one bit for bit.
-  tbb::parallel_for(tbb::blocked_range<int>(0, n, 1024), [&](const tbb::blocked_range<int>& r) {
-    for (int i = r.begin(); i < r.end(); ++i) {
-      const ControlStencils::Stencil s = st[i];
-      double acc[3] = {0, 0, 0};
-      for (int k = 0; k < s.size; ++k) {
-        const float* src = cage_P + 3 * static_cast<size_t>(s.vertex[k]);
-        acc[0] += s.weight[k] * src[0];
-        acc[1] += s.weight[k] * src[1];
-        acc[2] += s.weight[k] * src[2];
-      }
-      out[3 * static_cast<size_t>(i) + 0] = static_cast<Out>(acc[0]);
-      out[3 * static_cast<size_t>(i) + 1] = static_cast<Out>(acc[1]);
-      out[3 * static_cast<size_t>(i) + 2] = static_cast<Out>(acc[2]);
-    }
-  });
+void refine_points(const LimitSurface::Impl& m, const float* cage_P, Out* out) {
+  std::vector<double> x(3 * (static_cast<size_t>(m.refined_vertices)));
+  for (size_t i = 0; i < 3 * static_cast<size_t>(m.cage_vertices); ++i) x[i] = cage_P[i];
+  for (const LevelMasks& L : m.levels) {
+    const int passes[3] = {0, L.from_parents, static_cast<int>(L.order.size())};
+    for (int pass = 0; pass < 2; ++pass)
+      tbb::parallel_for(tbb::blocked_range<int>(passes[pass], passes[pass + 1], 2048),
+                        [&](const tbb::blocked_range<int>& r) {
+                          for (int k = r.begin(); k < r.end(); ++k) {
+                            const size_t c = static_cast<size_t>(L.order[static_cast<size_t>(k)]);
+                            double acc[3] = {0, 0, 0};
+                            for (int e = L.begin[c]; e < L.end[c]; ++e) {
+                              const double* src =
+                                  &x[3 * static_cast<size_t>(L.source[static_cast<size_t>(e)])];
+                              const double w = L.weight[static_cast<size_t>(e)];
+                              acc[0] += w * src[0];
+                              acc[1] += w * src[1];
+                              acc[2] += w * src[2];
+                            }
+                            double* dst = &x[3 * (static_cast<size_t>(L.first) + c)];
+                            dst[0] = acc[0], dst[1] = acc[1], dst[2] = acc[2];
+                          }
+                        });
+  }
+  for (size_t i = 0; i < x.size(); ++i) out[i] = static_cast<Out>(x[i]);
+  if (m.local_points > 0) {
+    const Far::StencilTableReal<double>* local = m.patches->GetLocalPointStencilTable<double>();
+    const int* sizes = local->GetSizes().data();
+    const Far::Index* offsets = local->GetOffsets().data();
+    const Far::Index* indices = local->GetControlIndices().data();
+    const double* weights = local->GetWeights().data();
+    tbb::parallel_for(
+        tbb::blocked_range<int>(0, m.local_points, 1024), [&](const tbb::blocked_range<int>& r) {
+          for (int i = r.begin(); i < r.end(); ++i) {
+            double acc[3] = {0, 0, 0};
+            for (int k = 0; k < sizes[i]; ++k) {
+              const double* src = &x[3 * static_cast<size_t>(indices[offsets[i] + k])];
+              const double w = weights[offsets[i] + k];
+              acc[0] += w * src[0];
+              acc[1] += w * src[1];
+              acc[2] += w * src[2];
+            }
+            Out* dst = out + 3 * (static_cast<size_t>(m.refined_vertices) + static_cast<size_t>(i));
+            dst[0] = static_cast<Out>(acc[0]);
+            dst[1] = static_cast<Out>(acc[1]);
+            dst[2] = static_cast<Out>(acc[2]);
+          }
+        });
+  }
 }
 }  // namespace
 
 void LimitSurface::compute_control_points(const float* cage_P, double* out) const {
-  apply_stencils(impl_->control_stencils, cage_P, out);
+  refine_points(*impl_, cage_P, out);
 }
 void LimitSurface::compute_control_points(const float* cage_P, float* out) const {
-  apply_stencils(impl_->control_stencils, cage_P, out);
+  refine_points(*impl_, cage_P, out);
 }
 
 const Far::PatchTable::PatchHandle& LimitSurface::Impl::find_patch(int p, double u,

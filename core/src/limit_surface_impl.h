@@ -42,15 +42,37 @@ struct ControlStencils {
   int count() const { return static_cast<int>(size.size()); }
 };
 
+/// One refinement level's subdivision masks as recorded from Far::PrimvarRefiner: child vertex c
+/// of the level (control point first + c) is the weighted sum of entries [begin[c], end[c]) of
+/// control points named by their index over all levels (parents in the level above, or face
+/// points of the same level, which `order` puts first).
+struct LevelMasks {
+  int first = 0;  ///< control point index of the level's first vertex
+  std::vector<int> begin, end;
+  std::vector<int> source;
+  std::vector<double> weight;
+  std::vector<int> order;  ///< children: those that depend on the level above only, then the rest
+  int from_parents = 0;    ///< how many of `order` depend on the level above only
+};
+
 struct LimitSurface::Impl {
   CageTopology topology;
   LimitSurfaceOptions options;
 
-  std::unique_ptr<Far::TopologyRefiner> refiner;
   std::unique_ptr<Far::PatchTable> patches;
   std::unique_ptr<Far::PatchMap> patch_map;
-  /// Base cage vertices -> every control point the patches index (refined levels + local points).
-  ControlStencils control_stencils;
+  /// How every control point the patches index follows from the cage: the refined vertices level
+  /// by level (small masks), then OpenSubdiv's local points (patches->GetLocalPointStencilTable,
+  /// over refined vertices). The refiner itself is released after the build.
+  std::vector<LevelMasks> levels;
+  int cage_vertices = 0;
+  int refined_vertices = 0;  ///< cage vertices + every refined level
+  int local_points = 0;
+
+  /// The stencils over cage vertices of control points `points` (indices as in the patch table):
+  /// stencil i of the result is that of points[i]. Only those points and what they depend on are
+  /// factorized, so a deformer that reads a few patches pays for a few patches.
+  ControlStencils factorize(const std::vector<int>& points) const;
 
   std::vector<int> face_offset;   ///< #F offset of each face in topology.face_vertices
   std::vector<int> ptex_first;    ///< #F first ptex id of each face
