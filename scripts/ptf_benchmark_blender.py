@@ -22,8 +22,8 @@ Cages, real-shaped first:
   - "catmark_car", "catmark_pawn" (or any catmark_* name): OpenSubdiv's regression shapes, creases
     included (from the shapes scripts/install_deps.sh fetches);
   their skin: N vertices sampled from the cage's own Subdivision Surface (limit surface, at the
-  first level with at least N vertices), each moved along its normal by up to 1 % of the cage's
-  size (a character's skin is its subdivided cage, sculpted);
+  first level with at least N vertices), each moved outward along its normal by 0.1 to 1 % of
+  the cage's size (a character's skin is its subdivided cage, sculpted);
   - "regular", "irregular": the limits — a quad torus of ~1k or ~10k faces (--faces), or the same
     with every quad split in two and creases on a ring; their skin a dense torus shell.
 Contenders: SubD Affector (POLY, LIMIT, POLY_TRANSLATION), Surface Deform bound to the cage, and
@@ -142,7 +142,8 @@ def real_cage(kind, name="cage"):
 
 def surface_skin(name, cage, count, seed=1):
     """`count` vertices sampled from the cage's Subdivision Surface (limit surface, the first level
-    with at least `count` vertices), each moved along its normal by up to 1 % of the cage's size."""
+    with at least `count` vertices), each moved outward along its normal by 0.1 to 1 % of the
+    cage's size."""
     import numpy as np
     ob = bpy.data.objects.new(name + "_subdivided", cage.data)
     bpy.context.scene.collection.objects.link(ob)
@@ -162,7 +163,7 @@ def surface_skin(name, cage, count, seed=1):
     rng = np.random.default_rng(seed)
     pick = np.sort(rng.choice(n, size=min(count, n), replace=False))
     size = float(np.linalg.norm(co.max(axis=0) - co.min(axis=0)))
-    offset = rng.uniform(-0.01, 0.01, size=(len(pick), 1)).astype(np.float32) * size
+    offset = rng.uniform(0.001, 0.01, size=(len(pick), 1)).astype(np.float32) * size
     points = co[pick] + offset * normals[pick]
     bpy.data.objects.remove(ob)
     skin_me = bpy.data.meshes.new(name)

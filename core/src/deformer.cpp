@@ -9,6 +9,7 @@
 #include "ptframes/deformer.h"
 
 #include <tbb/blocked_range.h>
+#include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_reduce.h>
 #if defined(__SSE__)
@@ -242,13 +243,6 @@ struct Deformer::Impl {
   void build_slots(const BindTable& t, const std::vector<int>& vertex_patch,
                    const std::vector<char>& patch_in_stencils);
   void build_stencil_weights();
-  /// Limit position and derivative weights of one site over cage vertices (double), sorted by
-  /// vertex: {vertex, wP, wDu, wDv}.
-  struct SiteWeight {
-    int vertex;
-    double w[3];
-  };
-  void site_stencil(const VertexSite& site, std::vector<SiteWeight>& out) const;
   void build_rest_frames(const float* rest_cage, const float* rest_skin);
 
   /// Limit position and first derivatives at a site.
@@ -550,38 +544,40 @@ void Deformer::Impl::build_slots(const BindTable& t, const std::vector<int>& ver
   bind_offsets.resize(kernel::kOffsetPlanes * nslots);
 }
 
-void Deformer::Impl::site_stencil(const VertexSite& site, std::vector<SiteWeight>& out) const {
-  const LimitSurface::Impl& S = surface->impl();
-  const PatchInfo& pi = patches[static_cast<size_t>(site.patch)];
-  double wP[20], wDu[20], wDv[20];
-  S.patches->EvaluateBasis(pi.handle, double(site.u), double(site.v), wP, wDu, wDv);
-  const double corr =
-      LimitSurface::Impl::derivative_correction(S.patches->GetPatchParam(pi.handle));
-  const int* cvs = &patch_cvs[static_cast<size_t>(pi.compact_offset)];
-  out.clear();
-  for (int k = 0; k < pi.ncv; ++k) {
-    const ControlStencils::Stencil cs = point_stencils[cvs[k]];
-    for (int e = 0; e < cs.size; ++e)
-      out.push_back(
-          {cs.vertex[e],
-           {wP[k] * cs.weight[e], wDu[k] * corr * cs.weight[e], wDv[k] * corr * cs.weight[e]}});
+namespace {
+
+/// Local numbering of the cage vertices one group touches (a stamp per cage vertex says whether
+/// it is numbered in the current group), so that nothing is cleared or sorted per vertex.
+struct SupportScratch {
+  std::vector<uint32_t> stamp;  ///< #V
+  std::vector<int> local;       ///< #V local index while stamped
+  std::vector<int> vertices;    ///< local index -> cage vertex
+  uint32_t current = 0;
+  void start(size_t cage_vertices) {
+    if (stamp.size() != cage_vertices)
+      stamp.assign(cage_vertices, 0), local.assign(cage_vertices, 0);
+    if (++current == 0) std::fill(stamp.begin(), stamp.end(), 0), current = 1;
+    vertices.clear();
   }
-  std::sort(out.begin(), out.end(),
-            [](const SiteWeight& a, const SiteWeight& b) { return a.vertex < b.vertex; });
-  size_t w = 0;
-  for (size_t r = 0; r < out.size(); ++r) {
-    if (w > 0 && out[w - 1].vertex == out[r].vertex) {
-      for (int c = 0; c < 3; ++c) out[w - 1].w[c] += out[r].w[c];
-    } else {
-      out[w++] = out[r];
+  /// The local index of cage vertex v, numbering it if new.
+  int index(int v) {
+    const size_t i = static_cast<size_t>(v);
+    if (stamp[i] != current) {
+      stamp[i] = current;
+      local[i] = static_cast<int>(vertices.size());
+      vertices.push_back(v);
     }
+    return local[i];
   }
-  out.resize(w);
-}
+};
+
+}  // namespace
 
 void Deformer::Impl::build_stencil_weights() {
-  // Per group: the union of its lanes' supports (sorted by cage vertex), then each lane's weights
-  // relative to the first support vertex. Built in parallel, concatenated in group order.
+  // Per group: each lane's limit position and derivative weights over cage vertices (basis of its
+  // patch times the stencils of the patch's points, in double), accumulated on the support the
+  // lanes share; then the support sorted by cage vertex and the weights stored relative to its
+  // first vertex. Built in parallel, concatenated in group order.
   struct Built {
     std::vector<int32_t> support;
     std::vector<float> weights;
@@ -589,34 +585,60 @@ void Deformer::Impl::build_stencil_weights() {
   std::vector<Built> built(stencil_groups.size());
   size_t first_group = 0;
   while (first_group < groups.size() && groups[first_group].stencil < 0) ++first_group;
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, stencil_groups.size(), 16),
-                    [&](const tbb::blocked_range<size_t>& r) {
-                      std::vector<SiteWeight> lane[kernel::kLanes];
-                      for (size_t sgi = r.begin(); sgi < r.end(); ++sgi) {
-                        Built& b = built[sgi];
-                        const size_t g = first_group + sgi;  // stencil groups come last, in order
-                        const size_t slot0 = static_cast<size_t>(kernel::kLanes) * g;
-                        for (int l = 0; l < kernel::kLanes; ++l) {
-                          site_stencil(site(slot0 + static_cast<size_t>(l)), lane[l]);
-                          for (const SiteWeight& w : lane[l]) b.support.push_back(w.vertex);
-                        }
-                        std::sort(b.support.begin(), b.support.end());
-                        b.support.erase(std::unique(b.support.begin(), b.support.end()),
-                                        b.support.end());
-                        const size_t S = b.support.size();
-                        b.weights.assign((S - 1) * 3 * kernel::kLanes, 0.0f);
-                        for (int l = 0; l < kernel::kLanes; ++l) {
-                          size_t j = 0;
-                          for (const SiteWeight& w : lane[l]) {
-                            while (b.support[j] != w.vertex) ++j;
-                            if (j == 0) continue;  // implied by the relative form
-                            for (int c = 0; c < 3; ++c)
-                              b.weights[((j - 1) * 3 + static_cast<size_t>(c)) * kernel::kLanes +
-                                        static_cast<size_t>(l)] = float(w.w[c]);
-                          }
-                        }
-                      }
-                    });
+  const LimitSurface::Impl& S = surface->impl();
+  const size_t cage_vertices = static_cast<size_t>(S.cage_vertices);
+  tbb::enumerable_thread_specific<SupportScratch> scratch;
+  tbb::parallel_for(
+      tbb::blocked_range<size_t>(0, stencil_groups.size(), 16),
+      [&](const tbb::blocked_range<size_t>& r) {
+        SupportScratch& sc = scratch.local();
+        std::vector<double> acc;  // local index * 3 * kLanes + component * kLanes + lane
+        std::vector<int> order;
+        for (size_t sgi = r.begin(); sgi < r.end(); ++sgi) {
+          const size_t slot0 = static_cast<size_t>(kernel::kLanes) * (first_group + sgi);
+          sc.start(cage_vertices);
+          acc.clear();
+          for (int l = 0; l < kernel::kLanes; ++l) {
+            const VertexSite site = this->site(slot0 + static_cast<size_t>(l));
+            const PatchInfo& pi = patches[static_cast<size_t>(site.patch)];
+            double wP[20], wDu[20], wDv[20];
+            S.patches->EvaluateBasis(pi.handle, double(site.u), double(site.v), wP, wDu, wDv);
+            const double corr =
+                LimitSurface::Impl::derivative_correction(S.patches->GetPatchParam(pi.handle));
+            const int* cvs = &patch_cvs[static_cast<size_t>(pi.compact_offset)];
+            for (int k = 0; k < pi.ncv; ++k) {
+              const ControlStencils::Stencil cs = point_stencils[cvs[k]];
+              const double w[3] = {wP[k], wDu[k] * corr, wDv[k] * corr};
+              for (int e = 0; e < cs.size; ++e) {
+                const size_t j = static_cast<size_t>(sc.index(cs.vertex[e]));
+                if (acc.size() < (j + 1) * 3 * kernel::kLanes)
+                  acc.resize((j + 1) * 3 * kernel::kLanes, 0.0);
+                for (int c = 0; c < 3; ++c)
+                  acc[(j * 3 + static_cast<size_t>(c)) * kernel::kLanes + static_cast<size_t>(l)] +=
+                      w[c] * cs.weight[e];
+              }
+            }
+          }
+          // Sorted by cage vertex: a group reads the cage in order.
+          order.resize(sc.vertices.size());
+          for (size_t j = 0; j < order.size(); ++j) order[j] = static_cast<int>(j);
+          std::sort(order.begin(), order.end(),
+                    [&](int a, int b) { return sc.vertices[size_t(a)] < sc.vertices[size_t(b)]; });
+          Built& b = built[sgi];
+          b.support.resize(order.size());
+          for (size_t j = 0; j < order.size(); ++j) b.support[j] = sc.vertices[size_t(order[j])];
+          // support[0]'s weights are implied by the relative form (deform_kernel.h).
+          b.weights.resize((order.size() - 1) * 3 * kernel::kLanes);
+          for (size_t j = 1; j < order.size(); ++j)
+            for (size_t k = 0; k < 3 * static_cast<size_t>(kernel::kLanes); ++k)
+              b.weights[(j - 1) * 3 * kernel::kLanes + k] =
+                  float(acc[static_cast<size_t>(order[j]) * 3 * kernel::kLanes + k]);
+        }
+      });
+  size_t support_total = 0, weight_total = 0;
+  for (const Built& b : built) support_total += b.support.size(), weight_total += b.weights.size();
+  support_vertex.reserve(support_total);
+  stencil_weights.reserve(weight_total);
   for (size_t sgi = 0; sgi < stencil_groups.size(); ++sgi) {
     kernel::StencilGroup& sg = stencil_groups[sgi];
     sg.support_begin = static_cast<int>(support_vertex.size());
@@ -702,9 +724,11 @@ namespace {
 std::vector<char> choose_stencil_patches(const Deformer::Impl& m,
                                          const std::vector<int>& patch_vertices) {
   std::vector<char> out(m.patches.size(), 0);
+  const size_t cage_vertices = static_cast<size_t>(m.surface->impl().cage_vertices);
+  tbb::enumerable_thread_specific<SupportScratch> scratch;
   tbb::parallel_for(tbb::blocked_range<size_t>(0, m.patches.size(), 64),
                     [&](const tbb::blocked_range<size_t>& r) {
-                      std::vector<int> support;
+                      SupportScratch& sc = scratch.local();
                       for (size_t p = r.begin(); p < r.end(); ++p) {
                         const PatchInfo& pi = m.patches[p];
                         if (!pi.regular) {
@@ -713,15 +737,13 @@ std::vector<char> choose_stencil_patches(const Deformer::Impl& m,
                         }
                         const int* cvs = &m.patch_cvs[static_cast<size_t>(pi.compact_offset)];
                         size_t cost = 0;
-                        support.clear();
+                        sc.start(cage_vertices);
                         for (int k = 0; k < pi.ncv; ++k) {
                           const ControlStencils::Stencil cs = m.point_stencils[cvs[k]];
                           cost += static_cast<size_t>(cs.size);
-                          support.insert(support.end(), cs.vertex, cs.vertex + cs.size);
+                          for (int e = 0; e < cs.size; ++e) sc.index(cs.vertex[e]);
                         }
-                        std::sort(support.begin(), support.end());
-                        const size_t size = static_cast<size_t>(
-                            std::unique(support.begin(), support.end()) - support.begin());
+                        const size_t size = sc.vertices.size();
                         out[p] = static_cast<size_t>(patch_vertices[p]) * size < cost;
                       }
                     });

@@ -81,7 +81,36 @@ def body_cage(segments=30, rings=24, rotations=21, seed=7):
                     del cells[((free[0] + di) % segments, j + dj)]
             break
     faces = [tuple(cells[k]) for k in sorted(cells, key=lambda c: (c[1], c[0]))]
-    return verts, faces
+    return _relax(verts, faces, radius), faces
+
+
+def _relax(verts, faces, radius, iterations=8):
+    """Evens out the quads an edge rotation skewed (they would be concave): every interior vertex
+    moves to the mean of its neighbours, back onto the tube's surface, a few times; vertices of
+    the tube's two end rings stay."""
+    neighbours = [set() for _ in verts]
+    for f in faces:
+        for k in range(len(f)):
+            a, b = f[k], f[(k + 1) % len(f)]
+            neighbours[a].add(b)
+            neighbours[b].add(a)
+    z_max = max(v[2] for v in verts)
+    verts = list(verts)
+    for _ in range(iterations):
+        moved = []
+        for i, v in enumerate(verts):
+            if v[2] <= 0.0 or v[2] >= z_max or not neighbours[i]:
+                moved.append(v)
+                continue
+            n = len(neighbours[i])
+            x = sum(verts[j][0] for j in neighbours[i]) / n
+            y = sum(verts[j][1] for j in neighbours[i]) / n
+            z = sum(verts[j][2] for j in neighbours[i]) / n
+            a = math.atan2(y, x)
+            r = radius(z / z_max, a)
+            moved.append((r * math.cos(a), r * math.sin(a), z))
+        verts = moved
+    return verts
 
 
 def uv_sphere(segments=64, rings=32, radius=1.0):
