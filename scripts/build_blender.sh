@@ -24,13 +24,7 @@ say() { printf '[blender] %s\n' "$*"; }
 
 # 1. Source: Debian's blender 3.4.1, extracted without Debian's patches (they move the install layout).
 if [ ! -f "$pristine/.ptf-extracted" ]; then
-  say "fetching Debian's blender source package"
-  if ! grep -rqs '^Types:.*deb-src' /etc/apt/sources.list.d/ && ! grep -qs '^deb-src' /etc/apt/sources.list; then
-    say "enabling deb-src from the machine's existing Debian sources"
-    sed 's/^Types: deb$/Types: deb-src/' /etc/apt/sources.list.d/debian.sources \
-      > /etc/apt/sources.list.d/ptframes-deb-src.sources
-    apt-get update -q
-  fi
+  say "fetching Debian's blender source package (deb-src: scripts/install_deps.sh)"
   rm -rf "$pristine" && mkdir -p "$pristine.dl"
   (cd "$pristine.dl" && apt-get source -q --download-only blender=3.4.1+dfsg-2)
   (cd "$pristine.dl" && dpkg-source --skip-patches -x blender_3.4.1+dfsg-2.dsc tree >/dev/null)

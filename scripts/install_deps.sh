@@ -52,7 +52,7 @@ else
 fi
 
 # Source packages (the Blender build's and OpenSubdiv's regression shapes) come from deb-src lines
-# of the machine's own Debian sources.
+# of the machine's own Debian sources, added next to them when missing.
 enable_deb_src() {
   if ! grep -rqs '^Types:.*deb-src' /etc/apt/sources.list.d/ && ! grep -qs '^deb-src' /etc/apt/sources.list; then
     echo "[deps] enabling deb-src from the machine's existing Debian sources"
@@ -62,12 +62,12 @@ enable_deb_src() {
   fi
 }
 
+enable_deb_src
 # OpenSubdiv's regression shapes (regression/shapes/*.h of its Debian source package): the cages
 # of the shape-suite test and the real-cage benchmarks. Kept in the cache, never in the clone.
 cache=${PTF_CACHE:-$HOME/.cache/ptframes}
 shapes=$cache/opensubdiv/shapes
 if [ ! -f "$shapes/.ptf-extracted" ]; then
-  enable_deb_src
   echo "[deps] fetching OpenSubdiv's source package for its regression shapes"
   dl=$cache/opensubdiv/dl
   rm -rf "$dl" "$shapes" && mkdir -p "$dl" "$shapes"
