@@ -164,8 +164,19 @@ void affector_to_skin(const Object *skin, const Object *affector, float r_mat[4]
   mul_m4_m4m4(r_mat, world_to_skin, affector->object_to_world);
 }
 
+/** OpenSubdiv sharpness of an edge crease as a saved file keeps it: Blender 3.4 writes edge creases
+ * as 8-bit values (MEdge::crease_legacy = c * 255, truncated) and reads back c' = k / 255. Binding
+ * to the crease as the file stores it makes every save and reopen of an unedited affector give the
+ * same topology, and an edit below that precision no change (k / 255 truncates back to k, so this
+ * is idempotent). 0 when the file would drop the crease. */
+float edge_crease_sharpness(const float crease)
+{
+  const float stored = float(int(clamp_f(crease, 0.0f, 1.0f) * 255.0f)) / 255.0f;
+  return stored > 0.0f ? BKE_subdiv_crease_to_sharpness_f(stored) : 0.0f;
+}
+
 /** The cage topology (faces, creases as sharpness c*c*10, as the Subdivision Surface modifier
- * maps them) of an affector mesh. */
+ * maps them; edge creases at the file's precision) of an affector mesh. */
 void cage_topology(const Mesh *mesh, ptf::CageTopology &topology)
 {
   /* Cleared, not reallocated: every frame checks the affector's topology into the same buffers. */
@@ -189,10 +200,9 @@ void cage_topology(const Mesh *mesh, ptf::CageTopology &topology)
   if (edge_crease != nullptr) {
     const blender::Span<MEdge> edges = mesh->edges();
     for (const int i : edges.index_range()) {
-      if (edge_crease[i] > 0.0f) {
-        topology.edge_sharpness.push_back({int(edges[i].v1),
-                                           int(edges[i].v2),
-                                           BKE_subdiv_crease_to_sharpness_f(edge_crease[i])});
+      const float sharpness = edge_crease_sharpness(edge_crease[i]);
+      if (sharpness > 0.0f) {
+        topology.edge_sharpness.push_back({int(edges[i].v1), int(edges[i].v2), sharpness});
       }
     }
   }
@@ -234,9 +244,9 @@ bool same_topology(const Mesh *mesh, const ptf::CageTopology &bound)
           CustomData_get_layer(&mesh->edata, CD_CREASE))) {
     const blender::Span<MEdge> edges = mesh->edges();
     for (const int i : edges.index_range()) {
-      if (crease[i] > 0.0f) {
-        const ptf::EdgeSharpness now = {
-            int(edges[i].v1), int(edges[i].v2), BKE_subdiv_crease_to_sharpness_f(crease[i])};
+      const float sharpness = edge_crease_sharpness(crease[i]);
+      if (sharpness > 0.0f) {
+        const ptf::EdgeSharpness now = {int(edges[i].v1), int(edges[i].v2), sharpness};
         if (next_edge >= bound.edge_sharpness.size() ||
             !(bound.edge_sharpness[next_edge] == now)) {
           return false;

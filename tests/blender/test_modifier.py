@@ -298,6 +298,42 @@ class Persistence(T.unittest.TestCase):
         self.assertLess(T.max_distance(T.evaluated(skin), before), 1e-7)
         self.assertEqual(mod.error, "")
 
+    def test_semi_sharp_creases_survive_save_and_reopen(self):
+        # Blender 3.4 saves edge creases as 8-bit values (0.7 comes back as 178/255 = 0.698): the
+        # binding is to the crease as the file keeps it, so save/reopen, twice, changes nothing, and
+        # an edit below the file's precision is no change either.
+        T.reset()
+        cage = T.cube_cage()
+        for e in cage.data.edges[:4]:
+            e.crease = 0.7
+        cage.data.update()
+        skin = T.sphere_skin()
+        mod = T.add_affector_modifier(skin, cage, frame_type='LIMIT')
+        T.bind(skin, mod)
+        cage.data.vertices[6].co += Vector((0.3, 0.2, 0.4))
+        cage.data.update()
+        before = T.evaluated(skin)
+        self.assertGreater(T.max_distance(before, T.input_positions(skin)), 0.05)  # it deforms
+        path = os.path.join(T.temp_dir(), "creased.blend")
+        for _ in range(2):
+            bpy.ops.wm.save_as_mainfile(filepath=path)
+            bpy.ops.wm.read_factory_settings(use_empty=True)
+            bpy.ops.wm.open_mainfile(filepath=path)
+            skin = bpy.data.objects["skin"]
+            mod = skin.modifiers["SubD Affector"]
+            self.assertAlmostEqual(bpy.data.objects["cage"].data.edges[0].crease, 178 / 255, places=6)
+            self.assertLess(T.max_distance(T.evaluated(skin), before), 1e-7)
+            self.assertEqual(mod.error, "")
+        cage = bpy.data.objects["cage"]
+        cage.data.edges[0].crease = 178.5 / 255  # below the file's precision: no change
+        cage.data.update()
+        self.assertLess(T.max_distance(T.evaluated(skin), before), 1e-7)
+        self.assertEqual(mod.error, "")
+        cage.data.edges[0].crease = 0.5  # a real edit is still one
+        cage.data.update()
+        T.evaluated(skin)
+        self.assertIn("Affector creases changed since bind", mod.error)
+
     def test_duplicate_and_copy_modifier_keep_the_binding(self):
         T.reset()
         cage = T.cube_cage()
