@@ -271,7 +271,7 @@ bool same_topology(const Mesh *mesh, const ptf::CageTopology &bound)
   }
   return next_edge == bound.edge_sharpness.size() &&
          next_vertex == bound.vertex_sharpness.size() &&
-         bound.boundary == ptf::CageTopology().boundary;
+         bound.has_default_rules();
 }
 
 /** Cage vertex positions in skin space. */

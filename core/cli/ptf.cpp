@@ -1,7 +1,8 @@
 // ptf — command-line front end of the ptframes core.
 //
 //   ptf bind   --affector CAGE.obj --mesh SKIN.obj [--frame-type T] [--translation-weights F]
-//              [--rotation-weights F] [--max-distance D] [--quiet] -o BIND.ptfb
+//              [--rotation-weights F] [--max-distance D] [--boundary B] [--crease-method M]
+//              [--triangles T] [--quiet] -o BIND.ptfb
 //   ptf deform BIND.ptfb --affector POSED.obj [--mesh SKIN_INPUT.obj] [--translation-weights F]
 //              [--rotation-weights F] [--strength S] -o OUT.obj
 //   ptf info   BIND.ptfb
@@ -28,7 +29,8 @@ const char* kUsage =
     "usage:\n"
     "  ptf bind   --affector CAGE.obj --mesh SKIN.obj [--frame-type poly|limit|poly-translation]\n"
     "             [--translation-weights FILE] [--rotation-weights FILE] [--max-distance D]\n"
-    "             [--boundary edge-only|edge-and-corner] [--quiet] -o BIND.ptfb\n"
+    "             [--boundary edge-only|edge-and-corner|none] [--crease-method normal|chaikin]\n"
+    "             [--triangles catmark|smooth] [--quiet] -o BIND.ptfb\n"
     "  ptf deform BIND.ptfb --affector POSED_CAGE.obj [--mesh SKIN_INPUT.obj]\n"
     "             [--translation-weights FILE] [--rotation-weights FILE] [--strength S] -o "
     "OUT.obj\n"
@@ -105,21 +107,46 @@ class ProgressBar {
 ptf::BoundaryInterpolation parse_boundary(const std::string& s) {
   if (s == "edge-only") return ptf::BoundaryInterpolation::EdgeOnly;
   if (s == "edge-and-corner") return ptf::BoundaryInterpolation::EdgeAndCorner;
-  throw ptf::Error(ptf::ErrorCode::Parse,
-                   "unknown boundary rule '" + s + "' (expected edge-only or edge-and-corner)");
+  if (s == "none") return ptf::BoundaryInterpolation::None;
+  throw ptf::Error(ptf::ErrorCode::Parse, "unknown boundary rule '" + s +
+                                              "' (expected edge-only, edge-and-corner or none)");
+}
+const char* boundary_name(ptf::BoundaryInterpolation b) {
+  return b == ptf::BoundaryInterpolation::EdgeOnly        ? "edge-only"
+         : b == ptf::BoundaryInterpolation::EdgeAndCorner ? "edge-and-corner"
+                                                          : "none";
+}
+
+/// The subdivision rules given on the command line (they override the cage file's tags).
+ptf::CageRules parse_rules(const Args& a) {
+  ptf::CageRules r;
+  if (a.has("--boundary")) r.boundary = parse_boundary(a.get("--boundary"));
+  if (a.has("--crease-method")) {
+    const std::string m = a.get("--crease-method");
+    if (m != "normal" && m != "chaikin")
+      throw ptf::Error(ptf::ErrorCode::Parse,
+                       "unknown crease method '" + m + "' (expected normal or chaikin)");
+    r.crease_method = m == "chaikin" ? ptf::CreaseMethod::Chaikin : ptf::CreaseMethod::Normal;
+  }
+  if (a.has("--triangles")) {
+    const std::string m = a.get("--triangles");
+    if (m != "catmark" && m != "smooth")
+      throw ptf::Error(ptf::ErrorCode::Parse,
+                       "unknown triangle rule '" + m + "' (expected catmark or smooth)");
+    r.triangles =
+        m == "smooth" ? ptf::TriangleSubdivision::Smooth : ptf::TriangleSubdivision::Catmark;
+  }
+  return r;
 }
 
 int cmd_bind(int argc, char** argv) {
   Args a(argc, argv, 2,
          {"--affector", "--mesh", "--frame-type", "--translation-weights", "--rotation-weights",
-          "--max-distance", "--boundary", "-o", "--output"},
+          "--max-distance", "--boundary", "--crease-method", "--triangles", "-o", "--output"},
          {"--quiet"});
   if (!a.positional.empty()) throw UsageError("unexpected argument " + a.positional[0]);
   const std::string out = a.has("-o") ? a.get("-o") : a.get("--output");
-  const ptf::BoundaryInterpolation boundary = a.has("--boundary")
-                                                  ? parse_boundary(a.get("--boundary"))
-                                                  : ptf::BoundaryInterpolation::EdgeOnly;
-  const ptf::Cage cage = ptf::read_obj_cage(a.get("--affector"), boundary);
+  const ptf::Cage cage = ptf::read_obj_cage(a.get("--affector"), parse_rules(a));
   const ptf::PolyMesh skin = ptf::read_obj(a.get("--mesh"));
   ptf::BindOptions opt;
   if (a.has("--frame-type"))
@@ -151,8 +178,14 @@ int cmd_deform(int argc, char** argv) {
   if (a.positional.size() != 1) throw UsageError("deform takes one bind file");
   const std::string out = a.has("-o") ? a.get("-o") : a.get("--output");
   auto table = std::make_shared<const ptf::BindTable>(ptf::load_bind_table(a.positional[0]));
-  const ptf::Cage posed =
-      ptf::read_obj_cage(a.get("--affector"), table->rest_cage().topology.boundary);
+  // The posed cage is read with the rules the binding used (its file may omit the tags).
+  const ptf::CageTopology& bound = table->rest_cage().topology;
+  ptf::CageRules rules;
+  rules.boundary = bound.boundary;
+  rules.crease_method = bound.crease_method;
+  rules.triangles = bound.triangles;
+  ptf::Cage posed = ptf::read_obj_cage(a.get("--affector"), rules);
+  if (posed.topology.holes.empty()) posed.topology.holes = bound.holes;
   ptf::check_same_topology(table->rest_cage().topology, posed.topology);
   ptf::PolyMesh skin;
   if (a.has("--mesh")) {
@@ -207,14 +240,16 @@ int cmd_info(int argc, char** argv) {
       "  \"bound_vertices\": %zu,\n"
       "  \"unbound_vertices\": %zu,\n"
       "  \"affector\": {\"vertices\": %d, \"faces\": %d, \"creases\": %zu, \"corners\": %zu, "
-      "\"boundary\": \"%s\", \"isolation_level\": %d, \"smooth_level\": %d},\n"
+      "\"boundary\": \"%s\", \"crease_method\": \"%s\", \"triangles\": \"%s\", \"holes\": %zu, "
+      "\"isolation_level\": %d, \"smooth_level\": %d},\n"
       "  \"frame_types\": {\"poly\": %zu, \"limit\": %zu, \"poly_translation\": %zu, \"mixed\": "
       "%zu}\n"
       "}\n",
       ptf::kBindFormatVersion, t.skin_vertex_count(), t.skin_vertex_count() - t.unbound_count(),
       t.unbound_count(), c.vertex_count, c.face_count(), c.edge_sharpness.size(),
-      c.vertex_sharpness.size(),
-      c.boundary == ptf::BoundaryInterpolation::EdgeOnly ? "edge-only" : "edge-and-corner",
+      c.vertex_sharpness.size(), boundary_name(c.boundary),
+      c.crease_method == ptf::CreaseMethod::Chaikin ? "chaikin" : "normal",
+      c.triangles == ptf::TriangleSubdivision::Smooth ? "smooth" : "catmark", c.holes.size(),
       t.surface_options().isolation_level, t.surface_options().smooth_level, poly, limit,
       poly_translation, mixed);
   return 0;

@@ -65,7 +65,14 @@ class LimitTessellation {
     verts_.resize(3 * nverts);
     tris_.resize(static_cast<size_t>(nptex) * rate * rate * 2 * 3);
     sagitta_.resize(static_cast<size_t>(nptex) * rate * rate);
+    surface_.resize(static_cast<size_t>(nptex));
+    for (int p = 0; p < nptex; ++p) surface_[static_cast<size_t>(p)] = surface.has_surface(p);
+    first_surface_ =
+        static_cast<int>(std::find(surface_.begin(), surface_.end(), 1) - surface_.begin());
     tbb::parallel_for(0, nptex, [&](int p) {
+      // A hole has no surface: its cells stay out of the index (cell_bounds gives them empty
+      // bounds, which Embree skips).
+      if (!surface_[static_cast<size_t>(p)]) return;
       // The limit on a grid of half cells: the even points are the tessellation's vertices, the
       // odd ones the cell centres and edge midpoints that bound each cell's sagitta.
       const int fine = 2 * rate + 1;
@@ -187,7 +194,7 @@ class LimitTessellation {
       }
     if (out.count == 0) {  // unreachable for finite input
       out.lower_bound[0] = 0;
-      out.at[out.count++] = {0, 0.5, 0.5};
+      out.at[out.count++] = {first_surface_, 0.5, 0.5};
     }
     return out;
   }
@@ -239,6 +246,13 @@ class LimitTessellation {
   /// Bounds of cell primID: its four grid corners grown by its sagitta (and a float's rounding).
   static void cell_bounds(const RTCBoundsFunctionArguments* args) {
     const auto& self = *static_cast<const LimitTessellation*>(args->geometryUserPtr);
+    RTCBounds& out = *args->bounds_o;
+    if (!self.surface_[args->primID / static_cast<unsigned>(self.rate_ * self.rate_)]) {
+      // Empty (lower > upper): Embree leaves the primitive out of the BVH.
+      out.lower_x = out.lower_y = out.lower_z = INFINITY;
+      out.upper_x = out.upper_y = out.upper_z = -INFINITY;
+      return;
+    }
     const unsigned* t = &self.tris_[6 * static_cast<size_t>(args->primID)];
     float lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
     for (int k : {0, 1, 2, 5})  // the cell's two triangles share 0 and 2: corners 0, 1, 2, 5
@@ -319,6 +333,8 @@ class LimitTessellation {
   std::vector<float> verts_;
   std::vector<unsigned> tris_;
   std::vector<float> sagitta_;  ///< per grid cell
+  std::vector<char> surface_;   ///< per ptex face: has a limit surface (not a hole)
+  int first_surface_ = 0;       ///< first ptex face with a surface
   RTCDevice device_ = nullptr;
   RTCScene scene_ = nullptr;
 };

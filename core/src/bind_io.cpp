@@ -126,6 +126,10 @@ std::vector<uint8_t> serialize_bind_table(const BindTable& t) {
   w.u64(t.skin_vertex_count());
   w.u64(t.skin_face_sizes().size());
   w.u64(t.skin_face_vertices().size());
+  // Version 2: the subdivision rules beyond the boundary, and the holes.
+  w.u32(static_cast<uint32_t>(topo.crease_method));
+  w.u32(static_cast<uint32_t>(topo.triangles));
+  w.u32(static_cast<uint32_t>(topo.holes.size()));
   for (int s : topo.face_sizes) w.i32(s);
   for (int v : topo.face_vertices) w.i32(v);
   for (const EdgeSharpness& e : topo.edge_sharpness) {
@@ -137,6 +141,7 @@ std::vector<uint8_t> serialize_bind_table(const BindTable& t) {
     w.i32(c.vertex);
     w.f32(c.sharpness);
   }
+  for (int h : topo.holes) w.i32(h);
   // BoundLocation is written as its fields in order: ptex face, u, v.
   static_assert(sizeof(BoundLocation) == 12 && offsetof(BoundLocation, u) == 4 &&
                     offsetof(BoundLocation, v) == 8,
@@ -199,21 +204,36 @@ BindTable deserialize_bind_table(const uint8_t* data, size_t size) {
   const uint64_t nv = r.u32(), nf = r.u32(), nfv = r.u32(), ne = r.u32(), nc = r.u32();
   const uint32_t boundary = r.u32(), isolation = r.u32(), smooth = r.u32();
   const uint64_t ns = r.u64(), nsf = r.u64(), nsfv = r.u64();
+  // Version 1 had edge-only / edge-and-corner boundaries and OpenSubdiv's default rules.
+  uint32_t crease_method = 0, triangles = 0;
+  uint64_t nholes = 0;
+  if (version >= 2) {
+    crease_method = r.u32();
+    triangles = r.u32();
+    nholes = r.u32();
+  }
+  if (nholes > kMaxCount)
+    throw Error(ErrorCode::BindDataCorrupt, "bind data counts are implausible");
   if (nv > kMaxCount || nf > kMaxCount || nfv > kMaxCount || ne > kMaxCount || nc > kMaxCount ||
       ns > kMaxCount || nsf > kMaxCount || nsfv > kMaxCount)
     throw Error(ErrorCode::BindDataCorrupt, "bind data counts are implausible");
-  const uint64_t expected =
-      r.pos + 4 * (nf + nfv + 3 * ne + 2 * nc + 3 * nv + 3 * ns + 3 * ns + 2 * ns + nsf + nsfv);
+  const uint64_t expected = r.pos + 4 * (nf + nfv + 3 * ne + 2 * nc + nholes + 3 * nv + 3 * ns +
+                                         3 * ns + 2 * ns + nsf + nsfv);
   if (expected != payload_size)
     throw Error(ErrorCode::BindDataCorrupt,
                 "bind data sizes are inconsistent (payload of " + std::to_string(payload_size) +
                     " bytes, counts need " + std::to_string(expected) + ")");
-  if (boundary > 1) throw Error(ErrorCode::BindDataCorrupt, "bind data boundary rule is unknown");
+  if (boundary > (version >= 2 ? 2u : 1u))
+    throw Error(ErrorCode::BindDataCorrupt, "bind data boundary rule is unknown");
+  if (crease_method > 1 || triangles > 1)
+    throw Error(ErrorCode::BindDataCorrupt, "bind data subdivision rule is unknown");
 
   Cage cage;
   CageTopology& topo = cage.topology;
   topo.vertex_count = static_cast<int>(nv);
   topo.boundary = static_cast<BoundaryInterpolation>(boundary);
+  topo.crease_method = static_cast<CreaseMethod>(crease_method);
+  topo.triangles = static_cast<TriangleSubdivision>(triangles);
   topo.face_sizes.resize(nf);
   for (auto& s : topo.face_sizes) s = r.i32();
   topo.face_vertices.resize(nfv);
@@ -229,6 +249,8 @@ BindTable deserialize_bind_table(const uint8_t* data, size_t size) {
     c.vertex = r.i32();
     c.sharpness = r.f32();
   }
+  topo.holes.resize(nholes);
+  for (auto& h : topo.holes) h = r.i32();
   cage.positions.resize(3 * nv);
   for (auto& x : cage.positions) x = r.f32();
   std::vector<float> skin(3 * ns);

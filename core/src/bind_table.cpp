@@ -123,6 +123,12 @@ void check_same_topology(const CageTopology& bound, const CageTopology& now) {
     throw Error(ErrorCode::TopologyMismatch, "affector creases changed since bind");
   if (bound.boundary != now.boundary)
     throw Error(ErrorCode::TopologyMismatch, "affector boundary rule changed since bind");
+  if (bound.crease_method != now.crease_method)
+    throw Error(ErrorCode::TopologyMismatch, "affector crease method changed since bind");
+  if (bound.triangles != now.triangles)
+    throw Error(ErrorCode::TopologyMismatch, "affector triangle rule changed since bind");
+  if (bound.holes != now.holes)
+    throw Error(ErrorCode::TopologyMismatch, "affector holes changed since bind");
 }
 
 }  // namespace ptf

@@ -130,6 +130,22 @@ void validate_topology(const CageTopology& t) {
                                               " names vertex " + std::to_string(c.vertex) +
                                               ", out of range");
   }
+  for (size_t i = 0; i < t.holes.size(); ++i) {
+    const int h = t.holes[i];
+    if (h < 0 || h >= t.face_count())
+      throw Error(ErrorCode::InvalidFace, "affector hole " + std::to_string(i) + " names face " +
+                                              std::to_string(h) + ", out of range [0, " +
+                                              std::to_string(t.face_count()) + ")");
+    if (i > 0 && h <= t.holes[i - 1])
+      throw Error(ErrorCode::InvalidFace,
+                  "affector holes must be listed once each in ascending order (face " +
+                      std::to_string(h) + " after " + std::to_string(t.holes[i - 1]) + ")");
+  }
+  if (t.holes.size() == t.face_sizes.size())
+    throw Error(ErrorCode::EmptyMesh, "every affector face is a hole: there is no surface");
+  if (static_cast<int>(t.boundary) > 2 || static_cast<int>(t.crease_method) > 1 ||
+      static_cast<int>(t.triangles) > 1)
+    throw Error(ErrorCode::OutOfRange, "affector subdivision rule is unknown");
 }
 
 void validate_points(const float* P, size_t count, const char* what) {

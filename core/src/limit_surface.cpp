@@ -32,10 +32,18 @@ std::unique_ptr<Far::TopologyRefiner> make_refiner(const CageTopology& t,
                                                    std::vector<int>& corner_ids,
                                                    std::vector<float>& corner_weights) {
   Sdc::Options sdc;
-  // OpenSubdiv's default (VTX_BOUNDARY_NONE) silently turns boundary faces into holes.
+  // OpenSubdiv's default (VTX_BOUNDARY_NONE) silently turns boundary faces into holes: it is only
+  // used when the cage asks for it.
   sdc.SetVtxBoundaryInterpolation(t.boundary == BoundaryInterpolation::EdgeAndCorner
                                       ? Sdc::Options::VTX_BOUNDARY_EDGE_AND_CORNER
+                                  : t.boundary == BoundaryInterpolation::None
+                                      ? Sdc::Options::VTX_BOUNDARY_NONE
                                       : Sdc::Options::VTX_BOUNDARY_EDGE_ONLY);
+  sdc.SetCreasingMethod(t.crease_method == CreaseMethod::Chaikin ? Sdc::Options::CREASE_CHAIKIN
+                                                                 : Sdc::Options::CREASE_UNIFORM);
+  sdc.SetTriangleSubdivision(t.triangles == TriangleSubdivision::Smooth
+                                 ? Sdc::Options::TRI_SUB_SMOOTH
+                                 : Sdc::Options::TRI_SUB_CATMARK);
   sdc.SetFVarLinearInterpolation(Sdc::Options::FVAR_LINEAR_ALL);
 
   Far::TopologyDescriptor desc;
@@ -58,6 +66,8 @@ std::unique_ptr<Far::TopologyRefiner> make_refiner(const CageTopology& t,
   desc.numCorners = static_cast<int>(corner_weights.size());
   desc.cornerVertexIndices = corner_ids.data();
   desc.cornerWeights = corner_weights.data();
+  desc.numHoles = static_cast<int>(t.holes.size());
+  desc.holeIndices = t.holes.data();
 
   using Factory = Far::TopologyRefinerFactory<Far::TopologyDescriptor>;
   Far::TopologyRefiner* refiner = Factory::Create(desc, Factory::Options(Sdc::SCHEME_CATMARK, sdc));
@@ -480,6 +490,14 @@ std::shared_ptr<const LimitSurface> LimitSurface::build(const CageTopology& topo
       for (int e = 0; e < 4; ++e) m.ptex_adjacent[p][e] = adj_faces[e];
     }
   }
+  // Holes (and, with boundary interpolation None, the faces on a boundary) have no patches: they
+  // are no surface to bind to, and a search walking off a face meets them as a boundary.
+  m.ptex_surface.resize(m.ptex_to_face.size());
+  for (size_t p = 0; p < m.ptex_to_face.size(); ++p)
+    m.ptex_surface[p] = m.patch_map->FindPatch(static_cast<int>(p), 0.5, 0.5) != nullptr;
+  for (size_t p = 0; p < m.ptex_to_face.size(); ++p)
+    for (int& q : m.ptex_adjacent[p])
+      if (q >= 0 && !m.ptex_surface[static_cast<size_t>(q)]) q = -1;
   return surface;
 }
 
@@ -500,6 +518,9 @@ int LimitSurface::face_of_ptex(int p) const {
 }
 int LimitSurface::control_point_count() const {
   return impl_->refined_vertices + impl_->local_points;
+}
+bool LimitSurface::has_surface(int p) const {
+  return impl_->ptex_surface.at(static_cast<size_t>(p)) != 0;
 }
 int LimitSurface::ptex_neighbor(int p, int e) const {
   return impl_->ptex_adjacent.at(p).at(e);

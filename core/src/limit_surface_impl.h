@@ -79,6 +79,8 @@ struct LimitSurface::Impl {
   std::vector<int> ptex_to_face;  ///< #ptex cage face
   std::vector<int> ptex_sub;      ///< #ptex sub-quad index within an n-gon, -1 for a quad face
   std::vector<std::array<int, 4>> ptex_adjacent;  ///< #ptex neighbour across edges 0..3, -1: none
+                                                  ///< (or no surface there)
+  std::vector<char> ptex_surface;  ///< #ptex whether the ptex face has patches (not a hole)
 
   /// Patch containing (u,v) of ptex face p; never null for a validated cage.
   const Far::PatchTable::PatchHandle& find_patch(int p, double u, double v) const;

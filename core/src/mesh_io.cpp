@@ -8,6 +8,7 @@
 #include <OpenMesh/Core/IO/MeshIO.hh>
 #include <OpenMesh/Core/IO/importer/BaseImporter.hh>
 #include <OpenMesh/Core/System/omstream.hh>
+#include <algorithm>
 #include <cctype>
 #include <cerrno>
 #include <cmath>
@@ -186,17 +187,17 @@ PolyMesh read_obj(const std::string& path) {
   return read_obj_with(path, scan_obj(path));
 }
 
-Cage read_obj_cage(const std::string& path, BoundaryInterpolation boundary) {
+Cage read_obj_cage(const std::string& path, const CageRules& rules) {
   const ObjSideInfo info = scan_obj(path);
   PolyMesh mesh = read_obj_with(path, info);
   Cage cage;
   cage.topology.vertex_count = static_cast<int>(mesh.vertex_count());
   cage.topology.face_sizes = std::move(mesh.face_sizes);
   cage.topology.face_vertices = std::move(mesh.face_vertices);
-  cage.topology.boundary = boundary;
   cage.positions = std::move(mesh.positions);
+  std::vector<std::string> warned;
   for (const auto& [line, text] : info.tags) {
-    // OpenSubdiv shape tags: "crease 2/1/0 A B S", "corner 1/1/0 V S".
+    // OpenSubdiv shape tags: "name ints/floats/strings values...".
     std::istringstream ss(text);
     std::string name, counts;
     ss >> name >> counts;
@@ -207,18 +208,33 @@ Cage read_obj_cage(const std::string& path, BoundaryInterpolation boundary) {
     if (std::sscanf(counts.c_str(), "%d/%d/%d", &ni, &nf, &ns) != 3)
       throw fail("tag '" + name + "' has no int/float/string counts");
     constexpr int kMaxTagValues = 1 << 20;
-    if (ni < 0 || nf < 0 || ns < 0 || ni > kMaxTagValues || nf > kMaxTagValues)
+    if (ni < 0 || nf < 0 || ns < 0 || ni > kMaxTagValues || nf > kMaxTagValues ||
+        ns > kMaxTagValues)
       throw fail("tag '" + name + "' has invalid counts '" + counts + "'");
+    auto ints = [&](const char* what) {
+      std::vector<int> v(static_cast<size_t>(ni));
+      for (int& x : v)
+        if (!(ss >> x)) throw fail(std::string(what) + " tag is missing an integer");
+      return v;
+    };
+    auto floats = [&](const char* what) {
+      std::vector<float> v(static_cast<size_t>(nf));
+      for (float& x : v)
+        if (!(ss >> x)) throw fail(std::string(what) + " tag is missing a number");
+      return v;
+    };
+    auto one_string = [&](const char* what) {
+      std::string v;
+      if (ni != 0 || nf != 0 || ns != 1 || !(ss >> v))
+        throw fail(std::string(what) + " tag needs one string, e.g. 't " + what + " 0/0/1 ...'");
+      return v;
+    };
     if (name == "crease") {
       if (ni % 2 != 0 || nf < 1 || ns != 0)
         throw fail(
             "crease tag needs 2k vertex indices and one sharpness, e.g. 't crease 2/1/0 A B S'");
-      std::vector<int> idx(static_cast<size_t>(ni));
-      for (int& v : idx)
-        if (!(ss >> v)) throw fail("crease tag is missing a vertex index");
-      std::vector<float> sharp(static_cast<size_t>(nf));
-      for (float& s : sharp)
-        if (!(ss >> s)) throw fail("crease tag is missing its sharpness");
+      const std::vector<int> idx = ints("crease");
+      const std::vector<float> sharp = floats("crease");
       // One sharpness for a chain of edges, or one per edge.
       for (int k = 0; k + 1 < ni; k += 2)
         cage.topology.edge_sharpness.push_back(
@@ -226,19 +242,58 @@ Cage read_obj_cage(const std::string& path, BoundaryInterpolation boundary) {
     } else if (name == "corner") {
       if (ni < 1 || nf < 1 || ns != 0)
         throw fail("corner tag needs vertex indices and sharpness, e.g. 't corner 1/1/0 V S'");
-      std::vector<int> idx(static_cast<size_t>(ni));
-      for (int& v : idx)
-        if (!(ss >> v)) throw fail("corner tag is missing a vertex index");
-      std::vector<float> sharp(static_cast<size_t>(nf));
-      for (float& s : sharp)
-        if (!(ss >> s)) throw fail("corner tag is missing its sharpness");
+      const std::vector<int> idx = ints("corner");
+      const std::vector<float> sharp = floats("corner");
       for (int k = 0; k < ni; ++k)
         cage.topology.vertex_sharpness.push_back(
             {idx[k], sharp[nf == 1 ? 0 : std::min(k, nf - 1)]});
+    } else if (name == "hole") {
+      if (ni < 1 || nf != 0 || ns != 0)
+        throw fail("hole tag needs face indices, e.g. 't hole 1/0/0 F'");
+      const std::vector<int> idx = ints("hole");
+      cage.topology.holes.insert(cage.topology.holes.end(), idx.begin(), idx.end());
+    } else if (name == "interpolateboundary") {
+      if (ni != 1 || nf != 0 || ns != 0)
+        throw fail(
+            "interpolateboundary tag needs one integer, e.g. 't interpolateboundary 1/0/0 2'");
+      const int rule = ints("interpolateboundary")[0];
+      if (rule < 0 || rule > 2)
+        throw fail("interpolateboundary " + std::to_string(rule) +
+                   " is unknown (0 none, 1 edge and corner, 2 edge only)");
+      cage.topology.boundary = rule == 0   ? BoundaryInterpolation::None
+                               : rule == 1 ? BoundaryInterpolation::EdgeAndCorner
+                                           : BoundaryInterpolation::EdgeOnly;
+    } else if (name == "creasemethod") {
+      const std::string m = one_string("creasemethod");
+      if (m != "normal" && m != "chaikin")
+        throw fail("creasemethod '" + m + "' is unknown (normal or chaikin)");
+      cage.topology.crease_method = m == "chaikin" ? CreaseMethod::Chaikin : CreaseMethod::Normal;
+    } else if (name == "smoothtriangles") {
+      const std::string m = one_string("smoothtriangles");
+      if (m != "catmark" && m != "smooth")
+        throw fail("smoothtriangles '" + m + "' is unknown (catmark or smooth)");
+      cage.topology.triangles =
+          m == "smooth" ? TriangleSubdivision::Smooth : TriangleSubdivision::Catmark;
+    } else if (name == "facevaryinginterpolateboundary" || name == "facevaryingpropagatecorners") {
+      // Face-varying data (UVs) does not move positions.
+    } else if (name == "vertexedit" || name == "edgeedit" || name == "faceedit") {
+      if (std::find(warned.begin(), warned.end(), name) == warned.end()) {
+        std::fprintf(stderr,
+                     "warning: %s: tag '%s' (a hierarchical edit) is ignored, as "
+                     "OpenSubdiv 3 ignores it\n",
+                     path.c_str(), name.c_str());
+        warned.push_back(name);
+      }
     } else {
-      throw fail("unsupported tag '" + name + "' (ptframes reads crease and corner)");
+      throw fail("unsupported tag '" + name + "'");
     }
   }
+  std::sort(cage.topology.holes.begin(), cage.topology.holes.end());
+  cage.topology.holes.erase(std::unique(cage.topology.holes.begin(), cage.topology.holes.end()),
+                            cage.topology.holes.end());
+  if (rules.boundary) cage.topology.boundary = *rules.boundary;
+  if (rules.crease_method) cage.topology.crease_method = *rules.crease_method;
+  if (rules.triangles) cage.topology.triangles = *rules.triangles;
   try {
     validate_cage(cage);
   } catch (const Error& e) {

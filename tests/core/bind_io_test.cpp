@@ -20,6 +20,9 @@ BindTable sample_table() {
   Cage c = test::creased_cube();
   c.topology.vertex_sharpness = {{2, 3.5f}};
   c.topology.boundary = BoundaryInterpolation::EdgeAndCorner;
+  c.topology.crease_method = CreaseMethod::Chaikin;
+  c.topology.triangles = TriangleSubdivision::Smooth;
+  c.topology.holes = {5};
   const std::vector<float> skin = test::random_points_around(c, 100, 0.1, 1);
   std::vector<float> tw(100), rw(100);
   for (int i = 0; i < 100; ++i) tw[i] = i / 99.f, rw[i] = 1 - i / 99.f;
@@ -68,7 +71,7 @@ TEST(BindIo, RoundTripIsExact) {
 // reader: header (magic, version, header size, flags, payload size, CRC-32, reserved), the counts,
 // then the cage, the skin and the per-vertex arrays. Files written by earlier builds stay
 // readable only while this holds.
-TEST(BindIo, LayoutOfVersionOneIsLittleEndianFieldByField) {
+TEST(BindIo, LayoutOfVersionTwoIsLittleEndianFieldByField) {
   const BindTable t = sample_table();
   const std::vector<uint8_t> b = serialize_bind_table(t);
   size_t at = 0;
@@ -90,7 +93,7 @@ TEST(BindIo, LayoutOfVersionOneIsLittleEndianFieldByField) {
   };
   EXPECT_EQ(std::string(b.begin(), b.begin() + 4), "PTFB");
   at = 4;
-  EXPECT_EQ(u32(), 1u);   // version
+  EXPECT_EQ(u32(), 2u);   // version
   EXPECT_EQ(u32(), 32u);  // header size
   EXPECT_EQ(u32(), 0u);   // flags
   EXPECT_EQ(u64(), b.size() - 32);
@@ -109,6 +112,9 @@ TEST(BindIo, LayoutOfVersionOneIsLittleEndianFieldByField) {
   EXPECT_EQ(u64(), t.skin_vertex_count());
   EXPECT_EQ(u64(), t.skin_face_sizes().size());
   EXPECT_EQ(u64(), t.skin_face_vertices().size());
+  EXPECT_EQ(u32(), 1u);  // crease method: Chaikin
+  EXPECT_EQ(u32(), 1u);  // triangles: smooth
+  EXPECT_EQ(u32(), uint32_t(topo.holes.size()));
   for (int x : topo.face_sizes) EXPECT_EQ(int32_t(u32()), x);
   for (int x : topo.face_vertices) EXPECT_EQ(int32_t(u32()), x);
   for (const EdgeSharpness& e : topo.edge_sharpness) {
@@ -120,6 +126,7 @@ TEST(BindIo, LayoutOfVersionOneIsLittleEndianFieldByField) {
     EXPECT_EQ(int32_t(u32()), c.vertex);
     EXPECT_EQ(f32(), c.sharpness);
   }
+  for (int h : topo.holes) EXPECT_EQ(int32_t(u32()), h);
   for (float x : t.rest_cage().positions) EXPECT_EQ(f32(), x);
   for (float x : t.rest_skin()) EXPECT_EQ(f32(), x);
   for (const BoundLocation& l : t.locations()) {
@@ -134,15 +141,37 @@ TEST(BindIo, LayoutOfVersionOneIsLittleEndianFieldByField) {
   EXPECT_EQ(at, b.size());
 }
 
+// A version-1 blob (the same layout without the version-2 rules and holes) loads, with OpenSubdiv's
+// default rules: made here from a binding whose cage uses the defaults.
+TEST(BindIo, VersionOneDataStillLoads) {
+  const Cage c = test::creased_cube();
+  const std::vector<float> skin = test::random_points_around(c, 50, 0.1, 3);
+  const BindTable t = bind_to_limit_surface(c, skin);
+  std::vector<uint8_t> v1 = serialize_bind_table(t);
+  // Header (32 bytes), 8 u32 and 3 u64 of counts, then the three version-2 u32 (no holes).
+  const size_t extras = 32 + 8 * 4 + 3 * 8;
+  v1.erase(v1.begin() + static_cast<std::ptrdiff_t>(extras),
+           v1.begin() + static_cast<std::ptrdiff_t>(extras + 12));
+  put_u32(v1, 4, 1);  // version
+  const uint64_t payload = v1.size() - 32;
+  put_u32(v1, 16, static_cast<uint32_t>(payload));
+  put_u32(v1, 20, static_cast<uint32_t>(payload >> 32));
+  reseal(v1);
+  const BindTable back = deserialize_bind_table(v1.data(), v1.size());
+  EXPECT_TRUE(back == t);
+  EXPECT_TRUE(back.rest_cage().topology.has_default_rules());
+}
+
 TEST(BindIo, BytesPerVertexWithinBudget) {
   const BindTable t = sample_table();
   const size_t cage_bytes =
-      4 * (t.rest_cage().topology.face_sizes.size() + t.rest_cage().topology.face_vertices.size() +
-           t.rest_cage().positions.size() + 3 * t.rest_cage().topology.edge_sharpness.size() +
-           2 * t.rest_cage().topology.vertex_sharpness.size());
+      4 *
+      (t.rest_cage().topology.face_sizes.size() + t.rest_cage().topology.face_vertices.size() +
+       t.rest_cage().positions.size() + 3 * t.rest_cage().topology.edge_sharpness.size() +
+       2 * t.rest_cage().topology.vertex_sharpness.size() + t.rest_cage().topology.holes.size());
   const size_t blob = serialize_bind_table(t).size();
-  // header 32 bytes, counts and options 56 bytes, the two test skin faces 9 ints
-  const double per_vertex = double(blob - cage_bytes - 32 - 56 - 36) / t.skin_vertex_count();
+  // header 32 bytes, counts and options 68 bytes, the two test skin faces 9 ints
+  const double per_vertex = double(blob - cage_bytes - 32 - 68 - 36) / t.skin_vertex_count();
   EXPECT_LE(per_vertex, 64.0);
   EXPECT_EQ(per_vertex, 32.0);
 }
@@ -226,7 +255,7 @@ TEST(BindIo, InvalidContentBehindAValidChecksumIsRejected) {
   const BindTable t = sample_table();
   std::vector<uint8_t> blob = serialize_bind_table(t);
   // First face vertex index -> out of range.
-  const size_t face_vertices_at = 32 + 56 + 4 * t.rest_cage().topology.face_sizes.size();
+  const size_t face_vertices_at = 32 + 68 + 4 * t.rest_cage().topology.face_sizes.size();
   put_u32(blob, face_vertices_at, 99);
   reseal(blob);
   expect_error([&] { deserialize_bind_table(blob.data(), blob.size()); },

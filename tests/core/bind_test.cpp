@@ -359,5 +359,48 @@ TEST(BindBadInput, SkinFacesOutOfRange) {
                "skin face uses vertex 3, out of range [0, 3)");
 }
 
+// A hole has no surface: a skin around it binds to the faces around the hole, never to it, and
+// deforms (rest pose within 1e-5 of the diagonal); a search that walks onto the hole's border stops
+// there. The same with boundary interpolation None on an open grid (its boundary faces are holes).
+TEST(Bind, NothingBindsToAHole) {
+  Cage holed = test::cube();
+  holed.topology.holes = {1};  // the top face
+  Cage open = test::grid(6, 5);
+  open.topology.boundary = BoundaryInterpolation::None;
+  for (const Cage& cage : {holed, open}) {
+    const std::vector<float> skin = test::random_points_around(cage, 500, 0.1, 17);
+    auto table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
+    auto surface = LimitSurface::create(cage.topology);
+    int on_holes = 0, bound = 0;
+    for (const BoundLocation& l : table->locations()) {
+      if (l.ptex_face < 0) continue;
+      ++bound;
+      on_holes += !surface->has_surface(l.ptex_face);
+    }
+    EXPECT_EQ(bound, 500);
+    EXPECT_EQ(on_holes, 0);
+    int without = 0;
+    for (int p = 0; p < surface->ptex_face_count(); ++p) without += !surface->has_surface(p);
+    EXPECT_GT(without, 0);
+    const Deformer d(table);
+    std::vector<float> out(skin.size());
+    DeformInputs in;
+    in.cage_positions = cage.positions;
+    d.deform(in, out);
+    EXPECT_LT(test::max_distance(out, skin),
+              1e-5 * bounding_box_diagonal(cage.positions.data(), cage.positions.size() / 3));
+  }
+}
+
+TEST(Bind, HoleListsAreValidated) {
+  Cage c = test::cube();
+  c.topology.holes = {2, 2};
+  test::expect_error([&] { validate_topology(c.topology); }, ErrorCode::InvalidFace,
+                     "listed once each in ascending order");
+  c.topology.holes = {0, 1, 2, 3, 4, 5};
+  test::expect_error([&] { validate_topology(c.topology); }, ErrorCode::EmptyMesh,
+                     "every affector face is a hole");
+}
+
 }  // namespace
 }  // namespace ptf

@@ -75,7 +75,7 @@ TEST_F(Cli, BindInfoDeformRoundTrip) {
   EXPECT_NE(r.out.find("\"skin_vertices\": 49"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("\"poly\": 49"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("\"creases\": 1"), std::string::npos) << r.out;
-  EXPECT_NE(r.out.find("\"format_version\": 1"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("\"format_version\": 2"), std::string::npos) << r.out;
   r = ptf("deform " + dir + "/b.ptfb --affector " + dir + "/posed.obj -o " + dir + "/out.obj");
   ASSERT_EQ(r.status, 0) << r.err;
   const PolyMesh skin = read_obj(dir + "/skin.obj"), out = read_obj(dir + "/out.obj");

@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 
@@ -58,6 +59,43 @@ TEST(MeshIo, NonManifoldSkinFacesSurvive) {
       ErrorCode::NonManifold, "non-manifold");
 }
 
+// Every tag of OpenSubdiv's shape files, as its regression suite reads them; rules passed by the
+// caller override the file's.
+TEST(MeshIo, EveryShapeFileTagIsRead) {
+  const std::string text = std::string(kCubeObj) +
+                           "t interpolateboundary 1/0/0 0\n"
+                           "t creasemethod 0/0/1 chaikin\n"
+                           "t smoothtriangles 0/0/1 smooth\n"
+                           "t hole 2/0/0 4 1\n"
+                           "t facevaryinginterpolateboundary 1/0/0 1\n"
+                           "t facevaryingpropagatecorners 1/0/0 1\n"
+                           "t vertexedit 4/2/1 1 0 1 0 0.5 1.0 value\n"
+                           "t vertexedit 4/2/1 1 0 1 1 0.5 1.0 value\n"
+                           "t faceedit 2/0/1 1 0 hole\n";
+  const std::string path = temp_file("tags.obj", text);
+  ::testing::internal::CaptureStderr();
+  const Cage c = read_obj_cage(path);
+  const std::string warnings = ::testing::internal::GetCapturedStderr();
+  EXPECT_EQ(c.topology.boundary, BoundaryInterpolation::None);
+  EXPECT_EQ(c.topology.crease_method, CreaseMethod::Chaikin);
+  EXPECT_EQ(c.topology.triangles, TriangleSubdivision::Smooth);
+  EXPECT_EQ(c.topology.holes, (std::vector<int>{1, 4}));
+  // One line per hierarchical-edit tag name, naming it.
+  EXPECT_EQ(std::count(warnings.begin(), warnings.end(), '\n'), 2) << warnings;
+  EXPECT_NE(warnings.find("'vertexedit'"), std::string::npos) << warnings;
+  EXPECT_NE(warnings.find("'faceedit'"), std::string::npos) << warnings;
+
+  CageRules rules;
+  rules.boundary = BoundaryInterpolation::EdgeAndCorner;
+  rules.crease_method = CreaseMethod::Normal;
+  ::testing::internal::CaptureStderr();
+  const Cage o = read_obj_cage(path, rules);
+  ::testing::internal::GetCapturedStderr();
+  EXPECT_EQ(o.topology.boundary, BoundaryInterpolation::EdgeAndCorner);
+  EXPECT_EQ(o.topology.crease_method, CreaseMethod::Normal);
+  EXPECT_EQ(o.topology.triangles, TriangleSubdivision::Smooth);  // not overridden
+}
+
 TEST(MeshIo, DroppedFaceIsReported) {
   expect_error([&] { read_obj(temp_file("dup.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 2\n")); },
                ErrorCode::Parse, "fewer than three distinct vertices");
@@ -73,8 +111,22 @@ TEST(MeshIo, BadInputsAreNamed) {
       },
       ErrorCode::InvalidFace, "not an edge");
   expect_error(
-      [&] { read_obj_cage(temp_file("tag2.obj", std::string(kCubeObj) + "t hole 1/0/0 1\n")); },
-      ErrorCode::Parse, "unsupported tag 'hole'");
+      [&] { read_obj_cage(temp_file("tag2.obj", std::string(kCubeObj) + "t bevel 1/0/0 1\n")); },
+      ErrorCode::Parse, "unsupported tag 'bevel'");
+  expect_error(
+      [&] {
+        read_obj_cage(
+            temp_file("tag5.obj", std::string(kCubeObj) + "t interpolateboundary 1/0/0 3\n"));
+      },
+      ErrorCode::Parse, "interpolateboundary 3 is unknown");
+  expect_error(
+      [&] {
+        read_obj_cage(temp_file("tag6.obj", std::string(kCubeObj) + "t creasemethod 0/0/1 soft\n"));
+      },
+      ErrorCode::Parse, "creasemethod 'soft' is unknown");
+  expect_error(
+      [&] { read_obj_cage(temp_file("tag7.obj", std::string(kCubeObj) + "t hole 1/0/0 6\n")); },
+      ErrorCode::InvalidFace, "hole 0 names face 6");
   expect_error(
       [&] { read_obj_cage(temp_file("tag3.obj", std::string(kCubeObj) + "t crease 2/1/0 1\n")); },
       ErrorCode::Parse, "missing");

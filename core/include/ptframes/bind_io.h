@@ -17,7 +17,9 @@
 namespace ptf {
 
 /// Current format version written by serialize_bind_table. Readers accept versions 1..this.
-constexpr uint32_t kBindFormatVersion = 1;
+/// 2: the cage's crease method, triangle rule and holes, boundary rule None (version 1 files
+/// load, with OpenSubdiv's default rules).
+constexpr uint32_t kBindFormatVersion = 2;
 
 std::vector<uint8_t> serialize_bind_table(const BindTable& table);
 

@@ -8,11 +8,26 @@
 namespace ptf {
 
 /// How the limit surface treats open boundaries (OpenSubdiv's
-/// Sdc::Options::VtxBoundaryInterpolation). OpenSubdiv's own default turns every boundary face into
-/// a hole; ptframes never uses it.
+/// Sdc::Options::VtxBoundaryInterpolation; the `interpolateboundary` tag of its shape files).
 enum class BoundaryInterpolation : uint8_t {
   EdgeOnly = 0,  ///< boundary edges are sharp, corners smooth: Blender's Subdivision Surface "All"
   EdgeAndCorner = 1,  ///< boundary edges sharp and valence-2 corners sharp: "Keep Corners"
+  None = 2,  ///< OpenSubdiv's VTX_BOUNDARY_NONE: faces on a boundary have no limit surface (as
+             ///< holes); never a default, only when a cage file asks for it
+};
+
+/// How semi-sharp creases decay with subdivision (Sdc::Options::CreasingMethod; the
+/// `creasemethod` tag).
+enum class CreaseMethod : uint8_t {
+  Normal = 0,   ///< sharpness decreases by 1 per level (OpenSubdiv's CREASE_UNIFORM)
+  Chaikin = 1,  ///< Chaikin's averaging of neighbouring sharpness (CREASE_CHAIKIN)
+};
+
+/// Catmull-Clark weights at triangles (Sdc::Options::TriangleSubdivision; the `smoothtriangles`
+/// tag).
+enum class TriangleSubdivision : uint8_t {
+  Catmark = 0,  ///< the standard rule (TRI_SUB_CATMARK)
+  Smooth = 1,   ///< Loop-like weights on triangles (TRI_SUB_SMOOTH)
 };
 
 /// A sharp edge between two cage vertices. Sharpness is OpenSubdiv's: 0 smooth, >= 10 infinitely
@@ -45,12 +60,23 @@ struct CageTopology {
   std::vector<EdgeSharpness> edge_sharpness;  ///< optional creases (edges must exist in the faces)
   std::vector<VertexSharpness> vertex_sharpness;  ///< optional corners
   BoundaryInterpolation boundary = BoundaryInterpolation::EdgeOnly;
+  CreaseMethod crease_method = CreaseMethod::Normal;
+  TriangleSubdivision triangles = TriangleSubdivision::Catmark;
+  std::vector<int> holes;  ///< faces with no limit surface (OpenSubdiv's `hole` tag), ascending
 
   int face_count() const { return static_cast<int>(face_sizes.size()); }
+  /// The subdivision options beyond the faces and their sharpness are OpenSubdiv's defaults
+  /// (edge-only boundaries, normal creases, Catmark triangles, no holes): what Blender's
+  /// Subdivision Surface modifier uses.
+  bool has_default_rules() const {
+    return boundary == BoundaryInterpolation::EdgeOnly && crease_method == CreaseMethod::Normal &&
+           triangles == TriangleSubdivision::Catmark && holes.empty();
+  }
   bool operator==(const CageTopology& o) const {
     return vertex_count == o.vertex_count && face_sizes == o.face_sizes &&
            face_vertices == o.face_vertices && edge_sharpness == o.edge_sharpness &&
-           vertex_sharpness == o.vertex_sharpness && boundary == o.boundary;
+           vertex_sharpness == o.vertex_sharpness && boundary == o.boundary &&
+           crease_method == o.crease_method && triangles == o.triangles && holes == o.holes;
   }
   bool operator!=(const CageTopology& o) const { return !(*this == o); }
 };
@@ -63,8 +89,9 @@ struct Cage {
 
 /// Checks the topology alone: at least one face, sizes >= 3, indices in [0, vertex_count), no index
 /// repeated within a face, manifold (every edge used by at most two faces with opposite windings,
-/// no bow-tie vertex), sharpness tags finite, >= 0 and naming existing edges/vertices. Throws
-/// ptf::Error (EmptyMesh, InvalidFace, NonManifold, OutOfRange, NonFinite).
+/// no bow-tie vertex), sharpness tags finite, >= 0 and naming existing edges/vertices, holes naming
+/// existing faces in ascending order, not every face a hole, enum values known. Throws ptf::Error
+/// (EmptyMesh, InvalidFace, NonManifold, OutOfRange, NonFinite).
 void validate_topology(const CageTopology& topology);
 
 /// Checks positions against a validated topology: #V*3 finite values, not all coincident, no face

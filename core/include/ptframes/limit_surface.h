@@ -100,8 +100,11 @@ class LimitSurface {
   void cage_quad_corners(const float* cage_P, int p, double corners[4][3]) const;
 
   /// Ptex neighbour across edge e of ptex face p (edge 0: v=0, 1: u=1, 2: v=1, 3: u=0), or -1 on
-  /// a boundary.
+  /// a boundary or where the neighbour has no surface.
   int ptex_neighbor(int p, int e) const;
+  /// Whether ptex face p has a limit surface: not on a hole face, nor (with
+  /// BoundaryInterpolation::None) on a face at a boundary. Only those are evaluated or bound to.
+  bool has_surface(int p) const;
 
   struct Impl;
   const Impl& impl() const { return *impl_; }

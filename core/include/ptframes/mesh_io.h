@@ -2,6 +2,7 @@
 // OpenSubdiv shape-file crease tags, and weight files.
 #pragma once
 
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -22,10 +23,25 @@ struct PolyMesh {
 /// vertices).
 PolyMesh read_obj(const std::string& path);
 
-/// Reads an OBJ cage with OpenSubdiv shape-file tags: `t crease 2/1/0 A B S` (edge A-B, 0-based,
-/// sharpness S) and `t corner 1/1/0 V S`. The cage is validated (validate_cage).
-Cage read_obj_cage(const std::string& path,
-                   BoundaryInterpolation boundary = BoundaryInterpolation::EdgeOnly);
+/// Subdivision rules that override a cage file's tags (unset: the file's, else the default).
+struct CageRules {
+  std::optional<BoundaryInterpolation> boundary;
+  std::optional<CreaseMethod> crease_method;
+  std::optional<TriangleSubdivision> triangles;
+};
+
+/// Reads an OBJ cage with every tag of OpenSubdiv's shape files, as OpenSubdiv's regression suite
+/// reads them (0-based indices):
+///   `t crease 2k/1/0 A B ... S` or `2k/k/0` (edges, sharpness), `t corner n/1/0 V ... S` (or n
+///   sharpness values), `t hole n/0/0 F ...` (faces without surface), `t interpolateboundary
+///   1/0/0 N` (0 none, 1 edge and corner, 2 edge only), `t creasemethod 0/0/1 normal|chaikin`,
+///   `t smoothtriangles 0/0/1 catmark|smooth`;
+///   face-varying tags (`facevaryinginterpolateboundary`, `facevaryingpropagatecorners`) do not
+///   change positions and are ignored; hierarchical edits (`vertexedit`, `edgeedit`, `faceedit`),
+///   which OpenSubdiv 3 ignores too, are ignored with one warning line on stderr per tag name.
+/// `rules` override the tags. The cage is validated (validate_cage). Throws ptf::Error (Io, Parse,
+/// and validate_cage's).
+Cage read_obj_cage(const std::string& path, const CageRules& rules = {});
 
 /// Writes an OBJ (full float precision) through a temporary file renamed over `path`.
 void write_obj(const std::string& path, const PolyMesh& mesh);
