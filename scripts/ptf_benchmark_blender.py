@@ -395,35 +395,51 @@ def glue_share(r):
 
 
 def summary(results, m, path):
-    """One row per scene: SubD Affector's frame types against Surface Deform and the floor."""
+    """One row per scene: SubD Affector's frame types against Surface Deform and the floor. Where
+    Surface Deform refuses the cage (it binds nothing, or leaves the skin where it was), the ratios
+    are taken against Surface Deform on the cage's Subdivision Surface instead, marked †."""
     def get(contender, scene):
         return next((r for r in results if r["contender"] == contender
                      and (r["cage"], r["cage_faces"], r["vertices"]) == scene), None)
+
+    def works(r):
+        return r is not None and r.get("moved_skin") and r["deform_s"] == r["deform_s"]
+
     scenes = list(dict.fromkeys((r["cage"], r["cage_faces"], r["vertices"]) for r in results))
     rows = ["| cage | faces | skin vertices | deform ns/vertex: SubD POLY / LIMIT / PT | Surface Deform | SD + Subsurf 2 "
             "| floor | SubD × SD | in a rig: SubD × SD | modifier glue | bind µs/vertex: SubD (worst type) "
             "| Surface Deform | SubD × SD |",
             "|---|---:|---:|---|---:|---:|---:|---|---|---:|---:|---:|---|"]
+    refused = False
     for scene in scenes:
         subd = [get("SubD Affector " + ft, scene) for ft in ("POLY", "LIMIT", "POLY_TRANSLATION")]
         sd, sub, floor = get("Surface Deform", scene), get("Surface Deform + Subsurf 2", scene), get(FLOOR, scene)
         if None in subd or sd is None:
             continue
-        ns = lambda r: r["deform_s"] / r["vertices"] * 1e9 if r else float("nan")
+        ref, mark = (sd, "") if works(sd) else ((sub, "†") if works(sub) else (None, ""))
+        refused |= not works(sd)
+        ns = lambda r: r["deform_s"] / r["vertices"] * 1e9 if works(r) else float("nan")
         us = lambda r: r["bind_s"] / r["vertices"] * 1e6
-        ratios = [sd["deform_s"] / r["deform_s"] for r in subd if r["deform_s"] > 0]
+        ratios = [ref["deform_s"] / r["deform_s"] for r in subd if ref and r["deform_s"] > 0]
         worst_bind = max(subd, key=lambda r: r["bind_s"])
         glue = [glue_share(r) for r in subd if glue_share(r) is not None]
-        rig = [sd["deform_rig_s"] / r["deform_rig_s"] for r in subd
-               if r.get("deform_rig_s", 0) > 0 and sd.get("deform_rig_s")]
-        rows.append("| %s | %d | %d | %s | %s | %s | %s | %.1f–%.1f× | %s | %s | %.2f | %.2f | %.1f× |" % (
-            scene[0], scene[1], scene[2], " / ".join(num(ns(r)) for r in subd), num(ns(sd)), num(ns(sub)),
-            num(ns(floor)),
-            min(ratios), max(ratios), "%.1f–%.1f×" % (min(rig), max(rig)) if rig else "–",
+        rig = [ref["deform_rig_s"] / r["deform_rig_s"] for r in subd
+               if ref and r.get("deform_rig_s", 0) > 0 and ref.get("deform_rig_s", 0) > 0]
+        span = lambda v: "%.1f–%.1f×%s" % (min(v), max(v), mark) if v else "–"
+        rows.append("| %s | %d | %d | %s | %s | %s | %s | %s | %s | %s | %.2f | %s | %s |" % (
+            scene[0], scene[1], scene[2], " / ".join(num(ns(r)) for r in subd),
+            num(ns(sd)) if works(sd) else "refused", num(ns(sub)) if works(sub) else "refused",
+            num(ns(floor)), span(ratios), span(rig),
             "%.1f %%" % (100 * max(glue)) if glue else "–",
-            us(worst_bind), us(sd), sd["bind_s"] / worst_bind["bind_s"]))
-    rows += ["", "%s, %d cores, %s, Blender %s, %d threads." % (m["cpu"], m["cores"], m["system"], m["blender"],
-                                                              m["threads"])]
+            us(worst_bind), "%.2f%s" % (us(ref), mark) if ref else "–",
+            "%.1f×%s" % (ref["bind_s"] / worst_bind["bind_s"], mark) if ref else "–"))
+    rows += [""]
+    if refused:
+        rows += ["† Surface Deform refused the bare cage (\"Target contains concave polygons\" / \"invalid "
+                 "polygons\" on the console): against Surface Deform on the cage's level-2 Subdivision "
+                 "Surface instead.", ""]
+    rows += ["%s, %d cores, %s, Blender %s, %d threads." % (m["cpu"], m["cores"], m["system"], m["blender"],
+                                                          m["threads"])]
     with open(path, "w") as f:
         f.write("\n".join(rows) + "\n")
 
