@@ -278,6 +278,16 @@ class DynamicBind(T.unittest.TestCase):
 
 
 class Persistence(T.unittest.TestCase):
+    @staticmethod
+    def save_quit_reopen(name):
+        """Saves the scene, loads factory settings, reopens it: the skin and its modifier."""
+        path = os.path.join(T.temp_dir(), name)
+        bpy.ops.wm.save_as_mainfile(filepath=path)
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        bpy.ops.wm.open_mainfile(filepath=path)
+        skin = bpy.data.objects["skin"]
+        return skin, skin.modifiers["SubD Affector"]
+
     def test_save_quit_reopen_deforms_identically(self):
         T.reset()
         cage = T.cube_cage()
@@ -287,12 +297,7 @@ class Persistence(T.unittest.TestCase):
         cage.data.vertices[6].co += Vector((0.3, 0.2, 0.4))
         cage.data.update()
         before = T.evaluated(skin)
-        path = os.path.join(T.temp_dir(), "bound.blend")
-        bpy.ops.wm.save_as_mainfile(filepath=path)
-        bpy.ops.wm.read_factory_settings(use_empty=True)
-        bpy.ops.wm.open_mainfile(filepath=path)
-        skin = bpy.data.objects["skin"]
-        mod = skin.modifiers["SubD Affector"]
+        skin, mod = self.save_quit_reopen("bound.blend")
         self.assertTrue(mod.is_bound)
         self.assertEqual(mod.frame_type, 'LIMIT')
         self.assertLess(T.max_distance(T.evaluated(skin), before), 1e-7)
@@ -314,13 +319,8 @@ class Persistence(T.unittest.TestCase):
         cage.data.update()
         before = T.evaluated(skin)
         self.assertGreater(T.max_distance(before, T.input_positions(skin)), 0.05)  # it deforms
-        path = os.path.join(T.temp_dir(), "creased.blend")
         for _ in range(2):
-            bpy.ops.wm.save_as_mainfile(filepath=path)
-            bpy.ops.wm.read_factory_settings(use_empty=True)
-            bpy.ops.wm.open_mainfile(filepath=path)
-            skin = bpy.data.objects["skin"]
-            mod = skin.modifiers["SubD Affector"]
+            skin, mod = self.save_quit_reopen("creased.blend")
             self.assertAlmostEqual(bpy.data.objects["cage"].data.edges[0].crease, 178 / 255, places=6)
             self.assertLess(T.max_distance(T.evaluated(skin), before), 1e-7)
             self.assertEqual(mod.error, "")
