@@ -73,6 +73,9 @@ struct Layout {
   const StencilGroup* stencil_groups = nullptr;
   const int32_t* support_vertex = nullptr;  ///< cage vertices of the stencil groups' supports
   const float* stencil_weights = nullptr;
+  /// #groups: bit l set where lane l takes its limit rotation by a fallback rule chosen at rest
+  /// (deformer.cpp, LimitRule): such lanes go to the scalar path whenever they need it.
+  const uint8_t* group_nondirect = nullptr;
 };
 
 /// One cage pose, prepared once per deform (cost proportional to the cage).

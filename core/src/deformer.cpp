@@ -84,13 +84,20 @@ inline void bspline_basis(float s, bool lo, bool hi, v4sf& B, v4sf& D) {
   }
 }
 
-inline bool rotation_from_derivatives_f(const float Du[3], const float Dv[3], float R[3][3]) {
+/// sin^2 of the angle between Du and Dv below which they define no plane (frame.h's rule).
+constexpr float kMinSin2 = 1e-10f;
+/// The same at the rest pose, where a vertex's limit rule is chosen: 100x larger, so that a rigid
+/// motion of the cage (which changes the angle only by rounding) never crosses kMinSin2.
+constexpr float kRestMinSin2 = 1e-8f;
+
+inline bool rotation_from_derivatives_f(const float Du[3], const float Dv[3], float R[3][3],
+                                        float min_sin2 = kMinSin2) {
   // N = Du x Dv is orthogonal to Du, so the tangent is Du itself (projecting it off N, as
   // frame.h states the rule, changes nothing): two independent square roots, no dependency chain.
   float N[3];
   detail::cross3(Du, Dv, N);
   const float lu2 = detail::dot3(Du, Du), lv2 = detail::dot3(Dv, Dv), ln2 = detail::dot3(N, N);
-  if (!(lu2 > 1e-30f) || !(lv2 > 1e-30f) || !(ln2 > 1e-10f * lu2 * lv2)) return false;
+  if (!(lu2 > 1e-30f) || !(lv2 > 1e-30f) || !(ln2 > min_sin2 * lu2 * lv2)) return false;
 #if defined(__SSE__)
   // Both reciprocal square roots in one sqrtps + divps: IEEE-exact like the scalar code (so
   // results match on every CPU), half the latency.
@@ -187,6 +194,10 @@ struct Deformer::Impl {
   std::vector<float> rest;            ///< kernel::kRestPlanes planes of #slots floats
   std::vector<float> bind_offsets;    ///< kernel::kOffsetPlanes planes of #slots floats
   std::vector<int32_t> unbound;       ///< skin vertices without a binding (passed through)
+  /// Per slot, where its limit rotation comes from (LimitRule), chosen at the rest pose.
+  std::vector<uint8_t> limit_rule;
+  /// Per group, the lanes whose limit rule is not kDirect (bit l: lane l): the kernel defers them.
+  std::vector<uint8_t> group_nondirect;
 
   size_t slot_count() const { return slot_vertex.size(); }
   VertexSite site(size_t slot) const {
@@ -218,9 +229,11 @@ struct Deformer::Impl {
     }
   }
   kernel::Layout layout() const {
-    return {groups.data(), kernel_patches.data(), slot_vertex.data(),    slot_patch.data(),
-            slot_u.data(), slot_v.data(),         rest.data(),           bind_offsets.data(),
-            slot_count(),  stencil_groups.data(), support_vertex.data(), stencil_weights.data()};
+    return {groups.data(),         kernel_patches.data(), slot_vertex.data(),
+            slot_patch.data(),     slot_u.data(),         slot_v.data(),
+            rest.data(),           bind_offsets.data(),   slot_count(),
+            stencil_groups.data(), support_vertex.data(), stencil_weights.data(),
+            group_nondirect.data()};
   }
 
   void prepare(const float* cage_P, CageState& st) const;
@@ -246,11 +259,14 @@ struct Deformer::Impl {
   void build_rest_frames(const float* rest_cage, const float* rest_skin);
 
   /// Limit position and first derivatives at a site.
+  /// exact: in double from the patch's points even on a regular patch (the fallback rules, where
+  /// derivatives nearly vanish and the float tensor product would cancel).
   __attribute__((always_inline)) void eval_limit(const VertexSite& site, const CageState& st,
-                                                 float P[3], float Du[3], float Dv[3]) const {
+                                                 float P[3], float Du[3], float Dv[3],
+                                                 bool exact = false) const {
     const PatchInfo& pi = patches[site.patch];
     const int slot = regular_slot[site.patch];
-    if (slot >= 0) {
+    if (slot >= 0 && !exact) {
       const float s = std::clamp(site.u * pi.scale - pi.u0, 0.0f, 1.0f);
       const float t = std::clamp(site.v * pi.scale - pi.v0, 0.0f, 1.0f);
       v4sf Bs, Ds, Bt, Dt;
@@ -363,35 +379,58 @@ struct VertexFrames {
   float Rc[3][3], xc[3];
 };
 
+/// Where a vertex's limit rotation comes from. Vanishing or parallel derivatives (an
+/// extraordinary vertex, an infinitely sharp corner, a surface folding back on itself) are
+/// evaluated nearer the ptex face centre, 1e-4 then 1e-2 of the way, before the cage frame is used
+/// (frame.h's rule, evaluated on the same patch so that only this deformer's points are needed).
+/// The rule is chosen once, at the rest pose, with a margin (kRestMinSin2): a pose uses the
+/// vertex's rule, so a rigid motion of the cage moves its frame rigidly; only a pose where that
+/// rule degenerates too (kMinSin2) goes further down the list.
+enum LimitRule : uint8_t { kDirect = 0, kNearer4 = 1, kNearer2 = 2, kCageRotation = 3 };
+
+/// The limit rotation of `site` by rule `rule` (kDirect .. kNearer2); false where it defines no
+/// plane at the given threshold. Du, Dv: the site's own derivatives (kDirect).
+inline bool limit_rotation_by(const Deformer::Impl& m, const VertexSite& site, const CageState& st,
+                              const float Du[3], const float Dv[3], int rule, float min_sin2,
+                              float R[3][3]) {
+  if (rule == kDirect) return rotation_from_derivatives_f(Du, Dv, R, min_sin2);
+  const PatchInfo& pi = m.patches[site.patch];
+  const float lo_u = pi.u0 / pi.scale, hi_u = (pi.u0 + 1) / pi.scale;
+  const float lo_v = pi.v0 / pi.scale, hi_v = (pi.v0 + 1) / pi.scale;
+  const float towards_centre = rule == kNearer4 ? 1e-4f : 1e-2f;
+  VertexSite near = site;
+  near.u = std::clamp(site.u + (0.5f - site.u) * towards_centre, lo_u, hi_u);
+  near.v = std::clamp(site.v + (0.5f - site.v) * towards_centre, lo_v, hi_v);
+  float P2[3], Du2[3], Dv2[3];
+  m.eval_limit(near, st, P2, Du2, Dv2, /*exact=*/true);
+  return rotation_from_derivatives_f(Du2, Dv2, R, min_sin2);
+}
+
+/// The rule of a vertex, from the rest pose: the first that defines a plane with the rest margin.
+inline uint8_t choose_limit_rule(const Deformer::Impl& m, const VertexSite& site,
+                                 const CageState& rest) {
+  float P[3], Du[3], Dv[3], R[3][3];
+  m.eval_limit(site, rest, P, Du, Dv);
+  for (int rule = kDirect; rule <= kNearer2; ++rule)
+    if (limit_rotation_by(m, site, rest, Du, Dv, rule, kRestMinSin2, R))
+      return static_cast<uint8_t>(rule);
+  return kCageRotation;
+}
+
 inline void vertex_frames(const Deformer::Impl& m, const VertexSite& site, const CageState& st,
-                          VertexFrames& f) {
+                          int rule, VertexFrames& f) {
   const float* corners = st.corners.data();
   float Du[3], Dv[3], Cu[3], Cv[3];
   m.eval_limit(site, st, f.xl, Du, Dv);
   eval_cage(corners + 12 * static_cast<size_t>(site.ptex), site.u, site.v, f.xc, Cu, Cv);
   const bool cage_ok = rotation_from_derivatives_f(Cu, Cv, f.Rc) ||
                        cage_rotation_fallback(corners + 12 * static_cast<size_t>(site.ptex), f.Rc);
-  bool limit_ok = rotation_from_derivatives_f(Du, Dv, f.Rl);
-  if (!limit_ok) {
-    // Vanishing or parallel derivatives (an extraordinary vertex, an infinitely sharp corner):
-    // the library's fallback evaluates nearer the ptex face centre before using the cage frame.
-    // Same rule as limit_frame_at (frame.h), evaluated on the same patch so that only the control
-    // points this deformer keeps are needed.
-    const PatchInfo& pi = m.patches[site.patch];
-    const float lo_u = pi.u0 / pi.scale, hi_u = (pi.u0 + 1) / pi.scale;
-    const float lo_v = pi.v0 / pi.scale, hi_v = (pi.v0 + 1) / pi.scale;
-    for (float towards_centre : {1e-4f, 1e-2f}) {
-      VertexSite near = site;
-      near.u = std::clamp(site.u + (0.5f - site.u) * towards_centre, lo_u, hi_u);
-      near.v = std::clamp(site.v + (0.5f - site.v) * towards_centre, lo_v, hi_v);
-      float P2[3], Du2[3], Dv2[3];
-      m.eval_limit(near, st, P2, Du2, Dv2);
-      if ((limit_ok = rotation_from_derivatives_f(Du2, Dv2, f.Rl))) break;
-    }
-    if (!limit_ok && cage_ok) {
-      std::memcpy(f.Rl, f.Rc, sizeof f.Rl);
-      limit_ok = true;
-    }
+  bool limit_ok = false;
+  for (int r = rule; r <= kNearer2 && !limit_ok; ++r)
+    limit_ok = limit_rotation_by(m, site, st, Du, Dv, r, kMinSin2, f.Rl);
+  if (!limit_ok && cage_ok) {
+    std::memcpy(f.Rl, f.Rc, sizeof f.Rl);
+    limit_ok = true;
   }
   if (!cage_ok) std::memcpy(f.Rc, f.Rl, sizeof f.Rc);
   if (!limit_ok && !cage_ok) {  // nothing defines a plane here: keep the axes, follow the point
@@ -405,9 +444,9 @@ inline void vertex_frames(const Deformer::Impl& m, const VertexSite& site, const
 /// a skipped part could matter (a degenerate rotation that falls back to the other frame) this
 /// defers to vertex_frames, so the result is always the one vertex_frames gives.
 inline void vertex_frames_for(const Deformer::Impl& m, const VertexSite& site, const CageState& st,
-                              float t, float r, VertexFrames& f) {
+                              int rule, float t, float r, VertexFrames& f) {
   const float* q = st.corners.data() + 12 * static_cast<size_t>(site.ptex);
-  if (r == 0.0f) {
+  if (r == 0.0f && rule == kDirect) {
     float Du[3], Dv[3];
     m.eval_limit(site, st, f.xl, Du, Dv);
     if (rotation_from_derivatives_f(Du, Dv, f.Rl)) {
@@ -426,7 +465,7 @@ inline void vertex_frames_for(const Deformer::Impl& m, const VertexSite& site, c
       return;
     }
   }
-  vertex_frames(m, site, st, f);
+  vertex_frames(m, site, st, rule, f);
 }
 
 }  // namespace
@@ -657,6 +696,20 @@ void Deformer::Impl::build_rest_frames(const float* rest_cage, const float* rest
   CageState st;
   prepare(rest_cage, st);
   kernel::Pose pose{st.local_cvs.data(), st.origins.data(), st.corners.data(), rest_cage};
+  // Each vertex's limit rule, from the rest pose (LimitRule); the kernel defers the lanes whose
+  // rule is not kDirect.
+  limit_rule.assign(slot_count(), kDirect);
+  group_nondirect.assign(groups.size(), 0);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, groups.size(), 256),
+                    [&](const tbb::blocked_range<size_t>& r) {
+                      for (size_t g = r.begin(); g < r.end(); ++g)
+                        for (int l = 0; l < kernel::kLanes; ++l) {
+                          const size_t slot = kernel::kLanes * g + static_cast<size_t>(l);
+                          limit_rule[slot] = choose_limit_rule(*this, site(slot), st);
+                          if (limit_rule[slot] != kDirect)
+                            group_nondirect[g] = static_cast<uint8_t>(group_nondirect[g] | 1u << l);
+                        }
+                    });
   const kernel::Layout L = layout();
   constexpr size_t kChunk = 64;
   tbb::parallel_for(
@@ -674,7 +727,8 @@ void Deformer::Impl::build_rest_frames(const float* rest_cage, const float* rest
             for (int l = 0; l < kernel::kLanes; ++l) {
               const size_t slot = kernel::kLanes * g + static_cast<size_t>(l);
               VertexFrames vf;
-              if (regular && (f.limit_ok >> l & 1u) && (f.cage_ok >> l & 1u)) {
+              if (regular && limit_rule[slot] == kDirect && (f.limit_ok >> l & 1u) &&
+                  (f.cage_ok >> l & 1u)) {
                 for (int k = 0; k < 9; ++k) {
                   vf.Rl[k / 3][k % 3] = f.Rl[k][l];
                   vf.Rc[k / 3][k % 3] = f.Rc[k][l];
@@ -684,7 +738,7 @@ void Deformer::Impl::build_rest_frames(const float* rest_cage, const float* rest
                   vf.xc[c] = f.xc[c][l];
                 }
               } else {
-                vertex_frames(*this, site(slot), st, vf);
+                vertex_frames(*this, site(slot), st, limit_rule[slot], vf);
               }
               RestFrames rf;
               quat_from_matrix(vf.Rl, rf.ql);
@@ -870,18 +924,56 @@ DeformerStats Deformer::stats() const {
   s.pose_points = m.pose_cvs.size();
   s.pose_weights = m.stencil_vertex.size();
   auto bytes = [](const auto& v) { return v.size() * sizeof(v[0]); };
-  s.runtime_bytes = bytes(m.patches) + bytes(m.regular_slot) + bytes(m.pose_cvs) +
-                    bytes(m.patch_cvs) + bytes(m.point_stencils.blocks[0].vertex) +
-                    bytes(m.point_stencils.blocks[0].weight) + bytes(m.point_stencils.size) * 3 +
-                    bytes(m.stencil_begin) + bytes(m.stencil_vertex) + bytes(m.stencil_weight) +
-                    bytes(m.stencil_groups) + bytes(m.support_vertex) + bytes(m.stencil_weights) +
-                    bytes(m.kernel_patches) + bytes(m.groups) + bytes(m.slot_vertex) +
-                    bytes(m.slot_patch) + bytes(m.slot_u) + bytes(m.slot_v) + bytes(m.rest) +
-                    bytes(m.bind_offsets) + bytes(m.unbound);
+  s.runtime_bytes =
+      bytes(m.patches) + bytes(m.regular_slot) + bytes(m.pose_cvs) + bytes(m.patch_cvs) +
+      bytes(m.point_stencils.blocks[0].vertex) + bytes(m.point_stencils.blocks[0].weight) +
+      bytes(m.point_stencils.size) * 3 + bytes(m.stencil_begin) + bytes(m.stencil_vertex) +
+      bytes(m.stencil_weight) + bytes(m.stencil_groups) + bytes(m.support_vertex) +
+      bytes(m.stencil_weights) + bytes(m.kernel_patches) + bytes(m.groups) + bytes(m.slot_vertex) +
+      bytes(m.slot_patch) + bytes(m.slot_u) + bytes(m.slot_v) + bytes(m.rest) +
+      bytes(m.bind_offsets) + bytes(m.unbound) + bytes(m.limit_rule) + bytes(m.group_nondirect);
   return s;
 }
 
 namespace {
+
+/// conj(a) b for unit quaternions (w, x, y, z): the rotation from frame a to frame b, which a rigid
+/// motion of both leaves unchanged (up to sign).
+inline void relative_quat(const float a[4], const float b[4], float out[4]) {
+  out[0] = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3];
+  const float av[3] = {a[1], a[2], a[3]}, bv[3] = {b[1], b[2], b[3]};
+  float c[3];
+  detail::cross3(av, bv, c);
+  for (int k = 0; k < 3; ++k) out[1 + k] = a[0] * bv[k] - b[0] * av[k] - c[k];
+}
+
+/// nlerp(ql, qc, r) along the arc the rest frames were blended along (quat_nlerp's shorter arc at
+/// rest): qc's sign is chosen so that the relative rotation conj(ql) qc matches the rest one. A
+/// shorter-arc test on the pose itself flips under rounding when the two frames are ~180° apart,
+/// which a rigid motion of the cage must not do; the comparison of relative rotations is well
+/// conditioned (their dot product is near +-1).
+inline void blend_along_rest_arc(const float ql[4], const float qc[4], const float ql_rest[4],
+                                 const float qc_rest[4], float r, float out[4]) {
+  float rel_rest[4], rel_now[4];
+  relative_quat(ql_rest, qc_rest, rel_rest);
+  if (rel_rest[0] < 0.0f)  // the rest blend's shorter arc (quat_nlerp)
+    for (float& x : rel_rest) x = -x;
+  relative_quat(ql, qc, rel_now);
+  const float d = rel_now[0] * rel_rest[0] + rel_now[1] * rel_rest[1] + rel_now[2] * rel_rest[2] +
+                  rel_now[3] * rel_rest[3];
+  const float sc = d < 0.0f ? -r : r;
+  float q[4], n2 = 0.0f;
+  for (int i = 0; i < 4; ++i) {
+    q[i] = (1.0f - r) * ql[i] + sc * qc[i];
+    n2 += q[i] * q[i];
+  }
+  if (!(n2 > 1e-20f)) {  // antipodal frames blended half way: keep the limit frame
+    std::memcpy(out, ql, 4 * sizeof(float));
+    return;
+  }
+  const float inv = 1.0f / std::sqrt(n2);
+  for (int i = 0; i < 4; ++i) out[i] = q[i] * inv;
+}
 
 /// The scalar deform of one slot (everything the vectorised kernel defers).
 void deform_slot(const Deformer::Impl& m, const CageState& st, const kernel::Inputs& in,
@@ -897,7 +989,7 @@ void deform_slot(const Deformer::Impl& m, const CageState& st, const kernel::Inp
   const float tt = in.translation ? in.translation[i] : in.uniform_translation;
   const float rr = in.rotation ? in.rotation[i] : in.uniform_rotation;
   VertexFrames f;
-  vertex_frames_for(m, m.site(slot), st, tt, rr, f);
+  vertex_frames_for(m, m.site(slot), st, m.limit_rule[slot], tt, rr, f);
   const RestFrames rf = m.rest_frames(slot);
 
   // R_rest^T is applied as the inverse rotation of the rest quaternion (cheaper than a matrix).
@@ -908,7 +1000,7 @@ void deform_slot(const Deformer::Impl& m, const CageState& st, const kernel::Inp
     float ql[4], qc[4], q[4];
     quat_from_matrix(f.Rl, ql);
     quat_from_matrix(f.Rc, qc);
-    quat_nlerp(ql, qc, rr, q);
+    blend_along_rest_arc(ql, qc, rf.ql, rf.qc, rr, q);
     matrix_from_quat(q, R_now);
     quat_nlerp(rf.ql, rf.qc, rr, q_mixed);
     q_rest = q_mixed;

@@ -58,17 +58,38 @@ void quat_of(const M3& R, double q[4]) {  // unit quaternion (w,x,y,z) of a rota
   }
 }
 
-void mixed_rotation(const M3& Rl, const M3& Rc, double r, M3& R) {
-  // nlerp along the shorter arc; the pure weights take the matrices themselves.
+/// The rotation taking frame a to frame b as a quaternion: conj(a) b.
+void relative(const double a[4], const double b[4], double out[4]) {
+  out[0] = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3];
+  const double c[3] = {a[2] * b[3] - a[3] * b[2], a[3] * b[1] - a[1] * b[3],
+                       a[1] * b[2] - a[2] * b[1]};
+  for (int k = 0; k < 3; ++k) out[1 + k] = a[0] * b[1 + k] - b[0] * a[1 + k] - c[k];
+}
+
+/// nlerp of the limit and cage rotations by r, along the arc the rest frames (Rl_rest, Rc_rest)
+/// are blended along: the shorter one at rest, followed continuously (deformer.h); the pure
+/// weights take the matrices themselves.
+void mixed_rotation(const M3& Rl, const M3& Rc, double r, const M3& Rl_rest, const M3& Rc_rest,
+                    M3& R) {
   if (r == 0 || r == 1) {
     const M3& pure = r == 0 ? Rl : Rc;
     for (int i = 0; i < 9; ++i) R[i / 3][i % 3] = pure[i / 3][i % 3];
     return;
   }
-  double a[4], b[4], q[4], n2 = 0;
+  double a[4], b[4], q[4], n2 = 0, ar[4], br[4], rel_rest[4], rel_now[4];
   quat_of(Rl, a);
   quat_of(Rc, b);
-  const double sign = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] < 0 ? -1 : 1;
+  quat_of(Rl_rest, ar);
+  quat_of(Rc_rest, br);
+  relative(ar, br, rel_rest);
+  if (rel_rest[0] < 0)
+    for (double& x : rel_rest) x = -x;
+  relative(a, b, rel_now);
+  const double sign = rel_now[0] * rel_rest[0] + rel_now[1] * rel_rest[1] +
+                                  rel_now[2] * rel_rest[2] + rel_now[3] * rel_rest[3] <
+                              0
+                          ? -1
+                          : 1;
   for (int i = 0; i < 4; ++i) n2 += (q[i] = (1 - r) * a[i] + sign * r * b[i]) * q[i];
   for (double& x : q) x /= std::sqrt(n2);
   const double w = q[0], x = q[1], y = q[2], z = q[3];
@@ -82,21 +103,31 @@ struct MixedFrame {
   double R[3][3], x[3];
 };
 
+/// The pure frames of a location: limit and cage.
+struct PureFrames {
+  Frame limit, cage;
+};
+
 /// cp: the limit surface's control points for `cage` (compute_control_points).
-MixedFrame mixed_frame(const LimitSurface& s, const std::vector<float>& cage,
-                       const std::vector<double>& cp, const BoundLocation& l, double t, double r) {
+PureFrames pure_frames(const LimitSurface& s, const std::vector<float>& cage,
+                       const std::vector<double>& cp, const BoundLocation& l) {
   const SurfaceLocation at{l.ptex_face, l.u, l.v};
   SurfaceSample c;
   s.evaluate_cage(cage.data(), at, c);
   double corners[4][3];
   s.cage_quad_corners(cage.data(), l.ptex_face, corners);
   const double I[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
-  Frame fc;
-  cage_frame(c, corners, I, fc);
-  const Frame fl = limit_frame_at(s, cp.data(), at, fc);
+  PureFrames f;
+  cage_frame(c, corners, I, f.cage);
+  f.limit = limit_frame_at(s, cp.data(), at, f.cage);
+  return f;
+}
+
+MixedFrame mix(const PureFrames& f, const PureFrames& rest, double t, double r) {
   MixedFrame m;
-  mixed_rotation(fl.R, fc.R, r, m.R);
-  for (int k = 0; k < 3; ++k) m.x[k] = fl.origin[k] + t * (fc.origin[k] - fl.origin[k]);
+  mixed_rotation(f.limit.R, f.cage.R, r, rest.limit.R, rest.cage.R, m.R);
+  for (int k = 0; k < 3; ++k)
+    m.x[k] = f.limit.origin[k] + t * (f.cage.origin[k] - f.limit.origin[k]);
   return m;
 }
 
@@ -157,8 +188,9 @@ double worst_against_reference(const Cage& cage, const std::vector<float>& skin,
     const BoundLocation& l = table->locations()[i];
     EXPECT_GE(l.ptex_face, 0);
     if (l.ptex_face < 0) return 1e30;
-    const MixedFrame rest = mixed_frame(*s, cage.positions, cp_rest, l, w.t[i], w.r[i]);
-    const MixedFrame cur = mixed_frame(*s, now, cp_now, l, w.t[i], w.r[i]);
+    const PureFrames rest_frames = pure_frames(*s, cage.positions, cp_rest, l);
+    const MixedFrame rest = mix(rest_frames, rest_frames, w.t[i], w.r[i]);
+    const MixedFrame cur = mix(pure_frames(*s, now, cp_now, l), rest_frames, w.t[i], w.r[i]);
     const float* src = source == OffsetSource::Bind ? &skin[3 * i] : &input[3 * i];
     double d_rest[3], off[3];
     for (int c = 0; c < 3; ++c) d_rest[c] = src[c] - rest.x[c];

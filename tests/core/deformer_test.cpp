@@ -35,8 +35,9 @@ struct Scene {
 std::vector<Scene> scenes() {
   std::vector<Scene> s;
   // Sparse skins: most vertices near extraordinary vertices go through the stencil groups.
-  for (const Cage& c : {test::cube(), test::creased_cube(), test::grid(4, 3), test::torus(10, 6),
-                        test::pentagon_pyramid(), test::fan(9), test::uv_sphere(24, 8)})
+  for (const Cage& c :
+       {test::cube(), test::creased_cube(), test::grid(4, 3), test::torus(10, 6),
+        test::pentagon_pyramid(), test::fan(9), test::uv_sphere(24, 8), test::back_to_back()})
     s.push_back({c, test::random_points_around(c, 400, 0.15, 11)});
   return s;
 }

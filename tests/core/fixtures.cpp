@@ -109,6 +109,12 @@ Cage uv_sphere(int segments, int rings) {
   return make(P, F);
 }
 
+Cage back_to_back() {
+  return make({-0.9f, 0, 0.1f, -0.1f, 0, 0.1f, -0.5f, 0, 0.9f,                  // triangle
+               0.1f,  0, 0.1f, 0.9f,  0, 0.1f, 0.9f,  0, 0.9f, 0.1f, 0, 0.9f},  // quad
+              {{0, 1, 2}, {2, 1, 0}, {3, 4, 5, 6}, {6, 5, 4, 3}});
+}
+
 Cage brow_strip(int nx, double depth) {
   Cage c = grid(nx, 2);
   // Middle row (y = 1) forms the furrow; lift the outer rows slightly so it reads as a brow.

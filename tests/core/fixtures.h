@@ -31,6 +31,10 @@ Cage fan(int n);
 /// Blender's UV sphere layout: `rings` - 1 vertex rings of `segments` vertices between two poles,
 /// quads between rings and triangle fans at the poles (two valence-`segments` vertices).
 Cage uv_sphere(int segments, int rings);
+/// OpenSubdiv's catmark_val2_back2back in code: a triangle and a quad, each glued to its own
+/// reverse (closed surfaces of zero volume whose vertices have valence 2; the limit folds over at
+/// their rims, where derivatives vanish).
+Cage back_to_back();
 /// The brow-furrow strip: a grid of nx by 2 quads in x/y whose middle row of vertices (y = 1) is
 /// pushed down by `depth` along -z: a fold that deepens with depth.
 Cage brow_strip(int nx, double depth);

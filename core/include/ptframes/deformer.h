@@ -13,6 +13,13 @@
 // blend, as Blender's Surface Deform does; use it when the skin's upstream deformers also drive the
 // affector, e.g. one armature deforming both).
 //
+// Decisions that a rigid motion of the cage must not switch are taken at the rest pose: where a
+// vertex's limit derivatives degenerate (frame.h's fallbacks: nearer the ptex face centre, then the
+// cage frame), which fallback it uses is chosen once, with a margin, and a pose only goes further
+// down the list where that one degenerates too; fractional rotation weights blend along the arc
+// the rest frames were blended along (the shorter one at rest, followed continuously), not the
+// pose's own shorter arc, which flips under rounding when the two frames are ~180 degrees apart.
+//
 // A Deformer is the runtime cache of a table: the limit surface and the rest frames, built once,
 // and the buffers of the last pose (proportional to the cage), which the next deform() reuses.
 // deform() is const and thread-safe (overlapping calls each get their own buffers); it runs in
