@@ -166,8 +166,17 @@ struct Deformer::Impl {
   /// The control points of the patches that hold a bound vertex (isolating many extraordinary
   /// vertices to depth 8 creates far more than a skin ever touches), numbered compactly, and
   /// their stencils over cage vertices (factorized for these points alone).
-  std::vector<int> patch_cvs;      ///< per patch (PatchInfo::compact_offset), compact points
-  ControlStencils point_stencils;  ///< per compact point
+  std::vector<int> patch_cvs;  ///< per patch (PatchInfo::compact_offset), compact points
+  /// Their stencils: factorized for these points alone (own_stencils, per compact point), or, when
+  /// the skin reads a large part of the surface, the surface's own table of every point, shared by
+  /// the deformers of one affector (shared_stencils, by control point index).
+  ControlStencils own_stencils;
+  const ControlStencils* shared_stencils = nullptr;
+  std::vector<int> points;  ///< compact point -> control point index
+  ControlStencils::Stencil point_stencil(int compact) const {
+    return shared_stencils ? (*shared_stencils)[points[static_cast<size_t>(compact)]]
+                           : own_stencils[compact];
+  }
   /// Of those, the points computed per pose (those of patches with pose_points), and their
   /// stencils copied contiguously in that order so a pose streams through them.
   std::vector<int> pose_cvs;        ///< compact points
@@ -305,7 +314,7 @@ struct Deformer::Impl {
     const int* cvs = &patch_cvs[static_cast<size_t>(pi.compact_offset)];
     if (!pi.pose_points) {
       for (int k = 0; k < ncv; ++k) {
-        const ControlStencils::Stencil cs = point_stencils[cvs[k]];
+        const ControlStencils::Stencil cs = point_stencil(cvs[k]);
         double a[3] = {0, 0, 0};
         for (int e = 0; e < cs.size; ++e)
           for (int c = 0; c < 3; ++c) a[c] += cs.weight[e] * double(st.cage[3 * cs.vertex[e] + c]);
@@ -473,7 +482,7 @@ inline void vertex_frames_for(const Deformer::Impl& m, const VertexSite& site, c
 void Deformer::Impl::prepare(const float* cage_P, CageState& st) const {
   st.cage = cage_P;
   const int nused = static_cast<int>(pose_cvs.size());
-  st.cp.resize(3 * static_cast<size_t>(point_stencils.count()));
+  st.cp.resize(3 * points.size());
   tbb::parallel_for(tbb::blocked_range<int>(0, nused, 1024), [&](const tbb::blocked_range<int>& r) {
     for (int k = r.begin(); k < r.end(); ++k) {
       double acc[3] = {0, 0, 0};
@@ -646,7 +655,7 @@ void Deformer::Impl::build_stencil_weights() {
                 LimitSurface::Impl::derivative_correction(S.patches->GetPatchParam(pi.handle));
             const int* cvs = &patch_cvs[static_cast<size_t>(pi.compact_offset)];
             for (int k = 0; k < pi.ncv; ++k) {
-              const ControlStencils::Stencil cs = point_stencils[cvs[k]];
+              const ControlStencils::Stencil cs = point_stencil(cvs[k]);
               const double w[3] = {wP[k], wDu[k] * corr, wDv[k] * corr};
               for (int e = 0; e < cs.size; ++e) {
                 const size_t j = static_cast<size_t>(sc.index(cs.vertex[e]));
@@ -793,7 +802,7 @@ std::vector<char> choose_stencil_patches(const Deformer::Impl& m,
                         size_t cost = 0;
                         sc.start(cage_vertices);
                         for (int k = 0; k < pi.ncv; ++k) {
-                          const ControlStencils::Stencil cs = m.point_stencils[cvs[k]];
+                          const ControlStencils::Stencil cs = m.point_stencil(cvs[k]);
                           cost += static_cast<size_t>(cs.size);
                           for (int e = 0; e < cs.size; ++e) sc.index(cs.vertex[e]);
                         }
@@ -866,7 +875,7 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table,
     vertex_patch[i] = slot;
   }
   // The patches' points, numbered compactly (shared between patches), and their stencils.
-  std::vector<int> points;
+  std::vector<int>& points = m.points;
   for (PatchInfo& pi : m.patches) {
     pi.compact_offset = static_cast<int>(m.patch_cvs.size());
     const Far::ConstIndexArray cvs = pt.GetPatchVertices(pi.handle);
@@ -879,7 +888,15 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table,
       m.patch_cvs.push_back(compact);
     }
   }
-  m.point_stencils = m.surface->impl().factorize(points);
+  // A skin that reads a quarter of the surface's points or more (dense skins on cages with many
+  // extraordinary vertices) shares the surface's full table, factorized once per affector;
+  // sparser ones factorize their own points.
+  const LimitSurface::Impl& S = m.surface->impl();
+  if (4 * points.size() >=
+      static_cast<size_t>(S.refined_vertices) + static_cast<size_t>(S.local_points))
+    m.shared_stencils = &S.all_stencils();
+  else
+    m.own_stencils = S.factorize(points);
   const std::vector<char> in_stencils = choose_stencil_patches(m, patch_vertices);
   // Points computed every pose: those of the patches evaluated from them.
   std::vector<char> per_pose(points.size(), 0);
@@ -900,7 +917,7 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table,
   for (size_t i = 0; i < points.size(); ++i) {
     if (!per_pose[i]) continue;
     m.pose_cvs.push_back(static_cast<int>(i));
-    const ControlStencils::Stencil s = m.point_stencils[static_cast<int>(i)];
+    const ControlStencils::Stencil s = m.point_stencil(static_cast<int>(i));
     m.stencil_vertex.insert(m.stencil_vertex.end(), s.vertex, s.vertex + s.size);
     m.stencil_weight.insert(m.stencil_weight.end(), s.weight, s.weight + s.size);
     m.stencil_begin.push_back(static_cast<int>(m.stencil_vertex.size()));
@@ -926,12 +943,15 @@ DeformerStats Deformer::stats() const {
   auto bytes = [](const auto& v) { return v.size() * sizeof(v[0]); };
   s.runtime_bytes =
       bytes(m.patches) + bytes(m.regular_slot) + bytes(m.pose_cvs) + bytes(m.patch_cvs) +
-      bytes(m.point_stencils.blocks[0].vertex) + bytes(m.point_stencils.blocks[0].weight) +
-      bytes(m.point_stencils.size) * 3 + bytes(m.stencil_begin) + bytes(m.stencil_vertex) +
-      bytes(m.stencil_weight) + bytes(m.stencil_groups) + bytes(m.support_vertex) +
-      bytes(m.stencil_weights) + bytes(m.kernel_patches) + bytes(m.groups) + bytes(m.slot_vertex) +
-      bytes(m.slot_patch) + bytes(m.slot_u) + bytes(m.slot_v) + bytes(m.rest) +
-      bytes(m.bind_offsets) + bytes(m.unbound) + bytes(m.limit_rule) + bytes(m.group_nondirect);
+      (m.own_stencils.blocks.empty()
+           ? 0
+           : bytes(m.own_stencils.blocks[0].vertex) + bytes(m.own_stencils.blocks[0].weight)) +
+      bytes(m.own_stencils.size) * 3 + bytes(m.points) + bytes(m.stencil_begin) +
+      bytes(m.stencil_vertex) + bytes(m.stencil_weight) + bytes(m.stencil_groups) +
+      bytes(m.support_vertex) + bytes(m.stencil_weights) + bytes(m.kernel_patches) +
+      bytes(m.groups) + bytes(m.slot_vertex) + bytes(m.slot_patch) + bytes(m.slot_u) +
+      bytes(m.slot_v) + bytes(m.rest) + bytes(m.bind_offsets) + bytes(m.unbound) +
+      bytes(m.limit_rule) + bytes(m.group_nondirect);
   return s;
 }
 

@@ -270,6 +270,15 @@ const Far::StencilTableReal<double>* checked_local_points(const Far::PatchTable&
 
 }  // namespace
 
+const ControlStencils& LimitSurface::Impl::all_stencils() const {
+  std::call_once(all_once, [&] {
+    std::vector<int> every(static_cast<size_t>(refined_vertices + local_points));
+    for (size_t i = 0; i < every.size(); ++i) every[i] = static_cast<int>(i);
+    every_point = factorize(every);
+  });
+  return every_point;
+}
+
 ControlStencils LimitSurface::Impl::factorize(const std::vector<int>& points) const {
   const size_t total = static_cast<size_t>(refined_vertices) + static_cast<size_t>(local_points);
   const Far::StencilTableReal<double>* local =

@@ -7,6 +7,7 @@
 
 #include <array>
 #include <memory>
+#include <mutex>
 #include <vector>
 
 #include "ptframes/limit_surface.h"
@@ -73,6 +74,12 @@ struct LimitSurface::Impl {
   /// stencil i of the result is that of points[i]. Only those points and what they depend on are
   /// factorized, so a deformer that reads a few patches pays for a few patches.
   ControlStencils factorize(const std::vector<int>& points) const;
+  /// The stencils of every control point (indexed as in the patch table), factorized on first use
+  /// and then kept: what deformers of dense skins share.
+  const ControlStencils& all_stencils() const;
+
+  mutable std::once_flag all_once;
+  mutable ControlStencils every_point;
 
   std::vector<int> face_offset;   ///< #F offset of each face in topology.face_vertices
   std::vector<int> ptex_first;    ///< #F first ptex id of each face
