@@ -22,6 +22,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <map>
 #include <memory>
@@ -322,6 +323,33 @@ void BM_DeformUniform(benchmark::State& state, const BenchCage* c, size_t n, int
   state.SetLabel(c->name + " cage, uniform POLY_TRANSLATION, " + b.deformer->kernel_isa());
 }
 
+/// BM_DeformUniform with the caches flushed before every pose (64 MB written, untimed): what a
+/// frame costs when the rest of an application's frame has evicted the deformer's data, as a DCC's
+/// evaluation of everything else does between two evaluations of the modifier.
+void BM_DeformUniformCold(benchmark::State& state, const BenchCage* c, size_t n, int threads) {
+  Bound& b = bound(*c, n);
+  const std::vector<float> posed = posed_cage(c->cage);
+  std::vector<float> out(3 * n);
+  std::vector<char> flush(64u << 20);
+  ptf::DeformInputs in;
+  in.cage_positions = posed;
+  in.skin_positions = b.skin;
+  in.uniform_translation_weight = 1.0f;
+  in.uniform_rotation_weight = 0.0f;
+  in.offsets = ptf::OffsetSource::Bind;
+  tbb::task_arena arena(threads);
+  char pass = 0;
+  for (auto _ : state) {
+    state.PauseTiming();
+    std::memset(flush.data(), ++pass, flush.size());
+    benchmark::ClobberMemory();
+    state.ResumeTiming();
+    arena.execute([&] { b.deformer->deform(in, out); });
+  }
+  per_vertex(state, n);
+  state.SetLabel(c->name + " cage, uniform POLY_TRANSLATION, caches flushed");
+}
+
 /// Building the runtime cache of a binding from its table (slots, rest frames) while the cage's
 /// limit surface is alive (held by the deform benchmarks' deformer), as for a second modifier on
 /// the same affector; a first one after a file load adds BM_LimitSurface.
@@ -364,6 +392,11 @@ void register_all() {
       for (int t : {1, 2}) {
         benchmark::RegisterBenchmark(args_name("BM_DeformUniform", c, n, t).c_str(),
                                      BM_DeformUniform, &c, n, t)
+            ->Unit(benchmark::kMillisecond)
+            ->MinTime(0.2)
+            ->UseRealTime();
+        benchmark::RegisterBenchmark(args_name("BM_DeformUniformCold", c, n, t).c_str(),
+                                     BM_DeformUniformCold, &c, n, t)
             ->Unit(benchmark::kMillisecond)
             ->MinTime(0.2)
             ->UseRealTime();
