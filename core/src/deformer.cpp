@@ -164,8 +164,7 @@ struct Deformer::Impl {
   std::vector<int> regular_slot;  ///< per PatchInfo: index of its block in CageState::local_cvs, -1
   int regular_count = 0;
   /// The control points of the patches that hold a bound vertex (isolating many extraordinary
-  /// vertices to depth 8 creates far more than a skin ever touches), numbered compactly, and
-  /// their stencils over cage vertices (factorized for these points alone).
+  /// vertices to depth 8 creates far more than a skin ever touches), numbered compactly.
   std::vector<int> patch_cvs;  ///< per patch (PatchInfo::compact_offset), compact points
   /// Their stencils: factorized for these points alone (own_stencils, per compact point), or, when
   /// the skin reads a large part of the surface, the surface's own table of every point, shared by
