@@ -219,7 +219,8 @@ int cmd_deform(int argc, char** argv) {
 int cmd_info(int argc, char** argv) {
   Args a(argc, argv, 2, {}, {});
   if (a.positional.size() != 1) throw UsageError("info takes one bind file");
-  const ptf::BindTable t = ptf::load_bind_table(a.positional[0]);
+  uint32_t version = 0;
+  const ptf::BindTable t = ptf::load_bind_table(a.positional[0], &version);
   size_t poly = 0, limit = 0, poly_translation = 0, mixed = 0;
   for (size_t i = 0; i < t.skin_vertex_count(); ++i) {
     const float tw = t.translation_weights()[i], rw = t.rotation_weights()[i];
@@ -245,9 +246,9 @@ int cmd_info(int argc, char** argv) {
       "  \"frame_types\": {\"poly\": %zu, \"limit\": %zu, \"poly_translation\": %zu, \"mixed\": "
       "%zu}\n"
       "}\n",
-      ptf::kBindFormatVersion, t.skin_vertex_count(), t.skin_vertex_count() - t.unbound_count(),
-      t.unbound_count(), c.vertex_count, c.face_count(), c.edge_sharpness.size(),
-      c.vertex_sharpness.size(), boundary_name(c.boundary),
+      version, t.skin_vertex_count(), t.skin_vertex_count() - t.unbound_count(), t.unbound_count(),
+      c.vertex_count, c.face_count(), c.edge_sharpness.size(), c.vertex_sharpness.size(),
+      boundary_name(c.boundary),
       c.crease_method == ptf::CreaseMethod::Chaikin ? "chaikin" : "normal",
       c.triangles == ptf::TriangleSubdivision::Smooth ? "smooth" : "catmark", c.holes.size(),
       t.surface_options().isolation_level, t.surface_options().smooth_level, poly, limit,

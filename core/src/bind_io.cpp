@@ -168,20 +168,9 @@ std::vector<uint8_t> serialize_bind_table(const BindTable& t) {
 }
 
 BindTable deserialize_bind_table(const uint8_t* data, size_t size) {
-  if (!data || size < 4)
-    throw Error(ErrorCode::BindDataTruncated, "bind data is truncated (" + std::to_string(size) +
-                                                  " bytes, the header alone has 32)");
-  if (std::memcmp(data, kMagic, 4) != 0)
-    throw Error(ErrorCode::BindDataCorrupt, "not ptframes bind data (bad magic number)");
+  const uint32_t version = bind_data_version(data, size);
   Reader h(data, size);
-  h.pos = 4;
-  const uint32_t version = h.u32();
-  if (version == 0) throw Error(ErrorCode::BindDataCorrupt, "bind data has format version 0");
-  if (version > kBindFormatVersion)
-    throw Error(ErrorCode::BindDataVersion, "bind data format version " + std::to_string(version) +
-                                                " is newer than this ptframes reads (up to " +
-                                                std::to_string(kBindFormatVersion) +
-                                                "); update ptframes or rebind");
+  h.pos = 8;
   const uint32_t header_size = h.u32();
   if (header_size != kHeaderSize)
     throw Error(ErrorCode::BindDataCorrupt,
@@ -286,16 +275,38 @@ void save_bind_table(const BindTable& table, const std::string& path) {
   });
 }
 
-BindTable load_bind_table(const std::string& path) {
+BindTable load_bind_table(const std::string& path, uint32_t* version) {
   std::ifstream is(path, std::ios::binary);
   if (!is) throw Error(ErrorCode::Io, "cannot open '" + path + "'");
   std::vector<uint8_t> blob((std::istreambuf_iterator<char>(is)), std::istreambuf_iterator<char>());
   if (is.bad()) throw Error(ErrorCode::Io, "cannot read '" + path + "'");
   try {
-    return deserialize_bind_table(blob.data(), blob.size());
+    BindTable t = deserialize_bind_table(blob.data(), blob.size());
+    if (version) *version = bind_data_version(blob.data(), blob.size());
+    return t;
   } catch (const Error& e) {
     throw Error(e.code(), path + ": " + e.what());
   }
+}
+
+uint32_t bind_data_version(const uint8_t* data, size_t size) {
+  if (!data || size < 4)
+    throw Error(ErrorCode::BindDataTruncated, "bind data is truncated (" + std::to_string(size) +
+                                                  " bytes, the header alone has 32)");
+  if (std::memcmp(data, kMagic, 4) != 0)
+    throw Error(ErrorCode::BindDataCorrupt, "not ptframes bind data (bad magic number)");
+  if (size < 8)
+    throw Error(ErrorCode::BindDataTruncated, "bind data is truncated (" + std::to_string(size) +
+                                                  " bytes, the header alone has 32)");
+  const uint32_t version = uint32_t(data[4]) | uint32_t(data[5]) << 8 | uint32_t(data[6]) << 16 |
+                           uint32_t(data[7]) << 24;
+  if (version == 0) throw Error(ErrorCode::BindDataCorrupt, "bind data has format version 0");
+  if (version > kBindFormatVersion)
+    throw Error(ErrorCode::BindDataVersion, "bind data format version " + std::to_string(version) +
+                                                " is newer than this ptframes reads (up to " +
+                                                std::to_string(kBindFormatVersion) +
+                                                "); update ptframes or rebind");
+  return version;
 }
 
 }  // namespace ptf

@@ -158,6 +158,9 @@ TEST(BindIo, VersionOneDataStillLoads) {
   put_u32(v1, 20, static_cast<uint32_t>(payload >> 32));
   reseal(v1);
   const BindTable back = deserialize_bind_table(v1.data(), v1.size());
+  EXPECT_EQ(bind_data_version(v1.data(), v1.size()), 1u);
+  const std::vector<uint8_t> v2 = serialize_bind_table(t);
+  EXPECT_EQ(bind_data_version(v2.data(), v2.size()), kBindFormatVersion);
   EXPECT_TRUE(back == t);
   EXPECT_TRUE(back.rest_cage().topology.has_default_rules());
 }

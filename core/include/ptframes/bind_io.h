@@ -28,9 +28,14 @@ std::vector<uint8_t> serialize_bind_table(const BindTable& table);
 ///   data, size  the blob
 BindTable deserialize_bind_table(const uint8_t* data, size_t size);
 
+/// The format version a blob was written in (its header's), 1..kBindFormatVersion; throws
+/// ptf::Error like deserialize_bind_table when the header is truncated, not bind data, or newer.
+uint32_t bind_data_version(const uint8_t* data, size_t size);
+
 /// File variants. save writes to a temporary file in the same folder and renames it over `path`, so
 /// an interrupted or failed save leaves no partial file. Throw ptf::Error(Io) on I/O failure.
+/// load's `version`, when given, receives the file's format version.
 void save_bind_table(const BindTable& table, const std::string& path);
-BindTable load_bind_table(const std::string& path);
+BindTable load_bind_table(const std::string& path, uint32_t* version = nullptr);
 
 }  // namespace ptf
