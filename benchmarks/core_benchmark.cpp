@@ -75,6 +75,16 @@ std::vector<float> torus_skin(size_t count) {
   return P;
 }
 
+/// Appends the point `distance` off the surface along its normal (the point itself where the
+/// derivatives define no normal).
+void push_off_surface(const ptf::SurfaceSample& s, double distance, std::vector<float>& P) {
+  const double N[3] = {s.Du[1] * s.Dv[2] - s.Du[2] * s.Dv[1], s.Du[2] * s.Dv[0] - s.Du[0] * s.Dv[2],
+                       s.Du[0] * s.Dv[1] - s.Du[1] * s.Dv[0]};
+  const double len = std::sqrt(N[0] * N[0] + N[1] * N[1] + N[2] * N[2]);
+  const double d = len > 0 ? distance / len : 0.0;
+  for (int c = 0; c < 3; ++c) P.push_back(float(s.P[c] + d * N[c]));
+}
+
 /// `count` points near the limit surface of `cage`: a jittered k x k grid in every ptex face
 /// (k chosen so the total reaches count; the last face's points are cut), moved off the surface
 /// along its normal by up to 2 % of the cage's bounding-box diagonal, either side.
@@ -99,11 +109,7 @@ std::vector<float> surface_skin(const ptf::Cage& cage, size_t count) {
         ptf::SurfaceSample s;
         surface->evaluate(cp.data(), {p, (i + 0.5 + jitter(rng)) / k, (j + 0.5 + jitter(rng)) / k},
                           s);
-        double N[3] = {s.Du[1] * s.Dv[2] - s.Du[2] * s.Dv[1], s.Du[2] * s.Dv[0] - s.Du[0] * s.Dv[2],
-                       s.Du[0] * s.Dv[1] - s.Du[1] * s.Dv[0]};
-        const double len = std::sqrt(N[0] * N[0] + N[1] * N[1] + N[2] * N[2]);
-        const double d = len > 0 ? off(rng) * diag / len : 0.0;
-        for (int c = 0; c < 3; ++c) P.push_back(float(s.P[c] + d * N[c]));
+        push_off_surface(s, off(rng) * diag, P);
       }
   return P;
 }
@@ -178,13 +184,28 @@ std::vector<float> placed_skin(const ptf::Cage& cage, size_t count, bool near_ex
     ptf::SurfaceSample s;
     surface->evaluate(cp.data(), {r.ptex, r.u0 + r.extent * unit(rng), r.v0 + r.extent * unit(rng)},
                       s);
-    double N[3] = {s.Du[1] * s.Dv[2] - s.Du[2] * s.Dv[1], s.Du[2] * s.Dv[0] - s.Du[0] * s.Dv[2],
-                   s.Du[0] * s.Dv[1] - s.Du[1] * s.Dv[0]};
-    const double len = std::sqrt(N[0] * N[0] + N[1] * N[1] + N[2] * N[2]);
-    for (int c = 0; c < 3; ++c)
-      P.push_back(float(s.P[c] + (len > 0 ? off(rng) * N[c] / len : 0.0)));
+    push_off_surface(s, off(rng), P);
   }
   return P;
+}
+
+/// A pose of the modifier's default: one uniform weight for every vertex (no weight arrays read
+/// or validated), offsets from the bind-time skin, POLY_TRANSLATION.
+ptf::DeformInputs uniform_pose(const std::vector<float>& skin, const std::vector<float>& posed) {
+  ptf::DeformInputs in;
+  in.cage_positions = posed;
+  in.skin_positions = skin;
+  in.uniform_translation_weight = 1.0f;
+  in.uniform_rotation_weight = 0.0f;
+  in.offsets = ptf::OffsetSource::Bind;
+  return in;
+}
+
+/// A posed cage: every vertex moved by a smooth field (0.1 of the cage's size at most).
+std::vector<float> posed_cage(const ptf::Cage& c) {
+  std::vector<float> posed = c.positions;
+  for (size_t i = 0; i < posed.size(); i += 3) posed[i + 2] += 0.2f * std::sin(posed[i]);
+  return posed;
 }
 
 /// Per-vertex cost by patch kind on one cage: a skin bound near extraordinary vertices against one
@@ -194,14 +215,9 @@ void BM_DeformPlacement(benchmark::State& state, const ptf::Cage* cage, bool nea
   const std::vector<float> skin = placed_skin(*cage, n, near_extraordinary);
   auto table = std::make_shared<ptf::BindTable>(ptf::bind_to_limit_surface(*cage, skin));
   const ptf::Deformer d(table);
-  std::vector<float> posed = cage->positions, out(skin.size());
-  for (size_t i = 0; i < posed.size(); i += 3) posed[i + 2] += 0.2f * std::sin(posed[i]);
-  ptf::DeformInputs in;
-  in.cage_positions = posed;
-  in.skin_positions = skin;
-  in.uniform_translation_weight = 1.0f;
-  in.uniform_rotation_weight = 0.0f;
-  in.offsets = ptf::OffsetSource::Bind;
+  const std::vector<float> posed = posed_cage(*cage);
+  std::vector<float> out(skin.size());
+  const ptf::DeformInputs in = uniform_pose(skin, posed);
   tbb::task_arena arena(1);
   for (auto _ : state) arena.execute([&] { d.deform(in, out); });
   per_vertex(state, skin.size() / 3);
@@ -272,13 +288,6 @@ void BM_Bind(benchmark::State& state, const BenchCage* c, size_t n, int threads)
   state.SetLabel(c->name + " cage");
 }
 
-/// A posed cage: every vertex moved by a smooth field (0.1 of the cage's size at most).
-std::vector<float> posed_cage(const ptf::Cage& c) {
-  std::vector<float> posed = c.positions;
-  for (size_t i = 0; i < posed.size(); i += 3) posed[i + 2] += 0.2f * std::sin(posed[i]);
-  return posed;
-}
-
 void BM_Deform(benchmark::State& state, const BenchCage* c, size_t n, int threads,
                ptf::FrameType type, bool from_input) {
   Bound& b = bound(*c, n);
@@ -302,18 +311,11 @@ void BM_Deform(benchmark::State& state, const BenchCage* c, size_t n, int thread
                  b.deformer->kernel_isa());
 }
 
-/// A pose of the modifier's default: one uniform weight for every vertex (no weight arrays read
-/// or validated), offsets from the bind-time skin, POLY_TRANSLATION.
 void BM_DeformUniform(benchmark::State& state, const BenchCage* c, size_t n, int threads) {
   Bound& b = bound(*c, n);
   const std::vector<float> posed = posed_cage(c->cage);
   std::vector<float> out(3 * n);
-  ptf::DeformInputs in;
-  in.cage_positions = posed;
-  in.skin_positions = b.skin;
-  in.uniform_translation_weight = 1.0f;
-  in.uniform_rotation_weight = 0.0f;
-  in.offsets = ptf::OffsetSource::Bind;
+  const ptf::DeformInputs in = uniform_pose(b.skin, posed);
   tbb::task_arena arena(threads);
   for (auto _ : state) arena.execute([&] { b.deformer->deform(in, out); });
   per_vertex(state, n);
@@ -331,12 +333,7 @@ void BM_DeformUniformCold(benchmark::State& state, const BenchCage* c, size_t n,
   const std::vector<float> posed = posed_cage(c->cage);
   std::vector<float> out(3 * n);
   std::vector<char> flush(64u << 20);
-  ptf::DeformInputs in;
-  in.cage_positions = posed;
-  in.skin_positions = b.skin;
-  in.uniform_translation_weight = 1.0f;
-  in.uniform_rotation_weight = 0.0f;
-  in.offsets = ptf::OffsetSource::Bind;
+  const ptf::DeformInputs in = uniform_pose(b.skin, posed);
   tbb::task_arena arena(threads);
   char pass = 0;
   for (auto _ : state) {

@@ -185,6 +185,8 @@ int cmd_deform(int argc, char** argv) {
   rules.crease_method = bound.crease_method;
   rules.triangles = bound.triangles;
   ptf::Cage posed = ptf::read_obj_cage(a.get("--affector"), rules);
+  // A posed cage written by another tool usually carries no tags at all: it takes the bound holes;
+  // one that names holes must name the bound ones (check_same_topology says which changed).
   if (posed.topology.holes.empty()) posed.topology.holes = bound.holes;
   ptf::check_same_topology(table->rest_cage().topology, posed.topology);
   ptf::PolyMesh skin;

@@ -288,15 +288,24 @@ class Persistence(T.unittest.TestCase):
         skin = bpy.data.objects["skin"]
         return skin, skin.modifiers["SubD Affector"]
 
-    def test_save_quit_reopen_deforms_identically(self):
+    @staticmethod
+    def bound_posed_cube(crease=0.0):
+        """A sphere skin bound (LIMIT) to a cube cage whose first four edges have `crease`, one
+        cage vertex then moved: the skin, its modifier and its deformed positions."""
         T.reset()
         cage = T.cube_cage()
+        for e in cage.data.edges[:4]:
+            e.crease = crease
+        cage.data.update()
         skin = T.sphere_skin()
         mod = T.add_affector_modifier(skin, cage, frame_type='LIMIT')
         T.bind(skin, mod)
         cage.data.vertices[6].co += Vector((0.3, 0.2, 0.4))
         cage.data.update()
-        before = T.evaluated(skin)
+        return skin, mod, T.evaluated(skin)
+
+    def test_save_quit_reopen_deforms_identically(self):
+        skin, mod, before = self.bound_posed_cube()
         skin, mod = self.save_quit_reopen("bound.blend")
         self.assertTrue(mod.is_bound)
         self.assertEqual(mod.frame_type, 'LIMIT')
@@ -307,17 +316,7 @@ class Persistence(T.unittest.TestCase):
         # Blender 3.4 saves edge creases as 8-bit values (0.7 comes back as 178/255 = 0.698): the
         # binding is to the crease as the file keeps it, so save/reopen, twice, changes nothing, and
         # an edit below the file's precision is no change either.
-        T.reset()
-        cage = T.cube_cage()
-        for e in cage.data.edges[:4]:
-            e.crease = 0.7
-        cage.data.update()
-        skin = T.sphere_skin()
-        mod = T.add_affector_modifier(skin, cage, frame_type='LIMIT')
-        T.bind(skin, mod)
-        cage.data.vertices[6].co += Vector((0.3, 0.2, 0.4))
-        cage.data.update()
-        before = T.evaluated(skin)
+        skin, mod, before = self.bound_posed_cube(crease=0.7)
         self.assertGreater(T.max_distance(before, T.input_positions(skin)), 0.05)  # it deforms
         for _ in range(2):
             skin, mod = self.save_quit_reopen("creased.blend")
