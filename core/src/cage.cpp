@@ -5,11 +5,8 @@
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_reduce.h>
 
-#include <OpenMesh/Core/Mesh/PolyConnectivity.hh>
-#include <OpenMesh/Core/System/omstream.hh>
 #include <algorithm>
 #include <cmath>
-#include <mutex>
 #include <string>
 #include <unordered_set>
 
@@ -25,37 +22,17 @@ std::string num(double x) {
   return buf;
 }
 
-// OpenMesh reports connectivity failures on its global error stream; it is silenced for the check
-// (we report our own message), under a lock because the stream is process-wide.
-std::mutex g_openmesh_stream_mutex;
+// OpenSubdiv's own limit on a vertex's faces and a face's vertices (Vtr::VALENCE_LIMIT): beyond
+// it TopologyRefinerFactory refuses the mesh.
+constexpr int kOpenSubdivValenceLimit = (1 << 16) - 1;
 
-void check_manifold(const CageTopology& t) {
-  OpenMesh::PolyConnectivity mesh;
-  std::vector<OpenMesh::VertexHandle> vh(static_cast<size_t>(t.vertex_count));
-  for (auto& h : vh) h = mesh.add_vertex();
-  std::vector<OpenMesh::VertexHandle> face;
-  std::lock_guard<std::mutex> lock(g_openmesh_stream_mutex);
-  const bool was_enabled = omerr().is_enabled();
-  omerr().disable();
-  size_t offset = 0;
-  int bad_face = -1;
-  for (int f = 0; f < t.face_count() && bad_face < 0; ++f) {
-    face.clear();
-    for (int k = 0; k < t.face_sizes[f]; ++k) face.push_back(vh[t.face_vertices[offset + k]]);
-    offset += t.face_sizes[f];
-    if (!mesh.add_face(face).is_valid()) bad_face = f;
-  }
-  if (was_enabled) omerr().enable();
-  if (bad_face >= 0)
-    throw Error(ErrorCode::NonManifold,
-                "affector face " + std::to_string(bad_face) +
-                    " makes the cage non-manifold (an edge shared by more than two faces, faces "
-                    "with inconsistent winding, or a vertex joining separate fans)");
-  for (int v = 0; v < t.vertex_count; ++v)
-    if (!mesh.is_manifold(vh[v]))
-      throw Error(ErrorCode::NonManifold,
-                  "affector vertex " + std::to_string(v) +
-                      " is non-manifold (a bow-tie: its faces form more than one fan)");
+/// Whether face f (its n indices at `fv`) uses a vertex more than once: OpenSubdiv refines such a
+/// face as non-manifold topology (a degenerate edge), as its regression shapes do.
+bool has_repeated_vertex(const int* fv, int n) {
+  for (int k = 1; k < n; ++k)
+    for (int j = 0; j < k; ++j)
+      if (fv[j] == fv[k]) return true;
+  return false;
 }
 
 }  // namespace
@@ -70,6 +47,11 @@ void validate_topology(const CageTopology& t) {
       throw Error(ErrorCode::InvalidFace, "affector face " + std::to_string(f) + " has " +
                                               std::to_string(t.face_sizes[f]) +
                                               " vertices (at least 3 needed)");
+    if (t.face_sizes[f] > kOpenSubdivValenceLimit)
+      throw Error(ErrorCode::InvalidFace, "affector face " + std::to_string(f) + " has " +
+                                              std::to_string(t.face_sizes[f]) +
+                                              " vertices, more than OpenSubdiv's limit of " +
+                                              std::to_string(kOpenSubdivValenceLimit));
     total += static_cast<size_t>(t.face_sizes[f]);
   }
   if (total != t.face_vertices.size())
@@ -85,14 +67,19 @@ void validate_topology(const CageTopology& t) {
         throw Error(ErrorCode::InvalidFace, "affector face " + std::to_string(f) + " uses vertex " +
                                                 std::to_string(v) + ", out of range [0, " +
                                                 std::to_string(t.vertex_count) + ")");
-      for (int j = 0; j < k; ++j)
-        if (t.face_vertices[offset + j] == v)
-          throw Error(ErrorCode::InvalidFace, "affector face " + std::to_string(f) +
-                                                  " uses vertex " + std::to_string(v) + " twice");
     }
     offset += n;
   }
-  check_manifold(t);
+  // Non-manifold topology (edges on three or more faces, bow-tie vertices, faces back to back or
+  // with a repeated vertex, inconsistent winding) is OpenSubdiv's to refine, and it does: only
+  // its own limit is checked.
+  std::vector<int> faces_at(static_cast<size_t>(t.vertex_count), 0);
+  for (int v : t.face_vertices)
+    if (++faces_at[static_cast<size_t>(v)] > kOpenSubdivValenceLimit)
+      throw Error(ErrorCode::InvalidFace,
+                  "affector vertex " + std::to_string(v) + " is used by more than " +
+                      std::to_string(kOpenSubdivValenceLimit) +
+                      " face corners, OpenSubdiv's limit on a vertex's valence");
 
   // Sharpness tags must name existing edges / vertices.
   std::unordered_set<uint64_t> edges;
@@ -205,7 +192,11 @@ void validate_positions(const CageTopology& t, const float* P, size_t count) {
       N[1] += (double(a[2]) - b[2]) * (double(a[0]) + b[0]);
       N[2] += (double(a[0]) - b[0]) * (double(a[1]) + b[1]);
     }
-    if (0.5 * detail::length3(N) < min_area)
+    // A face with a repeated vertex may be degenerate by construction (OpenSubdiv's non-manifold
+    // shapes collapse faces onto an edge or a point): only a face of distinct vertices that has
+    // no area is a modelling error.
+    if (0.5 * detail::length3(N) < min_area &&
+        !has_repeated_vertex(t.face_vertices.data() + offset, n))
       throw Error(ErrorCode::DegenerateGeometry,
                   "affector face " + std::to_string(f) + " has zero area");
     offset += n;

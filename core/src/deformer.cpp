@@ -389,15 +389,23 @@ struct VertexFrames {
 
 /// Where a vertex's limit rotation comes from. Vanishing or parallel derivatives (an
 /// extraordinary vertex, an infinitely sharp corner, a surface folding back on itself) are
-/// evaluated nearer the ptex face centre, 1e-4 then 1e-2 of the way, before the cage frame is used
-/// (frame.h's rule, evaluated on the same patch so that only this deformer's points are needed).
-/// The rule is chosen once, at the rest pose, with a margin (kRestMinSin2): a pose uses the
-/// vertex's rule, so a rigid motion of the cage moves its frame rigidly; only a pose where that
-/// rule degenerates too (kMinSin2) goes further down the list.
-enum LimitRule : uint8_t { kDirect = 0, kNearer4 = 1, kNearer2 = 2, kCageRotation = 3 };
+/// evaluated nearer the ptex face centre, 1e-4 then 1e-2 of the way; where the centre lies on the
+/// same fold (a face that folds along a diagonal, as faces with a repeated vertex do), at fixed
+/// points of the vertex's patch (the centres of its four quarters); only then is the cage frame
+/// used (frame.h's rule). Everything is evaluated on the vertex's own patch, so that only this
+/// deformer's points are needed. The rule is chosen once, at the rest pose, with a margin
+/// (kRestMinSin2): a pose uses the vertex's rule, so a rigid motion of the cage moves its frame
+/// rigidly; only a pose where that rule degenerates too (kMinSin2) goes further down the list.
+enum LimitRule : uint8_t {
+  kDirect = 0,
+  kNearer4 = 1,
+  kNearer2 = 2,
+  kQuarter0 = 3,  ///< kQuarter0 + k: the centre of quarter k of the patch (k in 0..3)
+  kCageRotation = kQuarter0 + 4,
+};
 
-/// The limit rotation of `site` by rule `rule` (kDirect .. kNearer2); false where it defines no
-/// plane at the given threshold. Du, Dv: the site's own derivatives (kDirect).
+/// The limit rotation of `site` by rule `rule` (kDirect .. kCageRotation - 1); false where it
+/// defines no plane at the given threshold. Du, Dv: the site's own derivatives (kDirect).
 inline bool limit_rotation_by(const Deformer::Impl& m, const VertexSite& site, const CageState& st,
                               const float Du[3], const float Dv[3], int rule, float min_sin2,
                               float R[3][3]) {
@@ -405,10 +413,16 @@ inline bool limit_rotation_by(const Deformer::Impl& m, const VertexSite& site, c
   const PatchInfo& pi = m.patches[site.patch];
   const float lo_u = pi.u0 / pi.scale, hi_u = (pi.u0 + 1) / pi.scale;
   const float lo_v = pi.v0 / pi.scale, hi_v = (pi.v0 + 1) / pi.scale;
-  const float towards_centre = rule == kNearer4 ? 1e-4f : 1e-2f;
   VertexSite near = site;
-  near.u = std::clamp(site.u + (0.5f - site.u) * towards_centre, lo_u, hi_u);
-  near.v = std::clamp(site.v + (0.5f - site.v) * towards_centre, lo_v, hi_v);
+  if (rule >= kQuarter0) {
+    const int k = rule - kQuarter0;
+    near.u = lo_u + (hi_u - lo_u) * (k & 1 ? 0.75f : 0.25f);
+    near.v = lo_v + (hi_v - lo_v) * (k & 2 ? 0.75f : 0.25f);
+  } else {
+    const float towards_centre = rule == kNearer4 ? 1e-4f : 1e-2f;
+    near.u = std::clamp(site.u + (0.5f - site.u) * towards_centre, lo_u, hi_u);
+    near.v = std::clamp(site.v + (0.5f - site.v) * towards_centre, lo_v, hi_v);
+  }
   float P2[3], Du2[3], Dv2[3];
   m.eval_limit(near, st, P2, Du2, Dv2, /*exact=*/true);
   return rotation_from_derivatives_f(Du2, Dv2, R, min_sin2);
@@ -419,7 +433,7 @@ inline uint8_t choose_limit_rule(const Deformer::Impl& m, const VertexSite& site
                                  const CageState& rest) {
   float P[3], Du[3], Dv[3], R[3][3];
   m.eval_limit(site, rest, P, Du, Dv);
-  for (int rule = kDirect; rule <= kNearer2; ++rule)
+  for (int rule = kDirect; rule < kCageRotation; ++rule)
     if (limit_rotation_by(m, site, rest, Du, Dv, rule, kRestMinSin2, R))
       return static_cast<uint8_t>(rule);
   return kCageRotation;
@@ -434,7 +448,7 @@ inline void vertex_frames(const Deformer::Impl& m, const VertexSite& site, const
   const bool cage_ok = rotation_from_derivatives_f(Cu, Cv, f.Rc) ||
                        cage_rotation_fallback(corners + 12 * static_cast<size_t>(site.ptex), f.Rc);
   bool limit_ok = false;
-  for (int r = rule; r <= kNearer2 && !limit_ok; ++r)
+  for (int r = rule; r < kCageRotation && !limit_ok; ++r)
     limit_ok = limit_rotation_by(m, site, st, Du, Dv, r, kMinSin2, f.Rl);
   if (!limit_ok && cage_ok) {
     std::memcpy(f.Rl, f.Rc, sizeof f.Rl);

@@ -431,6 +431,37 @@ std::shared_ptr<const LimitSurface> LimitSurface::create(const CageTopology& top
   return built;
 }
 
+namespace {
+/// Whether some vertex ends exactly one infinitely sharp edge and is no sharp corner (a dart).
+/// OpenSubdiv isolates darts to the smooth level, and the limit point at a dart converges only
+/// as deep as that (catmark_inf_crease1: 1.7e-5 of the diagonal off at 8, 6e-6 at 9, against
+/// Bfr at 10): a cage with one is isolated to depth 10 everywhere.
+bool has_dart(const CageTopology& t) {
+  constexpr float kInfinitelySharp = 10.0f;  // Sdc::Crease::SHARPNESS_INFINITE
+  std::vector<int> sharp_edges(static_cast<size_t>(t.vertex_count), 0);
+  for (const EdgeSharpness& e : t.edge_sharpness)
+    if (e.sharpness >= kInfinitelySharp) {
+      ++sharp_edges[static_cast<size_t>(e.v0)];
+      ++sharp_edges[static_cast<size_t>(e.v1)];
+    }
+  for (const VertexSharpness& c : t.vertex_sharpness)
+    if (c.sharpness >= kInfinitelySharp) sharp_edges[static_cast<size_t>(c.vertex)] = 0;
+  return std::find(sharp_edges.begin(), sharp_edges.end(), 1) != sharp_edges.end();
+}
+
+/// The isolation depth of sharp features: the option, or ceil of the largest finite sharpness
+/// when that is deeper (a semi-sharp feature is exact at that depth), at most 10; 10 with a dart.
+int sharp_level(const CageTopology& t, const LimitSurfaceOptions& options) {
+  float s = 0;
+  for (const EdgeSharpness& e : t.edge_sharpness)
+    if (e.sharpness < 10.0f) s = std::max(s, e.sharpness);
+  for (const VertexSharpness& c : t.vertex_sharpness)
+    if (c.sharpness < 10.0f) s = std::max(s, c.sharpness);
+  if (has_dart(t)) return 10;
+  return std::max(options.isolation_level, std::min(10, static_cast<int>(std::ceil(s))));
+}
+}  // namespace
+
 std::shared_ptr<const LimitSurface> LimitSurface::build(const CageTopology& topology,
                                                         const LimitSurfaceOptions& options) {
   if (options.isolation_level < 1 || options.isolation_level > 10)
@@ -452,14 +483,15 @@ std::shared_ptr<const LimitSurface> LimitSurface::build(const CageTopology& topo
   std::unique_ptr<Far::TopologyRefiner> refiner =
       make_refiner(topology, crease_pairs, crease_weights, corner_ids, corner_weights);
 
-  Far::PatchTableFactory::Options popt(static_cast<unsigned>(options.isolation_level));
+  Far::PatchTableFactory::Options popt(static_cast<unsigned>(sharp_level(topology, options)));
   popt.SetEndCapType(Far::PatchTableFactory::Options::ENDCAP_GREGORY_BASIS);
   popt.useInfSharpPatch = true;
   popt.useSingleCreasePatch =
       false;  // creases are isolated instead: every patch is B-spline/Gregory
   popt.SetPatchPrecision<double>();
   Far::TopologyRefiner::AdaptiveOptions aopt = popt.GetRefineAdaptiveOptions();
-  aopt.SetSecondaryLevel(options.smooth_level);
+  aopt.SetSecondaryLevel(has_dart(topology) ? sharp_level(topology, options)
+                                            : options.smooth_level);
   refiner->RefineAdaptive(aopt);
   // The patch table and the subdivision masks only read the refiner: built side by side (the
   // factory is serial).

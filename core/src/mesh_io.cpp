@@ -1,7 +1,9 @@
-// OBJ input through OpenMesh's reader with a collecting importer: the importer keeps vertices and
-// faces exactly as the file lists them (no topology is built, so non-manifold skins load intact).
-// OpenMesh's reader silently drops faces with fewer than three distinct vertices; we count the
-// file's face records and report any drop instead of losing a face.
+// OBJ input through OpenMesh's reader with a collecting importer, which keeps the vertices as
+// the file lists them (no topology is built, so non-manifold meshes load intact). Faces are taken
+// from the file's face records as they are: OpenMesh's reader rewrites a face that repeats a
+// vertex (drops the repeat, or the whole face below three distinct vertices), and OpenSubdiv's
+// non-manifold shapes are made of exactly such faces. The same line scan reads OpenSubdiv's `t`
+// tags, which OpenMesh does not interpret.
 #include "ptframes/mesh_io.h"
 
 #include <OpenMesh/Core/IO/IOManager.hh>
@@ -11,6 +13,7 @@
 #include <algorithm>
 #include <cctype>
 #include <cerrno>
+#include <climits>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -98,6 +101,10 @@ std::mutex g_reader_mutex;  // OpenMesh's IOManager and error streams are proces
 /// OpenSubdiv's `t` tags.
 struct ObjSideInfo {
   std::vector<size_t> face_lines;
+  std::vector<int> face_sizes;     ///< corners of each face record
+  std::vector<int> face_vertices;  ///< their vertex indices (0-based, relative ones resolved)
+  size_t vertex_records = 0;       ///< `v` records
+  size_t bad_index_line = 0;       ///< first face record naming no vertex (index 0), 0: none
   size_t malformed_face_line = 0;  ///< first face record OpenMesh's reader would assert on, 0: none
   std::string malformed_token;
   std::vector<std::pair<size_t, std::string>> tags;  // line number, text after "t "
@@ -121,18 +128,34 @@ ObjSideInfo scan_obj(const std::string& path) {
     std::istringstream tokens(record);
     std::string keyword;
     tokens >> keyword;
-    if (keyword == "f") {
+    if (keyword == "v") {
+      ++info.vertex_records;
+    } else if (keyword == "f") {
       info.face_lines.push_back(no);
-      // OpenMesh 9's reader asserts (aborts) on a face corner without a vertex index ("/1/2"):
-      // refuse those records before it sees them.
+      // A corner is "v", "v/vt", "v/vt/vn" or "v//vn"; v counts from 1, or back from the last
+      // vertex read when negative. OpenMesh 9's reader asserts (aborts) on a corner without a
+      // vertex index ("/1/2"): those records are refused before it sees them.
       std::string tok;
+      int corners = 0;
       while (info.malformed_face_line == 0 && tokens >> tok) {
         const size_t k = tok[0] == '-' ? 1 : 0;
         if (k >= tok.size() || !std::isdigit(static_cast<unsigned char>(tok[k]))) {
           info.malformed_face_line = no;
           info.malformed_token = tok;
+          break;
         }
+        errno = 0;
+        const long index = std::strtol(tok.c_str(), nullptr, 10);
+        const long resolved =
+            index < 0 ? static_cast<long>(info.vertex_records) + index : index - 1;
+        if (errno == ERANGE || index == 0 || resolved < 0 || resolved > INT32_MAX) {
+          if (info.bad_index_line == 0) info.bad_index_line = no;
+          break;
+        }
+        info.face_vertices.push_back(static_cast<int>(resolved));
+        ++corners;
       }
+      info.face_sizes.push_back(corners);
     } else if (keyword == "t") {
       std::string rest;
       std::getline(tokens, rest);
@@ -164,19 +187,27 @@ static PolyMesh read_obj_with(const std::string& path, const ObjSideInfo& info) 
   }
   if (!ok && mesh.vertex_count() == 0)
     throw Error(ErrorCode::Parse, "'" + path + "' is not a readable OBJ file or has no vertices");
-  if (importer.bad_index)
-    throw Error(ErrorCode::Parse, "'" + path + "' has a face with a vertex index out of range");
+  if (importer.bad_index || info.bad_index_line != 0)
+    throw Error(ErrorCode::Parse,
+                "'" + path + "'" +
+                    (info.bad_index_line ? ":" + std::to_string(info.bad_index_line) : "") +
+                    " has a face with a vertex index out of range");
+  if (mesh.vertex_count() != info.vertex_records)
+    throw Error(ErrorCode::Parse, "'" + path + "': " + std::to_string(info.vertex_records) +
+                                      " vertex records but " + std::to_string(mesh.vertex_count()) +
+                                      " vertices read");
+  for (size_t f = 0; f < info.face_sizes.size(); ++f)
+    if (info.face_sizes[f] < 3)
+      throw Error(ErrorCode::Parse, path + ":" + std::to_string(info.face_lines[f]) +
+                                        ": face has " + std::to_string(info.face_sizes[f]) +
+                                        " corner(s), at least 3 needed");
+  mesh.face_sizes = info.face_sizes;
+  mesh.face_vertices = info.face_vertices;
   for (size_t i = 0; i < mesh.face_vertices.size(); ++i)
     if (mesh.face_vertices[i] >= static_cast<int>(mesh.vertex_count()))
       throw Error(ErrorCode::Parse, "'" + path + "' has a face using vertex " +
                                         std::to_string(mesh.face_vertices[i] + 1) + " but only " +
                                         std::to_string(mesh.vertex_count()) + " vertices");
-  if (mesh.face_sizes.size() != info.face_lines.size())
-    throw Error(ErrorCode::Parse,
-                "'" + path +
-                    "': " + std::to_string(info.face_lines.size() - mesh.face_sizes.size()) +
-                    " face record(s) have fewer than three distinct vertices (a repeated or "
-                    "missing index); fix the file");
   for (float x : mesh.positions)
     if (!std::isfinite(x))
       throw Error(ErrorCode::NonFinite, "'" + path + "' has a non-finite vertex coordinate");

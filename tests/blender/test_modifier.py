@@ -125,6 +125,49 @@ class RigidMotion(T.unittest.TestCase):
                             frame_type)
 
 
+class NonManifold(T.unittest.TestCase):
+    """Cages Blender's Subdivision Surface shows (OpenSubdiv refines them) bind and deform: three
+    quads on one edge (a fin) plus a bow-tie vertex where a fourth quad touches them."""
+
+    def setUp(self):
+        T.reset()
+        verts = [(0, 0, 0), (2, 0, 0)]
+        faces = []
+        for k in range(3):
+            a = 2 * math.pi * k / 3
+            verts += [(0, math.cos(a), math.sin(a)), (2, math.cos(a), math.sin(a))]
+            faces.append((0, 1, 3 + 2 * k, 2 + 2 * k))
+        verts += [(2.8, 0.6, 0.2), (2.9, -0.5, -0.3), (3.6, 0.1, 0.4)]  # 8, 9, 10 around vertex 1
+        faces.append((1, 9, 10, 8))
+        self.cage = T.mesh_object("fin", verts, faces)
+        points = [(0.2 + 3.2 * i / 11, 0.9 * math.cos(t) * r, 0.9 * math.sin(t) * r)
+                  for i in range(12) for t in (0.3, 1.5, 2.4, 3.7, 4.4, 5.6) for r in (0.3, 0.8)]
+        self.skin = T.mesh_object("skin", points, [])
+        self.mod = T.add_affector_modifier(self.skin, self.cage)
+        T.bind(self.skin, self.mod)
+        self.rest = T.input_positions(self.skin)
+        self.diag = T.bbox_diagonal([v.co for v in self.cage.data.vertices])
+
+    def test_binds_every_vertex_and_keeps_the_rest_pose(self):
+        self.assertTrue(self.mod.is_bound, self.mod.error)
+        self.assertEqual(self.mod.error, "")
+        for frame_type in ('POLY', 'LIMIT', 'POLY_TRANSLATION'):
+            self.mod.frame_type = frame_type
+            self.assertLess(T.max_distance(T.evaluated(self.skin), self.rest), TOL * self.diag,
+                            frame_type)
+
+    def test_rigid_motion_of_the_affector_vertices(self):
+        M = Matrix.Translation((0.7, -0.2, 1.1)) @ Matrix.Rotation(1.3, 4, Vector((1, -1, 2)).normalized())
+        for v in self.cage.data.vertices:
+            v.co = M @ v.co
+        self.cage.data.update()
+        for frame_type in ('POLY', 'LIMIT', 'POLY_TRANSLATION'):
+            self.mod.frame_type = frame_type
+            got = T.evaluated(self.skin)
+            self.assertLess(T.max_distance(got, [M @ p for p in self.rest]), TOL * self.diag * 4,
+                            frame_type)
+
+
 def furrow_metrics(skin, cage, mod, frame_type, nx=8, depth=1.0):
     """(inverted skin faces, depth kept at the fold centre) after deepening the fold."""
     mod.frame_type = frame_type
@@ -467,17 +510,17 @@ class Errors(T.unittest.TestCase):
         self.assert_passthrough("Vertices changed from %d to %d" % (n - 1, n))
 
     def test_bind_failure_names_the_reason(self):
-        # A cage with an edge shared by three faces cannot be bound.
-        bad = T.mesh_object("fin", [(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1)],
-                            [(0, 1, 2), (1, 0, 3), (0, 1, 4)])
+        # A cage whose quad has no area cannot be bound.
+        bad = T.mesh_object("flat_quad", [(0, 0, 0), (1, 0, 0), (2, 0, 0), (3, 0, 0)],
+                            [(0, 1, 2, 3)])
         self.mod.affector = bad
         with self.assertRaises(RuntimeError):  # the operator reports the failure
             T.bind(self.skin, self.mod)
         self.assertFalse(self.mod.is_bound)
         self.assert_passthrough("Bind failed")
-        self.assertIn("non-manifold", self.mod.error)
+        self.assertIn("face 0 has zero area", self.mod.error)
 
 
 if __name__ == "__main__":
-    T.run([Bind, RigidMotion, BrowFurrow, PaintedWeights, ArmatureSetup, DynamicBind, Persistence,
+    T.run([Bind, RigidMotion, NonManifold, BrowFurrow, PaintedWeights, ArmatureSetup, DynamicBind, Persistence,
            Errors])

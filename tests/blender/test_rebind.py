@@ -19,7 +19,7 @@ TOOL = os.path.join(REPO, "scripts", "ptf_rebind.py")
 SKIN_VERTS = 24 * 11 + 2  # T.sphere_skin(): 24 segments, 12 rings
 PROP_VERTS = 16 * 7 + 2 + 3  # a 16 x 8 sphere with 3 loose vertices added after its bind
 GOOD = ("good_a.blend", "good_b.blend")
-BAD = ("bad_fin.blend", "broken.blend")
+BAD = ("bad_flat.blend", "broken.blend")
 
 
 def save(folder, name):
@@ -28,17 +28,17 @@ def save(folder, name):
     return path
 
 
-def fin_cage():
-    """A cage with an edge shared by three faces: binding to it fails (non-manifold)."""
-    return T.mesh_object("fin", [(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1)],
-                         [(0, 1, 2), (1, 0, 3), (0, 1, 4)])
+def flat_quad_cage():
+    """A cage whose one quad has four distinct but collinear vertices: binding to it fails (the
+    face has zero area)."""
+    return T.mesh_object("flat_quad", [(0, 0, 0), (1, 0, 0), (2, 0, 0), (3, 0, 0)], [(0, 1, 2, 3)])
 
 
 def build_files(folder):
     """Writes the scenes the tests rebind into `folder`:
     good_a: an unbound skin whose SubD Affector is followed by a Subdivision Surface;
     good_b: a bound skin, and prop_skin whose binding went stale (vertices added after it);
-    bad_fin: a skin on a non-manifold cage, flat_skin whose bind found no faces on its affector
+    bad_flat: a skin on a cage with a zero-area face, flat_skin whose bind found no faces on its affector
         (the request stays pending), excluded_skin in a collection its view layer excludes, and
         ok_skin, which rebinds (but the file has failures);
     broken: not a .blend file at all;
@@ -66,7 +66,7 @@ def build_files(folder):
 
     T.reset()
     skin = T.sphere_skin()
-    T.add_affector_modifier(skin, fin_cage())
+    T.add_affector_modifier(skin, flat_quad_cage())
     flat = T.sphere_skin("flat_skin")
     mod = T.add_affector_modifier(flat, T.mesh_object("points", [(0, 0, 0), (1, 0, 0)], []))
     try:
@@ -84,7 +84,7 @@ def build_files(folder):
     bpy.context.scene.collection.objects.unlink(hidden)
     excluded.objects.link(hidden)
     bpy.context.view_layer.layer_collection.children["Excluded"].exclude = True
-    save(folder, "bad_fin.blend")
+    save(folder, "bad_flat.blend")
 
     with open(os.path.join(folder, "broken.blend"), "w") as f:
         f.write("not a .blend file\n")
@@ -196,21 +196,21 @@ class ManyFiles(Files):
         for key, verts in ((("good_a.blend", "skin"), SKIN_VERTS),  # not the subdivided count
                            (("good_b.blend", "skin"), SKIN_VERTS),
                            (("good_b.blend", "prop_skin"), PROP_VERTS),  # the stale one, rebound
-                           (("bad_fin.blend", "ok_skin"), SKIN_VERTS)):
+                           (("bad_flat.blend", "ok_skin"), SKIN_VERTS)):
             self.assertEqual(got[key]["status"], "ok", key)
             self.assertEqual(got[key]["vertices_bound"], verts, key)
             self.assertEqual(got[key]["message"], "", key)
             self.assertEqual(got[key]["modifier"], "SubD Affector", key)
             self.assertGreater(got[key]["seconds"], 0.0)
-        fin = got[("bad_fin.blend", "skin")]
+        fin = got[("bad_flat.blend", "skin")]
         self.assertEqual((fin["status"], fin["vertices_bound"]), ("error", 0))
-        self.assertEqual(fin["file"], self.path("bad_fin.blend"))
-        self.assertIn("non-manifold", fin["message"])
+        self.assertEqual(fin["file"], self.path("bad_flat.blend"))
+        self.assertIn("face 0 has zero area", fin["message"])
         self.assertIn("Bind failed", fin["message"])
-        flat = got[("bad_fin.blend", "flat_skin")]
+        flat = got[("bad_flat.blend", "flat_skin")]
         self.assertEqual(flat["status"], "error")
         self.assertIn("Affector has no faces", flat["message"])
-        self.assertIn("no view layer", got[("bad_fin.blend", "excluded_skin")]["message"])
+        self.assertIn("no view layer", got[("bad_flat.blend", "excluded_skin")]["message"])
         broken = got[("broken.blend", None)]
         self.assertEqual((broken["status"], broken["modifier"]), ("error", None))
         self.assertEqual(broken["file"], self.path("broken.blend"))

@@ -177,17 +177,22 @@ class BadInputMatrix(T.unittest.TestCase):
         mod = self.bind_to([(0, 0, 0), (1, 0, 0), (0, 1, 0)], [(0, 1, 2)])
         self.assertTrue(mod.is_bound, mod.error)
 
+    # Non-manifold cages bind, as Blender's Subdivision Surface shows them (OpenSubdiv refines
+    # them); rigid motion on them is in test_modifier.NonManifold.
     def test_bow_tie_vertex(self):
         mod = self.bind_to([(0, 0, 0), (1, 0, 0), (1, 1, 0), (-1, 0, 0.2), (-1, -1, 0)],
                            [(0, 1, 2), (0, 3, 4)])
-        self.assertFalse(mod.is_bound)
-        self.assertIn("non-manifold", mod.error)
+        self.assertTrue(mod.is_bound, mod.error)
 
     def test_edge_on_three_faces(self):
         mod = self.bind_to([(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1)],
                            [(0, 1, 2), (1, 0, 3), (0, 1, 4)])
+        self.assertTrue(mod.is_bound, mod.error)
+
+    def test_collinear_quad(self):
+        mod = self.bind_to([(0, 0, 0), (1, 0, 0), (2, 0, 0), (3, 0, 0)], [(0, 1, 2, 3)])
         self.assertFalse(mod.is_bound)
-        self.assertIn("non-manifold", mod.error)
+        self.assertIn("face 0 has zero area", mod.error)
 
     def test_skin_of_one_vertex_and_far_away(self):
         mod = self.bind_to(T.cube_cage().data.vertices and [(-1, -1, -1), (1, -1, -1), (1, 1, -1), (-1, 1, -1),

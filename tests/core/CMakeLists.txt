@@ -1,5 +1,6 @@
 add_executable(ptf_core_tests
   fixtures.cpp
+  bfr_reference.cpp
   cage_test.cpp
   limit_surface_test.cpp
   bind_test.cpp
@@ -24,3 +25,18 @@ add_executable(ptf_core_alloc_tests fixtures.cpp deform_allocation_test.cpp)
 target_link_libraries(ptf_core_alloc_tests PRIVATE ptframes::core GTest::gtest GTest::gtest_main)
 target_include_directories(ptf_core_alloc_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 gtest_discover_tests(ptf_core_alloc_tests DISCOVERY_TIMEOUT 60)
+
+# OpenSubdiv's regression shapes, converted at test time from the source package install_deps.sh
+# fetched (no copy in this repository), then bound and deformed one by one. One ctest test: the
+# shapes are only known once converted. Its report is the table in docs/opensubdiv_shapes.md.
+add_executable(ptf_shape_suite_tests fixtures.cpp bfr_reference.cpp shape_suite_test.cpp)
+target_link_libraries(ptf_shape_suite_tests PRIVATE ptframes::core OpenSubdiv::osdCPU GTest::gtest GTest::gtest_main)
+target_include_directories(ptf_shape_suite_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+set(PTF_SHAPE_SUITE_DIR ${CMAKE_CURRENT_BINARY_DIR}/opensubdiv_shapes)
+add_test(NAME shapes.convert
+  COMMAND ${Python3_EXECUTABLE} ${CMAKE_SOURCE_DIR}/scripts/convert_osd_shapes.py ${PTF_SHAPE_SUITE_DIR})
+set_tests_properties(shapes.convert PROPERTIES FIXTURES_SETUP opensubdiv_shapes)
+add_test(NAME shapes.opensubdiv_suite COMMAND ptf_shape_suite_tests)
+set_tests_properties(shapes.opensubdiv_suite PROPERTIES
+  FIXTURES_REQUIRED opensubdiv_shapes TIMEOUT 1800
+  ENVIRONMENT "PTF_SHAPE_SUITE_DIR=${PTF_SHAPE_SUITE_DIR};PTF_SHAPE_SUITE_REPORT=${CMAKE_CURRENT_BINARY_DIR}/opensubdiv_shapes.md")

@@ -43,12 +43,6 @@ TEST(Cage, OutOfRangeIndexIsRejected) {
   expect_error([&] { validate_cage(c); }, ErrorCode::InvalidFace, "uses vertex -1");
 }
 
-TEST(Cage, RepeatedIndexIsRejected) {
-  Cage c = test::cube();
-  c.topology.face_vertices[1] = c.topology.face_vertices[0];
-  expect_error([&] { validate_cage(c); }, ErrorCode::InvalidFace, "face 0 uses vertex 0 twice");
-}
-
 TEST(Cage, NonFiniteIsRejected) {
   Cage c = test::cube();
   c.positions[7] = std::numeric_limits<float>::quiet_NaN();
@@ -73,31 +67,29 @@ TEST(Cage, AllCoincidentIsRejected) {
   expect_error([&] { validate_cage(c); }, ErrorCode::DegenerateGeometry, "all vertices coincide");
 }
 
-TEST(Cage, EdgeSharedByThreeFacesIsRejected) {
-  Cage c = test::grid(1, 1);  // vertices 0..3
-  c.positions.insert(c.positions.end(), {0.5f, -0.5f, 1.f, 0.5f, 0.5f, -1.f});
-  c.topology.vertex_count = 6;
-  // Two more faces on edge 0-1.
-  c.topology.face_sizes.insert(c.topology.face_sizes.end(), {3, 3});
-  c.topology.face_vertices.insert(c.topology.face_vertices.end(), {1, 0, 4, 0, 1, 5});
-  expect_error([&] { validate_cage(c); }, ErrorCode::NonManifold, "non-manifold");
+// What OpenSubdiv refines is valid: edges on three faces, bow-tie vertices, inconsistent
+// winding, faces repeating a vertex (even with no area), vertices no face uses.
+TEST(Cage, NonManifoldTopologyIsValid) {
+  for (const Cage& c :
+       {test::fin(), test::bow_tie(), test::flipped_grid(), test::repeated_vertex_faces(),
+        test::cube_with_loose_vertex(), test::back_to_back()})
+    EXPECT_NO_THROW(validate_cage(c));
 }
 
-TEST(Cage, InconsistentWindingIsRejected) {
-  Cage c = test::grid(2, 1);
-  // Flip face 1: its shared edge now runs the same way as in face 0.
-  std::reverse(c.topology.face_vertices.begin() + 4, c.topology.face_vertices.end());
-  expect_error([&] { validate_cage(c); }, ErrorCode::NonManifold, "affector face 1");
-}
-
-TEST(Cage, BowTieVertexIsRejected) {
-  // Two triangles touching at vertex 0 only.
-  Cage c;
-  c.positions = {0, 0, 0, 1, 0, 0, 1, 1, 0, -1, 0, 0.2f, -1, -1, 0};
-  c.topology.vertex_count = 5;
-  c.topology.face_sizes = {3, 3};
-  c.topology.face_vertices = {0, 1, 2, 0, 3, 4};
-  expect_error([&] { validate_cage(c); }, ErrorCode::NonManifold, "vertex 0");
+// Only OpenSubdiv's own limit on valence is refused (Vtr::VALENCE_LIMIT, 65535).
+TEST(Cage, FaceBeyondOpenSubdivsValenceLimitIsRejected) {
+  CageTopology t;
+  t.vertex_count = 70000;
+  t.face_sizes = {70000};
+  for (int k = 0; k < 70000; ++k) t.face_vertices.push_back(k);
+  expect_error([&] { validate_topology(t); }, ErrorCode::InvalidFace,
+               "face 0 has 70000 vertices, more than OpenSubdiv's limit of 65535");
+  t.vertex_count = 3;
+  t.face_sizes.assign(70000, 3);
+  t.face_vertices.clear();
+  for (int k = 0; k < 70000; ++k) t.face_vertices.insert(t.face_vertices.end(), {0, 1, 2});
+  expect_error([&] { validate_topology(t); }, ErrorCode::InvalidFace,
+               "affector vertex 0 is used by more than 65535 face corners");
 }
 
 TEST(Cage, BadCreaseTagsAreRejected) {

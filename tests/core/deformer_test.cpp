@@ -35,9 +35,10 @@ struct Scene {
 std::vector<Scene> scenes() {
   std::vector<Scene> s;
   // Sparse skins: most vertices near extraordinary vertices go through the stencil groups.
-  for (const Cage& c :
-       {test::cube(), test::creased_cube(), test::grid(4, 3), test::torus(10, 6),
-        test::pentagon_pyramid(), test::fan(9), test::uv_sphere(24, 8), test::back_to_back()})
+  for (const Cage& c : {test::cube(), test::creased_cube(), test::grid(4, 3), test::torus(10, 6),
+                        test::pentagon_pyramid(), test::fan(9), test::uv_sphere(24, 8),
+                        test::back_to_back(), test::fin(), test::bow_tie(), test::flipped_grid(),
+                        test::repeated_vertex_faces(), test::cube_with_loose_vertex()})
     s.push_back({c, test::random_points_around(c, 400, 0.15, 11)});
   return s;
 }
@@ -80,7 +81,8 @@ TEST(Deformer, RestPoseReproducesInputForRandomWeights) {
 TEST(Deformer, RigidMotionOfCageMovesSkinRigidly) {
   std::mt19937 rng(17);
   std::uniform_real_distribution<float> u(0, 1);
-  for (const Scene& sc : scenes()) {
+  const std::vector<Scene> scenes_ = scenes();
+  for (const Scene& sc : scenes_) {
     auto t = std::make_shared<BindTable>(bind_to_limit_surface(sc.cage, sc.skin));
     const Deformer d(t);
     std::vector<float> tw(t->skin_vertex_count()), rw(tw.size());
@@ -99,7 +101,7 @@ TEST(Deformer, RigidMotionOfCageMovesSkinRigidly) {
         const std::vector<float> frame_r(tw.size(), mode == 1 ? 1.f : 0.f);
         if (mode > 0) in.translation_weights = frame_t, in.rotation_weights = frame_r;
         EXPECT_LT(test::max_distance(deform(d, cage, in), expected), 1e-5 * diag_of(sc.cage))
-            << "mode " << mode;
+            << "mode " << mode << ", scene " << &sc - scenes_.data();
       }
     }
   }

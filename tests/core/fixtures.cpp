@@ -115,6 +115,58 @@ Cage back_to_back() {
               {{0, 1, 2}, {2, 1, 0}, {3, 4, 5, 6}, {6, 5, 4, 3}});
 }
 
+Cage fin() {
+  std::vector<float> P = {0, 0, 0, 1, 0, 0};
+  std::vector<std::vector<int>> F;
+  for (int k = 0; k < 3; ++k) {
+    const double a = 2 * M_PI * k / 3;
+    const float y = float(std::cos(a)), z = float(std::sin(a));
+    P.insert(P.end(), {0, y, z, 1, y, z});
+    F.push_back({0, 1, 3 + 2 * k, 2 + 2 * k});
+  }
+  return make(P, F);
+}
+
+Cage bow_tie() {
+  std::vector<float> P = {0, 0, 0};
+  std::vector<std::vector<int>> F;
+  for (int side = 0; side < 2; ++side) {
+    const float z = side == 0 ? -1.f : 1.f;
+    const int first = static_cast<int>(P.size() / 3);
+    for (int k = 0; k < 4; ++k) {
+      const double a = M_PI / 2 * k + 0.3 * side;
+      P.insert(P.end(), {float(std::cos(a)), float(std::sin(a)), z});
+    }
+    for (int k = 0; k < 4; ++k) {
+      const int a = first + k, b = first + (k + 1) % 4;
+      F.push_back(side == 0 ? std::vector<int>{0, b, a} : std::vector<int>{0, a, b});
+    }
+  }
+  return make(P, F);
+}
+
+Cage flipped_grid() {
+  Cage c = grid(2, 1);
+  std::reverse(c.topology.face_vertices.begin() + 4, c.topology.face_vertices.end());
+  return c;
+}
+
+Cage repeated_vertex_faces() {
+  Cage c = grid(2, 2);  // vertices 0..8, centre 4
+  c.positions.insert(c.positions.end(), {0.6f, 1.3f, 0.8f, 1.4f, 0.7f, 0.8f});  // 9, 10
+  c.topology.vertex_count = 11;
+  c.topology.face_sizes.insert(c.topology.face_sizes.end(), {4, 4});
+  c.topology.face_vertices.insert(c.topology.face_vertices.end(), {4, 9, 4, 10, 0, 0, 1, 1});
+  return c;
+}
+
+Cage cube_with_loose_vertex() {
+  Cage c = cube();
+  c.positions.insert(c.positions.end(), {3.f, 0.5f, 0.5f});
+  ++c.topology.vertex_count;
+  return c;
+}
+
 Cage brow_strip(int nx, double depth) {
   Cage c = grid(nx, 2);
   // Middle row (y = 1) forms the furrow; lift the outer rows slightly so it reads as a brow.

@@ -35,6 +35,18 @@ Cage uv_sphere(int segments, int rings);
 /// reverse (closed surfaces of zero volume whose vertices have valence 2; the limit folds over at
 /// their rims, where derivatives vanish).
 Cage back_to_back();
+/// Non-manifold cages OpenSubdiv refines (its catmark_nonman_* shapes in small):
+/// three quads on one edge, at 120 degrees to each other (a fin);
+Cage fin();
+/// two open square pyramids (four triangles each) touching at their apex (a bow-tie vertex);
+Cage bow_tie();
+/// a 2 by 1 grid whose second quad is wound the other way (inconsistent winding);
+Cage flipped_grid();
+/// a 2 by 2 grid with two faces that repeat a vertex: (c, a, c, b), a sliver standing on the
+/// centre vertex c, and (p, p, q, q), collapsed onto the grid's edge p-q;
+Cage repeated_vertex_faces();
+/// the cube with a vertex no face uses.
+Cage cube_with_loose_vertex();
 /// The brow-furrow strip: a grid of nx by 2 quads in x/y whose middle row of vertices (y = 1) is
 /// pushed down by `depth` along -z: a fold that deepens with depth.
 Cage brow_strip(int nx, double depth);

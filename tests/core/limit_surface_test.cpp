@@ -3,17 +3,17 @@
 #include "ptframes/limit_surface.h"
 
 #include <gtest/gtest.h>
-#include <opensubdiv/bfr/refinerSurfaceFactory.h>
-#include <opensubdiv/bfr/surface.h>
 #include <opensubdiv/far/patchTableFactory.h>
 #include <opensubdiv/far/stencilTableFactory.h>
 #include <opensubdiv/far/topologyDescriptor.h>
 #include <tbb/global_control.h>
 
+#include <algorithm>
 #include <cmath>
 #include <memory>
 #include <thread>
 
+#include "bfr_reference.h"
 #include "fixtures.h"
 #include "ptframes/error.h"
 
@@ -24,75 +24,7 @@ namespace Far = OpenSubdiv::Far;
 namespace Bfr = OpenSubdiv::Bfr;
 namespace Sdc = OpenSubdiv::Sdc;
 
-/// An OpenSubdiv refiner of a cage topology built here, independently of limit_surface.cpp (edge
-/// and vertex sharpness, boundary edges sharp: the options the library documents).
-std::unique_ptr<Far::TopologyRefiner> reference_refiner(const CageTopology& t) {
-  Sdc::Options sdc;
-  sdc.SetVtxBoundaryInterpolation(Sdc::Options::VTX_BOUNDARY_EDGE_ONLY);
-  sdc.SetFVarLinearInterpolation(Sdc::Options::FVAR_LINEAR_ALL);
-  Far::TopologyDescriptor d;
-  d.numVertices = t.vertex_count;
-  d.numFaces = t.face_count();
-  d.numVertsPerFace = t.face_sizes.data();
-  d.vertIndicesPerFace = t.face_vertices.data();
-  std::vector<int> pairs, corners;
-  std::vector<float> pair_w, corner_w;
-  for (const auto& e : t.edge_sharpness) {
-    pairs.push_back(e.v0);
-    pairs.push_back(e.v1);
-    pair_w.push_back(e.sharpness);
-  }
-  for (const auto& v : t.vertex_sharpness) {
-    corners.push_back(v.vertex);
-    corner_w.push_back(v.sharpness);
-  }
-  d.numCreases = static_cast<int>(pair_w.size());
-  d.creaseVertexIndexPairs = pairs.data();
-  d.creaseWeights = pair_w.data();
-  d.numCorners = static_cast<int>(corner_w.size());
-  d.cornerVertexIndices = corners.data();
-  d.cornerWeights = corner_w.data();
-  using F = Far::TopologyRefinerFactory<Far::TopologyDescriptor>;  // copies what it reads
-  return std::unique_ptr<Far::TopologyRefiner>(F::Create(d, F::Options(Sdc::SCHEME_CATMARK, sdc)));
-}
-
-/// Reference evaluator: Bfr surfaces of the base faces, approximating irregular regions to the
-/// same depths as the Far patches under test (smooth features to `smooth`, sharp ones to `sharp`).
-class BfrReference {
- public:
-  BfrReference(const Cage& c, int smooth, int sharp)
-      : cage_(c), refiner_(reference_refiner(c.topology)) {
-    Bfr::SurfaceFactory::Options o;
-    o.SetApproxLevelSmooth(smooth).SetApproxLevelSharp(sharp);
-    factory_ = std::make_unique<Bfr::RefinerSurfaceFactory<>>(*refiner_, o);
-    for (double x : c.positions) P_.push_back(x);
-  }
-
-  /// Limit position at sub-face `sub` (0 for quads) of face f at sub-face coordinates (u,v).
-  void evaluate(int f, int sub, double u, double v, double out[3]) const {
-    Bfr::Surface<double> s;
-    factory_->InitVertexSurface(f, &s);
-    ASSERT_TRUE(s.IsValid());
-    std::vector<double> pp(3 * static_cast<size_t>(s.GetNumPatchPoints()));
-    s.PreparePatchPoints(P_.data(), 3, pp.data(), 3);
-    double uv[2];
-    // Bfr's (unnormalized) sub-face tile spans [0, 0.5]^2 per sub-face: half the ptex range.
-    const double sub_uv[2] = {0.5 * u, 0.5 * v};
-    if (cage_.topology.face_sizes[f] == 4) {
-      uv[0] = u;
-      uv[1] = v;
-    } else {
-      s.GetParameterization().ConvertSubFaceToCoord(sub, sub_uv, uv);
-    }
-    s.Evaluate(uv, pp.data(), 3, out);
-  }
-
- private:
-  Cage cage_;
-  std::unique_ptr<Far::TopologyRefiner> refiner_;
-  std::unique_ptr<Bfr::RefinerSurfaceFactory<>> factory_;
-  std::vector<double> P_;
-};
+using test::BfrReference;
 
 /// Max distance between ptframes' limit points and Bfr's over a grid on every ptex face.
 double max_deviation_from_bfr(const Cage& cage, int samples, LimitSurfaceOptions options = {}) {
@@ -278,14 +210,28 @@ TEST(LimitSurface, ConcurrentCreatesOfOneTopologyShareOneSurface) {
 /// levels, then AppendLocalPointStencilTable), which ptframes replaced with a faster one: the
 /// refiner and patch table are rebuilt here with the options limit_surface.cpp documents.
 std::vector<double> control_points_by_osd_stencils(const Cage& c, LimitSurfaceOptions o) {
-  std::unique_ptr<Far::TopologyRefiner> refiner = reference_refiner(c.topology);
-  Far::PatchTableFactory::Options popt(static_cast<unsigned>(o.isolation_level));
+  std::unique_ptr<Far::TopologyRefiner> refiner = test::reference_refiner(c.topology);
+  // Semi-sharp features deeper than the option isolate to ceil(sharpness), at most 10.
+  float sharpest = 0;
+  for (const auto& e : c.topology.edge_sharpness)
+    if (e.sharpness < 10) sharpest = std::max(sharpest, e.sharpness);
+  for (const auto& v : c.topology.vertex_sharpness)
+    if (v.sharpness < 10) sharpest = std::max(sharpest, v.sharpness);
+  // A cage with a dart (a vertex ending a single infinitely sharp edge) isolates everything to 10.
+  std::vector<int> sharp_edges(static_cast<size_t>(c.topology.vertex_count), 0);
+  for (const auto& e : c.topology.edge_sharpness)
+    if (e.sharpness >= 10) ++sharp_edges[size_t(e.v0)], ++sharp_edges[size_t(e.v1)];
+  for (const auto& v : c.topology.vertex_sharpness)
+    if (v.sharpness >= 10) sharp_edges[size_t(v.vertex)] = 0;
+  const bool dart = std::count(sharp_edges.begin(), sharp_edges.end(), 1) > 0;
+  const int sharp = dart ? 10 : std::max(o.isolation_level, std::min(10, int(std::ceil(sharpest))));
+  Far::PatchTableFactory::Options popt(static_cast<unsigned>(sharp));
   popt.SetEndCapType(Far::PatchTableFactory::Options::ENDCAP_GREGORY_BASIS);
   popt.useInfSharpPatch = true;
   popt.useSingleCreasePatch = false;
   popt.SetPatchPrecision<double>();
   Far::TopologyRefiner::AdaptiveOptions aopt = popt.GetRefineAdaptiveOptions();
-  aopt.SetSecondaryLevel(o.smooth_level);
+  aopt.SetSecondaryLevel(dart ? sharp : o.smooth_level);
   refiner->RefineAdaptive(aopt);
   std::unique_ptr<Far::PatchTable> patches(Far::PatchTableFactory::Create(*refiner, popt));
   Far::StencilTableFactoryReal<double>::Options sopt;

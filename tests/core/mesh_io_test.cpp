@@ -45,18 +45,20 @@ TEST(MeshIo, ReadsCreaseAndCornerTags) {
   EXPECT_EQ(c.topology.vertex_sharpness[0], (VertexSharpness{2, 3.5f}));
 }
 
-TEST(MeshIo, NonManifoldSkinFacesSurvive) {
-  // Three triangles on one edge: fine for a skin (only the cage must be manifold).
-  const PolyMesh m = read_obj(temp_file(
-      "fin.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 -1 0\nv 0 0 1\nf 1 2 3\nf 2 1 4\nf 1 2 5\n"));
-  EXPECT_EQ(m.face_sizes.size(), 3u);
-  expect_error(
-      [&] {
-        read_obj_cage(
-            temp_file("fin_cage.obj",
-                      "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 -1 0\nv 0 0 1\nf 1 2 3\nf 2 1 4\nf 1 2 5\n"));
-      },
-      ErrorCode::NonManifold, "non-manifold");
+// Faces come back exactly as the file lists them, non-manifold and repeating a vertex included
+// (OpenSubdiv's catmark_nonman_edges has both; OpenMesh's reader alone would rewrite them).
+TEST(MeshIo, NonManifoldFacesSurviveAsListed) {
+  const std::string text =
+      "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 -1 0\nv 0 0 1\n"
+      "f 1 2 3\nf 2 1 4\nf 1 2 5\nf 1/1 2/2 1/3 3/4\nf -5 -5 -4 -4\n";
+  const std::vector<int> sizes = {3, 3, 3, 4, 4};
+  const std::vector<int> corners = {0, 1, 2, 1, 0, 3, 0, 1, 4, 0, 1, 0, 2, 0, 0, 1, 1};
+  const PolyMesh m = read_obj(temp_file("fin.obj", text));
+  EXPECT_EQ(m.face_sizes, sizes);
+  EXPECT_EQ(m.face_vertices, corners);
+  const Cage c = read_obj_cage(temp_file("fin_cage.obj", text));
+  EXPECT_EQ(c.topology.face_sizes, sizes);
+  EXPECT_EQ(c.topology.face_vertices, corners);
 }
 
 // Every tag of OpenSubdiv's shape files, as its regression suite reads them; rules passed by the
@@ -96,9 +98,11 @@ TEST(MeshIo, EveryShapeFileTagIsRead) {
   EXPECT_EQ(o.topology.triangles, TriangleSubdivision::Smooth);  // not overridden
 }
 
-TEST(MeshIo, DroppedFaceIsReported) {
-  expect_error([&] { read_obj(temp_file("dup.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 2\n")); },
-               ErrorCode::Parse, "fewer than three distinct vertices");
+TEST(MeshIo, FaceOfFewerThanThreeCornersIsRefused) {
+  expect_error([&] { read_obj(temp_file("two.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2\n")); },
+               ErrorCode::Parse, "two.obj:4: face has 2 corner(s), at least 3 needed");
+  expect_error([&] { read_obj(temp_file("zero.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 0\n")); },
+               ErrorCode::Parse, "zero.obj':4 has a face with a vertex index out of range");
 }
 
 TEST(MeshIo, BadInputsAreNamed) {

@@ -87,15 +87,18 @@ struct Cage {
   std::vector<float> positions;  ///< #V by 3, xyz per vertex
 };
 
-/// Checks the topology alone: at least one face, sizes >= 3, indices in [0, vertex_count), no index
-/// repeated within a face, manifold (every edge used by at most two faces with opposite windings,
-/// no bow-tie vertex), sharpness tags finite, >= 0 and naming existing edges/vertices, holes naming
-/// existing faces in ascending order, not every face a hole, enum values known. Throws ptf::Error
-/// (EmptyMesh, InvalidFace, NonManifold, OutOfRange, NonFinite).
+/// Checks the topology alone: at least one face, sizes in [3, 65535], indices in [0,
+/// vertex_count), no vertex in more than 65535 face corners (OpenSubdiv's valence limit),
+/// sharpness tags finite, >= 0 and naming existing edges/vertices, holes naming existing faces in
+/// ascending order, not every face a hole, enum values known. Non-manifold topology is valid, as
+/// OpenSubdiv refines it: edges on three or more faces, bow-tie vertices, inconsistent winding,
+/// faces back to back or repeating a vertex, vertices no face uses. Throws ptf::Error (EmptyMesh,
+/// InvalidFace, OutOfRange).
 void validate_topology(const CageTopology& topology);
 
 /// Checks positions against a validated topology: #V*3 finite values, not all coincident, no face
-/// of zero area (relative to the cage's bounding-box diagonal). Throws ptf::Error.
+/// of distinct vertices with zero area (relative to the cage's bounding-box diagonal; a face that
+/// repeats a vertex may be degenerate by construction). Throws ptf::Error.
 ///   P  #V*3 positions
 void validate_positions(const CageTopology& topology, const float* P, size_t count);
 

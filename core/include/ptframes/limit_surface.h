@@ -20,15 +20,20 @@ template <class T>
 struct Span;
 
 struct LimitSurfaceOptions {
-  /// Adaptive isolation depth of sharp features: a semi-sharp crease of sharpness s is exact when
-  /// isolation_level >= ceil(s); infinitely sharp creases are exact at any level (1..10).
+  /// Adaptive isolation depth of sharp features (1..10): a semi-sharp crease or corner of
+  /// sharpness s is exact when the depth is >= ceil(s), so a cage with sharper ones isolates to
+  /// ceil(s) (up to 10) whatever this says (OpenSubdiv's catmark_gregory_test7, creases of 9:
+  /// 4.8e-5 of the diagonal off at 8).
   int isolation_level = 8;
   /// Isolation depth of smooth extraordinary vertices (1..isolation_level), where Gregory patches
   /// represent the limit surface. Against depth 10 (bounding-box diagonals, cube / valence-9 fan /
   /// all-triangle torus): at 8, within 1e-6 farther than 0.01 of a face from an extraordinary
   /// vertex and 1e-5 / 3e-4 / 1.4e-4 inside the last 2^-8 of it; at 4, 4.5e-4 / 3.5e-3 / 1.9e-3.
   /// Lower depths make binding cages with many extraordinary vertices cheaper (time and memory
-  /// of OpenSubdiv's refinement and stencils grow about linearly with the depth).
+  /// of OpenSubdiv's refinement and stencils grow about linearly with the depth). A cage with a
+  /// dart (a vertex ending a single infinitely sharp edge) is isolated to 10 everywhere:
+  /// OpenSubdiv isolates darts at this level, and their limit point needs the depth
+  /// (catmark_inf_crease1: 1.7e-5 of the diagonal off at 8, 6e-6 at 9).
   int smooth_level = 8;
 
   bool operator==(const LimitSurfaceOptions& o) const {

@@ -18,9 +18,9 @@ struct PolyMesh {
   size_t vertex_count() const { return positions.size() / 3; }
 };
 
-/// Reads an OBJ file (vertices and faces; normals, UVs and materials are ignored). Throws
-/// ptf::Error (Io, Parse) — also when the reader had to drop a face (fewer than three distinct
-/// vertices).
+/// Reads an OBJ file (vertices and faces; normals, UVs and materials are ignored). Faces are kept
+/// exactly as listed, a repeated vertex included. Throws ptf::Error (Io, Parse) naming the file
+/// and line: a face of fewer than three corners, a vertex index out of range.
 PolyMesh read_obj(const std::string& path);
 
 /// Subdivision rules that override a cage file's tags (unset: the file's, else the default).
