@@ -76,21 +76,28 @@ done
   [ -e "$repo/core/$f" ] || rm -f "$src/extern/ptframes/core/$f"
 done
 
-# 3. Configure once: lite + OpenSubdiv + TBB + Python, GUI-capable (X11), portable layout, Release.
+# 3. Configure: lite + OpenSubdiv + TBB + Python + the OBJ importer (cages from other tools, the
+#    tests' OpenSubdiv shapes), GUI-capable (X11), portable layout, Release. Reconfigured (an
+#    incremental cmake run) only when these options change.
 export CCACHE_BASEDIR=$cache CCACHE_NOHASHDIR=1 CCACHE_MAXSIZE=${CCACHE_MAXSIZE:-8G}
-if [ ! -f "$bld/CMakeCache.txt" ]; then
+config=(
+  -C "$src/build_files/cmake/config/blender_lite.cmake"
+  -DCMAKE_BUILD_TYPE=Release
+  -DCMAKE_C_COMPILER_LAUNCHER=ccache -DCMAKE_CXX_COMPILER_LAUNCHER=ccache
+  -DWITH_OPENSUBDIV=ON -DWITH_TBB=ON -DWITH_PYTHON=ON -DWITH_PYTHON_INSTALL=OFF
+  -DWITH_PYTHON_NUMPY=OFF -DPYTHON_VERSION=3.11
+  -DPYTHON_EXECUTABLE=/usr/bin/python3.11
+  -DWITH_IO_WAVEFRONT_OBJ=ON
+  -DWITH_HEADLESS=OFF -DWITH_GHOST_X11=ON -DWITH_GHOST_WAYLAND=OFF -DWITH_X11_XINPUT=ON
+  -DWITH_INSTALL_PORTABLE=ON -DCMAKE_INSTALL_PREFIX="$bld/install"
+  -DWITH_BUILDINFO=OFF
+)
+if [ ! -f "$bld/CMakeCache.txt" ] || [ "$(cat "$bld/.ptf-configure" 2>/dev/null)" != "${config[*]}" ]; then
   say "configuring"
   mkdir -p "$bld"
-  cmake -S "$src" -B "$bld" -G Ninja \
-    -C "$src/build_files/cmake/config/blender_lite.cmake" \
-    -DCMAKE_BUILD_TYPE=Release \
-    -DCMAKE_C_COMPILER_LAUNCHER=ccache -DCMAKE_CXX_COMPILER_LAUNCHER=ccache \
-    -DWITH_OPENSUBDIV=ON -DWITH_TBB=ON -DWITH_PYTHON=ON -DWITH_PYTHON_INSTALL=OFF \
-    -DWITH_PYTHON_NUMPY=OFF -DPYTHON_VERSION=3.11 \
-    -DPYTHON_EXECUTABLE=/usr/bin/python3.11 \
-    -DWITH_HEADLESS=OFF -DWITH_GHOST_X11=ON -DWITH_GHOST_WAYLAND=OFF -DWITH_X11_XINPUT=ON \
-    -DWITH_INSTALL_PORTABLE=ON -DCMAKE_INSTALL_PREFIX="$bld/install" \
-    -DWITH_BUILDINFO=OFF > "$bld/configure.log" 2>&1 || { tail -40 "$bld/configure.log"; exit 1; }
+  cmake -S "$src" -B "$bld" -G Ninja "${config[@]}" > "$bld/configure.log" 2>&1 \
+    || { tail -40 "$bld/configure.log"; exit 1; }
+  echo "${config[*]}" > "$bld/.ptf-configure"
 fi
 
 # 4. Build (Ninja prints [done/total] progress) and install into the clone.

@@ -17,7 +17,8 @@ if(PTF_BLENDER)
     get_filename_component(test_name ${test_file} NAME_WE)
     add_test(NAME blender.${test_name}
       COMMAND ${PTF_BLENDER} -b --factory-startup --python-exit-code 1 --python ${test_file})
-    set_tests_properties(blender.${test_name} PROPERTIES TIMEOUT 900)
+    set_tests_properties(blender.${test_name} PROPERTIES TIMEOUT 900
+      ENVIRONMENT "PTF_CLI=$<TARGET_FILE:ptf>")
   endforeach()
 
   # Once in a real window: Xvfb, Mesa's software OpenGL, a screenshot of the panels.

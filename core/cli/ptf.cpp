@@ -235,7 +235,27 @@ int cmd_info(int argc, char** argv) {
     else
       ++mixed;
   }
-  const ptf::CageTopology& c = t.rest_cage().topology;
+  // How far the bind-time skin lies from the limit surface at its bound locations (what a LIMIT
+  // skin sampled from another evaluation of the same surface should show as ~0).
+  const ptf::Cage& cage = t.rest_cage();
+  const auto surface = ptf::LimitSurface::create(cage.topology, t.surface_options());
+  std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
+  surface->compute_control_points(cage.positions.data(), cp.data());
+  double max_d = 0, sum_d = 0;
+  for (size_t i = 0; i < t.skin_vertex_count(); ++i) {
+    const ptf::BoundLocation& l = t.locations()[i];
+    if (l.ptex_face < 0) continue;
+    ptf::SurfaceSample s;
+    surface->evaluate(cp.data(), {l.ptex_face, l.u, l.v}, s);
+    double d2 = 0;
+    for (int k = 0; k < 3; ++k)
+      d2 += (s.P[k] - t.rest_skin()[3 * i + k]) * (s.P[k] - t.rest_skin()[3 * i + k]);
+    max_d = std::max(max_d, std::sqrt(d2));
+    sum_d += std::sqrt(d2);
+  }
+  const size_t bound = t.skin_vertex_count() - t.unbound_count();
+  const double diag = ptf::bounding_box_diagonal(cage.positions.data(), cage.positions.size() / 3);
+  const ptf::CageTopology& c = cage.topology;
   std::printf(
       "{\n"
       "  \"format_version\": %u,\n"
@@ -246,7 +266,8 @@ int cmd_info(int argc, char** argv) {
       "\"boundary\": \"%s\", \"crease_method\": \"%s\", \"triangles\": \"%s\", \"holes\": %zu, "
       "\"isolation_level\": %d, \"smooth_level\": %d},\n"
       "  \"frame_types\": {\"poly\": %zu, \"limit\": %zu, \"poly_translation\": %zu, \"mixed\": "
-      "%zu}\n"
+      "%zu},\n"
+      "  \"distance_to_limit\": {\"max\": %.9g, \"mean\": %.9g, \"max_over_diagonal\": %.9g}\n"
       "}\n",
       version, t.skin_vertex_count(), t.skin_vertex_count() - t.unbound_count(), t.unbound_count(),
       c.vertex_count, c.face_count(), c.edge_sharpness.size(), c.vertex_sharpness.size(),
@@ -254,7 +275,7 @@ int cmd_info(int argc, char** argv) {
       c.crease_method == ptf::CreaseMethod::Chaikin ? "chaikin" : "normal",
       c.triangles == ptf::TriangleSubdivision::Smooth ? "smooth" : "catmark", c.holes.size(),
       t.surface_options().isolation_level, t.surface_options().smooth_level, poly, limit,
-      poly_translation, mixed);
+      poly_translation, mixed, max_d, bound ? sum_d / double(bound) : 0.0, max_d / diag);
   return 0;
 }
 

@@ -2,12 +2,15 @@
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 
+#include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
 
 #include "fixtures.h"
+#include "ptframes/limit_surface.h"
 #include "ptframes/mesh_io.h"
 
 namespace fs = std::filesystem;
@@ -64,6 +67,41 @@ class Cli : public ::testing::Test {
   }
   std::string dir;
 };
+
+// ptf info's distance of the bind-time skin to the limit surface: points placed 0.01 off the
+// surface along its normal read back as 0.01 (the closest point of each is where it was placed).
+TEST_F(Cli, InfoReportsDistanceToTheLimitSurface) {
+  const Cage cage = read_obj_cage(dir + "/cage.obj");
+  auto surface = LimitSurface::create(cage.topology);
+  std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
+  surface->compute_control_points(cage.positions.data(), cp.data());
+  PolyMesh points;
+  for (int p = 0; p < surface->ptex_face_count(); ++p) {
+    SurfaceSample s;
+    surface->evaluate(cp.data(), {p, 0.3, 0.6}, s);
+    const double n[3] = {s.Du[1] * s.Dv[2] - s.Du[2] * s.Dv[1],
+                         s.Du[2] * s.Dv[0] - s.Du[0] * s.Dv[2],
+                         s.Du[0] * s.Dv[1] - s.Du[1] * s.Dv[0]};
+    const double len = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+    for (int k = 0; k < 3; ++k) points.positions.push_back(float(s.P[k] + 0.01 * n[k] / len));
+  }
+  write_obj(dir + "/points.obj", points);
+  ASSERT_EQ(ptf("bind --affector " + dir + "/cage.obj --mesh " + dir + "/points.obj -o " + dir +
+                "/p.ptfb")
+                .status,
+            0);
+  const CliRun r = ptf("info " + dir + "/p.ptfb");
+  ASSERT_EQ(r.status, 0) << r.err;
+  const size_t at = r.out.find("\"distance_to_limit\": {\"max\": ");
+  ASSERT_NE(at, std::string::npos) << r.out;
+  double max_d = 0, mean_d = 0;
+  ASSERT_EQ(std::sscanf(r.out.c_str() + at, "\"distance_to_limit\": {\"max\": %lf, \"mean\": %lf",
+                        &max_d, &mean_d),
+            2)
+      << r.out;
+  EXPECT_NEAR(max_d, 0.01, 1e-6);  // float skin positions
+  EXPECT_NEAR(mean_d, 0.01, 1e-6);
+}
 
 TEST_F(Cli, BindInfoDeformRoundTrip) {
   CliRun r = ptf("bind --affector " + dir + "/cage.obj --mesh " + dir +
