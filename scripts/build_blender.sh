@@ -40,11 +40,12 @@ if [ ! -d "$src/.git" ]; then
   git -C "$src" init -q && git -C "$src" add -A >/dev/null
   git -C "$src" -c user.name=ptf -c user.email=ptf@localhost commit -qm pristine
 fi
-patch_file=$repo/blender_modifier/subd_affector.patch
+modifier_dir=$repo/blender_modifier/3.4   # this Blender's layer; blender_modifier/common is shared
+patch_file=$modifier_dir/subd_affector.patch
 want=$(sha1sum "$patch_file" | cut -d' ' -f1)
 have=$(cat "$src/.ptf-patch" 2>/dev/null || true)
 if [ "$want" != "$have" ]; then
-  say "applying blender_modifier/subd_affector.patch"
+  say "applying ${patch_file#"$repo/"}"
   # Files the old patch touched are reset and patched again; those that come out with the same
   # content get their old mtime back, so a patch edit recompiles only what it really changed (a
   # touched DNA header would otherwise rebuild most of Blender).
@@ -65,8 +66,10 @@ fi
 copy_if_changed() {  # copy_if_changed FROM TO
   if ! cmp -s "$1" "$2"; then mkdir -p "$(dirname "$2")"; cp "$1" "$2"; fi
 }
-copy_if_changed "$repo/blender_modifier/MOD_subdaffector.cc" \
+copy_if_changed "$modifier_dir/MOD_subdaffector.cc" \
   "$src/source/blender/modifiers/intern/MOD_subdaffector.cc"
+copy_if_changed "$repo/blender_modifier/common/subd_affector_common.inc" \
+  "$src/source/blender/modifiers/intern/subd_affector_common.inc"
 copy_if_changed "$repo/blender_modifier/extern_ptframes.cmake" "$src/extern/ptframes/CMakeLists.txt"
 copy_if_changed "$repo/core/sources.cmake" "$src/extern/ptframes/core/sources.cmake"
 (cd "$repo/core" && find include src -type f) | while read -r f; do
