@@ -1,34 +1,60 @@
 #!/usr/bin/env bash
-# Builds Blender 3.4.1 from Debian's source package with the SubD Affector modifier patched in.
+# Builds Blender from Debian's source package with the SubD Affector modifier patched in.
 #
-#   scripts/build_blender.sh            configure (first time) and build incrementally
+#   scripts/build_blender.sh                          Blender 3.4.1 (Debian 12's)
+#   PTF_BLENDER_VERSION=4.3.2 scripts/build_blender.sh   Blender 4.3.2 (Debian 13's; issue 14: the
+#                                                     port is under way, not yet tested)
 #
-# Heavy state lives outside the clone, in $PTF_CACHE (default ~/.cache/ptframes): the pristine source,
-# the patched source and the build tree, so a fresh clone (CI) rebuilds only what changed. ccache is
-# used with CCACHE_BASEDIR set above both trees. The runnable result is installed to build/blender/
-# of this clone: build/blender/bin/blender runs from there with no environment variables.
+# Configures the first time and builds incrementally after. Heavy state lives outside the clone, in
+# $PTF_CACHE (default ~/.cache/ptframes): the pristine source, the patched source and the build
+# tree of each version, so a fresh clone (CI) rebuilds only what changed. ccache is used with
+# CCACHE_BASEDIR set above the trees. The runnable result is installed to build/blender-<version>/
+# of this clone, and build/blender points at the last one built: build/blender/bin/blender runs
+# from there with no environment variables.
 set -euo pipefail
 
 repo=$(cd "$(dirname "$0")/.." && pwd)
 cache=${PTF_CACHE:-$HOME/.cache/ptframes}
-work=$cache/blender
+version=${PTF_BLENDER_VERSION:-3.4.1}
+case "$version" in
+  3.4.1) series=3.4 work=$cache/blender debian=3.4.1+dfsg-2 deps=(--blender) ;;
+  4.3.2) series=4.3 work=$cache/blender-4.3 debian=4.3.2+dfsg-2 deps=(--blender --trixie-source) ;;
+  *) echo "build_blender.sh: PTF_BLENDER_VERSION must be 3.4.1 or 4.3.2, not '$version'" >&2; exit 2 ;;
+esac
+layer=$repo/blender_modifier/$series  # this Blender's layer; blender_modifier/common is shared
 pristine=$work/pristine     # Debian's source, upstream layout (Debian's own install patches not applied)
-src=$work/src               # pristine + our patch + the modifier and core sources
+src=$work/src               # pristine + our patches + the modifier and core sources
 bld=$work/build
-out=$repo/build/blender
+out=$repo/build/blender-$version
 jobs=${PTF_JOBS:-$(nproc)}
 
 say() { printf '[blender] %s\n' "$*"; }
 
-"$repo/scripts/install_deps.sh" --blender
+"$repo/scripts/install_deps.sh" "${deps[@]}"
 
-# 1. Source: Debian's blender 3.4.1, extracted without Debian's patches (they move the install layout).
+# 1. Source: Debian's package, extracted without Debian's patches (they move the install layout).
 if [ ! -f "$pristine/.ptf-extracted" ]; then
-  say "fetching Debian's blender source package (deb-src: scripts/install_deps.sh)"
-  rm -rf "$pristine" && mkdir -p "$pristine.dl"
-  (cd "$pristine.dl" && apt-get source -q --download-only blender=3.4.1+dfsg-2)
-  (cd "$pristine.dl" && dpkg-source --skip-patches -x blender_3.4.1+dfsg-2.dsc tree >/dev/null)
-  mv "$pristine.dl/tree" "$pristine" && rm -rf "$pristine.dl"
+  say "fetching Debian's blender $debian source package (deb-src: scripts/install_deps.sh)"
+  rm -rf "$pristine" "$pristine.dl" && mkdir -p "$pristine.dl"
+  if [ "$version" = 3.4.1 ]; then
+    (cd "$pristine.dl" && apt-get source -q --download-only "blender=$debian")
+    (cd "$pristine.dl" && dpkg-source --skip-patches -x "blender_$debian.dsc" tree >/dev/null)
+    mv "$pristine.dl/tree" "$pristine"
+  else
+    # Debian 13's archive serves the tarballs but not the .dsc: apt-get fetches what it can, the
+    # tarballs are checked against the SHA-256 sums of the Sources index, and the upstream one is
+    # unpacked (the Debian one only holds packaging).
+    (cd "$pristine.dl" && apt-get source -q --download-only "blender=$debian") || true
+    sums=$(apt-cache showsrc blender | awk -v v="$debian" '
+      /^Package:/ { in_v = 0 } $1 == "Version:" { in_v = ($2 == v) }
+      in_v && /^Checksums-Sha256:/ { grab = 1; next } grab && /^ / { print $1 "  " $3; next } { grab = 0 }')
+    orig=blender_${debian%-*}.orig.tar.xz
+    (cd "$pristine.dl" && grep -F -e "$orig" -e "blender_$debian.debian.tar.xz" <<<"$sums" | sha256sum -c --quiet) \
+      || { echo "[blender] $orig missing or not matching Debian's SHA-256" >&2; exit 1; }
+    tar -xJf "$pristine.dl/$orig" -C "$pristine.dl"
+    mv "$pristine.dl/blender-$version" "$pristine"
+  fi
+  rm -rf "$pristine.dl"
   touch "$pristine/.ptf-extracted"
 fi
 
@@ -40,12 +66,13 @@ if [ ! -d "$src/.git" ]; then
   git -C "$src" init -q && git -C "$src" add -A >/dev/null
   git -C "$src" -c user.name=ptf -c user.email=ptf@localhost commit -qm pristine
 fi
-modifier_dir=$repo/blender_modifier/3.4   # this Blender's layer; blender_modifier/common is shared
-patch_file=$modifier_dir/subd_affector.patch
-want=$(sha1sum "$patch_file" | cut -d' ' -f1)
+# This Blender's patches, in order: the modifier's registration (subd_affector.patch) and what
+# Debian 12's libraries need (4.3: openimageio_2.4.patch).
+patches=("$layer"/*.patch)
+want=$(cat "${patches[@]}" | sha1sum | cut -d' ' -f1)
 have=$(cat "$src/.ptf-patch" 2>/dev/null || true)
 if [ "$want" != "$have" ]; then
-  say "applying ${patch_file#"$repo/"}"
+  say "applying ${patches[*]#"$repo/"}"
   # Files the old patch touched are reset and patched again; those that come out with the same
   # content get their old mtime back, so a patch edit recompiles only what it really changed (a
   # touched DNA header would otherwise rebuild most of Blender).
@@ -54,7 +81,7 @@ if [ "$want" != "$have" ]; then
     mkdir -p "$keep/$(dirname "$f")" && cp -p "$src/$f" "$keep/$f"
   done
   git -C "$src" checkout -q -- .
-  git -C "$src" apply --whitespace=nowarn "$patch_file"
+  for p in "${patches[@]}"; do git -C "$src" apply --whitespace=nowarn "$p"; done
   (cd "$keep" && find . -type f) | while read -r f; do
     if cmp -s "$keep/$f" "$src/$f"; then touch -r "$keep/$f" "$src/$f"; fi
   done
@@ -66,7 +93,7 @@ fi
 copy_if_changed() {  # copy_if_changed FROM TO
   if ! cmp -s "$1" "$2"; then mkdir -p "$(dirname "$2")"; cp "$1" "$2"; fi
 }
-copy_if_changed "$modifier_dir/MOD_subdaffector.cc" \
+copy_if_changed "$layer/MOD_subdaffector.cc" \
   "$src/source/blender/modifiers/intern/MOD_subdaffector.cc"
 copy_if_changed "$repo/blender_modifier/common/subd_affector_common.inc" \
   "$src/source/blender/modifiers/intern/subd_affector_common.inc"
@@ -83,6 +110,8 @@ done
 #    tests' OpenSubdiv shapes), GUI-capable (X11), portable layout, Release. Reconfigured (an
 #    incremental cmake run) only when these options change.
 export CCACHE_BASEDIR=$cache CCACHE_NOHASHDIR=1 CCACHE_MAXSIZE=${CCACHE_MAXSIZE:-8G}
+extra=()
+[ "$version" = 4.3.2 ] && extra=(-DWITH_VULKAN_BACKEND=OFF)  # Debian 12 has no shaderc for it
 config=(
   -C "$src/build_files/cmake/config/blender_lite.cmake"
   -DCMAKE_BUILD_TYPE=Release
@@ -94,6 +123,7 @@ config=(
   -DWITH_HEADLESS=OFF -DWITH_GHOST_X11=ON -DWITH_GHOST_WAYLAND=OFF -DWITH_X11_XINPUT=ON
   -DWITH_INSTALL_PORTABLE=ON -DCMAKE_INSTALL_PREFIX="$bld/install"
   -DWITH_BUILDINFO=OFF
+  ${extra[@]+"${extra[@]}"}
 )
 if [ ! -f "$bld/CMakeCache.txt" ] || [ "$(cat "$bld/.ptf-configure" 2>/dev/null)" != "${config[*]}" ]; then
   say "configuring"
@@ -113,7 +143,7 @@ cmake --install "$bld" >/dev/null
 mkdir -p "$out/bin"
 cp -a --remove-destination "$bld/install/." "$out/bin/"
 # The frame-type painting add-on, enabled at every start by a startup module.
-scripts_dir=$out/bin/3.4/scripts
+scripts_dir=$out/bin/$series/scripts
 # Linked, not copied (relative, inside this clone): the Blender of a clone always runs that clone's
 # tools, and scripts that import ptframes_tools get the same modules as the enabled add-on.
 rm -rf "$scripts_dir/addons/ptframes_tools" "$scripts_dir/startup/ptframes_startup.py"
@@ -121,4 +151,8 @@ ln -s "$(realpath --relative-to="$scripts_dir/addons" "$repo/scripts/ptframes_to
   "$scripts_dir/addons/ptframes_tools"
 ln -s "$(realpath --relative-to="$scripts_dir/startup" "$repo/scripts/ptframes_startup.py")" \
   "$scripts_dir/startup/ptframes_startup.py"
-say "ready: $out/bin/blender (with the ptframes add-on)"
+# build/blender: the Blender built last (tests and tools find it there). A real directory there
+# is an older layout of this script's own output.
+if [ -d "$repo/build/blender" ] && [ ! -L "$repo/build/blender" ]; then rm -rf "$repo/build/blender"; fi
+ln -sfn "blender-$version" "$repo/build/blender"
+say "ready: $out/bin/blender, linked as build/blender (with the ptframes add-on)"

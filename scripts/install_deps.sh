@@ -4,12 +4,15 @@
 #
 #   scripts/install_deps.sh            core library, CLI, tests, benchmarks
 #   scripts/install_deps.sh --blender  also what the patched Blender build and its tests need
+#   ... --trixie-source                also Debian 13's source index (Blender 4.3.2's source)
 set -euo pipefail
 
 want_blender=0
+want_trixie=0
 for arg in "$@"; do
   case "$arg" in
     --blender) want_blender=1 ;;
+    --trixie-source) want_trixie=1 ;;
     *) echo "install_deps.sh: unknown option '$arg'" >&2; exit 2 ;;
   esac
 done
@@ -28,6 +31,7 @@ blender_pkgs=(
   libx11-dev libxi-dev libxxf86vm-dev libxfixes-dev libxrender-dev libxkbcommon-dev libxcursor-dev
   libxrandr-dev libxinerama-dev libgl-dev libegl-dev libgl1-mesa-dri libegl-mesa0
   libpugixml-dev libfftw3-dev libgmp-dev libboost-dev
+  libopenimageio-dev
   xvfb xauth openimageio-tools python3-matplotlib
 )
 
@@ -63,6 +67,16 @@ enable_deb_src() {
 }
 
 enable_deb_src
+# Blender 4.3.2 is Debian 13's: its source index is added next to the machine's own (the same
+# archive, suite trixie, source only); nothing is installed from it.
+if [ "$want_trixie" = 1 ] && [ ! -f /etc/apt/sources.list.d/ptframes-trixie-src.sources ]; then
+  echo "[deps] adding Debian 13 (trixie) source index from the machine's own Debian archive"
+  awk 'BEGIN { RS = ""; ORS = "\n\n" } /Suites: bookworm( |$)/ && /Types: deb/' \
+      /etc/apt/sources.list.d/debian.sources \
+    | sed -e 's/^Types: deb$/Types: deb-src/' -e 's/^Suites: .*/Suites: trixie/' \
+    | $SUDO tee /etc/apt/sources.list.d/ptframes-trixie-src.sources >/dev/null
+  $SUDO apt-get update -q
+fi
 # OpenSubdiv's regression shapes (regression/shapes/*.h of its Debian source package): the cages
 # of the shape-suite test and the real-cage benchmarks. Kept in the cache, never in the clone.
 cache=${PTF_CACHE:-$HOME/.cache/ptframes}
