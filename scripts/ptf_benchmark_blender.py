@@ -42,6 +42,7 @@ import sys
 import time
 
 import bpy
+from ptframes_tools import bpy_compat  # the add-on the build installs and enables
 
 
 def parse_args():
@@ -79,7 +80,7 @@ def torus_cage(name, n, irregular):
         for e in me.edges:
             a, b = e.vertices
             if a // n == 0 and b // n == 0:
-                e.crease = 0.8
+                bpy_compat.set_edge_crease(me, e.index, 0.8)
     me.update()
     ob = bpy.data.objects.new(name, me)
     bpy.context.scene.collection.objects.link(ob)
@@ -96,7 +97,7 @@ def mesh_object(name, verts, faces, creases=()):
     if creases:
         lookup = {tuple(sorted(e.vertices)): e for e in me.edges}
         for (a, b), c in creases:
-            lookup[tuple(sorted((a, b)))].crease = c
+            bpy_compat.set_edge_crease(me, lookup[tuple(sorted((a, b)))].index, c)
     me.update()
     ob = bpy.data.objects.new(name, me)
     bpy.context.scene.collection.objects.link(ob)
@@ -186,8 +187,9 @@ def export_cages(out_dir, kinds):
         me = ob.data
         lines = ["v %.9g %.9g %.9g" % tuple(v.co) for v in me.vertices]
         lines += ["f " + " ".join(str(i + 1) for i in p.vertices) for p in me.polygons]
-        lines += ["t crease 2/1/0 %d %d %.6g" % (e.vertices[0], e.vertices[1], 10.0 * e.crease ** 2)
-                  for e in me.edges if e.crease > 0]
+        creases = [(e, bpy_compat.edge_crease(me, e.index)) for e in me.edges]
+        lines += ["t crease 2/1/0 %d %d %.6g" % (e.vertices[0], e.vertices[1], 10.0 * c ** 2)
+                  for e, c in creases if c > 0]
         path = os.path.join(out_dir, kind + ".obj")
         with open(path + ".tmp", "w") as f:
             f.write("\n".join(lines) + "\n")

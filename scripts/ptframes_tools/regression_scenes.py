@@ -20,6 +20,7 @@ from mathutils.bvhtree import BVHTree
 
 import numpy as np
 
+from . import bpy_compat
 from .brow_furrow import furrow_strip, grid, grid_faces
 
 BIND_FRAME = 0
@@ -177,7 +178,7 @@ def build_creased_cube():
     cage = as_cage(mesh_object("cage", verts, faces))
     creases = {(4, 5): 1.0, (5, 6): 1.0, (6, 7): 1.0, (4, 7): 1.0, (1, 5): 0.7}
     for edge in cage.data.edges:
-        edge.crease = creases.get(tuple(sorted(edge.vertices)), 0.0)
+        bpy_compat.set_edge_crease(cage.data, edge.index, creases.get(tuple(sorted(edge.vertices)), 0.0))
     posed = []
     for i, (x, y, z) in enumerate(verts):
         if z > 0:

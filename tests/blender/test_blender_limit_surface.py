@@ -17,7 +17,7 @@ import bpy
 
 sys.path.insert(0, os.path.dirname(__file__))
 import ptf_testing as T  # noqa: E402
-from ptframes_tools import osd_shapes  # noqa: E402
+from ptframes_tools import bpy_compat, osd_shapes  # noqa: E402
 
 # Same surface, same library: ptframes' limit points against Blender's within 1e-5 of the diagonal.
 TOL = 1e-5
@@ -50,9 +50,9 @@ def blender_limit_distance(name, folder, boundary_override=None):
     me = ob.data
     with open(obj_path) as f:
         creases, boundary = shape_tags(f.read())
-    edges = {tuple(sorted(e.vertices)): e for e in me.edges}
-    for a, b, s in creases:
-        edges[tuple(sorted((a, b)))].crease = min(1.0, (s / 10.0) ** 0.5)  # sharpness = 10 c^2
+    edges = {tuple(sorted(e.vertices)): e.index for e in me.edges}
+    for a, b, s in creases:  # sharpness = 10 c^2
+        bpy_compat.set_edge_crease(me, edges[tuple(sorted((a, b)))], min(1.0, (s / 10.0) ** 0.5))
     mod = ob.modifiers.new("Subdivision", 'SUBSURF')
     mod.levels = 2
     mod.quality = 10

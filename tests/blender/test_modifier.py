@@ -10,6 +10,7 @@ from mathutils import Matrix, Vector
 
 sys.path.insert(0, os.path.dirname(__file__))
 import ptf_testing as T  # noqa: E402
+from ptframes_tools import bpy_compat  # noqa: E402
 
 TOL = 1e-5
 
@@ -338,7 +339,7 @@ class Persistence(T.unittest.TestCase):
         T.reset()
         cage = T.cube_cage()
         for e in cage.data.edges[:4]:
-            e.crease = crease
+            bpy_compat.set_edge_crease(cage.data, e.index, crease)
         cage.data.update()
         skin = T.sphere_skin()
         mod = T.add_affector_modifier(skin, cage, frame_type='LIMIT')
@@ -358,20 +359,23 @@ class Persistence(T.unittest.TestCase):
     def test_semi_sharp_creases_survive_save_and_reopen(self):
         # Blender 3.4 saves edge creases as 8-bit values (0.7 comes back as 178/255 = 0.698): the
         # binding is to the crease as the file keeps it, so save/reopen, twice, changes nothing, and
-        # an edit below the file's precision is no change either.
+        # an edit below the file's precision is no change either. Blender 4.x saves the float.
         skin, mod, before = self.bound_posed_cube(crease=0.7)
         self.assertGreater(T.max_distance(before, T.input_positions(skin)), 0.05)  # it deforms
+        stored = 0.7 if bpy_compat.CREASES_ARE_ATTRIBUTES else 178 / 255
         for _ in range(2):
             skin, mod = self.save_quit_reopen("creased.blend")
-            self.assertAlmostEqual(bpy.data.objects["cage"].data.edges[0].crease, 178 / 255, places=6)
+            self.assertAlmostEqual(bpy_compat.edge_crease(bpy.data.objects["cage"].data, 0), stored,
+                                   places=6)
             self.assertLess(T.max_distance(T.evaluated(skin), before), 1e-7)
             self.assertEqual(mod.error, "")
         cage = bpy.data.objects["cage"]
-        cage.data.edges[0].crease = 178.5 / 255  # below the file's precision: no change
-        cage.data.update()
-        self.assertLess(T.max_distance(T.evaluated(skin), before), 1e-7)
-        self.assertEqual(mod.error, "")
-        cage.data.edges[0].crease = 0.5  # a real edit is still one
+        if not bpy_compat.CREASES_ARE_ATTRIBUTES:
+            bpy_compat.set_edge_crease(cage.data, 0, 178.5 / 255)  # below the file's precision
+            cage.data.update()
+            self.assertLess(T.max_distance(T.evaluated(skin), before), 1e-7)
+            self.assertEqual(mod.error, "")
+        bpy_compat.set_edge_crease(cage.data, 0, 0.5)  # a real edit is one
         cage.data.update()
         T.evaluated(skin)
         self.assertIn("Affector creases changed since bind", mod.error)
@@ -494,10 +498,10 @@ class Errors(T.unittest.TestCase):
 
     def test_affector_creases_changed(self):
         T.bind(self.skin, self.mod)
-        self.cage.data.edges[0].crease = 0.5
+        bpy_compat.set_edge_crease(self.cage.data, 0, 0.5)
         self.cage.data.update()
         self.assert_passthrough("Affector creases changed since bind")
-        self.cage.data.edges[0].crease = 0.0  # back as bound: deforms again
+        bpy_compat.set_edge_crease(self.cage.data, 0, 0.0)  # back as bound: deforms again
         self.cage.data.update()
         T.evaluated(self.skin)
         self.assertEqual(self.mod.error, "")

@@ -10,6 +10,7 @@ from mathutils import Vector
 
 sys.path.insert(0, os.path.dirname(__file__))
 import ptf_testing as T  # noqa: E402
+from ptframes_tools import bpy_compat  # noqa: E402
 
 
 def bound_setup():
@@ -225,7 +226,7 @@ class BadInputMatrix(T.unittest.TestCase):
     def test_skin_on_a_crease(self):
         T.reset()
         cage = T.cube_cage()
-        cage.data.edges[0].crease = 1.0
+        bpy_compat.set_edge_crease(cage.data, 0, 1.0)
         self.skin_on_limit_point(cage, cage.data.edges[0].vertices[0])
 
     def test_skin_at_an_extraordinary_vertex(self):

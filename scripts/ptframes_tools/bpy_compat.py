@@ -1,0 +1,36 @@
+"""Where Blender's Python API differs between the Blenders ptframes builds (3.4.1, 4.3.2): the one
+place the tools and tests ask. Everything else in bpy they use is the same in both.
+
+- Edge creases: Blender 3.x has `MeshEdge.crease`; 4.0 removed it for the float attribute
+  `crease_edge` on the edge domain (created on first use).
+"""
+import bpy
+
+#: Blender's (major, minor), e.g. (3, 4) or (4, 3).
+VERSION = tuple(bpy.app.version[:2])
+
+#: Whether creases are generic attributes (4.0 and later).
+CREASES_ARE_ATTRIBUTES = VERSION >= (4, 0)
+
+
+def _crease_attribute(mesh, create):
+    attr = mesh.attributes.get("crease_edge")
+    if attr is None and create:
+        attr = mesh.attributes.new("crease_edge", 'FLOAT', 'EDGE')
+    return attr
+
+
+def edge_crease(mesh, edge_index):
+    """The crease in [0, 1] of edge `edge_index` of `mesh` (0 where there is none)."""
+    if not CREASES_ARE_ATTRIBUTES:
+        return mesh.edges[edge_index].crease
+    attr = _crease_attribute(mesh, create=False)
+    return attr.data[edge_index].value if attr is not None else 0.0
+
+
+def set_edge_crease(mesh, edge_index, value):
+    """Sets the crease in [0, 1] of edge `edge_index` of `mesh`."""
+    if not CREASES_ARE_ATTRIBUTES:
+        mesh.edges[edge_index].crease = value
+    else:
+        _crease_attribute(mesh, create=True).data[edge_index].value = value
