@@ -223,6 +223,9 @@ int mesh_face_count(const Mesh *mesh)
   return mesh->totpoly;
 }
 
+/** uiItemR's "no flags" in this Blender. */
+constexpr auto kUiItemNone = 0;
+
 #include "subd_affector_common.inc"
 
 /** Evaluates the modifier and, for the active depsgraph, keeps the timings on the original. */
@@ -291,64 +294,9 @@ static void deformVertsEM(ModifierData *md,
   subd_affector_timed(md, ctx, em, mesh, vertexCos, verts_num);
 }
 
-static void panel_draw(const bContext * /*C*/, Panel *panel)
-{
-  uiLayout *layout = panel->layout;
-  PointerRNA ob_ptr;
-  PointerRNA *ptr = modifier_panel_get_property_pointers(panel, &ob_ptr);
-  const bool is_bound = RNA_boolean_get(ptr, "is_bound");
-  PointerRNA affector_ptr = RNA_pointer_get(ptr, "affector");
-
-  uiLayoutSetPropSep(layout, true);
-
-  uiLayout *col = uiLayoutColumn(layout, false);
-  uiLayoutSetEnabled(col, !is_bound);
-  uiItemR(col, ptr, "affector", 0, nullptr, ICON_NONE);
-
-  uiItemR(layout, ptr, "frame_type", 0, nullptr, ICON_NONE);
-  modifier_vgroup_ui(layout,
-                     ptr,
-                     &ob_ptr,
-                     "translation_vertex_group",
-                     "invert_translation_vertex_group",
-                     IFACE_("Translation"));
-  modifier_vgroup_ui(layout,
-                     ptr,
-                     &ob_ptr,
-                     "rotation_vertex_group",
-                     "invert_rotation_vertex_group",
-                     IFACE_("Rotation"));
-
-  uiItemR(layout, ptr, "use_dynamic_bind", 0, nullptr, ICON_NONE);
-  uiItemR(layout, ptr, "strength", 0, nullptr, ICON_NONE);
-  modifier_vgroup_ui(layout, ptr, &ob_ptr, "vertex_group", "invert_vertex_group", nullptr);
-
-  uiItemS(layout);
-  col = uiLayoutColumn(layout, false);
-  if (is_bound) {
-    uiItemO(col, IFACE_("Unbind"), ICON_NONE, "OBJECT_OT_subd_affector_bind");
-  }
-  else {
-    uiLayoutSetActive(col, !RNA_pointer_is_null(&affector_ptr));
-    uiItemO(col, IFACE_("Bind"), ICON_NONE, "OBJECT_OT_subd_affector_bind");
-  }
-  const float evaluation_ms = RNA_float_get(ptr, "evaluation_time");
-  if (is_bound && evaluation_ms > 0.0f) {
-    /* What the modifier costs per frame, and how much of it is the core's deformation. */
-    char text[128];
-    BLI_snprintf(text,
-                 sizeof(text),
-                 TIP_("Last evaluation %.2f ms, core %.2f ms"),
-                 evaluation_ms,
-                 RNA_float_get(ptr, "core_time"));
-    uiItemL(col, text, ICON_TIME);
-  }
-  modifier_panel_end(layout, ptr);
-}
-
 static void panelRegister(ARegionType *region_type)
 {
-  modifier_panel_register(region_type, eModifierType_SubdAffector, panel_draw);
+  modifier_panel_register(region_type, eModifierType_SubdAffector, subd_affector_panel_draw);
 }
 
 static void blendWrite(BlendWriter *writer, const ID * /*id_owner*/, const ModifierData *md)

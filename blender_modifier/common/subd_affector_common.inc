@@ -17,6 +17,7 @@
  *   void cage_topology(const Mesh *mesh, ptf::CageTopology &topology);
  *   bool same_topology(const Mesh *mesh, const ptf::CageTopology &bound);
  *   void cage_positions(const Mesh *mesh, const float mat[4][4], std::vector<float> &r_positions);
+ *   constexpr auto kUiItemNone;  (uiItemR's "no flags": 0 in 3.4, UI_ITEM_NONE in 4.x)
  *
  * No exception leaves this file.
  */
@@ -512,4 +513,60 @@ void foreach_ID_link(ModifierData *md, Object *ob, IDWalkFunc walk, void *user_d
 {
   SubdAffectorModifierData *smd = reinterpret_cast<SubdAffectorModifierData *>(md);
   walk(user_data, ob, (ID **)&smd->affector, IDWALK_NOP);
+}
+
+/** The modifier's panel (the same widgets in every Blender; kUiItemNone is the layer's). */
+void subd_affector_panel_draw(const bContext * /*C*/, Panel *panel)
+{
+  uiLayout *layout = panel->layout;
+  PointerRNA ob_ptr;
+  PointerRNA *ptr = modifier_panel_get_property_pointers(panel, &ob_ptr);
+  const bool is_bound = RNA_boolean_get(ptr, "is_bound");
+  PointerRNA affector_ptr = RNA_pointer_get(ptr, "affector");
+
+  uiLayoutSetPropSep(layout, true);
+
+  uiLayout *col = uiLayoutColumn(layout, false);
+  uiLayoutSetEnabled(col, !is_bound);
+  uiItemR(col, ptr, "affector", kUiItemNone, nullptr, ICON_NONE);
+
+  uiItemR(layout, ptr, "frame_type", kUiItemNone, nullptr, ICON_NONE);
+  modifier_vgroup_ui(layout,
+                     ptr,
+                     &ob_ptr,
+                     "translation_vertex_group",
+                     "invert_translation_vertex_group",
+                     IFACE_("Translation"));
+  modifier_vgroup_ui(layout,
+                     ptr,
+                     &ob_ptr,
+                     "rotation_vertex_group",
+                     "invert_rotation_vertex_group",
+                     IFACE_("Rotation"));
+
+  uiItemR(layout, ptr, "use_dynamic_bind", kUiItemNone, nullptr, ICON_NONE);
+  uiItemR(layout, ptr, "strength", kUiItemNone, nullptr, ICON_NONE);
+  modifier_vgroup_ui(layout, ptr, &ob_ptr, "vertex_group", "invert_vertex_group", nullptr);
+
+  uiItemS(layout);
+  col = uiLayoutColumn(layout, false);
+  if (is_bound) {
+    uiItemO(col, IFACE_("Unbind"), ICON_NONE, "OBJECT_OT_subd_affector_bind");
+  }
+  else {
+    uiLayoutSetActive(col, !RNA_pointer_is_null(&affector_ptr));
+    uiItemO(col, IFACE_("Bind"), ICON_NONE, "OBJECT_OT_subd_affector_bind");
+  }
+  const float evaluation_ms = RNA_float_get(ptr, "evaluation_time");
+  if (is_bound && evaluation_ms > 0.0f) {
+    /* What the modifier costs per frame, and how much of it is the core's deformation. */
+    char text[128];
+    BLI_snprintf(text,
+                 sizeof(text),
+                 TIP_("Last evaluation %.2f ms, core %.2f ms"),
+                 evaluation_ms,
+                 RNA_float_get(ptr, "core_time"));
+    uiItemL(col, text, ICON_TIME);
+  }
+  modifier_panel_end(layout, ptr);
 }
