@@ -13,11 +13,11 @@
 #include <algorithm>
 #include <cctype>
 #include <cerrno>
-#include <climits>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
+#include <limits>
 #include <mutex>
 #include <sstream>
 
@@ -104,7 +104,7 @@ struct ObjSideInfo {
   std::vector<int> face_sizes;     ///< corners of each face record
   std::vector<int> face_vertices;  ///< their vertex indices (0-based, relative ones resolved)
   size_t vertex_records = 0;       ///< `v` records
-  size_t bad_index_line = 0;       ///< first face record naming no vertex (index 0), 0: none
+  size_t bad_index_line = 0;  ///< first face record with an index 0 or before vertex 1, 0: none
   size_t malformed_face_line = 0;  ///< first face record OpenMesh's reader would assert on, 0: none
   std::string malformed_token;
   std::vector<std::pair<size_t, std::string>> tags;  // line number, text after "t "
@@ -148,7 +148,8 @@ ObjSideInfo scan_obj(const std::string& path) {
         const long index = std::strtol(tok.c_str(), nullptr, 10);
         const long resolved =
             index < 0 ? static_cast<long>(info.vertex_records) + index : index - 1;
-        if (errno == ERANGE || index == 0 || resolved < 0 || resolved > INT32_MAX) {
+        if (errno == ERANGE || index == 0 || resolved < 0 ||
+            resolved > std::numeric_limits<int>::max()) {
           if (info.bad_index_line == 0) info.bad_index_line = no;
           break;
         }
