@@ -21,6 +21,22 @@ if(PTF_BLENDER)
       ENVIRONMENT "PTF_CLI=$<TARGET_FILE:ptf>")
   endforeach()
 
+  # Files across Blenders (issue 14): a scene saved bound by another patched Blender
+  # (-DPTF_BLENDER_WRITER=build/blender-3.4.1/bin/blender) opens in PTF_BLENDER bound and deforming
+  # identically. Only when both are built.
+  if(PTF_BLENDER_WRITER)
+    set(PTF_CROSS_DIR ${CMAKE_CURRENT_BINARY_DIR}/cross_version)
+    file(MAKE_DIRECTORY ${PTF_CROSS_DIR})
+    add_test(NAME blender.cross_version_write
+      COMMAND ${PTF_BLENDER_WRITER} -b --factory-startup --python-exit-code 1
+              --python ${CMAKE_CURRENT_SOURCE_DIR}/blender/cross_version.py -- write ${PTF_CROSS_DIR})
+    set_tests_properties(blender.cross_version_write PROPERTIES FIXTURES_SETUP cross_version)
+    add_test(NAME blender.cross_version_check
+      COMMAND ${PTF_BLENDER} -b --factory-startup --python-exit-code 1
+              --python ${CMAKE_CURRENT_SOURCE_DIR}/blender/cross_version.py -- check ${PTF_CROSS_DIR})
+    set_tests_properties(blender.cross_version_check PROPERTIES FIXTURES_REQUIRED cross_version)
+  endif()
+
   # Once in a real window: Xvfb, Mesa's software OpenGL, a screenshot of the panels.
   find_program(PTF_XVFB_RUN xvfb-run REQUIRED)
   add_test(NAME blender_gui.panels_in_window
