@@ -3,7 +3,8 @@
 Builds the regression scenes from code (ptframes_tools/regression_scenes.py), binds them, poses
 them over a few frames, renders fixed cameras with Workbench and compares every image and the
 evaluated vertex positions of every deformed object with the references committed under
-tests/regression/references/. An image matches when at most 0.1 % of its pixels differ by more
+tests/regression/references/: positions in NAME.json (shared by every Blender), images in
+blender-<major.minor>/ (Workbench renders differently across Blender versions). An image matches when at most 0.1 % of its pixels differ by more
 than 8 of 255 levels in a channel and the mean difference is at most 1 level; positions match
 within 1e-4 (the reasons: ptframes_tools/regression_compare.py). Writes OUT/report.html (reference, new and difference images side by side, with the numbers) and
 OUT/summary.json.
@@ -97,13 +98,19 @@ def run_scene(spec, args):
     return report, positions, rendered
 
 
+def image_references(args):
+    """Where this Blender's reference images are: one folder per Blender series."""
+    import bpy  # only inside Blender; the module's other parts are plain Python
+    return os.path.join(args.references, "blender-%d.%d" % tuple(bpy.app.version[:2]))
+
+
 def check_scene(report, positions, rendered, args):
     """Compares a scene's renders and positions with its references (the reference images are
     copied next to the renders, so the report stands on its own)."""
     image_dir = os.path.join(args.out, "images")
     for frame, camera, name in rendered:
         base = name[:-len(".png")]
-        reference = os.path.join(args.references, name)
+        reference = os.path.join(image_references(args), name)
         copy = os.path.join(image_dir, base + ".ref.png")
         diff = os.path.join(image_dir, base + ".diff.png")
         if os.path.exists(reference):
@@ -126,15 +133,16 @@ def check_scene(report, positions, rendered, args):
 def update_scene(report, positions, rendered, args):
     """Rewrites a scene's references (stale images of the scene removed)."""
     image_dir = os.path.join(args.out, "images")
-    os.makedirs(args.references, exist_ok=True)
+    images = image_references(args)
+    os.makedirs(images, exist_ok=True)
     keep = set()
     for frame, camera, name in rendered:
-        shutil.copyfile(os.path.join(image_dir, name), os.path.join(args.references, name))
+        shutil.copyfile(os.path.join(image_dir, name), os.path.join(images, name))
         keep.add(name)
         updated = compare.ImageResult(True, message="reference updated")
         report.images.append(compare.ImageCheck(frame, camera, os.path.join("images", name),
                                                 os.path.join("images", name), "", updated))
-    for path in glob.glob(os.path.join(args.references, report.name + ".f*.png")):
+    for path in glob.glob(os.path.join(images, report.name + ".f*.png")):
         if os.path.basename(path) not in keep:
             os.remove(path)
     compare.write_positions(os.path.join(args.references, report.name + ".json"), report.name,

@@ -17,6 +17,9 @@ import ptf_testing as T  # noqa: E402
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 TOOL = os.path.join(REPO, "scripts", "ptf_regression.py")
 REFERENCES = os.path.join(REPO, "tests", "regression", "references")
+#: This Blender's reference images (positions are shared by every Blender, images are not).
+SERIES = "blender-%d.%d" % tuple(bpy.app.version[:2])
+IMAGES = os.path.join(REFERENCES, SERIES)
 
 
 def run_tool(*args):
@@ -39,7 +42,8 @@ def reference_scenes(folder=REFERENCES):
 
 
 def snapshot(folder):
-    return {p: os.stat(p).st_mtime_ns for p in glob.glob(os.path.join(folder, "*"))}
+    return {p: os.stat(p).st_mtime_ns
+            for p in glob.glob(os.path.join(folder, "**", "*"), recursive=True)}
 
 
 class CommittedReferences(T.unittest.TestCase):
@@ -149,17 +153,18 @@ class Usage(T.unittest.TestCase):
         status, log = run_tool("--out", out, "--references", refs, "--only", "ngon_pyramid")
         self.assertEqual(status, 1, log[-3000:])
         self.assertIn("run with --update", log)
-        os.makedirs(refs, exist_ok=True)
-        stale = os.path.join(refs, "ngon_pyramid.f9.gone.png")
-        shutil.copyfile(os.path.join(REFERENCES, "ngon_pyramid.f1.front.png"), stale)
+        os.makedirs(os.path.join(refs, SERIES), exist_ok=True)
+        stale = os.path.join(refs, SERIES, "ngon_pyramid.f9.gone.png")
+        shutil.copyfile(os.path.join(IMAGES, "ngon_pyramid.f1.front.png"), stale)
         status, log = run_tool("--out", out, "--references", refs, "--only", "ngon_pyramid",
                                "--update")
         self.assertEqual(status, 0, log[-3000:])
         self.assertIn("UPDATED references of ngon_pyramid", log)
         self.assertFalse(os.path.exists(stale))
-        self.assertEqual(sorted(os.listdir(refs)),
+        self.assertEqual(sorted(os.listdir(refs)), sorted(["ngon_pyramid.json", SERIES]))
+        self.assertEqual(sorted(os.listdir(os.path.join(refs, SERIES))),
                          sorted(os.path.basename(p) for p in
-                                glob.glob(os.path.join(REFERENCES, "ngon_pyramid.*"))))
+                                glob.glob(os.path.join(IMAGES, "ngon_pyramid.*"))))
         status, log = run_tool("--out", out, "--references", refs, "--only", "ngon_pyramid")
         self.assertEqual(status, 0, log[-3000:])
 
