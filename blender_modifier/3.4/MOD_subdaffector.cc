@@ -198,9 +198,11 @@ bool same_topology(const Mesh *mesh, const ptf::CageTopology &bound)
       }
     }
   }
+  /* The boundary rule is the modifier's (subd_affector_do checks it); the others are fixed. */
   return next_edge == bound.edge_sharpness.size() &&
          next_vertex == bound.vertex_sharpness.size() &&
-         bound.has_default_rules();
+         bound.crease_method == ptf::CreaseMethod::Normal &&
+         bound.triangles == ptf::TriangleSubdivision::Catmark && bound.holes.empty();
 }
 
 /** Cage vertex positions in skin space. */

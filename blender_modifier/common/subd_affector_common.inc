@@ -16,6 +16,7 @@
  *   int mesh_face_count(const Mesh *mesh);
  *   void cage_topology(const Mesh *mesh, ptf::CageTopology &topology);
  *   bool same_topology(const Mesh *mesh, const ptf::CageTopology &bound);
+ *       (faces and creases equal, rules other than the boundary's OpenSubdiv's defaults)
  *   void cage_positions(const Mesh *mesh, const float mat[4][4], std::vector<float> &r_positions);
  *   constexpr auto kUiItemNone;  (uiItemR's "no flags": 0 in 3.4, UI_ITEM_NONE in 4.x)
  *
@@ -92,6 +93,15 @@ ptf::FrameWeights frame_weights(short frame_type)
   }
 }
 
+/** The cage's boundary rule: the Subdivision Surface modifier's Boundary Smooth ("All" is
+ * OpenSubdiv's edge-only rule, "Keep Corners" edge-and-corner). */
+ptf::BoundaryInterpolation boundary_rule(const SubdAffectorModifierData *smd)
+{
+  return smd->boundary_smooth == MOD_SUBDAFF_BOUNDARY_SMOOTH_PRESERVE_CORNERS ?
+             ptf::BoundaryInterpolation::EdgeAndCorner :
+             ptf::BoundaryInterpolation::EdgeOnly;
+}
+
 enum class GroupWeights { Unset, Missing, Read };
 
 /** Per-vertex weights from a vertex group: the group's weight (inverted on request), 0 outside
@@ -147,6 +157,7 @@ void bind_to_affector(SubdAffectorModifierData *smd_orig,
   try {
     ptf::Cage cage;
     cage_topology(cage_mesh, cage.topology);
+    cage.topology.boundary = boundary_rule(smd);
     cage_positions(cage_mesh, mat, cage.positions);
     ptf::BindOptions options;
     options.default_weights = frame_weights(smd->frame_type);
@@ -349,9 +360,15 @@ void subd_affector_do(ModifierData *md,
   try {
     const ptf::CageTopology &bound = deformer->table().rest_cage().topology;
     if (!same_topology(cage_mesh, bound)) {
-      /* The core's check names what changed. */
+      /* The core's check names what changed (the boundary rule is checked on its own below). */
       cage_topology(cage_mesh, rt->topology);
+      rt->topology.boundary = bound.boundary;
       ptf::check_same_topology(bound, rt->topology);
+    }
+    if (bound.boundary != boundary_rule(smd)) {
+      BKE_modifier_set_error(
+          ob, md, "Boundary Smooth changed since bind: set it back or bind again");
+      return;
     }
     cage_positions(cage_mesh, mat, rt->cage);
 
@@ -529,6 +546,7 @@ void subd_affector_panel_draw(const bContext * /*C*/, Panel *panel)
   uiLayout *col = uiLayoutColumn(layout, false);
   uiLayoutSetEnabled(col, !is_bound);
   uiItemR(col, ptr, "affector", kUiItemNone, nullptr, ICON_NONE);
+  uiItemR(col, ptr, "boundary_smooth", kUiItemNone, nullptr, ICON_NONE);
 
   uiItemR(layout, ptr, "frame_type", kUiItemNone, nullptr, ICON_NONE);
   modifier_vgroup_ui(layout,

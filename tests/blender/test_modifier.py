@@ -171,6 +171,61 @@ class NonManifold(T.unittest.TestCase):
                             frame_type)
 
 
+class BoundarySmooth(T.unittest.TestCase):
+    """The affector's open boundaries follow the modifier's Boundary Smooth as Blender's
+    Subdivision Surface does: a skin made of Blender's own limit-surface vertices of an open cage
+    (Subdivision Surface, limit surface on, quality 10), bound with LIMIT frames, follows a pose of
+    the cage onto Blender's limit surface of the posed cage within 1e-5 of the diagonal, with the
+    same setting on both sides; the other setting moves the corners off it."""
+
+    @staticmethod
+    def limit_vertices(cage, boundary_smooth):
+        sub = cage.modifiers.new("Subdivision", 'SUBSURF')
+        sub.levels = 2
+        sub.quality = 10
+        sub.use_limit_surface = True
+        sub.boundary_smooth = boundary_smooth
+        points = T.evaluated(cage)
+        cage.modifiers.remove(sub)
+        return points
+
+    def test_skin_on_the_limit_surface_stays_on_it(self):
+        for setting, other in (('ALL', 'PRESERVE_CORNERS'), ('PRESERVE_CORNERS', 'ALL')):
+            with self.subTest(boundary_smooth=setting):
+                T.reset()
+                verts = [(x, y, 0.3 * math.sin(x + 2 * y)) for y in range(4) for x in range(4)]
+                faces = [(j * 4 + i, j * 4 + i + 1, j * 4 + i + 5, j * 4 + i + 4)
+                         for j in range(3) for i in range(3)]
+                cage = T.mesh_object("cage", verts, faces)
+                skin = T.mesh_object("skin", self.limit_vertices(cage, setting), [])
+                mod = T.add_affector_modifier(skin, cage, frame_type='LIMIT')
+                mod.boundary_smooth = setting
+                T.bind(skin, mod)
+                self.assertTrue(mod.is_bound, mod.error)
+                for k, v in enumerate(cage.data.vertices):  # a non-rigid pose
+                    v.co += Vector((0.1 * math.sin(k), 0.15 * math.cos(2 * k), 0.2 * math.sin(3 * k)))
+                cage.data.update()
+                diag = T.bbox_diagonal([v.co for v in cage.data.vertices])
+                got = T.evaluated(skin)
+                self.assertLess(T.max_distance(got, self.limit_vertices(cage, setting)), TOL * diag)
+                self.assertGreater(T.max_distance(got, self.limit_vertices(cage, other)), 1e-3 * diag)
+                self.assertEqual(mod.error, "")
+
+    def test_changing_it_while_bound_asks_for_a_bind(self):
+        T.reset()
+        cage = T.mesh_object("cage", [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)], [(0, 1, 2, 3)])
+        skin = T.mesh_object("skin", [(0.3, 0.4, 0.2), (0.8, 0.1, -0.1)], [])
+        mod = T.add_affector_modifier(skin, cage)
+        T.bind(skin, mod)
+        rest = T.input_positions(skin)
+        mod.boundary_smooth = 'PRESERVE_CORNERS'
+        self.assertLess(T.max_distance(T.evaluated(skin), rest), 1e-7)  # passes through
+        self.assertIn("Boundary Smooth changed since bind", mod.error)
+        mod.boundary_smooth = 'ALL'
+        T.evaluated(skin)
+        self.assertEqual(mod.error, "")
+
+
 def furrow_metrics(skin, cage, mod, frame_type, nx=8, depth=1.0):
     """(inverted skin faces, depth kept at the fold centre) after deepening the fold."""
     mod.frame_type = frame_type
@@ -558,5 +613,5 @@ class Errors(T.unittest.TestCase):
 
 
 if __name__ == "__main__":
-    T.run([Bind, RigidMotion, NonManifold, BrowFurrow, PaintedWeights, ArmatureSetup, DynamicBind, Persistence,
+    T.run([Bind, RigidMotion, NonManifold, BoundarySmooth, BrowFurrow, PaintedWeights, ArmatureSetup, DynamicBind, Persistence,
            Errors])
