@@ -246,9 +246,7 @@ constexpr auto kUiItemNone = UI_ITEM_NONE;
 
 void MOD_subdaffector_timings(const ModifierData *md, float *r_evaluation_ms, float *r_core_ms)
 {
-  const auto *rt = static_cast<const SubdAffectorRuntime *>(md->runtime);
-  *r_evaluation_ms = rt ? rt->evaluation_ms.load(std::memory_order_relaxed) : 0.0f;
-  *r_core_ms = rt ? rt->core_ms.load(std::memory_order_relaxed) : 0.0f;
+  read_timings(md, r_evaluation_ms, r_core_ms);
 }
 
 static void update_depsgraph(ModifierData *md, const ModifierUpdateDepsgraphContext *ctx)

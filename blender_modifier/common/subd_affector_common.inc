@@ -471,6 +471,15 @@ void timing_end(ModifierData *md, const ModifierEvalContext *ctx, const Clock::t
   }
 }
 
+/** The last evaluation's timings of an original modifier, in milliseconds (0 before the first):
+ * the body of each layer's MOD_subdaffector_timings (what RNA reads). */
+void read_timings(const ModifierData *md, float *r_evaluation_ms, float *r_core_ms)
+{
+  const auto *rt = static_cast<const SubdAffectorRuntime *>(md->runtime);
+  *r_evaluation_ms = rt ? rt->evaluation_ms.load(std::memory_order_relaxed) : 0.0f;
+  *r_core_ms = rt ? rt->core_ms.load(std::memory_order_relaxed) : 0.0f;
+}
+
 /* Callbacks whose bodies are the same in every Blender (the including file names them in its
  * ModifierTypeInfo). */
 

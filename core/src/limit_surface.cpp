@@ -483,15 +483,15 @@ std::shared_ptr<const LimitSurface> LimitSurface::build(const CageTopology& topo
   std::unique_ptr<Far::TopologyRefiner> refiner =
       make_refiner(topology, crease_pairs, crease_weights, corner_ids, corner_weights);
 
-  Far::PatchTableFactory::Options popt(static_cast<unsigned>(sharp_level(topology, options)));
+  const int sharp = sharp_level(topology, options);
+  Far::PatchTableFactory::Options popt(static_cast<unsigned>(sharp));
   popt.SetEndCapType(Far::PatchTableFactory::Options::ENDCAP_GREGORY_BASIS);
   popt.useInfSharpPatch = true;
   popt.useSingleCreasePatch =
       false;  // creases are isolated instead: every patch is B-spline/Gregory
   popt.SetPatchPrecision<double>();
   Far::TopologyRefiner::AdaptiveOptions aopt = popt.GetRefineAdaptiveOptions();
-  aopt.SetSecondaryLevel(has_dart(topology) ? sharp_level(topology, options)
-                                            : options.smooth_level);
+  aopt.SetSecondaryLevel(has_dart(topology) ? sharp : options.smooth_level);
   refiner->RefineAdaptive(aopt);
   // The patch table and the subdivision masks only read the refiner: built side by side (the
   // factory is serial).

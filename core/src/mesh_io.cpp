@@ -29,10 +29,10 @@ namespace {
 
 using namespace OpenMesh;
 
+/// Collects OpenMesh's vertices; faces are only counted (they come from scan_obj's records).
 class CollectingImporter : public IO::BaseImporter {
  public:
   explicit CollectingImporter(PolyMesh& m) : mesh_(m) {}
-  bool bad_index = false;
 
   VertexHandle add_vertex(const Vec3f& p) override {
     mesh_.positions.insert(mesh_.positions.end(), {p[0], p[1], p[2]});
@@ -42,16 +42,9 @@ class CollectingImporter : public IO::BaseImporter {
     return add_vertex(Vec3f(float(p[0]), float(p[1]), float(p[2])));
   }
   VertexHandle add_vertex() override { return add_vertex(Vec3f(0, 0, 0)); }
-  FaceHandle add_face(const VHandles& idx) override {
-    mesh_.face_sizes.push_back(static_cast<int>(idx.size()));
-    for (const VertexHandle& v : idx) {
-      if (v.idx() < 0) bad_index = true;
-      mesh_.face_vertices.push_back(v.idx());
-    }
-    return FaceHandle(static_cast<int>(mesh_.face_sizes.size()) - 1);
-  }
+  FaceHandle add_face(const VHandles&) override { return FaceHandle(static_cast<int>(faces_++)); }
   size_t n_vertices() const override { return mesh_.vertex_count(); }
-  size_t n_faces() const override { return mesh_.face_sizes.size(); }
+  size_t n_faces() const override { return faces_; }
   size_t n_edges() const override { return 0; }
 
   // Everything else the reader may report (normals, UVs, colours, materials) is ignored.
@@ -93,6 +86,7 @@ class CollectingImporter : public IO::BaseImporter {
 
  private:
   PolyMesh& mesh_;
+  size_t faces_ = 0;
 };
 
 std::mutex g_reader_mutex;  // OpenMesh's IOManager and error streams are process-wide
@@ -188,11 +182,9 @@ static PolyMesh read_obj_with(const std::string& path, const ObjSideInfo& info) 
   }
   if (!ok && mesh.vertex_count() == 0)
     throw Error(ErrorCode::Parse, "'" + path + "' is not a readable OBJ file or has no vertices");
-  if (importer.bad_index || info.bad_index_line != 0)
-    throw Error(ErrorCode::Parse,
-                "'" + path + "'" +
-                    (info.bad_index_line ? ":" + std::to_string(info.bad_index_line) : "") +
-                    " has a face with a vertex index out of range");
+  if (info.bad_index_line != 0)
+    throw Error(ErrorCode::Parse, "'" + path + "':" + std::to_string(info.bad_index_line) +
+                                      " has a face with a vertex index out of range");
   if (mesh.vertex_count() != info.vertex_records)
     throw Error(ErrorCode::Parse, "'" + path + "': " + std::to_string(info.vertex_records) +
                                       " vertex records but " + std::to_string(mesh.vertex_count()) +

@@ -89,6 +89,17 @@ def evaluated(ob):
     return [v.co.copy() for v in ob_eval.data.vertices]
 
 
+def assert_rigid_motion_of_affector_vertices(test, cage, skin, mod, rest, diag, M, tol):
+    """Moves every affector vertex by the rigid motion M and checks, for each frame type, that the
+    skin's evaluated positions are its rest positions moved by M within tol * diag."""
+    for v in cage.data.vertices:
+        v.co = M @ v.co
+    cage.data.update()
+    for frame_type in ('POLY', 'LIMIT', 'POLY_TRANSLATION'):
+        mod.frame_type = frame_type
+        test.assertLess(max_distance(evaluated(skin), [M @ p for p in rest]), tol * diag, frame_type)
+
+
 def input_positions(ob):
     return [v.co.copy() for v in ob.data.vertices]
 

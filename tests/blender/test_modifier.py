@@ -118,14 +118,8 @@ class RigidMotion(T.unittest.TestCase):
 
     def test_rigid_motion_of_the_affector_vertices(self):
         M = Matrix.Translation((-0.4, 0.9, 0.2)) @ Matrix.Rotation(-0.9, 4, Vector((0, 1, 1)).normalized())
-        for v in self.cage.data.vertices:
-            v.co = M @ v.co
-        self.cage.data.update()
-        for frame_type in ('POLY', 'LIMIT', 'POLY_TRANSLATION'):
-            self.mod.frame_type = frame_type
-            got = T.evaluated(self.skin)
-            self.assertLess(T.max_distance(got, [M @ p for p in self.rest]), TOL * self.diag * 4,
-                            frame_type)
+        T.assert_rigid_motion_of_affector_vertices(self, self.cage, self.skin, self.mod, self.rest,
+                                                   self.diag, M, TOL * 4)
 
 
 class NonManifold(T.unittest.TestCase):
@@ -161,14 +155,8 @@ class NonManifold(T.unittest.TestCase):
 
     def test_rigid_motion_of_the_affector_vertices(self):
         M = Matrix.Translation((0.7, -0.2, 1.1)) @ Matrix.Rotation(1.3, 4, Vector((1, -1, 2)).normalized())
-        for v in self.cage.data.vertices:
-            v.co = M @ v.co
-        self.cage.data.update()
-        for frame_type in ('POLY', 'LIMIT', 'POLY_TRANSLATION'):
-            self.mod.frame_type = frame_type
-            got = T.evaluated(self.skin)
-            self.assertLess(T.max_distance(got, [M @ p for p in self.rest]), TOL * self.diag * 4,
-                            frame_type)
+        T.assert_rigid_motion_of_affector_vertices(self, self.cage, self.skin, self.mod, self.rest,
+                                                   self.diag, M, TOL * 4)
 
 
 class BoundarySmooth(T.unittest.TestCase):
