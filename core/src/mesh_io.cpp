@@ -1,9 +1,10 @@
 // OBJ input through OpenMesh's reader with a collecting importer, which keeps the vertices as
-// the file lists them (no topology is built, so non-manifold meshes load intact). Faces are taken
-// from the file's face records as they are: OpenMesh's reader rewrites a face that repeats a
-// vertex (drops the repeat, or the whole face below three distinct vertices), and OpenSubdiv's
-// non-manifold shapes are made of exactly such faces. The same line scan reads OpenSubdiv's `t`
-// tags, which OpenMesh does not interpret.
+// the file lists them. OpenMesh is given only the file's vertex records: faces are taken from the
+// file's face records as they are, because OpenMesh's reader rewrites a face that repeats a vertex
+// (drops the repeat, or the whole face below three distinct vertices), OpenSubdiv's non-manifold
+// shapes are made of exactly such faces, and its face parser asserts (aborts the process) on
+// records it cannot split into vertices. The same line scan reads OpenSubdiv's `t` tags, which
+// OpenMesh does not interpret.
 #include "ptframes/mesh_io.h"
 
 #include <OpenMesh/Core/IO/IOManager.hh>
@@ -29,7 +30,7 @@ namespace {
 
 using namespace OpenMesh;
 
-/// Collects OpenMesh's vertices; faces are only counted (they come from scan_obj's records).
+/// Collects OpenMesh's vertices (it is given no face records: those come from scan_obj).
 class CollectingImporter : public IO::BaseImporter {
  public:
   explicit CollectingImporter(PolyMesh& m) : mesh_(m) {}
@@ -98,8 +99,9 @@ struct ObjSideInfo {
   std::vector<int> face_sizes;     ///< corners of each face record
   std::vector<int> face_vertices;  ///< their vertex indices (0-based, relative ones resolved)
   size_t vertex_records = 0;       ///< `v` records
+  std::string vertex_text;         ///< the `v` records, one per line: all OpenMesh reads
   size_t bad_index_line = 0;  ///< first face record with an index 0 or before vertex 1, 0: none
-  size_t malformed_face_line = 0;  ///< first face record OpenMesh's reader would assert on, 0: none
+  size_t malformed_face_line = 0;  ///< first face record with a corner that has no vertex, 0: none
   std::string malformed_token;
   std::vector<std::pair<size_t, std::string>> tags;  // line number, text after "t "
 };
@@ -124,11 +126,11 @@ ObjSideInfo scan_obj(const std::string& path) {
     tokens >> keyword;
     if (keyword == "v") {
       ++info.vertex_records;
+      info.vertex_text.append(record).push_back('\n');
     } else if (keyword == "f") {
       info.face_lines.push_back(no);
       // A corner is "v", "v/vt", "v/vt/vn" or "v//vn"; v counts from 1, or back from the last
-      // vertex read when negative. OpenMesh 9's reader asserts (aborts) on a corner without a
-      // vertex index ("/1/2"): those records are refused before it sees them.
+      // vertex read when negative; a corner without a vertex index ("/1/2") is refused.
       std::string tok;
       int corners = 0;
       while (info.malformed_face_line == 0 && tokens >> tok) {
@@ -173,8 +175,9 @@ static PolyMesh read_obj_with(const std::string& path, const ObjSideInfo& info) 
   IO::Options opt;
   bool ok;
   try {
+    std::istringstream vertices(info.vertex_text);
     std::lock_guard<std::mutex> lock(g_reader_mutex);
-    ok = IO::IOManager().read(path, importer, opt);
+    ok = IO::IOManager().read(vertices, ".obj", importer, opt);
   } catch (const std::bad_alloc&) {
     throw;
   } catch (const std::exception& e) {  // the reader's own failures become ours

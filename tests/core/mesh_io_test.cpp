@@ -156,6 +156,20 @@ TEST(MeshIo, FaceCornerWithoutVertexIndexIsRefused) {
       ErrorCode::Parse, ":4: face corner '/0' does not start with a vertex index");
 }
 
+TEST(MeshIo, OpenMeshSeesNoFaceRecord) {
+  // Found by fuzz_obj_reader a third time: OpenMesh's face parser asserts (aborts the process) on
+  // face records it splits into no vertex. It is given the vertex records only, so any face
+  // record, however malformed, gets our own error.
+  for (const char* face : {"f\n", "f \t\n", "f\v\n", "f 1/", "f -1 -2 -9\n"}) {
+    const std::string text = std::string("v 0 0 0\nv 1 0 0\nv 0 1 0\n") + face;
+    EXPECT_THROW(read_obj(temp_file("face.obj", text)), Error) << face;
+  }
+  // Vertex records between and after faces still count, in order.
+  const PolyMesh m = read_obj(temp_file("mixed.obj", "v 0 0 0\nv 1 0 0\nf 1 2 3\nv 0 1 0\n"));
+  EXPECT_EQ(m.positions, (std::vector<float>{0, 0, 0, 1, 0, 0, 0, 1, 0}));
+  EXPECT_EQ(m.face_vertices, (std::vector<int>{0, 1, 2}));
+}
+
 TEST(MeshIo, WritesAndReadsBackExactly) {
   PolyMesh m = test::skin_grid(0, 1, 3, 0, 1, 2, 0.123456789);
   m.positions[4] = 1.0f / 3.0f;
