@@ -11,6 +11,14 @@ OUT/summary.json.
 
     build/blender/bin/blender -b --factory-startup --python scripts/ptf_regression.py -- \\
         [--out DIR] [--update] [--only NAME ...] [--override-frame-type T] [--references DIR]
+        [--files A.blend ... [--frames F ...]] [--list]
+
+--files adds regression scenes saved as .blend files (an asset's own scene: its cameras, its
+animation): each is opened, given the same fixed Workbench settings, its SubD Affector modifiers
+not bound yet are bound at the frame it opens on, and every frame of its range (or --frames) is
+rendered through every camera and compared like the built-in scenes, named after the file (its
+name without .blend, characters other than letters, digits, - and _ as _). With --files only the
+files run, unless --only names built-in scenes too. --list prints the built-in scenes' names.
 
 --update rewrites the references of the scenes run from this run's renders and positions.
 --override-frame-type forces every SubD Affector modifier to frame type T (the references then
@@ -23,6 +31,7 @@ import argparse
 import glob
 import json
 import os
+import re
 import shutil
 import sys
 import time
@@ -30,6 +39,7 @@ import traceback
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(REPO, "scripts"))
+from ptframes_tools import batch  # noqa: E402
 from ptframes_tools import regression_compare as compare  # noqa: E402
 from ptframes_tools import regression_scenes as scenes  # noqa: E402
 
@@ -56,10 +66,39 @@ def parse_args(argv):
                     help="run only these scenes (%s)" % ", ".join(names))
     ap.add_argument("--override-frame-type", choices=scenes.FRAME_TYPES,
                     help="force every SubD Affector modifier to this frame type")
+    ap.add_argument("--files", nargs="+", metavar="FILE",
+                    help="also run these .blend files as regression scenes (see above)")
+    ap.add_argument("--frames", nargs="+", type=int, metavar="F",
+                    help="frames to render of the --files scenes (default: each file's range)")
+    ap.add_argument("--list", action="store_true",
+                    help="print the built-in scenes' names and exit")
     args = ap.parse_args(argv)
     if args.update and args.override_frame_type:
         ap.error("--update with --override-frame-type would store wrong references")
+    if args.frames and not args.files:
+        ap.error("--frames goes with --files (the built-in scenes have their own frames)")
+    args.file_scenes = []
+    if args.files:
+        taken = {name: "the built-in scene %s" % name for name in names}
+        for path in batch.unique_sorted_files(args.files):
+            if not os.path.isfile(path):
+                ap.error("%s: no such file" % path)
+            name = file_scene_name(path)
+            if name in taken:
+                ap.error("%s and %s would both be the scene %s: rename one"
+                         % (taken[name], path, name))
+            taken[name] = path
+            args.file_scenes.append((name, path))
     return args
+
+
+def file_scene_name(path):
+    """The scene name of a .blend file: its name without .blend, characters other than letters,
+    digits, '-' and '_' as '_' (image names are SCENE.fFRAME.CAMERA.png)."""
+    stem = os.path.basename(path)
+    if stem.lower().endswith(".blend"):
+        stem = stem[:-len(".blend")]
+    return re.sub(r"[^A-Za-z0-9_-]", "_", stem) or "_"
 
 
 def image_name(scene, frame, camera):
@@ -67,23 +106,44 @@ def image_name(scene, frame, camera):
     return "%s.f%d.%s.png" % (scene, frame, camera)
 
 
-def run_scene(spec, args):
-    """Builds, binds, poses and renders one scene (its earlier renders in OUT removed first).
-    Returns its report (with an error when the scene could not be run, no checks yet), the
-    evaluated positions (frame -> object -> N x 3) and the renders as (frame, camera, file)."""
-    report = compare.SceneReport(spec.name, spec.title)
-    image_dir = os.path.join(args.out, "images")
-    for old in glob.glob(os.path.join(image_dir, spec.name + ".*.png")):
-        os.remove(old)
+def prepare_built_in(spec, args):
+    """Builds a built-in scene and binds it; returns (bind problems, frames to render)."""
     scenes.build(spec)
     if args.override_frame_type:
         scenes.override_frame_type(args.override_frame_type)
-    problems = scenes.bind_all()
+    return scenes.bind_all(), scenes.FRAMES
+
+
+def prepare_file(path, args):
+    """Opens a scene file, applies the fixed render settings and binds what is not bound yet;
+    returns (bind problems, frames to render)."""
+    import bpy  # only inside Blender; the module's other parts are plain Python
+    bpy.ops.wm.open_mainfile(filepath=path, load_ui=False)
+    scene = bpy.context.scene
+    scenes.setup_render(scene)
+    if args.override_frame_type:
+        scenes.override_frame_type(args.override_frame_type)
+    problems = scenes.bind_all(only_unbound=True)
+    if not scenes.cameras():
+        problems.append("the scene has no camera")
+    frames = args.frames or list(range(scene.frame_start, scene.frame_end + 1))
+    return problems, frames
+
+
+def run_scene(report, prepare, args):
+    """Builds or opens, binds, poses and renders one scene (its earlier renders in OUT removed
+    first); prepare() sets it up (prepare_built_in, prepare_file). Returns its report (with an
+    error when the scene could not be run, no checks yet), the evaluated positions (frame ->
+    object -> N x 3) and the renders as (frame, camera, file)."""
+    image_dir = os.path.join(args.out, "images")
+    for old in glob.glob(os.path.join(glob.escape(image_dir), report.name + ".*.png")):
+        os.remove(old)
+    problems, frames = prepare()
     if problems:
         report.error = "bind failed: " + "; ".join(problems)
         return report, {}, []
     positions, rendered = {}, []
-    for frame in scenes.FRAMES:
+    for frame in frames:
         scenes.set_frame(frame)
         problems = scenes.modifier_errors()
         if problems:
@@ -92,7 +152,7 @@ def run_scene(spec, args):
         positions[frame] = {ob.name: scenes.evaluated_positions(ob)
                             for ob in scenes.deformed_objects()}
         for camera in scenes.cameras():
-            name = image_name(spec.name, frame, camera.name)
+            name = image_name(report.name, frame, camera.name)
             scenes.render(camera, os.path.join(image_dir, name))
             rendered.append((frame, camera.name, name))
     return report, positions, rendered
@@ -151,41 +211,53 @@ def update_scene(report, positions, rendered, args):
         % (report.name, len(rendered), report.name, args.references))
 
 
+def selected_scenes(args):
+    """(empty SceneReport, prepare callable) of every scene this run runs, in report order: the
+    built-in ones (all of them, or --only's; none with --files but no --only), then the files."""
+    chosen = []
+    if args.only or not args.files:
+        chosen = [(compare.SceneReport(spec.name, spec.title),
+                   lambda spec=spec: prepare_built_in(spec, args))
+                  for spec in scenes.SCENES if not args.only or spec.name in args.only]
+    chosen += [(compare.SceneReport(name, path, file=path),
+                lambda path=path: prepare_file(path, args))
+               for name, path in args.file_scenes]
+    return chosen
+
+
 def main(argv):
     args = parse_args(argv)
+    if args.list:
+        for spec in scenes.SCENES:
+            print(spec.name)
+        return 0
     args.out = os.path.abspath(args.out)
     args.references = os.path.abspath(args.references)
     os.makedirs(os.path.join(args.out, "images"), exist_ok=True)
-    selected = [s for s in scenes.SCENES if not args.only or s.name in args.only]
     started = time.time()
     reports = []
-    for spec in selected:
+    for empty, prepare in selected_scenes(args):
         t0 = time.time()
         try:
-            report, positions, rendered = run_scene(spec, args)
+            report, positions, rendered = run_scene(empty, prepare, args)
         except Exception:  # a broken scene is a failure of this scene, the others still run
-            report, positions, rendered = compare.SceneReport(spec.name, spec.title), {}, []
+            report, positions, rendered = empty, {}, []
             report.error = "exception: " + traceback.format_exc().strip().splitlines()[-1]
             traceback.print_exc()
         if not report.error:
             (update_scene if args.update else check_scene)(report, positions, rendered, args)
+        report.seconds = time.time() - t0
         reports.append(report)
         verdict = "FAIL" if not report.passed else "UPDATED" if args.update else "PASS"
         say("%s %s (%d images, %d geometry checks, %.1f s)"
-            % (verdict, spec.name, len(report.images), len(report.geometry), time.time() - t0))
+            % (verdict, report.name, len(report.images), len(report.geometry), report.seconds))
         for line in report.failures():
             say("  FAIL " + line)
-    notes = []
-    if args.override_frame_type:
-        notes.append("Every SubD Affector modifier was forced to frame type %s."
-                     % args.override_frame_type)
-    if args.update:
-        notes.append("References rewritten in %s." % args.references)
-    title = "SubD Affector regression renders"
+    notes = compare.report_notes(args.override_frame_type, args.update, args.references)
     report_path = os.path.join(args.out, "report.html")
-    compare.write_report(report_path, title, reports, notes)
+    compare.write_report(report_path, compare.TITLE, reports, notes)
     with open(os.path.join(args.out, "summary.json"), "w") as f:
-        json.dump(compare.summary(reports), f, indent=1)
+        json.dump(compare.summary(reports, compare.TITLE, notes), f, indent=1)
     failed = [r.name for r in reports if not r.passed]
     say("report: %s (%.1f s)" % (report_path, time.time() - started))
     if failed:

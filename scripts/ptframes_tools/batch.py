@@ -7,6 +7,8 @@ entry point is scripts/ptf_rebind.py; it imports this module as ``ptframes_tools
 import argparse
 import collections
 import fnmatch
+import glob
+import hashlib
 import json
 import os
 import re
@@ -21,7 +23,8 @@ USAGE = """
       [--report REPORT.json] [--shard I/N]
   blender -b --factory-startup --python scripts/ptf_rebind.py --
       --files A.blend [B.blend ...] [--objects GLOB] [--modifiers GLOB]
-      [--output-dir DIR | --in-place] [--report REPORT.json] [--shard I/N]"""
+      [--output-dir DIR | --in-place] [--report REPORT.json] [--shard I/N]
+  either form also: [--skip-unchanged PREVIOUS.json [--force]] [--timings TIMINGS.json]"""
 
 DESCRIPTION = """\
 Rebinds SubD Affector modifiers: each modifier whose object name matches --objects and whose
@@ -39,7 +42,22 @@ duplicates removed) with --files, else the matching objects sorted by name. In t
 form shards share one file: run them one after another with --in-place, or give each its own
 --output.
 
-Exit status: 0 when everything rebound, 1 when anything failed, 2 on a usage error."""
+--skip-unchanged PREVIOUS.json (repeatable) leaves a file alone when every matching modifier in
+it was rebound (status ok or skipped) in one of these reports against the same binding state,
+and the file's destination exists: the state is a content hash of what the binding depends on
+(the affector's topology, positions and creases as evaluated, the skin's rest mesh and the
+modifiers before it, both objects' transforms, the modifier's settings). Every record then carries
+its "state"; a report that does not exist yet skips nothing, so a pipeline can pass the same path
+to --report and --skip-unchanged on every run. A file with any change is rebound whole. --force
+rebinds everything all the same (and still records the states).
+
+--timings TIMINGS.json writes when the script started and, per file, the seconds spent opening,
+working on and saving it (the farm's overhead figures, scripts/ptf_farm.py). The report and the
+timings are rewritten as files finish (at most once a second), so an interrupted run leaves the
+records of the files it finished.
+
+Exit status: 0 when everything rebound (or was skipped), 1 when anything failed, 2 on a usage
+error."""
 
 Shard = collections.namedtuple("Shard", "index count")
 Shard.__doc__ = "Shard `index` (0-based) of `count`: the items whose position % count == index."
@@ -98,6 +116,13 @@ def build_parser():
                              "vertices_bound, seconds, status, message)")
     parser.add_argument("--shard", type=_shard_type, default=ALL, metavar="I/N",
                         help="process only shard I of N (see below)")
+    parser.add_argument("--skip-unchanged", action="append", default=[], metavar="PREVIOUS.json",
+                        help="skip files rebound against the same state in this report "
+                             "(repeatable; see below)")
+    parser.add_argument("--force", action="store_true",
+                        help="with --skip-unchanged: rebind every file all the same")
+    parser.add_argument("--timings", metavar="TIMINGS.json",
+                        help="write per-file open / work / save seconds (see below)")
     return parser
 
 
@@ -136,6 +161,8 @@ def parse_args(argv, open_file=""):
     the usage and exit with status 2."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.force and not args.skip_unchanged:
+        parser.error("--force overrides --skip-unchanged: without it nothing is skipped anyway")
     if args.files:
         if args.output:
             parser.error("--output names one file; with --files use --output-dir DIR")
@@ -178,10 +205,12 @@ def matches(name, pattern):
     return fnmatch.fnmatchcase(name, pattern)
 
 
-def record(file, object_name, modifier_name, vertices_bound=0, seconds=0.0, error=""):
+def record(file, object_name, modifier_name, vertices_bound=0, seconds=0.0, error="",
+           state=None):
     """One report record: status "error" when `error` (the message) is not empty, else "ok".
-    Errors about a whole file (it cannot be opened or saved) have no object and modifier."""
-    return {
+    Errors about a whole file (it cannot be opened or saved) have no object and modifier.
+    `state` (the binding state's digest, see state_digest) is recorded when given."""
+    rec = {
         "file": file,
         "object": object_name,
         "modifier": modifier_name,
@@ -190,11 +219,85 @@ def record(file, object_name, modifier_name, vertices_bound=0, seconds=0.0, erro
         "status": "error" if error else "ok",
         "message": error,
     }
+    if state is not None:
+        rec["state"] = state
+    return rec
+
+
+def skipped_record(file, previous, state):
+    """The record of a modifier left alone because `previous` (its record in an earlier report)
+    has the same binding state: status "skipped", the vertices bound back then."""
+    rec = record(file, previous["object"], previous["modifier"], previous["vertices_bound"],
+                 state=state)
+    rec["status"] = "skipped"
+    rec["message"] = "unchanged since its last rebind (state %s)" % state[:12]
+    return rec
+
+
+def state_digest(parts):
+    """The binding state: a SHA-256 hex digest of `parts`, (label, value) pairs in order, values
+    bytes (hashed as they are) or anything JSON can write (hashed as canonical JSON). Each part's
+    label and length go in first, so different part lists never give the same byte stream."""
+    digest = hashlib.sha256()
+    for label, value in parts:
+        if isinstance(value, (bytes, bytearray, memoryview)):
+            data = bytes(value)
+        else:
+            data = json.dumps(value, sort_keys=True, separators=(",", ":")).encode("utf-8")
+        digest.update(("%s\0%d\0" % (label, len(data))).encode("utf-8"))
+        digest.update(data)
+    return digest.hexdigest()
+
+
+def read_previous_states(paths):
+    """{(real path of the file, object, modifier): record} of the records in the reports at
+    `paths` that rebound (status ok or skipped) with a recorded state; later reports override
+    earlier ones. A report that does not exist is no error (nothing to skip yet); one that cannot
+    be read raises ValueError, saying which."""
+    found = {}
+    for path in paths:
+        if not os.path.exists(path):
+            continue
+        try:
+            with open(path, encoding="utf-8") as f:
+                records = json.load(f)
+            if not isinstance(records, list):
+                raise ValueError("not a list of records")
+            for rec in records:
+                if rec.get("status") in ("ok", "skipped") and rec.get("state") \
+                        and rec.get("object") is not None:
+                    key = (os.path.realpath(rec["file"]), rec["object"], rec["modifier"])
+                    found[key] = rec
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+            raise ValueError("cannot read the report %s: %s" % (path, e))
+    return found
+
+
+def unchanged(path, states, previous, dest):
+    """The earlier records when every (object, modifier) in `states` ({(object, modifier):
+    state} of one file) has the same state in `previous` (see read_previous_states) and the
+    destination `dest` exists (None: a dry run, nothing to check); else None. A file without
+    matching modifiers is never "unchanged": there is nothing to compare."""
+    if not states or (dest is not None and not os.path.exists(dest)):
+        return None
+    real = os.path.realpath(path)
+    earlier = []
+    for (object_name, modifier_name), state in states.items():
+        rec = previous.get((real, object_name, modifier_name))
+        if rec is None or rec["state"] != state:
+            return None
+        earlier.append(rec)
+    return earlier
 
 
 def failed(records):
     """The records with status "error"."""
     return [r for r in records if r["status"] == "error"]
+
+
+def skipped(records):
+    """The records with status "skipped"."""
+    return [r for r in records if r["status"] == "skipped"]
 
 
 def save_plan(source, records, args):
@@ -220,14 +323,17 @@ def progress_line(rec):
         where += ": %s / %s" % (rec["object"], rec["modifier"])
     if rec["status"] == "error":
         return "[rebind] %s: FAILED: %s" % (where, rec["message"])
+    if rec["status"] == "skipped":
+        return "[rebind] %s: skipped, %s" % (where, rec["message"])
     return "[rebind] %s: %d vertices bound in %.2f s" % (where, rec["vertices_bound"],
                                                           rec["seconds"])
 
 
 def summary(records):
-    """The closing line, "N rebound, M failed"."""
-    bad = len(failed(records))
-    return "%d rebound, %d failed" % (len(records) - bad, bad)
+    """The closing line, "N rebound, M failed" (and ", K skipped (unchanged)" when any were)."""
+    bad, left = len(failed(records)), len(skipped(records))
+    line = "%d rebound, %d failed" % (len(records) - bad - left, bad)
+    return line + (", %d skipped (unchanged)" % left if left else "")
 
 
 def exit_status(records):
@@ -240,6 +346,14 @@ def temp_path(dest, token):
     os.replace renames within one file system), unique by `token`."""
     folder, name = os.path.split(os.path.abspath(dest))
     return os.path.join(folder, ".%s.%s.tmp" % (name, token))
+
+
+def stray_temp_files(dest):
+    """Temporary files of saves to `dest` that never finished (their process was killed before
+    it could remove them; see atomic_save)."""
+    folder, name = os.path.split(os.path.realpath(dest))
+    pattern = temp_path(os.path.join(glob.escape(folder), glob.escape(name)), "*")
+    return sorted(glob.glob(pattern) + glob.glob(pattern + "@"))
 
 
 def atomic_save(dest, write):
@@ -264,10 +378,15 @@ def atomic_save(dest, write):
     return dest
 
 
-def write_report(path, records):
-    """Writes the records as a JSON list (atomically, see atomic_save)."""
+def write_json(path, data):
+    """Writes `data` as indented JSON (atomically, see atomic_save); returns the path."""
     def write(tmp):
         with open(tmp, "w", encoding="utf-8") as f:
-            json.dump(records, f, indent=2)
+            json.dump(data, f, indent=2)
             f.write("\n")
     return atomic_save(path, write)
+
+
+def write_report(path, records):
+    """Writes the records as a JSON list (atomically, see atomic_save)."""
+    return write_json(path, records)

@@ -2,7 +2,8 @@
 place the tools and tests ask. Everything else in bpy they use is the same in both.
 
 - Edge creases: Blender 3.x has `MeshEdge.crease`; 4.0 removed it for the float attribute
-  `crease_edge` on the edge domain (created on first use).
+  `crease_edge` on the edge domain (created on first use). Vertex creases: the `vertex_creases`
+  layer in 3.x, the `crease_vert` attribute in 4.x (read by crease_values).
 """
 import bpy
 
@@ -34,3 +35,20 @@ def set_edge_crease(mesh, edge_index, value):
         mesh.edges[edge_index].crease = value
     else:
         _crease_attribute(mesh, create=True).data[edge_index].value = value
+
+
+def crease_values(mesh):
+    """(edge creases, vertex creases) of `mesh`: lists of floats in [0, 1], one per edge and one
+    per vertex (zeros where the mesh has no crease layer). Blender 3.x keeps vertex creases in the
+    `vertex_creases` layer, 4.x in the `crease_vert` attribute."""
+    edges, verts = [0.0] * len(mesh.edges), [0.0] * len(mesh.vertices)
+    if not CREASES_ARE_ATTRIBUTES:
+        mesh.edges.foreach_get("crease", edges)
+        if len(mesh.vertex_creases):
+            mesh.vertex_creases[0].data.foreach_get("value", verts)
+        return edges, verts
+    for name, values in (("crease_edge", edges), ("crease_vert", verts)):
+        attr = mesh.attributes.get(name)
+        if attr is not None:
+            attr.data.foreach_get("value", values)
+    return edges, verts

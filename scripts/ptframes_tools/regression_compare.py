@@ -306,12 +306,16 @@ class GeometryCheck:
 
 @dataclass
 class SceneReport:
-    """Every check of one regression scene; error is set when the scene could not be run."""
+    """Every check of one regression scene; error is set when the scene could not be run. file
+    is the .blend file of a scene read from a file ("" for one built in code); seconds what
+    running it took."""
     name: str
     title: str
     images: List[ImageCheck] = field(default_factory=list)
     geometry: List[GeometryCheck] = field(default_factory=list)
     error: str = ""
+    file: str = ""
+    seconds: float = 0.0
 
     @property
     def passed(self):
@@ -329,26 +333,63 @@ class SceneReport:
         return lines
 
 
-def summary(scenes):
-    """A JSON-ready summary of the checks (for scripts and tests)."""
+TITLE = "SubD Affector regression renders"
+
+
+def summary(scenes, title=TITLE, notes=()):
+    """A JSON-ready summary of the checks (for scripts and tests). It holds everything the HTML
+    report shows (scene_reports reads it back), so that reports of scenes run apart, e.g. by the
+    farm's tasks (scripts/ptf_farm.py), merge into the report one run would have written."""
     return {
         "passed": all(s.passed for s in scenes),
+        "title": title,
+        "notes": list(notes),
         "thresholds": {"pixel_threshold": PIXEL_THRESHOLD, "fail_fraction": FAIL_FRACTION,
                        "mean_threshold": MEAN_THRESHOLD, "position_tolerance": POSITION_TOLERANCE},
         "scenes": [{
             "name": s.name,
+            "title": s.title,
+            "file": s.file,
+            "seconds": round(s.seconds, 3),
             "passed": s.passed,
             "error": s.error,
             "images": [{"frame": c.frame, "camera": c.camera, "passed": c.result.passed,
+                        "reference": c.reference, "image": c.image, "difference": c.difference,
+                        "differing_pixels": c.result.differing_pixels,
                         "differing_fraction": c.result.differing_fraction,
                         "max_difference": c.result.max_difference,
                         "mean_difference": c.result.mean_difference,
                         "message": c.result.message} for c in s.images],
             "geometry": [{"frame": c.frame, "object": c.obj, "passed": c.result.passed,
-                          "max_deviation": c.result.max_deviation,
+                          "max_deviation": c.result.max_deviation, "vertex": c.result.vertex,
                           "message": c.result.message} for c in s.geometry],
         } for s in scenes],
     }
+
+
+def scene_reports(data):
+    """The SceneReports of a summary() (the inverse of summary's "scenes")."""
+    return [SceneReport(
+        s["name"], s["title"],
+        [ImageCheck(c["frame"], c["camera"], c["reference"], c["image"], c["difference"],
+                    ImageResult(c["passed"], c["differing_pixels"], c["differing_fraction"],
+                                c["max_difference"], c["mean_difference"], c["message"]))
+         for c in s["images"]],
+        [GeometryCheck(c["frame"], c["object"],
+                       GeometryResult(c["passed"], c["max_deviation"], c["vertex"], c["message"]))
+         for c in s["geometry"]],
+        s["error"], s["file"], s["seconds"]) for s in data["scenes"]]
+
+
+def report_notes(override_frame_type=None, update=False, references=""):
+    """The notes at the top of a report: what the run changed on purpose."""
+    notes = []
+    if override_frame_type:
+        notes.append("Every SubD Affector modifier was forced to frame type %s."
+                     % override_frame_type)
+    if update:
+        notes.append("References rewritten in %s." % references)
+    return notes
 
 
 _STYLE = """

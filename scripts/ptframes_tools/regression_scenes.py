@@ -348,12 +348,16 @@ def override_frame_type(frame_type):
             mod.frame_type = frame_type
 
 
-def bind_all():
-    """Binds every SubD Affector modifier (at the current frame); returns the problems, as
-    'object/modifier: message' lines (empty when every modifier is bound without error)."""
+def bind_all(only_unbound=False):
+    """Binds every SubD Affector modifier (at the current frame; with only_unbound the ones not
+    bound yet: the bind operator toggles, so a bound one pressed again would unbind); returns
+    the problems, as 'object/modifier: message' lines (empty when every modifier is bound
+    without error)."""
     problems = []
     for ob in deformed_objects():
         for mod in affector_modifiers(ob):
+            if only_unbound and mod.is_bound:
+                continue
             with bpy.context.temp_override(object=ob, active_object=ob):
                 bpy.ops.object.subd_affector_bind(modifier=mod.name)
     bpy.context.evaluated_depsgraph_get().update()
