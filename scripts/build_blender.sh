@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Builds Blender from Debian's source package with the SubD Affector modifier patched in.
 #
-#   scripts/build_blender.sh                          Blender 3.4.1 (Debian 12's)
-#   PTF_BLENDER_VERSION=4.3.2 scripts/build_blender.sh   Blender 4.3.2 (Debian 13's; issue 14: the
-#                                                     port is under way, not yet tested)
+#   scripts/build_blender.sh                              Blender 4.3.2 (Debian 13's source)
+#   PTF_BLENDER_VERSION=3.4.1 scripts/build_blender.sh    Blender 3.4.1 (Debian 12's), kept for
+#                                                         files and studios still on 3.x
 #
 # Configures the first time and builds incrementally after. Heavy state lives outside the clone, in
 # $PTF_CACHE (default ~/.cache/ptframes): the pristine source, the patched source and the build
@@ -15,7 +15,7 @@ set -euo pipefail
 
 repo=$(cd "$(dirname "$0")/.." && pwd)
 cache=${PTF_CACHE:-$HOME/.cache/ptframes}
-version=${PTF_BLENDER_VERSION:-3.4.1}
+version=${PTF_BLENDER_VERSION:-4.3.2}
 case "$version" in
   3.4.1) series=3.4 work=$cache/blender debian=3.4.1+dfsg-2 deps=(--blender) ;;
   4.3.2) series=4.3 work=$cache/blender-4.3 debian=4.3.2+dfsg-2 deps=(--blender --trixie-source) ;;
@@ -146,9 +146,13 @@ cp -a --remove-destination "$bld/install/." "$out/bin/"
 scripts_dir=$out/bin/$series/scripts
 # Linked, not copied (relative, inside this clone): the Blender of a clone always runs that clone's
 # tools, and scripts that import ptframes_tools get the same modules as the enabled add-on.
-rm -rf "$scripts_dir/addons/ptframes_tools" "$scripts_dir/startup/ptframes_startup.py"
-ln -s "$(realpath --relative-to="$scripts_dir/addons" "$repo/scripts/ptframes_tools")" \
-  "$scripts_dir/addons/ptframes_tools"
+# Blender 4.2+ searches its own scripts folder for add-ons only in addons_core/ (addons/ is for
+# the user's and extra script folders), 3.x in addons/.
+addons_dir=$scripts_dir/addons
+[ -d "$scripts_dir/addons_core" ] && addons_dir=$scripts_dir/addons_core
+rm -rf "$addons_dir/ptframes_tools" "$scripts_dir/startup/ptframes_startup.py"
+ln -s "$(realpath --relative-to="$addons_dir" "$repo/scripts/ptframes_tools")" \
+  "$addons_dir/ptframes_tools"
 ln -s "$(realpath --relative-to="$scripts_dir/startup" "$repo/scripts/ptframes_startup.py")" \
   "$scripts_dir/startup/ptframes_startup.py"
 # build/blender: the Blender built last (tests and tools find it there). A real directory there

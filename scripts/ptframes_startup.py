@@ -2,7 +2,7 @@
 Settings" (which disables every add-on that is not Blender's own default).
 
 scripts/build_blender.sh installs this file into Blender's scripts/startup folder and the add-on
-(scripts/ptframes_tools) into scripts/addons.
+(scripts/ptframes_tools) into scripts/addons (Blender 3.x) or scripts/addons_core (4.2 and later).
 """
 import sys
 

@@ -5,7 +5,8 @@
 #
 #   scripts/test.sh
 #
-# Environment: PTF_BUILD_DIR (default build), PTF_JOBS (default: all cores).
+# Environment: PTF_BLENDER_VERSION (4.3.2, or 3.4.1), PTF_BUILD_DIR (default build), PTF_JOBS
+# (default: all cores).
 set -euo pipefail
 repo=$(cd "$(dirname "$0")/.." && pwd)
 build=${PTF_BUILD_DIR:-$repo/build}
@@ -14,12 +15,21 @@ say() { printf '[test] %s\n' "$*"; }
 
 "$repo/scripts/install_deps.sh" --blender
 
-say "building the patched Blender (cold: about 30 min; afterwards seconds)"
-"$repo/scripts/build_blender.sh"
+version=${PTF_BLENDER_VERSION:-4.3.2}
+say "building the patched Blender $version (cold: about 45 min; afterwards seconds)"
+PTF_BLENDER_VERSION=$version "$repo/scripts/build_blender.sh"
+# A scene saved bound by Blender 3.4.1 must open in 4.3.2 bound (tests/blender/cross_version.py):
+# run when this clone has built both (PTF_BLENDER_VERSION=3.4.1 scripts/build_blender.sh once).
+writer=
+if [ "$version" = 4.3.2 ] && [ -x "$repo/build/blender-3.4.1/bin/blender" ]; then
+  writer=$repo/build/blender-3.4.1/bin/blender
+  say "also testing files saved by $writer"
+fi
 
 say "configuring $build"
 cmake -S "$repo" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release \
-  -DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DPTF_BLENDER="$repo/build/blender/bin/blender" \
+  -DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DPTF_BLENDER="$repo/build/blender-$version/bin/blender" \
+  -DPTF_BLENDER_WRITER="$writer" \
   -DPython3_EXECUTABLE=/usr/bin/python3 >/dev/null  # Debian's Python: it has python3-numpy
 say "building core, CLI, tests and benchmarks"
 cmake --build "$build" -j "$jobs"

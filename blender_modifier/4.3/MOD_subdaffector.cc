@@ -134,6 +134,17 @@ float crease_sharpness(const float crease)
   return blender::bke::subdiv::crease_to_sharpness(clamp_f(crease, 0.0f, 1.0f));
 }
 
+/** Whether `bound` is the sharpness of crease `crease`: as 4.x holds it, or as Blender 3.4 bound
+ * it. A 3.4 build bound the 8-bit value its files keep (k / 255, truncated: see its layer), but
+ * 3.4 also writes the float crease layer, which is what 4.x reads back from such a file; a binding
+ * made in 3.4 must still hold on the unedited affector. */
+bool is_bound_crease(const float bound, const float crease)
+{
+  const float c = clamp_f(crease, 0.0f, 1.0f);
+  return bound == crease_sharpness(c) ||
+         bound == crease_sharpness(float(int(c * 255.0f)) / 255.0f);
+}
+
 /** The cage topology (faces, creases as sharpness c*c*10) of an affector mesh. */
 void cage_topology(const Mesh *mesh, ptf::CageTopology &topology)
 {
@@ -197,8 +208,12 @@ bool same_topology(const Mesh *mesh, const ptf::CageTopology &bound)
     const Span<int2> edges = mesh->edges();
     for (const int i : edges.index_range()) {
       if (crease[i] > 0.0f) {
-        const ptf::EdgeSharpness now = {edges[i][0], edges[i][1], crease_sharpness(crease[i])};
-        if (next_edge >= bound.edge_sharpness.size() || !(bound.edge_sharpness[next_edge] == now))
+        if (next_edge >= bound.edge_sharpness.size()) {
+          return false;
+        }
+        const ptf::EdgeSharpness &was = bound.edge_sharpness[next_edge];
+        if (was.v0 != edges[i][0] || was.v1 != edges[i][1] ||
+            !is_bound_crease(was.sharpness, crease[i]))
         {
           return false;
         }
@@ -210,10 +225,12 @@ bool same_topology(const Mesh *mesh, const ptf::CageTopology &bound)
   if (const float *crease = vertex_creases(mesh)) {
     for (int i = 0; i < mesh->verts_num; i++) {
       if (crease[i] > 0.0f) {
+        if (next_vertex >= bound.vertex_sharpness.size()) {
+          return false;
+        }
+        /* Vertex creases were floats in 3.4's files too: bound exactly. */
         const ptf::VertexSharpness now = {i, crease_sharpness(crease[i])};
-        if (next_vertex >= bound.vertex_sharpness.size() ||
-            !(bound.vertex_sharpness[next_vertex] == now))
-        {
+        if (!(bound.vertex_sharpness[next_vertex] == now)) {
           return false;
         }
         next_vertex++;

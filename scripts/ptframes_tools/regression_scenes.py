@@ -172,11 +172,12 @@ def cube_cage(size=1.0):
 
 
 def build_creased_cube():
-    """A cube cage with its top rim fully creased (1.0) and one upright edge half creased (0.7),
+    """A cube cage with its top rim fully creased (1.0) and one upright edge semi-creased (0.6,
+    which Blender 3.4 files keep exactly as 153/255, so every Blender deforms it alike),
     a sphere skin inside; the top is lifted and twisted, one bottom corner pulled out."""
     verts, faces = cube_cage()
     cage = as_cage(mesh_object("cage", verts, faces))
-    creases = {(4, 5): 1.0, (5, 6): 1.0, (6, 7): 1.0, (4, 7): 1.0, (1, 5): 0.7}
+    creases = {(4, 5): 1.0, (5, 6): 1.0, (6, 7): 1.0, (4, 7): 1.0, (1, 5): 0.6}
     for edge in cage.data.edges:
         bpy_compat.set_edge_crease(cage.data, edge.index, creases.get(tuple(sorted(edge.vertices)), 0.0))
     posed = []

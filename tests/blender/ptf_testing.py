@@ -5,7 +5,9 @@ Each test file is run as
     blender -b --factory-startup --python-exit-code 1 --python tests/blender/test_X.py
 and exits non-zero when a test fails (see run()).
 """
+import ctypes
 import os
+import struct
 import sys
 import tempfile
 import unittest
@@ -112,6 +114,29 @@ def bbox_diagonal(points):
     lo = Vector((min(p.x for p in points), min(p.y for p in points), min(p.z for p in points)))
     hi = Vector((max(p.x for p in points), max(p.y for p in points), max(p.z for p in points)))
     return (hi - lo).length
+
+
+def save_with_modifier_type_number(mod, path, number):
+    """Saves the open file to `path` (uncompressed) with `mod`'s ModifierData.type written as
+    `number` instead of its own (200 for the SubD Affector): how files of builds patched before
+    2026-12, which stored it as 61, look. The field's offset is read from the live struct, the
+    struct found in the file by the modifier's name, which must be unique in the file."""
+    own = 200
+    address = mod.as_pointer()
+    live = ctypes.string_at(address, 256)
+    marker = mod.name.encode() + b"\0"
+    name_at = live.index(marker)
+    type_at = live.index(struct.pack("<i", own))  # ModifierData.type, before the name
+    assert type_at < name_at, "ModifierData.type not found before the name"
+    bpy.ops.wm.save_as_mainfile(filepath=path, compress=False)
+    with open(path, "rb") as f:
+        data = bytearray(f.read())
+    written = live[type_at:name_at + len(marker)]  # the struct from its type field to the name
+    assert data.count(written) == 1, "the modifier's struct is not unique in the file"
+    at = data.index(written)
+    data[at:at + 4] = struct.pack("<i", number)
+    with open(path, "wb") as f:
+        f.write(data)
 
 
 def temp_dir():

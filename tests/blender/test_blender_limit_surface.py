@@ -64,9 +64,23 @@ def blender_limit_distance(name, folder, boundary_override=None):
     with open(points, "w") as f:
         for v in T.evaluated(ob):
             f.write("v %.9g %.9g %.9g\n" % tuple(v))
+    affector = obj_path
+    with open(obj_path) as f:
+        lines = f.read().splitlines()
+    if len(me.polygons) != sum(1 for line in lines if line.startswith("f ")):
+        # Blender 4 drops a face with the vertices of another (catmark_val2_nonman's back-to-back
+        # pairs): the mesh Blender subdivides is then another cage, so ptframes binds that one.
+        # Vertices keep their indices, so the crease tags still apply; hole tags would not.
+        assert not any(line.startswith("t hole") for line in lines), name
+        print("%s: Blender holds %d of the file's faces" % (name, len(me.polygons)))
+        affector = os.path.join(folder, name + "_as_blender_holds_it.obj")
+        with open(affector, "w") as f:
+            f.writelines("v %.9g %.9g %.9g\n" % tuple(v.co) for v in me.vertices)
+            f.writelines("f %s\n" % " ".join(str(i + 1) for i in p.vertices) for p in me.polygons)
+            f.writelines(line + "\n" for line in lines if line.startswith("t "))
     bind = os.path.join(folder, name + ".ptfb")
     cli = os.environ["PTF_CLI"]
-    args = [cli, "bind", "--affector", obj_path, "--mesh", points, "--frame-type", "limit", "--quiet",
+    args = [cli, "bind", "--affector", affector, "--mesh", points, "--frame-type", "limit", "--quiet",
             "-o", bind]
     if boundary_override is not None:
         args[4:4] = ["--boundary", {1: "edge-and-corner", 2: "edge-only"}[boundary_override]]

@@ -1,10 +1,8 @@
 """SubD Affector modifier in the patched Blender: binding, rest pose, rigid motion, the memo's
 frame types, live weights, the SSD setup, persistence, copies and every error on the panel.
 Tolerances: positions within 1e-5 of the scene's bounding-box diagonal unless stated."""
-import ctypes
 import math
 import os
-import struct
 import sys
 
 import bpy
@@ -393,31 +391,23 @@ class Persistence(T.unittest.TestCase):
         cage.data.update()
         return skin, mod, T.evaluated(skin)
 
-    def test_file_with_the_old_type_number_opens_bound(self):
-        # Builds patched before 2026-12 stored the SubD Affector as modifier type 61 (Blender 4.3's
-        # GreasePencilOpacity); now it is 200, and 61 from such a file still reads as this modifier.
-        # The old file is made from a new one: its modifier's type field set back to 61 in place
-        # (the field's offset read from the live struct, the struct found by its unique name).
+    def test_file_with_the_old_type_number(self):
+        # Builds patched before 2026-12 stored the SubD Affector as modifier type 61, which is
+        # Blender 4.3's GreasePencilOpacity; now it is 200. Read back, 61 is this modifier in a file
+        # older than 4.0 (one of those builds wrote it) and Blender's own modifier in a 4.x file.
+        # The old file is made from a new one (ptf_testing.save_with_modifier_type_number); a 3.4
+        # file read by 4.3 is checked by cross_version.py.
         skin, mod, before = self.bound_posed_cube()
         mod.name = "SubD Affector old type"
-        address = mod.as_pointer()
-        live = ctypes.string_at(address, 256)
-        name_at = live.index(b"SubD Affector old type\0")
-        type_at = live.index(struct.pack("<i", 200))  # ModifierData.type, before the name
-        self.assertLess(type_at, name_at)
         path = os.path.join(T.temp_dir(), "old_type.blend")
-        bpy.ops.wm.save_as_mainfile(filepath=path, compress=False)
-        with open(path, "rb") as f:
-            data = bytearray(f.read())
-        at = data.index(live[:name_at + 24][type_at:])  # the written struct from its type field on
-        self.assertEqual(data.count(live[:name_at + 24][type_at:]), 1)
-        data[at:at + 4] = struct.pack("<i", 61)
-        with open(path, "wb") as f:
-            f.write(data)
+        T.save_with_modifier_type_number(mod, path, 61)
         bpy.ops.wm.read_factory_settings(use_empty=True)
         bpy.ops.wm.open_mainfile(filepath=path)
         skin = bpy.data.objects["skin"]
         mod = skin.modifiers["SubD Affector old type"]
+        if bpy.app.version >= (4, 0, 0):
+            self.assertEqual(mod.type, 'GREASE_PENCIL_OPACITY')
+            return
         self.assertEqual(mod.type, 'SUBD_AFFECTOR')
         self.assertTrue(mod.is_bound)
         self.assertLess(T.max_distance(T.evaluated(skin), before), 1e-7)
