@@ -18,7 +18,8 @@ animation): each is opened, given the same fixed Workbench settings, its SubD Af
 not bound yet are bound at the frame it opens on, and every frame of its range (or --frames) is
 rendered through every camera and compared like the built-in scenes, named after the file (its
 name without .blend, characters other than letters, digits, - and _ as _). With --files only the
-files run, unless --only names built-in scenes too. --list prints the built-in scenes' names.
+files run, unless --only names built-in scenes too. --list prints the built-in scenes' names, a
+"scene: NAME" line each.
 
 --update rewrites the references of the scenes run from this run's renders and positions.
 --override-frame-type forces every SubD Affector modifier to frame type T (the references then
@@ -27,11 +28,9 @@ no longer match: a check that the comparison notices a wrong frame type).
 Exit status: 0 when everything matches (or the references were updated), 1 on any mismatch or a
 scene that could not be run, 2 on usage errors.
 """
-import argparse
 import glob
 import json
 import os
-import re
 import shutil
 import sys
 import time
@@ -39,7 +38,6 @@ import traceback
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(REPO, "scripts"))
-from ptframes_tools import batch  # noqa: E402
 from ptframes_tools import regression_compare as compare  # noqa: E402
 from ptframes_tools import regression_scenes as scenes  # noqa: E402
 
@@ -52,53 +50,13 @@ def say(text):
 
 
 def parse_args(argv):
-    names = [s.name for s in scenes.SCENES]
-    ap = argparse.ArgumentParser(
-        prog="blender -b --factory-startup --python scripts/ptf_regression.py --",
-        description="SubD Affector regression renders: compare with (or --update) the references.")
-    ap.add_argument("--out", default=DEFAULT_OUT,
-                    help="output folder for renders and report.html (default %(default)s)")
-    ap.add_argument("--references", default=DEFAULT_REFERENCES,
-                    help="reference folder (default %(default)s)")
-    ap.add_argument("--update", action="store_true",
-                    help="rewrite the references from this run instead of comparing")
-    ap.add_argument("--only", nargs="+", metavar="NAME", choices=names,
-                    help="run only these scenes (%s)" % ", ".join(names))
-    ap.add_argument("--override-frame-type", choices=scenes.FRAME_TYPES,
-                    help="force every SubD Affector modifier to this frame type")
-    ap.add_argument("--files", nargs="+", metavar="FILE",
-                    help="also run these .blend files as regression scenes (see above)")
-    ap.add_argument("--frames", nargs="+", type=int, metavar="F",
-                    help="frames to render of the --files scenes (default: each file's range)")
-    ap.add_argument("--list", action="store_true",
-                    help="print the built-in scenes' names and exit")
-    args = ap.parse_args(argv)
-    if args.update and args.override_frame_type:
-        ap.error("--update with --override-frame-type would store wrong references")
-    if args.frames and not args.files:
-        ap.error("--frames goes with --files (the built-in scenes have their own frames)")
-    args.file_scenes = []
-    if args.files:
-        taken = {name: "the built-in scene %s" % name for name in names}
-        for path in batch.unique_sorted_files(args.files):
-            if not os.path.isfile(path):
-                ap.error("%s: no such file" % path)
-            name = file_scene_name(path)
-            if name in taken:
-                ap.error("%s and %s would both be the scene %s: rename one"
-                         % (taken[name], path, name))
-            taken[name] = path
-            args.file_scenes.append((name, path))
+    """The checked arguments (the parser is plain Python in regression_compare, shared with the
+    farm, scripts/ptf_farm.py); usage errors exit with status 2."""
+    names = [spec.name for spec in scenes.SCENES]
+    parser = compare.build_parser(names, scenes.FRAME_TYPES, DEFAULT_OUT, DEFAULT_REFERENCES)
+    args = parser.parse_args(argv)
+    compare.check_args(parser, args, names)
     return args
-
-
-def file_scene_name(path):
-    """The scene name of a .blend file: its name without .blend, characters other than letters,
-    digits, '-' and '_' as '_' (image names are SCENE.fFRAME.CAMERA.png)."""
-    stem = os.path.basename(path)
-    if stem.lower().endswith(".blend"):
-        stem = stem[:-len(".blend")]
-    return re.sub(r"[^A-Za-z0-9_-]", "_", stem) or "_"
 
 
 def image_name(scene, frame, camera):
@@ -227,9 +185,9 @@ def selected_scenes(args):
 
 def main(argv):
     args = parse_args(argv)
-    if args.list:
+    if args.list:  # one "scene: NAME" line each, easy to pick out of Blender's own output
         for spec in scenes.SCENES:
-            print(spec.name)
+            print("scene: %s" % spec.name)
         return 0
     args.out = os.path.abspath(args.out)
     args.references = os.path.abspath(args.references)
