@@ -1,6 +1,7 @@
 """SubD Affector modifier in the patched Blender: binding, rest pose, rigid motion, the memo's
 frame types, live weights, the SSD setup, persistence, copies and every error on the panel.
 Tolerances: positions within 1e-5 of the scene's bounding-box diagonal unless stated."""
+import inspect
 import math
 import os
 import sys
@@ -30,6 +31,49 @@ class Bind(T.unittest.TestCase):
         self.assertEqual(fresh.strength, 1.0)
         self.assertFalse(fresh.is_bound)
         self.assertEqual(fresh.error, "")
+
+    def test_in_the_deform_menu(self):
+        """Add Modifier > Deform lists it next to Surface Deform (after it in 4.x, alphabetically
+        before it in 3.x)."""
+        if bpy.app.version >= (4, 0, 0):
+            # 4.x draws the menu in Python: draw it into a layout that records what it adds.
+            added = []
+
+            class Recorder:
+                def __getattr__(self, name):
+                    return lambda *args, **kwargs: self
+
+                def operator(self, idname, **kwargs):
+                    op = type("Op", (), {})()
+                    added.append((idname, op))
+                    return op
+
+            menu = bpy.types.OBJECT_MT_modifier_add_deform
+
+            class FakeMenu:
+                """The menu's `self`: its layout records, its helpers are the menu's own."""
+                layout = Recorder()
+
+                def __getattr__(self, name):
+                    attr = inspect.getattr_static(menu, name)
+                    if isinstance(attr, staticmethod):
+                        return attr.__func__
+                    if isinstance(attr, classmethod):
+                        return attr.__func__.__get__(menu)
+                    return attr.__get__(self) if hasattr(attr, "__get__") else attr
+
+            fake = FakeMenu()
+            with bpy.context.temp_override(object=self.skin, active_object=self.skin):
+                menu.draw(fake, bpy.context)
+            types = [getattr(op, "type", None) for idname, op in added
+                     if idname == "object.modifier_add"]
+        else:
+            # 3.x: the menu is the modifier type enum, grouped by headings.
+            items = bpy.types.Modifier.bl_rna.properties["type"].enum_items
+            types = [e.identifier for e in items]
+        self.assertIn('SURFACE_DEFORM', types)
+        self.assertIn('SUBD_AFFECTOR', types)
+        self.assertEqual(abs(types.index('SUBD_AFFECTOR') - types.index('SURFACE_DEFORM')), 1)
 
     def test_bind_and_rest_pose_identity(self):
         self.assertEqual(T.bind(self.skin, self.mod), {'FINISHED'})
