@@ -534,7 +534,7 @@ def cmd_status(argv):
         latest[task["shard"]] = task
     for shard in range(manifest["shard_count"]):
         files = [f for f in live["files"] if f["shard"] == shard]
-        reported = [f for f in files if not any(e.startswith("not processed") for e in f["errors"])]
+        reported = [f for f in files if f["processed"]]
         task = latest.get(shard)
         shards.append({
             "shard": shard, "slurm": farm.latest_slurm_state(manifest, shard, states) or None,

@@ -490,6 +490,7 @@ def file_entry(manifest, unit, shard, records, timing):
     status = "error" if "error" in statuses else "skipped" if statuses == {"skipped"} else "ok"
     seconds = sum(timing) if timing else sum(r["seconds"] for r in records)
     return {"unit": unit, "label": unit_label(unit), "shard": shard, "status": status,
+            "processed": not any(r["message"].startswith("not processed") for r in records),
             "vertices_bound": sum(r.get("vertices_bound", 0) for r in records),
             "seconds": round(seconds, 4),
             "open_seconds": timing[0] if timing else None,
@@ -515,7 +516,7 @@ def task_entry(manifest, attempt, slurm_states):
             "started": attempt["started"], "ended": attempt.get("ended"),
             "blender_seconds": wall, "startup_seconds": attempt.get("startup_seconds"),
             "open_seconds": round(sum(t[0] for t in timed.values()), 4) if timed else None,
-            "work_seconds": round(work, 4),
+            "work_seconds": round(float(work), 4),
             "save_seconds": round(sum(t[2] for t in timed.values()), 4) if timed else None,
             "overhead_seconds": round(overhead, 4) if overhead is not None else None,
             "overhead_fraction": (round(overhead / wall, 4) if overhead is not None and wall > 0
@@ -528,7 +529,7 @@ def task_entry(manifest, attempt, slurm_states):
 def make_summary(manifest, files, tasks):
     """Totals of a merged run (see merge)."""
     count = {s: sum(f["status"] == s for f in files) for s in ("ok", "error", "skipped")}
-    not_run = sum(any(e.startswith("not processed") for e in f["errors"]) for f in files)
+    not_run = sum(not f["processed"] for f in files)
     started = [t["started"] for t in tasks]
     ended = [t["ended"] for t in tasks if t["ended"]]
     wall = max(ended) - min(started) if started and ended else None
@@ -538,7 +539,7 @@ def make_summary(manifest, files, tasks):
         "units": len(files), "ok": count["ok"], "failed": count["error"],
         "skipped": count["skipped"], "not_processed": not_run,
         "vertices_bound": sum(f["vertices_bound"] for f in files),
-        "work_seconds": round(sum(t["work_seconds"] for t in tasks), 3),
+        "work_seconds": round(float(sum(t["work_seconds"] for t in tasks)), 3),
         "blender_seconds": round(sum(t["blender_seconds"] for t in timed), 3),
         "overhead_seconds": round(sum(t["overhead_seconds"] for t in timed), 3),
         "startup_seconds_mean": _mean([t["startup_seconds"] for t in timed]),
@@ -546,7 +547,7 @@ def make_summary(manifest, files, tasks):
         "wall_seconds": round(wall, 3) if wall is not None else None,
         "units_per_minute": round(60.0 * done / wall, 2) if wall else None,
     }
-    slowest = sorted((f for f in files if f["records"] and f["status"] != "skipped"),
+    slowest = sorted((f for f in files if f["processed"] and f["status"] != "skipped"),
                      key=lambda f: -f["seconds"])[:SLOWEST]
     return {"work": manifest["work"], "run": manifest["run"], "out_dir": manifest["out_dir"],
             "merged": time.time(), "merge_job": os.environ.get("SLURM_JOB_ID"),
@@ -577,11 +578,13 @@ def _e(value):
     return html.escape("" if value is None else str(value))
 
 
-def _num(value, digits=2):
+def _num(value, digits=3):
     if value is None:
         return '<td class="num">&ndash;</td>'
     if isinstance(value, float):
         return '<td class="num">%.*f</td>' % (digits, value)
+    if isinstance(value, int) and not isinstance(value, bool):
+        return '<td class="num">%d</td>' % value
     return '<td class="num">%s</td>' % _e(value)
 
 

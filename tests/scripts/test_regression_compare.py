@@ -1,6 +1,8 @@
 """regression_compare: PNG reading and writing, the image metric and its thresholds, the geometry
 tolerance, the reference position files and the HTML report of scripts/ptf_regression.py (plain
 Python and numpy, no Blender)."""
+import contextlib
+import io
 import json
 import os
 import shutil
@@ -12,9 +14,9 @@ import zlib
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "scripts"))
 
-import numpy as np
+import numpy as np  # noqa: E402
 
-from ptframes_tools import regression_compare as C
+from ptframes_tools import regression_compare as C  # noqa: E402
 
 
 def test_image(width=320, height=240, channels=3, seed=1):
@@ -299,6 +301,40 @@ class Report(Temp):
         self.assertEqual([s["passed"] for s in data["scenes"]], [True, False, False])
         self.assertEqual(data["thresholds"]["position_tolerance"], C.POSITION_TOLERANCE)
 
+    def test_summary_reads_back_into_the_same_report(self):
+        # The farm merges the summaries of scenes run apart into one report (scripts/ptf_farm.py).
+        scenes = self.scenes()
+        scenes[1].file, scenes[1].seconds = "/assets/bad.blend", 1.25
+        scenes[1].geometry[0].result.max_deviation = float("inf")
+        data = json.loads(json.dumps(C.summary(scenes, "T", ["a note"])))
+        self.assertEqual((data["title"], data["notes"]), ("T", ["a note"]))
+        back = C.scene_reports(data)
+        self.assertEqual(back, scenes)
+        C.write_report(self.path("a.html"), "T", scenes, ["a note"])
+        C.write_report(self.path("b.html"), data["title"], back, data["notes"])
+        with open(self.path("a.html")) as a, open(self.path("b.html")) as b:
+            self.assertEqual(a.read(), b.read())
+
+    def test_file_scene_names_and_arguments(self):
+        self.assertEqual(C.file_scene_name("/x/char.bob v2.blend"), "char_bob_v2")
+        parser = C.build_parser(["brow_furrow"], ("POLY", "LIMIT"), "/out", "/refs")
+        os.makedirs(self.path("sub"))
+        a, b = self.path("a.blend"), os.path.join(self.path("sub"), "b.v2.blend")
+        again = os.path.join(self.path("sub"), "a.blend")
+        for path in (a, b, again):
+            with open(path, "w") as f:
+                f.write("x")
+        args = parser.parse_args(["--files", b, a, a])
+        C.check_args(parser, args, ["brow_furrow"])
+        self.assertEqual(args.file_scenes, [("a", a), ("b_v2", b)])  # sorted, once each
+        for argv, says in ((["--files", a, again], "would both be the scene a"),
+                           (["--files", self.path("gone.blend")], "no such file"),
+                           (["--frames", "1"], "--frames goes with --files")):
+            err = io.StringIO()
+            with contextlib.redirect_stderr(err), self.assertRaises(SystemExit) as cm:
+                C.check_args(parser, parser.parse_args(argv), ["brow_furrow"])
+            self.assertEqual(cm.exception.code, 2)
+            self.assertIn(says, err.getvalue())
 
 if __name__ == "__main__":
     unittest.main()
