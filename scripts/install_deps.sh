@@ -33,6 +33,7 @@ blender_pkgs=(
   libpugixml-dev libfftw3-dev libgmp-dev libboost-dev
   libopenimageio-dev
   xvfb xauth openimageio-tools python3-matplotlib
+  slurm-wlm munge  # the farm test: scripts/slurm_local.sh runs its own daemons, not the services
 )
 
 pkgs=("${core_pkgs[@]}")

@@ -44,4 +44,21 @@ if(PTF_BLENDER)
             ${PTF_BLENDER} --factory-startup --python ${CMAKE_CURRENT_SOURCE_DIR}/gui/test_panels_in_window.py
             -- ${CMAKE_CURRENT_BINARY_DIR})
   set_tests_properties(blender_gui.panels_in_window PROPERTIES TIMEOUT 300)
+
+  # The farm (issue 15): rebind and regression array jobs on a real single-node Slurm cluster that
+  # the test starts (scripts/slurm_local.sh: munged, slurmctld, slurmd in PTF_FARM_TEST_DIR) and
+  # stops. It runs two Blender tasks at once and cancels one half-way: PROCESSORS 2 keeps ctest -j
+  # from running other tests beside it on two cores; the lock keeps two farm tests off one cluster.
+  find_program(PTF_SLURMCTLD slurmctld)
+  find_program(PTF_MUNGED munged PATHS /usr/sbin /sbin)
+  if(NOT PTF_SLURMCTLD OR NOT PTF_MUNGED)
+    message(FATAL_ERROR "slurmctld / munged not found (the farm test runs a local Slurm cluster): "
+                        "scripts/install_deps.sh --blender installs slurm-wlm and munge")
+  endif()
+  add_test(NAME farm.slurm_cluster
+    COMMAND ${PTF_BLENDER} -b --factory-startup --python-exit-code 1
+            --python ${CMAKE_CURRENT_SOURCE_DIR}/farm/test_farm.py)
+  set_tests_properties(farm.slurm_cluster PROPERTIES TIMEOUT 600 PROCESSORS 2
+    RESOURCE_LOCK slurm_local_cluster
+    ENVIRONMENT "PTF_PYTHON=${Python3_EXECUTABLE};PTF_FARM_TEST_DIR=${CMAKE_CURRENT_BINARY_DIR}/farm")
 endif()
