@@ -47,8 +47,8 @@ sys.path.insert(0, SCRIPTS)
 from ptframes_tools import batch, farm  # noqa: E402
 
 FARM_SCRIPT = os.path.abspath(__file__)
-DEFAULT_BLENDER = os.environ.get("PTF_BLENDER") or os.path.join(REPO, "build", "blender", "bin",
-                                                                 "blender")
+DEFAULT_BLENDER = (os.environ.get("PTF_BLENDER")
+                   or os.path.join(REPO, "build", "blender", "bin", "blender"))
 DEFAULT_REFERENCES = os.path.join(REPO, "tests", "regression", "references")
 #: Measured on the local cluster (README, "Farm"): with Blender's start-up near 1 s, ten files of
 #: production size (skins of 10k+ vertices) keep the start-up under 10 % of a task.

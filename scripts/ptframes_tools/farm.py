@@ -612,8 +612,8 @@ def write_html(path, summary):
         out.append("<p>The regression renders: %s.</p>" % _link(
             out_dir, os.path.join(out_dir, "regression", "report.html"), "regression/report.html"))
     rows = [("units", totals["units"]), ("ok", totals["ok"]), ("failed", totals["failed"]),
-            ("of them not processed", totals["not_processed"]), ("skipped (unchanged)",
-                                                                  totals["skipped"])]
+            ("of them not processed", totals["not_processed"]),
+            ("skipped (unchanged)", totals["skipped"])]
     if rebind:
         rows.append(("vertices bound", totals["vertices_bound"]))
     rows += [("tasks run (attempts)", totals["tasks"]), ("shards", totals["shards"]),

@@ -54,7 +54,7 @@ def farm(*args, check_ids=True):
     run = subprocess.run([PYTHON, FARM] + [str(a) for a in args], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, universal_newlines=True, timeout=TIMEOUT)
     print("$ ptf_farm.py %s -> %d\n%s%s" % (" ".join(map(str, args[:3])), run.returncode,
-                                           run.stdout[-2000:], run.stderr[-3000:]), flush=True)
+                                            run.stdout[-2000:], run.stderr[-3000:]), flush=True)
     return run
 
 

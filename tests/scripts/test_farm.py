@@ -335,8 +335,8 @@ class RegressionRecords(unittest.TestCase):
 class BindingState(Temp):
     def test_digest(self):
         a = batch.state_digest([("x", b"\x00\x01"), ("y", {"b": 1, "a": [1.5, None]})])
-        self.assertEqual(a, batch.state_digest([("x", b"\x00\x01"), ("y", {"a": [1.5, None],
-                                                                            "b": 1})]))
+        same = batch.state_digest([("x", b"\x00\x01"), ("y", {"a": [1.5, None], "b": 1})])
+        self.assertEqual(a, same)
         self.assertEqual(len(a), 64)
         # Framed by label and length: moving bytes from one part to the next changes it.
         self.assertNotEqual(batch.state_digest([("x", b"ab"), ("y", b"c")]),
