@@ -130,23 +130,40 @@ def mesh_parts(label, mesh, creases):
 
 
 def json_value(value):
-    """An RNA property value as JSON can hold it: IDs by name, vectors and flag sets as lists."""
+    """An RNA property value as JSON can hold it: IDs by name, vectors and flag sets as lists;
+    other structs by their type alone (their pointers change from run to run)."""
     if isinstance(value, bpy.types.ID):
         return value.name_full
     if isinstance(value, set):
         return sorted(value)
     if isinstance(value, (bool, int, float, str)) or value is None:
         return value
+    if hasattr(value, "bl_rna"):
+        return "<%s>" % value.bl_rna.identifier
     return [json_value(v) for v in value]
 
 
 def modifier_settings(mod):
-    """The settings of a SubD Affector modifier: its own editable properties (not the ones every
-    modifier has, such as its name or visibility, nor the read-only results of its bind)."""
+    """The settings of a modifier: its own editable properties (not the ones every modifier has,
+    such as its name or visibility, nor read-only ones such as the results of a bind)."""
     common = {prop.identifier for prop in bpy.types.Modifier.bl_rna.properties}
     return {prop.identifier: json_value(getattr(mod, prop.identifier))
             for prop in mod.bl_rna.properties
             if prop.identifier not in common and not prop.is_readonly}
+
+
+def shape_key_parts(label, mesh):
+    """State parts of a mesh's shape keys (a skin's input is its key mix, not its vertices):
+    every key's settings and positions."""
+    keys = mesh.shape_keys
+    if keys is None:
+        return []
+    parts = [(label + ".keys", [[k.name, k.value, k.mute, k.relative_key.name, k.vertex_group,
+                                 k.interpolation] for k in keys.key_blocks]
+              + [keys.use_relative])]
+    for k in keys.key_blocks:
+        parts.append((label + ".key." + k.name, packed(k.data, "co", 3 * len(k.data), "f")))
+    return parts
 
 
 def matrix(m):
@@ -155,17 +172,18 @@ def matrix(m):
 
 def binding_state(ob, mod, depsgraph):
     """The digest of what binding `mod` of `ob` depends on (batch.state_digest): the modifier's
-    settings, the modifiers before it, the skin's rest mesh, both objects' transforms and the
-    affector's evaluated mesh with its creases, as the bind reads them."""
+    settings, the modifiers before it and theirs, the skin's rest mesh and shape keys, both
+    objects' transforms and the affector's evaluated mesh with its creases, as the bind reads
+    them. Not in it: what drives the modifiers before it (an armature's pose, say): --force."""
     before = []
     for other in ob.modifiers:
         if other.name == mod.name:
             break
-        before.append([other.type, other.name, other.show_viewport])
+        before.append([other.type, other.name, other.show_viewport, modifier_settings(other)])
     parts = [("settings", modifier_settings(mod)), ("stack", before),
              ("skin.type", ob.type), ("skin.matrix", matrix(ob.matrix_world))]
     if ob.type == 'MESH':
-        parts += mesh_parts("skin", ob.data, creases=False)
+        parts += mesh_parts("skin", ob.data, creases=False) + shape_key_parts("skin", ob.data)
     affector = mod.affector
     if affector is not None:
         parts += [("affector.type", affector.type),

@@ -45,8 +45,9 @@ form shards share one file: run them one after another with --in-place, or give 
 --skip-unchanged PREVIOUS.json (repeatable) leaves a file alone when every matching modifier in
 it was rebound (status ok or skipped) in one of these reports against the same binding state,
 and the file's destination exists: the state is a content hash of what the binding depends on
-(the affector's topology, positions and creases as evaluated, the skin's rest mesh and the
-modifiers before it, both objects' transforms, the modifier's settings). Every record then carries
+(the affector's topology, positions and creases as evaluated, the skin's rest mesh and shape
+keys and the modifiers before it with their settings, both objects' transforms, the modifier's
+settings; not what drives the modifiers before it, such as an armature's pose). Every record then carries
 its "state"; a report that does not exist yet skips nothing, so a pipeline can pass the same path
 to --report and --skip-unchanged on every run. A file with any change is rebound whole. --force
 rebinds everything all the same (and still records the states).
