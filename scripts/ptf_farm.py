@@ -99,7 +99,7 @@ class Slurm:
         jobs = sorted(set(jobs), key=int)
         if not jobs:
             return {}, "no jobs"
-        states, sources = {}, []
+        states, sources, errors = {}, [], []
         proc = self.run(["sacct", "-n", "-P", "-X", "-j", ",".join(jobs),
                          "-o", "JobID,State,ExitCode,Elapsed,NodeList"], check=False)
         if proc.returncode == 0 and "disabled" not in proc.stdout + proc.stderr:
@@ -114,7 +114,13 @@ class Slurm:
                 states.update(farm.parse_scontrol_jobs(proc.stdout))
                 if "scontrol show job" not in sources:
                     sources.append("scontrol show job")
-        return states, " + ".join(sources) or "Slurm knows none of them"
+            elif "Invalid job id" not in proc.stderr:  # not an unknown job: no answer at all
+                errors.append((proc.stderr or proc.stdout).strip().splitlines()[-1:])
+        if sources:
+            return states, " + ".join(sources)
+        if errors and errors[0]:
+            return states, "nowhere: Slurm did not answer (%s)" % errors[0][0]
+        return states, "nowhere: Slurm no longer knows these jobs"
 
     def max_array_size(self):
         """The cluster's MaxArraySize (task indices must be smaller), None when unknown."""
@@ -448,17 +454,20 @@ def cmd_submit(argv):
         print_dry_run(manifest, shards)
         return 0
     slurm = Slurm()
+    if os.path.exists(farm.manifest_path(out_dir)):
+        try:
+            earlier = farm.read_manifest(out_dir)
+        except farm.FarmError as e:
+            parser.error("%s (remove it, or choose another --out-dir)" % e)
+        busy = farm.active_jobs(earlier, slurm_states(slurm, earlier)[0])
+        if busy:
+            parser.error("%s still has jobs queued or running (%s): wait for them, or scancel "
+                         "them" % (out_dir, ", ".join(busy)))
     try:
-        if os.path.exists(farm.manifest_path(out_dir)):
-            busy = farm.active_jobs(farm.read_manifest(out_dir),
-                                    slurm_states(slurm, farm.read_manifest(out_dir))[0])
-            if busy:
-                parser.error("%s still has jobs queued or running (%s): wait for them, or "
-                             "scancel them" % (out_dir, ", ".join(busy)))
         check_array_size(slurm, shards, parser.error)
         os.makedirs(out_dir, exist_ok=True)
         array_job, merge_job = submit_shards(slurm, manifest, shards, "submit")
-    except (SlurmError, farm.FarmError) as e:
+    except SlurmError as e:
         say(str(e))
         return SLURM_ERROR
     say("%s: %d unit(s) in %d task(s), array job %s, merge job %s -> %s"
@@ -559,9 +568,12 @@ def cmd_status(argv):
           % (out_dir, manifest["work"], manifest["run"], t["units"], manifest["shard_count"],
              source))
     for job in jobs:
+        state = job["merge_state"] or "unknown to Slurm"
+        if merged and merged.get("merge_job") == job["merge_job"] and state == "FAILED":
+            state += " (it exits 1 when a unit failed: %d did)" % merged["totals"]["failed"]
         print("  submission %d (%s): array job %s (shards %s), merge job %s: %s"
               % (job["number"], job["kind"], job["array_job"], job["shards"], job["merge_job"],
-                 job["merge_state"] or "unknown to Slurm"))
+                 state))
     print("%-6s %-12s %-14s %-12s %9s %7s" % ("shard", "slurm", "task", "state", "done", "failed"))
     for s in shards:
         print("%-6d %-12s %-14s %-12s %4d/%-4d %7d" % (
@@ -631,7 +643,14 @@ def cmd_run_task(argv):
     signal.signal(signal.SIGINT, stop)
 
     spawned = time.time()
-    child.append(subprocess.Popen(command))
+    try:
+        child.append(subprocess.Popen(command))
+    except OSError as e:  # no Blender at that path on this node, say
+        task.update({"state": "crashed", "ended": time.time(),
+                     "error": "could not start %s on %s: %s" % (command[0], task["host"], e)})
+        batch.write_json(paths["task"], task)
+        say(task["error"])
+        return 1
     status = child[0].wait()
     ended = time.time()
     timings = farm._read_json(paths["timings"]) if rebind else None

@@ -422,6 +422,8 @@ def not_processed(manifest, unit, shard, attempt, slurm_states):
             why = "task %s is still running" % attempt["attempt"]
         elif state == "finished":
             why = "task %s finished without a record of it" % attempt["attempt"]
+        elif state == "crashed" and attempt.get("error"):
+            why = "task %s: %s" % (attempt["attempt"], attempt["error"])
         elif state == "crashed":
             why = "Blender died (signal %s) in task %s before reaching it" % (
                 attempt.get("signal"), attempt["attempt"])
@@ -452,9 +454,12 @@ def merge(manifest, slurm_states=None):
     not-processed error. slurm_states: {(job id, task index): {"state": ...}} as far as known."""
     slurm_states = slurm_states or {}
     attempts = load_attempts(manifest)
-    by_shard = {}
+    by_shard, reported = {}, {}
     for attempt in attempts:
         by_shard.setdefault(attempt["shard"], []).append(attempt)
+        mine = reported[attempt["attempt"]] = {}
+        for rec in attempt["records"] or []:
+            mine.setdefault(record_key(manifest, rec), []).append(rec)
     position = {unit_key(unit): i for i, unit in enumerate(manifest["units"])}
     records, files = [], []
     for shard in range(manifest["shard_count"]):
@@ -463,9 +468,8 @@ def merge(manifest, slurm_states=None):
             key = unit_key(unit)
             found, source = None, None
             for attempt in reversed(shard_attempts):
-                mine = [r for r in attempt["records"] or [] if record_key(manifest, r) == key]
-                if mine:
-                    found, source = mine, attempt
+                if key in reported[attempt["attempt"]]:
+                    found, source = reported[attempt["attempt"]][key], attempt
                     break
             if found is None:
                 latest = shard_attempts[-1] if shard_attempts else None

@@ -3,6 +3,7 @@ summary of scripts/ptf_farm.py (plain Python, no Slurm, no Blender: the task rep
 here as the tasks write them), its command line (dry runs, usage errors), and batch's binding
 state and skip rule (ptf_rebind.py --skip-unchanged). The real cluster runs in
 tests/farm/test_farm.py."""
+import json
 import os
 import shutil
 import subprocess
@@ -396,6 +397,105 @@ class BindingState(Temp):
             finally:
                 sys.stderr = stderr
         self.assertEqual(cm.exception.code, 2)
+
+
+FAKE_BLENDER = """#!%s
+# Stands in for Blender running ptf_rebind.py: writes the report and timings of the files it is
+# given; FAKE_MODE=crash dies of SIGSEGV after the first file.
+import json, os, signal, sys, time
+time.sleep(0.2)  # Blender's start-up, before the script's first line
+started = time.time()
+args = sys.argv[sys.argv.index("--") + 1:]
+files = []
+for arg in args[args.index("--files") + 1:]:
+    if arg.startswith("--"):
+        break
+    files.append(arg)
+report, timings = args[args.index("--report") + 1], args[args.index("--timings") + 1]
+records, entries = [], []
+for path in files:
+    records.append({"file": path, "object": "skin", "modifier": "SubD Affector",
+                    "vertices_bound": 10, "seconds": 0.5, "status": "ok", "message": "",
+                    "state": "s"})
+    entries.append({"file": path, "open_seconds": 0.1, "work_seconds": 0.5,
+                    "save_seconds": 0.2})
+    for name, data in ((report, records), (timings, {"started": started, "files": entries})):
+        with open(name, "w") as f:
+            json.dump(data, f)
+    if os.environ.get("FAKE_MODE") == "crash":
+        os.kill(os.getpid(), signal.SIGSEGV)
+"""
+
+
+class TaskWithoutSlurm(Temp):
+    """run-task --shard and merge, with a stand-in for Blender."""
+
+    def setUp(self):
+        super().setUp()
+        self.blender = self.touch("fake_blender", text=FAKE_BLENDER % sys.executable)
+        os.chmod(self.blender, 0o755)
+        self.out = self.path("out")
+        os.makedirs(self.out)
+        self.m = farm.new_manifest("rebind", self.out, units("a", "b", "c"), 3, self.blender,
+                                   sys.executable, SCRIPTS, ["--objects", "*"], {"extra": []})
+        farm.write_manifest(self.m)
+
+    def farm(self, *args, mode=""):
+        env = dict(os.environ, PATH="/nonexistent", FAKE_MODE=mode)
+        env.pop("SLURM_ARRAY_TASK_ID", None)
+        return subprocess.run([sys.executable, FARM] + list(args), stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, universal_newlines=True, env=env,
+                              timeout=60)
+
+    def test_a_task_and_its_merge(self):
+        stray = batch.temp_path(os.path.join(self.out, "blend", "b.blend"), "99-dead")
+        self.touch("out", "blend", os.path.basename(stray))
+        run = self.farm("run-task", self.out, "--shard", "0")
+        self.assertEqual(run.returncode, 0, run.stderr)
+        self.assertFalse(os.path.exists(stray), "a killed save's temporary file is cleaned up")
+        (task,) = farm.load_attempts(self.m)
+        self.assertEqual((task["state"], task["exit_status"], task["shard"]), ("finished", 0, 0))
+        self.assertEqual(len(task["records"]), 3)
+        self.assertGreaterEqual(task["startup_seconds"], 0.2)  # the stand-in's start-up
+        self.assertLess(task["startup_seconds"], task["blender_seconds"])
+        run = self.farm("merge", self.out)
+        self.assertEqual(run.returncode, 0, run.stderr)
+        records = batch_records(self.out)
+        self.assertEqual([r["task"] for r in records], [task["attempt"]] * 3)
+        with open(os.path.join(self.out, "summary.json")) as f:
+            self.assertEqual(json.load(f)["totals"]["ok"], 3)
+
+    def test_blender_dying_is_a_crash(self):
+        run = self.farm("run-task", self.out, "--shard", "0", mode="crash")
+        self.assertEqual(run.returncode, 1)
+        (task,) = farm.load_attempts(self.m)
+        self.assertEqual((task["state"], task["signal"]), ("crashed", 11))
+        run = self.farm("merge", self.out)
+        self.assertEqual(run.returncode, 1)
+        records = batch_records(self.out)
+        self.assertEqual([r["status"] for r in records], ["ok", "error", "error"])
+        self.assertIn("Blender died (signal 11)", records[1]["message"])
+
+    def test_no_blender_on_the_node(self):
+        os.remove(self.blender)
+        run = self.farm("run-task", self.out, "--shard", "0")
+        self.assertEqual(run.returncode, 1)
+        (task,) = farm.load_attempts(self.m)
+        self.assertEqual(task["state"], "crashed")
+        self.farm("merge", self.out)
+        self.assertIn("could not start", batch_records(self.out)[0]["message"])
+
+    def test_outside_slurm_without_a_shard_is_a_usage_error(self):
+        run = self.farm("run-task", self.out)
+        self.assertEqual(run.returncode, 2)
+        self.assertIn("--shard", run.stderr)
+        run = self.farm("run-task", self.out, "--shard", "7")
+        self.assertEqual(run.returncode, 2)
+
+
+def batch_records(out_dir):
+    with open(os.path.join(out_dir, "report.json")) as f:
+        return json.load(f)
 
 
 class CommandLine(Temp):
