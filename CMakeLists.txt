@@ -15,6 +15,7 @@ set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 option(PTF_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(PTF_BUILD_BENCHMARKS "Build the Google Benchmark programs" ON)
 option(PTF_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+option(PTF_WERROR "Treat the core's and the CLI's compiler warnings as errors (CI builds with it)" OFF)
 set(PTF_BLENDER "" CACHE FILEPATH
     "Patched Blender (scripts/build_blender.sh) that runs tests/blender; empty: those tests are not registered")
 
@@ -37,6 +38,19 @@ find_package(OpenMesh REQUIRED)           # no version file in Debian's package
 find_package(embree 3 REQUIRED)
 find_package(TBB REQUIRED)
 find_package(ZLIB REQUIRED)               # crc32 for the bind-data checksum
+# One Python for every script the build and the tests run (benchmark cages, shape conversion,
+# tests/scripts, which import numpy): the system's first, so a virtualenv or pyenv shim without
+# numpy first on PATH does not fail them at run time.
+set(Python3_FIND_VIRTUALENV STANDARD)
+set(Python3_FIND_STRATEGY LOCATION)
+if(NOT Python3_EXECUTABLE AND EXISTS /usr/bin/python3)
+  set(Python3_EXECUTABLE /usr/bin/python3)
+endif()
+find_package(Python3 COMPONENTS Interpreter NumPy)
+if(NOT Python3_NumPy_FOUND)
+  message(FATAL_ERROR "tests/scripts need Python 3 with numpy: install python3-numpy "
+                      "(scripts/install_deps.sh does), or pass -DPython3_EXECUTABLE=<a python with numpy>")
+endif()
 
 add_subdirectory(core)
 

@@ -3,7 +3,6 @@ target_link_libraries(ptf_core_benchmark PRIVATE ptframes::core benchmark::bench
 
 # The real-shaped cages (scripts/benchmark_cages.py: a body cage, Blender's UV sphere, OpenSubdiv's
 # car and pawn), written at build time next to the benchmark; PTF_BENCHMARK_CAGES overrides.
-find_package(Python3 REQUIRED COMPONENTS Interpreter)
 set(PTF_BENCHMARK_CAGES_DIR ${CMAKE_BINARY_DIR}/benchmark_cages)
 add_custom_command(
   OUTPUT ${PTF_BENCHMARK_CAGES_DIR}/body.obj

@@ -16,3 +16,7 @@ target_link_libraries(ptframes_core
 add_executable(ptf cli/ptf.cpp)
 target_link_libraries(ptf PRIVATE ptframes::core)
 target_compile_options(ptf PRIVATE -Wall -Wextra)
+if(PTF_WERROR)
+  target_compile_options(ptframes_core PRIVATE -Werror)
+  target_compile_options(ptf PRIVATE -Werror)
+endif()

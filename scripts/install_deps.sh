@@ -22,6 +22,7 @@ core_pkgs=(
   libosd-dev libopenmesh-dev libembree-dev libtbb-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   clang llvm libclang-rt-dev
+  clang-format clang-tidy flake8  # scripts/lint.sh
 )
 # Lite Blender + OpenSubdiv + TBB + Python, GUI-capable (X11), and what its tests use.
 blender_pkgs=(

@@ -9,8 +9,9 @@ Builds the same scenes for every contender in one process — an affector cage a
 limit surface — and times, per contender:
   - bind: the bind operator, wall time;
   - deform: one depsgraph update with the affector moving, modifier on minus modifier off, best of
-    --frames frames (on and off alternating); for the SubD Affector also its own evaluation_time and core_time of that frame,
-    whose difference is the modifier's glue over the core (affector mesh, vertex groups, checks);
+    --frames frames (on and off alternating); for the SubD Affector also its own evaluation_time and
+    core_time of that frame, whose difference is the modifier's glue over the core (affector mesh,
+    vertex groups, checks);
   - deform in a rig: the same with an Armature modifier first on the skin and the skin
     re-evaluated every frame in both states (as in a rig whose armature moves), so that on minus
     off is the modifier's cost alone (best of 2 × --frames).
@@ -31,8 +32,8 @@ Surface Deform bound to the cage with a level-2 Subdivision Surface modifier on 
 riggers do today to follow a smooth affector), and a floor: the bound SubD Affector at strength 0,
 which does no per-vertex work, so it measures what Blender's evaluation of any deform modifier costs
 on the skin. Prints a table with ratios against Surface Deform,
-writes OUT/benchmark.json, OUT/benchmark.md (the table) and, when matplotlib is available, OUT/benchmark.png (ns per vertex vs
-vertex count, log-log).
+writes OUT/benchmark.json, OUT/benchmark.md (the table) and, when matplotlib is available,
+OUT/benchmark.png (ns per vertex vs vertex count, log-log).
 """
 import argparse
 import json
@@ -408,9 +409,9 @@ def summary(results, m, path):
         return r is not None and r.get("moved_skin") and r["deform_s"] == r["deform_s"]
 
     scenes = list(dict.fromkeys((r["cage"], r["cage_faces"], r["vertices"]) for r in results))
-    rows = ["| cage | faces | skin vertices | deform ns/vertex: SubD POLY / LIMIT / PT | Surface Deform | SD + Subsurf 2 "
-            "| floor | SubD × SD | in a rig: SubD × SD | modifier glue | bind µs/vertex: SubD (worst type) "
-            "| Surface Deform | SubD × SD |",
+    rows = ["| cage | faces | skin vertices | deform ns/vertex: SubD POLY / LIMIT / PT | Surface Deform "
+            "| SD + Subsurf 2 | floor | SubD × SD | in a rig: SubD × SD | modifier glue "
+            "| bind µs/vertex: SubD (worst type) | Surface Deform | SubD × SD |",
             "|---|---:|---:|---|---:|---:|---:|---|---|---:|---:|---:|---|"]
     refused = False
     for scene in scenes:
@@ -420,14 +421,21 @@ def summary(results, m, path):
             continue
         ref, mark = (sd, "") if works(sd) else ((sub, "†") if works(sub) else (None, ""))
         refused |= not works(sd)
-        ns = lambda r: r["deform_s"] / r["vertices"] * 1e9 if works(r) else float("nan")
-        us = lambda r: r["bind_s"] / r["vertices"] * 1e6
+
+        def ns(r):
+            return r["deform_s"] / r["vertices"] * 1e9 if works(r) else float("nan")
+
+        def us(r):
+            return r["bind_s"] / r["vertices"] * 1e6
+
+        def span(v, mark=mark):
+            return "%.1f–%.1f×%s" % (min(v), max(v), mark) if v else "–"
+
         ratios = [ref["deform_s"] / r["deform_s"] for r in subd if ref and r["deform_s"] > 0]
         worst_bind = max(subd, key=lambda r: r["bind_s"])
         glue = [glue_share(r) for r in subd if glue_share(r) is not None]
         rig = [ref["deform_rig_s"] / r["deform_rig_s"] for r in subd
                if ref and r.get("deform_rig_s", 0) > 0 and ref.get("deform_rig_s", 0) > 0]
-        span = lambda v: "%.1f–%.1f×%s" % (min(v), max(v), mark) if v else "–"
         rows.append("| %s | %d | %d | %s | %s | %s | %s | %s | %s | %s | %.2f | %s | %s |" % (
             scene[0], scene[1], scene[2], " / ".join(num(ns(r)) for r in subd),
             num(ns(sd)) if works(sd) else "refused", num(ns(sub)) if works(sub) else "refused",
@@ -440,8 +448,8 @@ def summary(results, m, path):
         rows += ["† Surface Deform refused the bare cage (\"Target contains concave polygons\" / \"invalid "
                  "polygons\" on the console): against Surface Deform on the cage's level-2 Subdivision "
                  "Surface instead.", ""]
-    rows += ["%s, %d cores, %s, Blender %s, %d threads." % (m["cpu"], m["cores"], m["system"], m["blender"],
-                                                          m["threads"])]
+    rows += ["%s, %d cores, %s, Blender %s, %d threads."
+             % (m["cpu"], m["cores"], m["system"], m["blender"], m["threads"])]
     with open(path, "w") as f:
         f.write("\n".join(rows) + "\n")
 
@@ -451,10 +459,10 @@ def report(results, out):
     with open(os.path.join(out, "benchmark.json"), "w") as f:
         json.dump({"machine": machine(), "results": results}, f, indent=1)
     lines = []
-    print("\n%-34s %-9s %6s %8s %10s %12s %8s %9s" % ("contender", "cage", "faces", "verts", "bind us/v",
-                                                     "deform ns/v", "bind x", "deform x"))
-    lines.append("| contender | cage | faces | skin vertices | bind µs/vertex | deform ns/vertex | bind × SD | deform × SD "
-                 "| in a rig ns/vertex | in a rig × SD | modifier ms (core ms) |")
+    print("\n%-34s %-9s %6s %8s %10s %12s %8s %9s"
+          % ("contender", "cage", "faces", "verts", "bind us/v", "deform ns/v", "bind x", "deform x"))
+    lines.append("| contender | cage | faces | skin vertices | bind µs/vertex | deform ns/vertex | bind × SD "
+                 "| deform × SD | in a rig ns/vertex | in a rig × SD | modifier ms (core ms) |")
     lines.append("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in results:
         sd = next(x for x in results if x["contender"] == "Surface Deform" and x["cage"] == r["cage"]
@@ -470,8 +478,8 @@ def report(results, out):
                        "%.1f" % (sd_rig / rig) if rig > 0 else "–", own)))
     m = machine()
     lines.append("")
-    lines.append("%s, %d cores, %s, Blender %s, %d threads." % (m["cpu"], m["cores"], m["system"], m["blender"],
-                                                               m["threads"]))
+    lines.append("%s, %d cores, %s, Blender %s, %d threads."
+                 % (m["cpu"], m["cores"], m["system"], m["blender"], m["threads"]))
     with open(os.path.join(out, "benchmark.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
     summary(results, m, os.path.join(out, "benchmark_summary.md"))
@@ -488,8 +496,10 @@ def report(results, out):
     fig, axes = plt.subplots(rows_n, cols, figsize=(6 * cols, 4.2 * rows_n), squeeze=False)
     for ax, (cage, faces) in zip(axes.flat, configs):
         for contender in dict.fromkeys(r["contender"] for r in results):
-            rows = sorted((r for r in results if (r["contender"], r["cage"], r["cage_faces"]) == (contender, cage, faces)
-                           and r["deform_s"] > 0), key=lambda r: r["vertices"])  # log axes: no 0 or NaN
+            # Log axes: no 0 or NaN.
+            rows = sorted((r for r in results
+                           if (r["contender"], r["cage"], r["cage_faces"]) == (contender, cage, faces)
+                           and r["deform_s"] > 0), key=lambda r: r["vertices"])
             if rows:
                 ax.plot([r["vertices"] for r in rows], [r["deform_s"] / r["vertices"] * 1e9 for r in rows],
                         marker="o", label=contender, linestyle=":" if contender == FLOOR else "-")
@@ -526,10 +536,11 @@ def main():
             json.dump({"machine": m, "results": rows}, f, indent=1)
         lines = ["| cage | faces | skin vertices | bind s: 1st / 2nd / … mesh on the affector |",
                  "|---|---:|---:|---|"]
-        lines += ["| %s | %d | %d | %s |" % (r["cage"], r["cage_faces"], r["vertices"],
-                                           " / ".join("%.2f" % t for t in r["bind_s"])) for r in rows]
-        lines += ["", "%s, %d cores, %s, Blender %s, %d threads." % (m["cpu"], m["cores"], m["system"],
-                                                                   m["blender"], m["threads"])]
+        lines += ["| %s | %d | %d | %s |"
+                  % (r["cage"], r["cage_faces"], r["vertices"], " / ".join("%.2f" % t for t in r["bind_s"]))
+                  for r in rows]
+        lines += ["", "%s, %d cores, %s, Blender %s, %d threads."
+                  % (m["cpu"], m["cores"], m["system"], m["blender"], m["threads"])]
         with open(os.path.join(args.out, "benchmark_shared.md"), "w") as f:
             f.write("\n".join(lines) + "\n")
         return

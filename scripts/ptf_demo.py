@@ -15,7 +15,6 @@ import subprocess
 import sys
 
 import bpy
-from mathutils import Vector
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from ptframes_tools import brow_furrow  # noqa: E402

@@ -4,10 +4,11 @@ Builds the regression scenes from code (ptframes_tools/regression_scenes.py), bi
 them over a few frames, renders fixed cameras with Workbench and compares every image and the
 evaluated vertex positions of every deformed object with the references committed under
 tests/regression/references/: positions in NAME.json (shared by every Blender), images in
-blender-<major.minor>/ (Workbench renders differently across Blender versions). An image matches when at most 0.1 % of its pixels differ by more
-than 8 of 255 levels in a channel and the mean difference is at most 1 level; positions match
-within 1e-4 (the reasons: ptframes_tools/regression_compare.py). Writes OUT/report.html (reference, new and difference images side by side, with the numbers) and
-OUT/summary.json.
+blender-<major.minor>/ (Workbench renders differently across Blender versions). An image matches
+when at most 0.1 % of its pixels differ by more than 8 of 255 levels in a channel and the mean
+difference is at most 1 level; positions match within 1e-4 (the reasons:
+ptframes_tools/regression_compare.py). Writes OUT/report.html (reference, new and difference images
+side by side, with the numbers) and OUT/summary.json.
 
     build/blender/bin/blender -b --factory-startup --python scripts/ptf_regression.py -- \\
         [--out DIR] [--update] [--only NAME ...] [--override-frame-type T] [--references DIR]

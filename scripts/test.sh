@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# The whole test suite: installs what is missing, builds the core and the patched Blender, runs the
-# core tests under ASan + UBSan, the fuzz targets for a bounded time, and every test (core suite,
-# scripts, the tests inside Blender) under ctest.
+# The whole test suite: installs what is missing, builds the core and the patched Blender, checks
+# style and static analysis (scripts/lint.sh), runs the core tests under ASan + UBSan, the fuzz
+# targets for a bounded time, and every test (core suite, scripts, the tests inside Blender) under
+# ctest.
 #
 #   scripts/test.sh
 #
@@ -29,10 +30,12 @@ fi
 say "configuring $build"
 cmake -S "$repo" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Release \
   -DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DPTF_BLENDER="$repo/build/blender-$version/bin/blender" \
-  -DPTF_BLENDER_WRITER="$writer" \
+  -DPTF_BLENDER_WRITER="$writer" -DPTF_WERROR=ON \
   -DPython3_EXECUTABLE=/usr/bin/python3 >/dev/null  # Debian's Python: it has python3-numpy
-say "building core, CLI, tests and benchmarks"
+say "building core, CLI, tests and benchmarks (warnings are errors)"
 cmake --build "$build" -j "$jobs"
+say "style and static checks (scripts/lint.sh)"
+"$repo/scripts/lint.sh" "$build"
 say "core tests again under AddressSanitizer + UndefinedBehaviorSanitizer ($build/asan)"
 cmake -S "$repo" -B "$build/asan" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DPTF_SANITIZE=ON \
   -DPTF_BUILD_BENCHMARKS=OFF -DCMAKE_CXX_COMPILER_LAUNCHER=ccache \

@@ -1,7 +1,6 @@
 add_subdirectory(core)
 
 # Plain-Python tests of the scripts' bpy-free modules.
-find_package(Python3 REQUIRED COMPONENTS Interpreter)
 add_test(NAME scripts.unittest
   COMMAND ${Python3_EXECUTABLE} -m unittest discover -s ${CMAKE_CURRENT_SOURCE_DIR}/scripts -p "test_*.py" -v)
 set_tests_properties(scripts.unittest PROPERTIES

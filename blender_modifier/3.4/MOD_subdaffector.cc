@@ -93,11 +93,11 @@ void affector_to_skin(const Object *skin, const Object *affector, float r_mat[4]
   mul_m4_m4m4(r_mat, world_to_skin, affector->object_to_world);
 }
 
-/** OpenSubdiv sharpness of an edge crease as a saved file keeps it: Blender 3.4 writes edge creases
- * as 8-bit values (MEdge::crease_legacy = c * 255, truncated) and reads back c' = k / 255. Binding
- * to the crease as the file stores it makes every save and reopen of an unedited affector give the
- * same topology, and an edit below that precision no change (k / 255 truncates back to k, so this
- * is idempotent). 0 when the file would drop the crease. */
+/** OpenSubdiv sharpness of an edge crease as a saved file keeps it: Blender 3.4 writes edge
+ * creases as 8-bit values (MEdge::crease_legacy = c * 255, truncated) and reads back c' = k / 255.
+ * Binding to the crease as the file stores it makes every save and reopen of an unedited affector
+ * give the same topology, and an edit below that precision no change (k / 255 truncates back to k,
+ * so this is idempotent). 0 when the file would drop the crease. */
 float edge_crease_sharpness(const float crease)
 {
   const float stored = float(int(clamp_f(crease, 0.0f, 1.0f) * 255.0f)) / 255.0f;

@@ -126,9 +126,10 @@ const float *vertex_creases(const Mesh *mesh)
       CustomData_get_layer_named(&mesh->vert_data, CD_PROP_FLOAT, "crease_vert"));
 }
 
-/** OpenSubdiv sharpness of a crease in [0, 1], as the Subdivision Surface modifier maps it. Blender
- * 4.x saves creases as floats, so a value survives save and reopen exactly; a file bound in 3.4
- * held creases at 8-bit precision, which 4.x reads back as the same k / 255 that 3.4 bound to. */
+/** OpenSubdiv sharpness of a crease in [0, 1], as the Subdivision Surface modifier maps it.
+ * Blender 4.x saves creases as floats, so a value survives save and reopen exactly; a file bound
+ * in 3.4 held creases at 8-bit precision, which 4.x reads back as the same k / 255 that 3.4 bound
+ * to. */
 float crease_sharpness(const float crease)
 {
   return blender::bke::subdiv::crease_to_sharpness(clamp_f(crease, 0.0f, 1.0f));
@@ -213,8 +214,7 @@ bool same_topology(const Mesh *mesh, const ptf::CageTopology &bound)
         }
         const ptf::EdgeSharpness &was = bound.edge_sharpness[next_edge];
         if (was.v0 != edges[i][0] || was.v1 != edges[i][1] ||
-            !is_bound_crease(was.sharpness, crease[i]))
-        {
+            !is_bound_crease(was.sharpness, crease[i])) {
           return false;
         }
         next_edge++;

@@ -90,10 +90,10 @@ class ProgressBar {
     const auto now = std::chrono::steady_clock::now();
     if (fraction < 1.0 && now - last_ < std::chrono::milliseconds(200)) return true;
     last_ = now;
-    const int width = 40, filled = static_cast<int>(fraction * width + 0.5);
+    const int width = 40, filled = static_cast<int>(std::lround(fraction * width));
     std::fprintf(stderr, "\rbinding [%.*s%*s] %3d%%", filled,
                  "########################################", width - filled, "",
-                 static_cast<int>(fraction * 100 + 0.5));
+                 static_cast<int>(std::lround(fraction * 100)));
     if (fraction >= 1.0) std::fprintf(stderr, "\n");
     std::fflush(stderr);
     return true;

@@ -186,8 +186,8 @@ void validate_positions(const CageTopology& t, const float* P, size_t count) {
     const int n = t.face_sizes[f];
     double N[3] = {0, 0, 0};
     for (int k = 0; k < n; ++k) {
-      const float* a = P + 3 * t.face_vertices[offset + k];
-      const float* b = P + 3 * t.face_vertices[offset + (k + 1) % n];
+      const float* a = P + 3 * static_cast<size_t>(t.face_vertices[offset + k]);
+      const float* b = P + 3 * static_cast<size_t>(t.face_vertices[offset + (k + 1) % n]);
       N[0] += (double(a[1]) - b[1]) * (double(a[2]) + b[2]);
       N[1] += (double(a[2]) - b[2]) * (double(a[0]) + b[0]);
       N[2] += (double(a[0]) - b[0]) * (double(a[1]) + b[1]);

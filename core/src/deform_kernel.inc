@@ -291,10 +291,10 @@ PTF_INLINE void eval_limit_stencil(const Layout& L, const Pose& pose, const Sten
   const float* w = L.stencil_weights + sg.weights;
   const float* x0 = pose.cage + 3 * static_cast<size_t>(sv[0]);
   V3 p{}, du{}, dv{};
-  for (int j = 1; j < sg.size; ++j, w += 3 * kLanes) {
+  for (int j = 1; j < sg.size; ++j, w += static_cast<size_t>(3 * kLanes)) {
     const float* x = pose.cage + 3 * static_cast<size_t>(sv[j]);
     const float dx = x[0] - x0[0], dy = x[1] - x0[1], dz = x[2] - x0[2];
-    const vf wp = load(w), wu = load(w + kLanes), wv = load(w + 2 * kLanes);
+    const vf wp = load(w), wu = load(w + kLanes), wv = load(w + static_cast<size_t>(2 * kLanes));
     p.x += wp * dx;
     p.y += wp * dy;
     p.z += wp * dz;
@@ -535,7 +535,6 @@ void frames(const Layout& L, const Pose& pose, size_t g0, size_t g1, GroupFrames
 
 }  // namespace
 
-extern const Kernel kernel;
 const Kernel kernel = {&deform, &frames, PTF_KERNEL_ISA};
 
 }  // namespace ptf::kernel::PTF_KERNEL_NS

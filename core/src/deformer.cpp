@@ -322,7 +322,8 @@ struct Deformer::Impl {
     }
     double p[3] = {0, 0, 0}, du[3] = {0, 0, 0}, dv[3] = {0, 0, 0};
     for (int k = 0; k < ncv; ++k) {
-      const double* x = pi.pose_points ? st.cp.data() + 3 * cvs[k] : own + 3 * k;
+      const double* x = pi.pose_points ? st.cp.data() + 3 * static_cast<size_t>(cvs[k])
+                                       : own + 3 * static_cast<size_t>(k);
       for (int c = 0; c < 3; ++c) {
         p[c] += wP[k] * x[c];
         du[c] += wDu[k] * x[c];
@@ -376,7 +377,8 @@ void ptex_corners(const LimitSurface& surface, const float* cage_P, std::vector<
     for (int p = r.begin(); p < r.end(); ++p) {
       surface.cage_quad_corners(cage_P, p, q);
       for (int k = 0; k < 4; ++k)
-        for (int c = 0; c < 3; ++c) out[12 * static_cast<size_t>(p) + 3 * k + c] = float(q[k][c]);
+        for (int c = 0; c < 3; ++c)
+          out[12 * static_cast<size_t>(p) + 3 * static_cast<size_t>(k) + c] = float(q[k][c]);
     }
   });
 }
@@ -918,7 +920,8 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table,
     pi.pose_points = !in_stencils[p];
     if (pi.pose_points)
       for (int k = 0; k < pi.ncv; ++k)
-        per_pose[static_cast<size_t>(m.patch_cvs[static_cast<size_t>(pi.compact_offset + k)])] = 1;
+        per_pose[static_cast<size_t>(
+            m.patch_cvs[static_cast<size_t>(pi.compact_offset) + static_cast<size_t>(k)])] = 1;
     m.regular_slot.push_back(pi.pose_points && pi.regular ? m.regular_count++ : -1);
     m.kernel_patches.push_back(
         {pi.u0, pi.v0, pi.scale, pi.boundary, m.regular_slot.back(), pi.ptex});

@@ -303,10 +303,13 @@ ControlStencils LimitSurface::Impl::factorize(const std::vector<int>& points) co
       if (!needed[static_cast<size_t>(q)]) needed[static_cast<size_t>(q)] = 1, stack.push_back(q);
     };
     if (p >= refined_vertices) {
+      if (local == nullptr)  // OpenSubdiv reported local points but no stencils for them
+        throw Error(ErrorCode::OutOfRange,
+                    "control point " + std::to_string(p) + " has no stencil");
       const int i = p - refined_vertices;
-      const int o = local->GetOffsets()[static_cast<size_t>(i)];
+      const size_t o = static_cast<size_t>(local->GetOffsets()[static_cast<size_t>(i)]);
       for (int k = 0; k < local->GetSizes()[static_cast<size_t>(i)]; ++k)
-        need(local->GetControlIndices()[static_cast<size_t>(o + k)]);
+        need(local->GetControlIndices()[o + static_cast<size_t>(k)]);
     } else if (p >= cage_vertices) {
       const LevelMasks& L = levels[level_of(p)];
       const size_t c = static_cast<size_t>(p - L.first);

@@ -23,6 +23,7 @@
 #include <sstream>
 
 #include "atomic_file.h"
+#include "make_error.h"
 #include "ptframes/error.h"
 
 namespace ptf {
@@ -229,15 +230,17 @@ Cage read_obj_cage(const std::string& path, const CageRules& rules) {
     std::string name, counts;
     ss >> name >> counts;
     auto fail = [&, line = line](const std::string& why) {
-      return Error(ErrorCode::Parse, path + ":" + std::to_string(line) + ": " + why);
+      return make_error(ErrorCode::Parse, path, ":", line, ": ", why);
     };
     int ni = 0, nf = 0, ns = 0;
     if (std::sscanf(counts.c_str(), "%d/%d/%d", &ni, &nf, &ns) != 3)
-      throw fail("tag '" + name + "' has no int/float/string counts");
+      throw make_error(ErrorCode::Parse, path, ":", line, ": tag '", name,
+                       "' has no int/float/string counts");
     constexpr int kMaxTagValues = 1 << 20;
     if (ni < 0 || nf < 0 || ns < 0 || ni > kMaxTagValues || nf > kMaxTagValues ||
         ns > kMaxTagValues)
-      throw fail("tag '" + name + "' has invalid counts '" + counts + "'");
+      throw make_error(ErrorCode::Parse, path, ":", line, ": tag '", name, "' has invalid counts '",
+                       counts, "'");
     auto ints = [&](const char* what) {
       std::vector<int> v(static_cast<size_t>(ni));
       for (int& x : v)
@@ -363,11 +366,10 @@ std::vector<float> read_weights(const std::string& path, size_t expected_count) 
     const double x = std::strtod(line.c_str() + b, &end);
     const size_t rest = end ? std::string(end).find_first_not_of(" \t\r") : 0;
     if (end == line.c_str() + b || errno == ERANGE || rest != std::string::npos)
-      throw Error(ErrorCode::Parse,
-                  path + ":" + std::to_string(no) + ": '" + line + "' is not a number");
+      throw make_error(ErrorCode::Parse, path, ":", no, ": '", line, "' is not a number");
     if (!(x >= 0.0 && x <= 1.0))
-      throw Error(ErrorCode::OutOfRange,
-                  path + ":" + std::to_string(no) + ": weight " + line + " is outside [0, 1]");
+      throw make_error(ErrorCode::OutOfRange, path, ":", no, ": weight ", line,
+                       " is outside [0, 1]");
     w.push_back(static_cast<float>(x));
   }
   if (is.bad()) throw Error(ErrorCode::Io, "cannot read weight file '" + path + "'");

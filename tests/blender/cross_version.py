@@ -6,10 +6,10 @@
 `write` builds a creased cube cage (creases 1.0 and 0.7) with a posed vertex and a sphere skin
 bound with each frame type, saves DIR/cross_version.blend and the deformed positions
 (DIR/cross_version.json), and the same scene with one modifier stored as type 61, as builds patched
-before 2026-12 wrote it (DIR/cross_version_old_type.blend). `check` opens the file and asserts that every skin is still bound and
-deforms to the saved positions within 1e-5 of the scene's diagonal (the same core, the same
-float input: only the Blender around it differs). ctest runs it across Blender 3.4.1 and 4.3.2
-when both are built (tests/CMakeLists.txt, PTF_BLENDER_WRITER).
+before 2026-12 wrote it (DIR/cross_version_old_type.blend). `check` opens the file and asserts
+that every skin is still bound and deforms to the saved positions within 1e-5 of the scene's
+diagonal (the same core, the same float input: only the Blender around it differs). ctest runs it
+across Blender 3.4.1 and 4.3.2 when both are built (tests/CMakeLists.txt, PTF_BLENDER_WRITER).
 """
 import json
 import os

@@ -6,7 +6,6 @@ Each test file is run as
 and exits non-zero when a test fails (see run()).
 """
 import ctypes
-import os
 import struct
 import sys
 import tempfile
@@ -14,7 +13,7 @@ import unittest
 
 import bpy
 import bmesh
-from mathutils import Matrix, Vector
+from mathutils import Vector
 
 from ptframes_tools import brow_furrow  # the add-on the build installs and enables
 

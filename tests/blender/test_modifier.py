@@ -93,7 +93,6 @@ class Bind(T.unittest.TestCase):
         self.assertFalse(self.mod.is_bound)
         self.assertLess(T.max_distance(T.evaluated(self.skin), T.input_positions(self.skin)), 1e-9)
 
-
     def test_timings_of_the_last_evaluation(self):
         self.assertEqual((self.mod.evaluation_time, self.mod.core_time), (0.0, 0.0))
         T.bind(self.skin, self.mod)
@@ -635,5 +634,5 @@ class Errors(T.unittest.TestCase):
 
 
 if __name__ == "__main__":
-    T.run([Bind, RigidMotion, NonManifold, BoundarySmooth, BrowFurrow, PaintedWeights, ArmatureSetup, DynamicBind, Persistence,
-           Errors])
+    T.run([Bind, RigidMotion, NonManifold, BoundarySmooth, BrowFurrow, PaintedWeights, ArmatureSetup, DynamicBind,
+           Persistence, Errors])

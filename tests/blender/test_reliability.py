@@ -196,7 +196,7 @@ class BadInputMatrix(T.unittest.TestCase):
         self.assertIn("face 0 has zero area", mod.error)
 
     def test_skin_of_one_vertex_and_far_away(self):
-        mod = self.bind_to(T.cube_cage().data.vertices and [(-1, -1, -1), (1, -1, -1), (1, 1, -1), (-1, 1, -1),
+        mod = self.bind_to([(-1, -1, -1), (1, -1, -1), (1, 1, -1), (-1, 1, -1),
                             (-1, -1, 1), (1, -1, 1), (1, 1, 1), (-1, 1, 1)],
                            [(0, 3, 2, 1), (4, 5, 6, 7), (0, 1, 5, 4), (1, 2, 6, 5), (2, 3, 7, 6), (3, 0, 4, 7)],
                            skin_points=((2e6, -1e6, 3e6),))

@@ -73,11 +73,22 @@ TEST(BrowFurrow, PolyTranslationKeepsDepthWithoutCrunching) {
   EXPECT_GE(r.depth_kept, 0.95);
 }
 
-TEST(BrowFurrow, ReportTheFigures) {
-  for (FrameType t : {FrameType::Poly, FrameType::Limit, FrameType::PolyTranslation}) {
-    const FurrowResult r = furrow(t, 1.0);
-    std::printf("  %-17s inverted faces %4d   depth kept %.3f\n", frame_type_name(t),
+TEST(BrowFurrow, TheReadmeFigures) {
+  // The README's table (fold 45 degrees, skin 0.25 above the cage, grid 96x48): asserted, so the
+  // figures cannot drift from what the code does. Inverted faces are counts (exact); depth kept is
+  // printed with three decimals (half a unit of the last one).
+  struct Figure {
+    FrameType type;
+    int inverted_faces;
+    double depth_kept;
+  };
+  for (const Figure& f : {Figure{FrameType::Poly, 92, 1.073}, Figure{FrameType::Limit, 0, 0.650},
+                          Figure{FrameType::PolyTranslation, 0, 1.000}}) {
+    const FurrowResult r = furrow(f.type, 1.0);
+    std::printf("  %-17s inverted faces %4d   depth kept %.3f\n", frame_type_name(f.type),
                 r.inverted_faces, r.depth_kept);
+    EXPECT_EQ(r.inverted_faces, f.inverted_faces) << frame_type_name(f.type);
+    EXPECT_NEAR(r.depth_kept, f.depth_kept, 0.0005) << frame_type_name(f.type);
   }
 }
 

@@ -3,7 +3,8 @@
 sidebar's PTFrames tab, paints a frame type through the panel's operators, takes screenshots and
 exits non-zero if anything is missing.
 
-    xvfb-run -a -s "-screen 0 1600x900x24" blender --factory-startup --python tests/gui/test_panels_in_window.py -- OUT_DIR
+    xvfb-run -a -s "-screen 0 1600x900x24" blender --factory-startup \
+        --python tests/gui/test_panels_in_window.py -- OUT_DIR
 """
 import os
 import sys
@@ -36,7 +37,7 @@ def setup():
         bpy.data.objects.remove(ob)
     cage = T.strip_cage(nx=8)
     skin = T.grid_skin(nx=48, ny=16)
-    mod = T.add_affector_modifier(skin, cage, frame_type='POLY')
+    T.add_affector_modifier(skin, cage, frame_type='POLY')
     bpy.context.view_layer.objects.active = skin
     skin.select_set(True)
     # Saving and reopening closes the splash screen, as opening a file does for a user.

@@ -19,7 +19,7 @@ import numpy as np  # noqa: E402
 from ptframes_tools import regression_compare as C  # noqa: E402
 
 
-def test_image(width=320, height=240, channels=3, seed=1):
+def synthetic_image(width=320, height=240, channels=3, seed=1):
     """A smooth gradient with some texture: an image like a render."""
     y, x = np.mgrid[0:height, 0:width]
     rng = np.random.default_rng(seed)
@@ -97,26 +97,26 @@ class Temp(unittest.TestCase):
 class Png(Temp):
     def test_write_then_read_rgb_and_rgba(self):
         for channels in (3, 4):
-            image = test_image(37, 23, channels)
+            image = synthetic_image(37, 23, channels)
             C.write_png(self.path("a.png"), image)
             back = C.read_png(self.path("a.png"))
             self.assertEqual(back.dtype, np.uint8)
             np.testing.assert_array_equal(back, image)
 
     def test_every_filter_type_and_split_image_data(self):
-        image = test_image(29, 15, 3)
+        image = synthetic_image(29, 15, 3)
         for filters in ([0], [1], [2], [3], [4], [0, 1, 2, 3, 4]):
             path = self.write_bytes("f.png", encode_png(image, filters))
             np.testing.assert_array_equal(C.read_png(path), image, "filters %s" % filters)
 
     def test_grey_grey_alpha_and_sixteen_bits(self):
-        grey = test_image(17, 9, 3)[:, :, :1]
+        grey = synthetic_image(17, 9, 3)[:, :, :1]
         path = self.write_bytes("g.png", encode_png(grey, [4, 3]))
         np.testing.assert_array_equal(C.rgb8(C.read_png(path)), np.repeat(grey, 3, axis=2))
-        grey_alpha = test_image(17, 9, 4)[:, :, 2:]
+        grey_alpha = synthetic_image(17, 9, 4)[:, :, 2:]
         path = self.write_bytes("ga.png", encode_png(grey_alpha, [1, 2]))
         np.testing.assert_array_equal(C.read_png(path), grey_alpha)
-        wide = test_image(11, 7, 3).astype(np.uint16) * 257
+        wide = synthetic_image(11, 7, 3).astype(np.uint16) * 257
         path = self.write_bytes("w.png", encode_png(wide, [0, 1, 2, 3, 4], depth=16))
         back = C.read_png(path)
         self.assertEqual(back.dtype, np.uint16)
@@ -132,7 +132,7 @@ class Png(Temp):
 class Images(Temp):
     def setUp(self):
         super().setUp()
-        self.reference = test_image()
+        self.reference = synthetic_image()
 
     def test_identical_images_pass(self):
         result = C.compare_pixels(self.reference, self.reference.copy())
