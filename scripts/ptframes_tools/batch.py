@@ -326,8 +326,7 @@ def progress_line(rec):
         return "[rebind] %s: FAILED: %s" % (where, rec["message"])
     if rec["status"] == "skipped":
         return "[rebind] %s: skipped, %s" % (where, rec["message"])
-    return "[rebind] %s: %d vertices bound in %.2f s" % (where, rec["vertices_bound"],
-                                                          rec["seconds"])
+    return "[rebind] %s: %d vertices bound in %.2f s" % (where, rec["vertices_bound"], rec["seconds"])
 
 
 def summary(records):

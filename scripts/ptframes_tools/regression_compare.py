@@ -318,7 +318,7 @@ def write_positions(path, scene, frames):
     One vertex per line, so that a change shows as a readable diff."""
     def vertex_lines(positions):
         return ",\n".join("[%s]" % ",".join(repr(c) for c in p)
-                           for p in rounded_positions(positions))
+                          for p in rounded_positions(positions))
 
     frame_texts = []
     for frame, objects in sorted(frames.items()):

@@ -336,5 +336,6 @@ class Report(Temp):
             self.assertEqual(cm.exception.code, 2)
             self.assertIn(says, err.getvalue())
 
+
 if __name__ == "__main__":
     unittest.main()
