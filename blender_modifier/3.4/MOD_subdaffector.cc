@@ -316,6 +316,7 @@ static void blendRead(BlendDataReader *reader, ModifierData *md)
   if (smd->bind_data == nullptr) {
     smd->bind_data_size = 0;
   }
+  smd->bind_id = new_bind_id(); /* Runtime caches of this session never match a read binding. */
 }
 
 ModifierTypeInfo modifierType_SubdAffector = {

@@ -133,6 +133,19 @@ GroupWeights group_weights(Object *ob,
   return GroupWeights::Read;
 }
 
+/** A bind_id that no other binding of this Blender session has (never 0, a fresh runtime's): given
+ * at every bind and whenever a file is read (blend_read), so a runtime cache is never reused for
+ * another binding. A checksum of the bind data would do the same until two bindings collided. */
+unsigned int new_bind_id()
+{
+  static std::atomic<unsigned int> last{0};
+  unsigned int id;
+  do {
+    id = ++last;
+  } while (id == 0);
+  return id;
+}
+
 /** Ends a bind request that failed: the reason stays on the panel until the next bind. */
 void fail_bind(SubdAffectorModifierData *smd_orig,
                SubdAffectorModifierData *smd,
@@ -197,8 +210,7 @@ void bind_to_affector(SubdAffectorModifierData *smd_orig,
     }
     smd_orig->bind_data = data;
     smd_orig->bind_data_size = int(blob.size());
-    /* The blob's checksum (header bytes 24..27) identifies the binding for runtime caches. */
-    memcpy(&smd_orig->bind_id, blob.data() + 24, sizeof(smd_orig->bind_id));
+    smd_orig->bind_id = new_bind_id();
     if (rt != nullptr) {
       rt->deformer = std::move(deformer);
       rt->load_error.clear();

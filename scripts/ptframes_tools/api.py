@@ -12,7 +12,7 @@ Every verb works without the UI (pipeline scripts) and is what the add-on's oper
 """
 import bpy
 
-from . import frame_types
+from . import bpy_compat, frame_types
 
 PREVIEW_ATTRIBUTE = "PTF Frame Types"
 
@@ -181,7 +181,9 @@ def update_preview(obj, modifier=None):
 # frame type: t = lerp(t0, t_type, s), r = lerp(r0, r_type, s).
 
 STROKE_GROUP = "PTF paint stroke"
-_sessions = {}  # object name -> (modifier name, frame type, t0, r0)
+# bpy_compat.id_key(object) -> (modifier name, frame type, t0, r0): keyed so that renaming the
+# object keeps its session.
+_sessions = {}
 
 
 def begin_paint(obj, modifier, frame_type):
@@ -195,7 +197,7 @@ def begin_paint(obj, modifier, frame_type):
     group = obj.vertex_groups.get(STROKE_GROUP) or obj.vertex_groups.new(name=STROKE_GROUP)
     group.add(range(len(obj.data.vertices)), 0.0, 'REPLACE')
     obj.vertex_groups.active_index = group.index
-    _sessions[obj.name] = (mod.name, frame_type, t0, r0)
+    _sessions[bpy_compat.id_key(obj)] = (mod.name, frame_type, t0, r0)
     settings = bpy.context.scene.tool_settings
     settings.unified_paint_settings.weight = 1.0
     if settings.weight_paint and settings.weight_paint.brush:
@@ -205,14 +207,14 @@ def begin_paint(obj, modifier, frame_type):
 
 def painting(obj):
     """The frame type being painted on obj, or None."""
-    session = _sessions.get(obj.name)
+    session = _sessions.get(bpy_compat.id_key(obj))
     return session[1] if session else None
 
 
 def apply_stroke(obj):
     """Folds the scratch group's weights into the translation and rotation groups. Returns True if
     anything changed (called after every stroke by the add-on's depsgraph handler)."""
-    session = _sessions.get(obj.name)
+    session = _sessions.get(bpy_compat.id_key(obj))
     group = obj.vertex_groups.get(STROKE_GROUP)
     if session is None or group is None:
         return False
@@ -222,7 +224,7 @@ def apply_stroke(obj):
     rg = obj.vertex_groups.get(mods[0].rotation_vertex_group) if mods else None
     if tg is None or rg is None or len(t0) != len(obj.data.vertices):
         # The modifier, its groups or the mesh changed under the session: nothing to paint into.
-        del _sessions[obj.name]
+        del _sessions[bpy_compat.id_key(obj)]
         return False
     mod = mods[0]
     t_target, r_target = frame_types.weights_of(frame_type)
@@ -242,9 +244,9 @@ def apply_stroke(obj):
 
 def finish_paint(obj):
     """Ends a paint session: applies the last stroke and removes the scratch group."""
-    if obj.name in _sessions:
+    if bpy_compat.id_key(obj) in _sessions:
         apply_stroke(obj)
-        del _sessions[obj.name]
+        _sessions.pop(bpy_compat.id_key(obj), None)
     group = obj.vertex_groups.get(STROKE_GROUP)
     if group is not None:
         obj.vertex_groups.remove(group)

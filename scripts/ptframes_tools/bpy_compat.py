@@ -4,11 +4,20 @@ place the tools and tests ask. Everything else in bpy they use is the same in bo
 - Edge creases: Blender 3.x has `MeshEdge.crease`; 4.0 removed it for the float attribute
   `crease_edge` on the edge domain (created on first use). Vertex creases: the `vertex_creases`
   layer in 3.x, the `crease_vert` attribute in 4.x (read by crease_values).
+- A key for a data-block that survives renaming it: `ID.session_uid` where Blender has it (4.x),
+  the data-block's address in 3.4 (which has no session_uid).
 """
 import bpy
 
 #: Blender's (major, minor), e.g. (3, 4) or (4, 3).
 VERSION = tuple(bpy.app.version[:2])
+
+
+def id_key(idblock):
+    """A key for `idblock` that stays the same when it is renamed, within one session."""
+    uid = getattr(idblock, "session_uid", None)
+    return ("uid", uid) if uid is not None else ("address", idblock.as_pointer())
+
 
 #: Whether creases are generic attributes (4.0 and later).
 CREASES_ARE_ATTRIBUTES = VERSION >= (4, 0)

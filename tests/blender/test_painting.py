@@ -83,6 +83,9 @@ class Painting(T.unittest.TestCase):
         stroke = self.skin.vertex_groups[api.STROKE_GROUP]
         self.assertEqual(self.skin.vertex_groups.active_index, stroke.index)
         self.assertEqual(bpy.context.scene.tool_settings.unified_paint_settings.weight, 1.0)
+        # Renaming the object mid-session keeps the session.
+        self.skin.name = "renamed skin"
+        self.assertEqual(api.painting(self.skin), 'LIMIT')
         # A brush stroke: full strength on vertex 0, half on vertex 1 (what the brush writes).
         stroke.add([0], 1.0, 'REPLACE')
         stroke.add([1], 0.5, 'REPLACE')

@@ -116,7 +116,8 @@ class BindTable {
 ///   skin_positions #N*3 skin vertex positions, N >= 1, finite
 ///   surface_out    if not null, receives the limit surface the bind built: hand it to the
 ///                  Deformer of the result, which then does not build it again
-/// Throws ptf::Error for bad input or cancellation, std::bad_alloc when out of memory.
+/// Throws ptf::Error: for bad input, when cancelled (ErrorCode::Cancelled), and when out of memory
+/// (ErrorCode::ResourceLimit, "out of memory while binding N skin vertices").
 BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin_positions,
                                 const BindOptions& options = {},
                                 std::shared_ptr<const LimitSurface>* surface_out = nullptr);
