@@ -35,7 +35,9 @@ Slurm could not be reached or refused a job.
 """
 import argparse
 import json
+import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -50,9 +52,10 @@ FARM_SCRIPT = os.path.abspath(__file__)
 DEFAULT_BLENDER = (os.environ.get("PTF_BLENDER")
                    or os.path.join(REPO, "build", "blender", "bin", "blender"))
 DEFAULT_REFERENCES = os.path.join(REPO, "tests", "regression", "references")
-#: Measured on the local cluster (README, "Farm"): with Blender's start-up near 1 s, ten files of
-#: production size (skins of 10k+ vertices) keep the start-up under 10 % of a task.
-DEFAULT_FILES_PER_TASK = 10
+#: Files per task by default: measured on the local cluster (README, "Farm"), Blender's start-up
+#: and quit (about 2 s) stay under 10 % of a task from 46 files of 46k-vertex skins on the
+#: benchmarks' torso cage. submit takes fewer when that would leave CPUs of the partition idle.
+TARGET_FILES_PER_TASK = 50
 
 USAGE_ERROR, SLURM_ERROR = 2, 3
 
@@ -121,6 +124,17 @@ class Slurm:
         if errors and errors[0]:
             return states, "nowhere: Slurm did not answer (%s)" % errors[0][0]
         return states, "nowhere: Slurm no longer knows these jobs"
+
+    def cpus(self, partition=None):
+        """CPUs of the partition (the default one when None), None when Slurm cannot say."""
+        command = ["sinfo", "-h", "-o", "%C"] + (["-p", partition] if partition else [])
+        try:
+            proc = self.run(command, check=False)
+        except SlurmError:
+            return None
+        totals = [int(line.split("/")[-1]) for line in proc.stdout.split()
+                  if re.fullmatch(r"\d+/\d+/\d+/\d+", line)]
+        return sum(totals) if proc.returncode == 0 and totals else None
 
     def max_array_size(self):
         """The cluster's MaxArraySize (task indices must be smaller), None when unknown."""
@@ -214,9 +228,10 @@ def submit_parser():
                         help=".blend files or glob patterns (quote them: the farm expands ** too)")
     parser.add_argument("--out-dir", required=True, metavar="DIR",
                         help="the run's folder: reports, logs, rebound files (DIR/blend)")
-    parser.add_argument("--files-per-task", type=positive_int, default=DEFAULT_FILES_PER_TASK,
-                        metavar="K", help="units per task: Blender starts once per task "
-                                          "(default %d)" % DEFAULT_FILES_PER_TASK)
+    parser.add_argument("--files-per-task", type=positive_int, metavar="K",
+                        help="units per task: Blender starts once per task (default: %d, or "
+                             "fewer so that every CPU of the partition gets a task)"
+                             % TARGET_FILES_PER_TASK)
     parser.add_argument("--file-list", action="append", default=[], metavar="LIST",
                         help="a file of .blend paths or globs, one a line (repeatable)")
     parser.add_argument("--blender", default=DEFAULT_BLENDER,
@@ -412,6 +427,19 @@ def summary_line(summary):
     return line
 
 
+def auto_files_per_task(count, args):
+    """The default files per task: TARGET_FILES_PER_TASK, or fewer when the partition has more
+    task slots (CPUs / CPUs per task) than that would make tasks: a task for every slot."""
+    cpus = Slurm().cpus(args.partition)
+    slots = (cpus or 0) // args.cpus_per_task
+    chosen = TARGET_FILES_PER_TASK
+    if slots:
+        chosen = max(1, min(TARGET_FILES_PER_TASK, math.ceil(count / slots)))
+    say("files per task: %d (%s)" % (chosen, "%d task slots in the partition" % slots if slots
+                                     else "the default"))
+    return chosen
+
+
 def cmd_submit(argv):
     farm_argv, work_argv = split_work(argv)
     parser = submit_parser()
@@ -446,7 +474,8 @@ def cmd_submit(argv):
             return SLURM_ERROR
         if not units:
             parser.error("nothing to render")
-    manifest = farm.new_manifest(args.work, out_dir, units, args.files_per_task,
+    files_per_task = args.files_per_task or auto_files_per_task(len(units), args)
+    manifest = farm.new_manifest(args.work, out_dir, units, files_per_task,
                                  os.path.abspath(args.blender), os.path.abspath(args.python),
                                  SCRIPTS, work_args, slurm_options(args))
     shards = list(range(manifest["shard_count"]))

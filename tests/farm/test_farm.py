@@ -158,7 +158,20 @@ class LocalCluster(T.unittest.TestCase):
         self.assertLessEqual({"munged", "slurmctld", "slurmd"}, names, CLUSTER.processes())
         run = subprocess.run(["sinfo", "-h", "-o", "%T %c"], stdout=subprocess.PIPE,
                              universal_newlines=True, timeout=60)
-        self.assertEqual(run.stdout.split()[0], "idle")
+        state, cpus = run.stdout.split()
+        self.assertEqual(state, "idle")
+        # By default a task per CPU when there are fewer than 50 files per CPU.
+        inputs = os.path.join(SCRATCH, "auto_inputs")
+        files = [os.path.join(inputs, "f%02d.blend" % i) for i in range(5)]
+        os.makedirs(inputs)
+        for path in files:
+            with open(path, "w") as f:
+                f.write("x")
+        run = submit("rebind", "--out-dir", os.path.join(SCRATCH, "auto"), "--dry-run", *files)
+        self.assertEqual(run.returncode, 0)
+        shards = -(-len(files) // -(-len(files) // int(cpus)))
+        self.assertIn("#SBATCH --array=0-%d\n" % (shards - 1), run.stdout)
+        self.assertIn("%s task slots in the partition" % cpus, run.stderr)
 
 
 class RebindBrokenFileAndSkip(T.unittest.TestCase):

@@ -530,6 +530,11 @@ class CommandLine(Temp):
         self.assertIn("--output-dir %s/blend" % self.out, tasks[0])
         self.assertIn("--modifiers 'SubD*' --force", tasks[0])
         self.assertFalse(os.path.exists(self.out), "a dry run writes nothing")
+        run = self.run_farm("submit", "rebind", "--out-dir", self.out, "--blender", sys.executable,
+                            "--dry-run", *self.files)
+        self.assertEqual(run.returncode, 0, run.stderr)
+        self.assertIn("files per task: 50 (the default)", run.stderr)  # no Slurm to ask
+        self.assertIn("#SBATCH --array=0\n", run.stdout)
 
     def test_usage_errors_exit_2(self):
         blender = ["--blender", sys.executable]
