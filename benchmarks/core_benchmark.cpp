@@ -35,6 +35,18 @@
 
 namespace {
 
+/// A bind as hosts do it (and as BM_Bind times it): the cage's limit surface, then the bind.
+ptf::BindTable bind_cage(const ptf::Cage& cage, ptf::Span<const float> skin) {
+  ptf::BindInputs in;
+  in.cage_positions = cage.positions;
+  return ptf::bind(*ptf::LimitSurface::create(cage.topology), skin, in);
+}
+
+/// The limit surface of a table (the live one while a deformer of the table holds it).
+std::shared_ptr<const ptf::LimitSurface> surface_of(const ptf::BindTable& table) {
+  return ptf::LimitSurface::create(table.rest_cage().topology, table.surface_options());
+}
+
 ptf::Cage torus_cage(int n, bool triangulate) {
   const double R = 2.0, r = 0.7;
   ptf::Cage c;
@@ -213,8 +225,8 @@ std::vector<float> posed_cage(const ptf::Cage& c) {
 void BM_DeformPlacement(benchmark::State& state, const ptf::Cage* cage, bool near_extraordinary,
                         size_t n) {
   const std::vector<float> skin = placed_skin(*cage, n, near_extraordinary);
-  auto table = std::make_shared<ptf::BindTable>(ptf::bind_to_limit_surface(*cage, skin));
-  const ptf::Deformer d(table);
+  auto table = std::make_shared<ptf::BindTable>(bind_cage(*cage, skin));
+  const ptf::Deformer d(table, surface_of(*table));
   const std::vector<float> posed = posed_cage(*cage);
   std::vector<float> out(skin.size());
   const ptf::DeformInputs in = uniform_pose(skin, posed);
@@ -273,8 +285,8 @@ Bound& bound(const BenchCage& c, size_t n) {
   Bound& b = cache[{c.name, n}];
   if (!b.table) {
     b.skin = skin_for(c, n);
-    b.table = std::make_shared<ptf::BindTable>(ptf::bind_to_limit_surface(c.cage, b.skin));
-    b.deformer = std::make_unique<ptf::Deformer>(b.table);
+    b.table = std::make_shared<ptf::BindTable>(bind_cage(c.cage, b.skin));
+    b.deformer = std::make_unique<ptf::Deformer>(b.table, surface_of(*b.table));
   }
   return b;
 }
@@ -282,8 +294,7 @@ Bound& bound(const BenchCage& c, size_t n) {
 void BM_Bind(benchmark::State& state, const BenchCage* c, size_t n, int threads) {
   const std::vector<float> skin = skin_for(*c, n);
   tbb::task_arena arena(threads);
-  for (auto _ : state)
-    arena.execute([&] { benchmark::DoNotOptimize(ptf::bind_to_limit_surface(c->cage, skin)); });
+  for (auto _ : state) arena.execute([&] { benchmark::DoNotOptimize(bind_cage(c->cage, skin)); });
   per_vertex(state, n);
   state.SetLabel(c->name + " cage");
 }
@@ -353,7 +364,8 @@ void BM_DeformUniformCold(benchmark::State& state, const BenchCage* c, size_t n,
 void BM_DeformerBuild(benchmark::State& state, const BenchCage* c, size_t n, int threads) {
   Bound& b = bound(*c, n);
   tbb::task_arena arena(threads);
-  for (auto _ : state) arena.execute([&] { benchmark::DoNotOptimize(ptf::Deformer(b.table)); });
+  for (auto _ : state)
+    arena.execute([&] { benchmark::DoNotOptimize(ptf::Deformer(b.table, surface_of(*b.table))); });
   per_vertex(state, n);
   state.SetLabel(c->name + " cage");
 }

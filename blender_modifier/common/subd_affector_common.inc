@@ -174,9 +174,11 @@ void bind_to_affector(SubdAffectorModifierData *smd_orig,
     cage_positions(cage_mesh, mat, cage.positions);
     ptf::BindOptions options;
     options.default_weights = frame_weights(smd->frame_type);
+    ptf::BindInputs inputs;
+    inputs.cage_positions = cage.positions;
     /* Long binds in background mode report progress on the console. */
     double last_printed = -1.0;
-    options.progress = [&](double fraction) {
+    inputs.progress = [&](double fraction) {
       if (G.background && (fraction - last_printed >= 0.1 || fraction >= 1.0)) {
         printf("SubD Affector '%s': binding %d%%\n", smd->modifier.name, int(fraction * 100.0));
         fflush(stdout);
@@ -190,12 +192,13 @@ void bind_to_affector(SubdAffectorModifierData *smd_orig,
     std::unique_ptr<ptf::Deformer> deformer;
     {
       CoreTimer timer(rt);
-      std::shared_ptr<const ptf::LimitSurface> surface;
-      table = std::make_shared<const ptf::BindTable>(ptf::bind_to_limit_surface(
-          cage,
-          ptf::Span<const float>(&vertexCos[0][0], size_t(verts_num) * 3),
-          options,
-          &surface));
+      /* The limit surface first (validating the topology), then the bind over it. */
+      std::shared_ptr<const ptf::LimitSurface> surface = ptf::LimitSurface::create(cage.topology);
+      table = std::make_shared<const ptf::BindTable>(
+          ptf::bind(*surface,
+                    ptf::Span<const float>(&vertexCos[0][0], size_t(verts_num) * 3),
+                    inputs,
+                    options));
       blob = ptf::serialize_bind_table(*table);
       /* The deformer of the new binding, from the bind's own table and limit surface: the next
        * evaluation finds it in the runtime (keyed by the blob's checksum and size) instead of
@@ -254,7 +257,8 @@ const ptf::Deformer *deformer_for(SubdAffectorModifierData *smd, Object *ob)
       CoreTimer timer(rt);
       auto table = std::make_shared<const ptf::BindTable>(ptf::deserialize_bind_table(
           static_cast<const uint8_t *>(smd->bind_data), size_t(smd->bind_data_size)));
-      rt->deformer = std::make_unique<ptf::Deformer>(table);
+      rt->deformer = std::make_unique<ptf::Deformer>(
+          table, ptf::LimitSurface::create(table->rest_cage().topology, table->surface_options()));
     }
     catch (const std::bad_alloc &) {
       rt->load_error = "Out of memory";

@@ -149,6 +149,8 @@ int cmd_bind(int argc, char** argv) {
   const ptf::Cage cage = ptf::read_obj_cage(a.get("--affector"), parse_rules(a));
   const ptf::PolyMesh skin = ptf::read_obj(a.get("--mesh"));
   ptf::BindOptions opt;
+  ptf::BindInputs in;
+  in.cage_positions = cage.positions;
   if (a.has("--frame-type"))
     opt.default_weights =
         ptf::frame_type_weights(ptf::parse_frame_type(a.get("--frame-type").c_str()));
@@ -157,15 +159,16 @@ int cmd_bind(int argc, char** argv) {
     tw = ptf::read_weights(a.get("--translation-weights"), skin.vertex_count());
   if (a.has("--rotation-weights"))
     rw = ptf::read_weights(a.get("--rotation-weights"), skin.vertex_count());
-  opt.translation_weights = tw;
-  opt.rotation_weights = rw;
+  in.translation_weights = tw;
+  in.rotation_weights = rw;
   if (a.has("--max-distance"))
     opt.max_distance = parse_number(a.get("--max-distance"), "max distance");
-  opt.skin_face_sizes = skin.face_sizes;
-  opt.skin_face_vertices = skin.face_vertices;
+  in.skin_face_sizes = skin.face_sizes;
+  in.skin_face_vertices = skin.face_vertices;
   ProgressBar bar(!a.has("--quiet"));
-  opt.progress = [&](double f) { return bar(f); };
-  const ptf::BindTable table = ptf::bind_to_limit_surface(cage, skin.positions, opt);
+  in.progress = [&](double f) { return bar(f); };
+  const auto surface = ptf::LimitSurface::create(cage.topology);
+  const ptf::BindTable table = ptf::bind(*surface, skin.positions, in, opt);
   ptf::save_bind_table(table, out);
   return 0;
 }
@@ -211,7 +214,7 @@ int cmd_deform(int argc, char** argv) {
   in.translation_weights = tw;
   in.rotation_weights = rw;
   if (a.has("--strength")) in.strength = float(parse_number(a.get("--strength"), "strength"));
-  const ptf::Deformer deformer(table);
+  const ptf::Deformer deformer(table, ptf::LimitSurface::create(bound, table->surface_options()));
   ptf::PolyMesh result = skin;
   deformer.deform(in, result.positions);
   ptf::write_obj(out, result);

@@ -1,4 +1,4 @@
-// bind_to_limit_surface: closest points of the limit surface for every skin vertex.
+// bind: closest points of the limit surface for every skin vertex.
 //
 // 1. Tessellate every ptex face of the limit surface into a (G+1)^2 grid and put its cells in an
 //    Embree scene, each bounded by its two triangles grown by how far the surface strays from them
@@ -22,6 +22,7 @@
 
 #include "closest_point.h"
 #include "limit_surface_impl.h"
+#include "make_error.h"
 #include "ptframes/bind_table.h"
 #include "ptframes/error.h"
 #include "vec.h"
@@ -540,31 +541,36 @@ LocalMin closest_point(const LimitSurface& surface, const double* cp, const doub
 
 }  // namespace
 
-BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const BindOptions& opt,
-                                std::shared_ptr<const LimitSurface>* surface_out) {
+void BindOptions::validate() const {
+  if (tessellation_rate < 0 || tessellation_rate > 64)
+    throw make_error(ErrorCode::OutOfRange, "tessellation rate ", tessellation_rate,
+                     " is outside [0, 64] (0: automatic)");
+  if (max_newton_iterations < 1 || max_newton_iterations > 1000)
+    throw Error(ErrorCode::OutOfRange, "Newton iterations must be in [1, 1000]");
+  if (std::isnan(max_distance) || max_distance <= 0)
+    throw Error(ErrorCode::OutOfRange, "max distance must be > 0 (infinity binds every vertex)");
+  const FrameWeights dw = default_weights;
+  if (!(dw.translation >= 0 && dw.translation <= 1 && dw.rotation >= 0 && dw.rotation <= 1))
+    throw Error(ErrorCode::OutOfRange, "default frame weights must be in [0, 1]");
+}
+
+BindTable bind(const LimitSurface& surface, Span<const float> skin, const BindInputs& in,
+               const BindOptions& opt) {
   try {
-    validate_cage(cage);
+    // The topology is the surface's, validated when it was created.
+    const CageTopology& topology = surface.topology();
+    validate_positions(topology, in.cage_positions.data, in.cage_positions.size);
     if (skin.size == 0) throw Error(ErrorCode::EmptyMesh, "skin has no vertices");
     if (skin.size % 3 != 0)
       throw Error(ErrorCode::SizeMismatch, "skin positions are not a multiple of 3 values");
     const size_t n = skin.size / 3;
     validate_points(skin.data, skin.size, "skin");
-    if (opt.tessellation_rate < 0 || opt.tessellation_rate > 64)
-      throw Error(ErrorCode::OutOfRange, "tessellation rate " +
-                                             std::to_string(opt.tessellation_rate) +
-                                             " is outside [0, 64] (0: automatic)");
-    if (opt.max_newton_iterations < 1 || opt.max_newton_iterations > 1000)
-      throw Error(ErrorCode::OutOfRange, "Newton iterations must be in [1, 1000]");
-    if (std::isnan(opt.max_distance) || opt.max_distance <= 0)
-      throw Error(ErrorCode::OutOfRange, "max distance must be > 0 (infinity binds every vertex)");
+    opt.validate();
     const FrameWeights dw = opt.default_weights;
-    if (!(dw.translation >= 0 && dw.translation <= 1 && dw.rotation >= 0 && dw.rotation <= 1))
-      throw Error(ErrorCode::OutOfRange, "default frame weights must be in [0, 1]");
-    check_weights(opt.translation_weights, n, "translation");
-    check_weights(opt.rotation_weights, n, "rotation");
+    check_weights(in.translation_weights, n, "translation");
+    check_weights(in.rotation_weights, n, "rotation");
 
-    auto surface = LimitSurface::create(cage.topology, opt.surface, true);  // validated above
-    const double per_ptex = double(n) / surface->ptex_face_count();
+    const double per_ptex = double(n) / surface.ptex_face_count();
     // Measured on 1024- and 10000-quad and 968- and 10082-triangle cages with 10k..1M skins: these
     // thresholds pick the fastest rate or one within 5 % of it (the previous 4 / 16 ones cost up
     // to 45 % on sparse skins: the index is built per ptex face, searched per vertex).
@@ -575,9 +581,9 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
                                                : 4;
     if (opt.memory_limit_bytes > 0) {
       // The search index (grid points, triangles, cell bounds) and the per-vertex results.
-      const double nptex = surface->ptex_face_count();
+      const double nptex = surface.ptex_face_count();
       const double index = nptex * ((rate + 1) * (rate + 1) * 12 + rate * rate * (2 * 12 + 4));
-      const double total = index + double(surface->control_point_count()) * 24 + double(n) * 64;
+      const double total = index + double(surface.control_point_count()) * 24 + double(n) * 64;
       if (total > double(opt.memory_limit_bytes))
         throw Error(ErrorCode::ResourceLimit,
                     "binding needs about " + std::to_string(int64_t(total / 1e6)) +
@@ -586,9 +592,9 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
                         std::to_string(rate) + "), over the limit of " +
                         std::to_string(opt.memory_limit_bytes / 1000000) + " MB");
     }
-    std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
-    surface->compute_control_points(cage.positions.data(), cp.data());
-    const LimitTessellation tess(*surface, cp.data(), rate);
+    std::vector<double> cp(3 * static_cast<size_t>(surface.control_point_count()));
+    surface.compute_control_points(in.cage_positions.data, cp.data());
+    const LimitTessellation tess(surface, cp.data(), rate);
 
     std::vector<BoundLocation> locations(n);
     // A vertex whose search found no finite closest point is an error, never a silently unbound
@@ -620,7 +626,7 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
                             for (size_t i = b0; i < b1; ++i) {
                               const double x[3] = {skin[3 * i], skin[3 * i + 1], skin[3 * i + 2]};
                               const LocalMin m =
-                                  closest_point(*surface, cp.data(), x,
+                                  closest_point(surface, cp.data(), x,
                                                 tess.starts(x, have_near ? near : nullptr, near_at),
                                                 opt.max_newton_iterations);
                               have_near = m.at.ptex_face >= 0 && std::isfinite(m.f);
@@ -638,29 +644,30 @@ BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin, const 
                     "skin vertex " + std::to_string(lost.load()) +
                         " found no closest point on the affector's limit surface (its patches "
                         "evaluate to non-finite values there)");
-      if (opt.progress) {
+      if (in.progress) {
         const auto now = std::chrono::steady_clock::now();
         if (end == n || now - last_report > std::chrono::milliseconds(200)) {
           last_report = now;
-          if (!opt.progress(double(end) / double(n)))
+          if (!in.progress(double(end) / double(n)))
             throw Error(ErrorCode::Cancelled, "bind cancelled");
         }
       }
     }
 
     std::vector<float> t(n, dw.translation), r(n, dw.rotation);
-    if (!opt.translation_weights.empty())
-      t.assign(opt.translation_weights.data, opt.translation_weights.data + n);
-    if (!opt.rotation_weights.empty())
-      r.assign(opt.rotation_weights.data, opt.rotation_weights.data + n);
-    if (surface_out != nullptr) *surface_out = surface;
-    return BindTable(BindTable::CageCheck::AlreadyValidated, cage, opt.surface,
-                     std::vector<float>(skin.data, skin.data + skin.size), std::move(locations),
-                     std::move(t), std::move(r),
-                     std::vector<int>(opt.skin_face_sizes.data,
-                                      opt.skin_face_sizes.data + opt.skin_face_sizes.size),
-                     std::vector<int>(opt.skin_face_vertices.data,
-                                      opt.skin_face_vertices.data + opt.skin_face_vertices.size));
+    if (!in.translation_weights.empty())
+      t.assign(in.translation_weights.data, in.translation_weights.data + n);
+    if (!in.rotation_weights.empty())
+      r.assign(in.rotation_weights.data, in.rotation_weights.data + n);
+    return BindTable(
+        surface,
+        std::vector<float>(in.cage_positions.data, in.cage_positions.data + in.cage_positions.size),
+        std::vector<float>(skin.data, skin.data + skin.size), std::move(locations), std::move(t),
+        std::move(r),
+        std::vector<int>(in.skin_face_sizes.data,
+                         in.skin_face_sizes.data + in.skin_face_sizes.size),
+        std::vector<int>(in.skin_face_vertices.data,
+                         in.skin_face_vertices.data + in.skin_face_vertices.size));
   } catch (const std::bad_alloc&) {
     throw Error(ErrorCode::ResourceLimit,
                 "out of memory while binding " + std::to_string(skin.size / 3) + " skin vertices");

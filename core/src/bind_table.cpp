@@ -20,14 +20,6 @@ BindTable::BindTable(Cage rest_cage, LimitSurfaceOptions surface, std::vector<fl
                      std::vector<BoundLocation> locations, std::vector<float> translation_weights,
                      std::vector<float> rotation_weights, std::vector<int> skin_face_sizes,
                      std::vector<int> skin_face_vertices)
-    : BindTable(CageCheck::Validate, std::move(rest_cage), surface, std::move(rest_skin),
-                std::move(locations), std::move(translation_weights), std::move(rotation_weights),
-                std::move(skin_face_sizes), std::move(skin_face_vertices)) {}
-
-BindTable::BindTable(CageCheck cage_check, Cage rest_cage, LimitSurfaceOptions surface,
-                     std::vector<float> rest_skin, std::vector<BoundLocation> locations,
-                     std::vector<float> translation_weights, std::vector<float> rotation_weights,
-                     std::vector<int> skin_face_sizes, std::vector<int> skin_face_vertices)
     : rest_cage_(std::move(rest_cage)),
       surface_(surface),
       rest_skin_(std::move(rest_skin)),
@@ -36,7 +28,32 @@ BindTable::BindTable(CageCheck cage_check, Cage rest_cage, LimitSurfaceOptions s
       rotation_weights_(std::move(rotation_weights)),
       skin_face_sizes_(std::move(skin_face_sizes)),
       skin_face_vertices_(std::move(skin_face_vertices)) {
-  if (cage_check == CageCheck::Validate) validate_cage(rest_cage_);
+  validate(true);
+}
+
+BindTable::BindTable(const LimitSurface& surface, std::vector<float> rest_positions,
+                     std::vector<float> rest_skin, std::vector<BoundLocation> locations,
+                     std::vector<float> translation_weights, std::vector<float> rotation_weights,
+                     std::vector<int> skin_face_sizes, std::vector<int> skin_face_vertices)
+    : rest_cage_{surface.topology(), std::move(rest_positions)},
+      surface_(surface.options()),
+      rest_skin_(std::move(rest_skin)),
+      locations_(std::move(locations)),
+      translation_weights_(std::move(translation_weights)),
+      rotation_weights_(std::move(rotation_weights)),
+      skin_face_sizes_(std::move(skin_face_sizes)),
+      skin_face_vertices_(std::move(skin_face_vertices)) {
+  // A surface's topology was validated when it was created (OpenMesh connectivity: 3 ms on a
+  // 10000-face cage, a tenth of binding 10k vertices to it): not again.
+  validate(false);
+}
+
+void BindTable::validate(bool topology) const {
+  if (topology)
+    validate_cage(rest_cage_);
+  else
+    validate_positions(rest_cage_.topology, rest_cage_.positions.data(),
+                       rest_cage_.positions.size());
   const size_t n = locations_.size();
   if (n == 0) throw Error(ErrorCode::EmptyMesh, "skin has no vertices");
   if (rest_skin_.size() != 3 * n || translation_weights_.size() != n ||

@@ -45,7 +45,7 @@ using detail::quat_nlerp;
 struct PatchInfo {
   Far::PatchTable::PatchHandle handle;
   int cv_offset = 0;        ///< into the patch table's control vertex table
-  int compact_offset = 0;   ///< into Deformer::Impl::patch_cvs
+  int compact_offset = 0;   ///< into DeformerState::patch_cvs
   bool pose_points = true;  ///< its points are computed every pose (else its vertices are in
                             ///< stencil groups)
   int ncv = 0;              ///< control vertices of the patch (16 regular, 20 Gregory)
@@ -148,8 +148,8 @@ void check_unit_weights(Span<const float> w, size_t n, const char* what) {
 /// cage, not the skin).
 struct CageState {
   const float* cage = nullptr;  ///< #V*3 the pose's cage positions (the caller's, while in use)
-  std::vector<double> cp;       ///< the patches' points (Impl::patch_cvs numbering; only those of
-                                ///< Impl::pose_cvs are computed)
+  std::vector<double> cp;       ///< the patches' points (DeformerState::patch_cvs numbering; only
+                                ///< those of pose_cvs are computed)
   std::vector<float> corners;   ///< #ptex*12 cage sub-quad corners
   /// Per regular patch in use: its 16 control points relative to the patch's first one, in float.
   /// Patches deep in an isolated region span 2^-8 of a face; relative coordinates keep their
@@ -158,7 +158,8 @@ struct CageState {
   std::vector<float> origins;    ///< #regular*3
 };
 
-struct Deformer::Impl {
+/// The runtime cache of a Deformer (its Impl).
+struct DeformerState {
   std::shared_ptr<const LimitSurface> surface;
   std::vector<PatchInfo> patches;
   std::vector<int> regular_slot;  ///< per PatchInfo: index of its block in CageState::local_cvs, -1
@@ -300,12 +301,13 @@ struct Deformer::Impl {
       return;
     }
     double wP[20], wDu[20], wDv[20];
-    surface->impl().patches->EvaluateBasis(pi.handle, double(site.u), double(site.v), wP, wDu, wDv);
-    const int ncv = surface->impl()
+    surface_impl(*surface).patches->EvaluateBasis(pi.handle, double(site.u), double(site.v), wP,
+                                                  wDu, wDv);
+    const int ncv = surface_impl(*surface)
                         .patches->GetPatchArrayDescriptor(pi.handle.arrayIndex)
                         .GetNumControlVertices();
-    const double corr = LimitSurface::Impl::derivative_correction(
-        surface->impl().patches->GetPatchParam(pi.handle));
+    const double corr = LimitSurfaceImpl::derivative_correction(
+        surface_impl(*surface).patches->GetPatchParam(pi.handle));
     // A patch of the stencil groups has no points in the pose state: this path only runs for its
     // vertices when the kernel defers them (degenerate frames, fractional rotation weights), so its
     // points are computed here from the surface's stencils.
@@ -337,6 +339,8 @@ struct Deformer::Impl {
     }
   }
 };
+
+struct Deformer::Impl : DeformerState {};
 
 namespace {
 /// Bilinear point and derivatives on a ptex sub-quad given as 12 floats.
@@ -408,7 +412,7 @@ enum LimitRule : uint8_t {
 
 /// The limit rotation of `site` by rule `rule` (kDirect .. kCageRotation - 1); false where it
 /// defines no plane at the given threshold. Du, Dv: the site's own derivatives (kDirect).
-inline bool limit_rotation_by(const Deformer::Impl& m, const VertexSite& site, const CageState& st,
+inline bool limit_rotation_by(const DeformerState& m, const VertexSite& site, const CageState& st,
                               const float Du[3], const float Dv[3], int rule, float min_sin2,
                               float R[3][3]) {
   if (rule == kDirect) return rotation_from_derivatives_f(Du, Dv, R, min_sin2);
@@ -431,7 +435,7 @@ inline bool limit_rotation_by(const Deformer::Impl& m, const VertexSite& site, c
 }
 
 /// The rule of a vertex, from the rest pose: the first that defines a plane with the rest margin.
-inline uint8_t choose_limit_rule(const Deformer::Impl& m, const VertexSite& site,
+inline uint8_t choose_limit_rule(const DeformerState& m, const VertexSite& site,
                                  const CageState& rest) {
   float P[3], Du[3], Dv[3], R[3][3];
   m.eval_limit(site, rest, P, Du, Dv);
@@ -441,7 +445,7 @@ inline uint8_t choose_limit_rule(const Deformer::Impl& m, const VertexSite& site
   return kCageRotation;
 }
 
-inline void vertex_frames(const Deformer::Impl& m, const VertexSite& site, const CageState& st,
+inline void vertex_frames(const DeformerState& m, const VertexSite& site, const CageState& st,
                           int rule, VertexFrames& f) {
   const float* corners = st.corners.data();
   float Du[3], Dv[3], Cu[3], Cv[3];
@@ -467,7 +471,7 @@ inline void vertex_frames(const Deformer::Impl& m, const VertexSite& site, const
 /// POLY_TRANSLATION (r = 0) need no cage rotation, POLY (r = t = 1) no limit evaluation. Whenever
 /// a skipped part could matter (a degenerate rotation that falls back to the other frame) this
 /// defers to vertex_frames, so the result is always the one vertex_frames gives.
-inline void vertex_frames_for(const Deformer::Impl& m, const VertexSite& site, const CageState& st,
+inline void vertex_frames_for(const DeformerState& m, const VertexSite& site, const CageState& st,
                               int rule, float t, float r, VertexFrames& f) {
   const float* q = st.corners.data() + 12 * static_cast<size_t>(site.ptex);
   if (r == 0.0f && rule == kDirect) {
@@ -494,7 +498,7 @@ inline void vertex_frames_for(const Deformer::Impl& m, const VertexSite& site, c
 
 }  // namespace
 
-void Deformer::Impl::prepare(const float* cage_P, CageState& st) const {
+void DeformerState::prepare(const float* cage_P, CageState& st) const {
   st.cage = cage_P;
   const int nused = static_cast<int>(pose_cvs.size());
   st.cp.resize(3 * points.size());
@@ -527,8 +531,8 @@ void Deformer::Impl::prepare(const float* cage_P, CageState& st) const {
   });
 }
 
-void Deformer::Impl::build_slots(const BindTable& t, const std::vector<int>& vertex_patch,
-                                 const std::vector<char>& patch_in_stencils) {
+void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vertex_patch,
+                                const std::vector<char>& patch_in_stencils) {
   // Counting sort of the bound vertices by patch (stable: skin order within a patch), then
   // kLanes slots per group; vertices of stencil patches are grouped by ptex face afterwards.
   const size_t n = vertex_patch.size(), np = patches.size();
@@ -636,7 +640,7 @@ struct SupportScratch {
 
 }  // namespace
 
-void Deformer::Impl::build_stencil_weights() {
+void DeformerState::build_stencil_weights() {
   // Per group: each lane's limit position and derivative weights over cage vertices (basis of its
   // patch times the stencils of the patch's points, in double), accumulated on the support the
   // lanes share; then the support sorted by cage vertex and the weights stored relative to its
@@ -648,7 +652,7 @@ void Deformer::Impl::build_stencil_weights() {
   std::vector<Built> built(stencil_groups.size());
   size_t first_group = 0;
   while (first_group < groups.size() && groups[first_group].stencil < 0) ++first_group;
-  const LimitSurface::Impl& S = surface->impl();
+  const LimitSurfaceImpl& S = surface_impl(*surface);
   const size_t cage_vertices = static_cast<size_t>(S.cage_vertices);
   tbb::enumerable_thread_specific<SupportScratch> scratch;
   tbb::parallel_for(
@@ -667,7 +671,7 @@ void Deformer::Impl::build_stencil_weights() {
             double wP[20], wDu[20], wDv[20];
             S.patches->EvaluateBasis(pi.handle, double(site.u), double(site.v), wP, wDu, wDv);
             const double corr =
-                LimitSurface::Impl::derivative_correction(S.patches->GetPatchParam(pi.handle));
+                LimitSurfaceImpl::derivative_correction(S.patches->GetPatchParam(pi.handle));
             const int* cvs = &patch_cvs[static_cast<size_t>(pi.compact_offset)];
             for (int k = 0; k < pi.ncv; ++k) {
               const ControlStencils::Stencil cs = point_stencil(cvs[k]);
@@ -714,7 +718,7 @@ void Deformer::Impl::build_stencil_weights() {
   }
 }
 
-void Deformer::Impl::build_rest_frames(const float* rest_cage, const float* rest_skin) {
+void DeformerState::build_rest_frames(const float* rest_cage, const float* rest_skin) {
   // Rest frames with the same kernels deform() uses, so the rest pose reproduces the input: the
   // vectorised frames where both are regular, the scalar rules (fallbacks included) elsewhere.
   CageState st;
@@ -799,10 +803,10 @@ namespace {
 /// creases hold a few vertices each but need 16 points of ~10 weights (~130 near a valence-64
 /// pole); a regular patch of the cage (C = 16 = S) never does. Gregory patches always do (the
 /// patch path evaluates them one vertex at a time).
-std::vector<char> choose_stencil_patches(const Deformer::Impl& m,
+std::vector<char> choose_stencil_patches(const DeformerState& m,
                                          const std::vector<int>& patch_vertices) {
   std::vector<char> out(m.patches.size(), 0);
-  const size_t cage_vertices = static_cast<size_t>(m.surface->impl().cage_vertices);
+  const size_t cage_vertices = static_cast<size_t>(surface_impl(*m.surface).cage_vertices);
   tbb::enumerable_thread_specific<SupportScratch> scratch;
   tbb::parallel_for(tbb::blocked_range<size_t>(0, m.patches.size(), 64),
                     [&](const tbb::blocked_range<size_t>& r) {
@@ -837,16 +841,13 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table,
   Impl& m = *impl_;
   const BindTable& t = *table_;
   m.kern = &kernel::kernel_for_this_cpu();
-  if (surface) {
-    if (surface->options() != t.surface_options())
-      throw Error(ErrorCode::TopologyMismatch,
-                  "the limit surface was built with other options than the binding");
-    check_same_topology(t.rest_cage().topology, surface->topology());
-    m.surface = std::move(surface);
-  } else {
-    m.surface = LimitSurface::create(t.rest_cage().topology, t.surface_options());
-  }
-  const Far::PatchTable& pt = *m.surface->impl().patches;
+  if (!surface) throw Error(ErrorCode::EmptyMesh, "no limit surface");
+  if (surface->options() != t.surface_options())
+    throw Error(ErrorCode::TopologyMismatch,
+                "the limit surface was built with other options than the binding");
+  check_same_topology(t.rest_cage().topology, surface->topology());
+  m.surface = std::move(surface);
+  const Far::PatchTable& pt = *surface_impl(*m.surface).patches;
 
   const size_t n = t.skin_vertex_count();
   std::vector<int> vertex_patch(n, -1);
@@ -860,7 +861,7 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table,
                       for (size_t i = r.begin(); i < r.end(); ++i) {
                         const BoundLocation& l = t.locations()[i];
                         if (l.ptex_face >= 0)
-                          handle[i] = &m.surface->impl().find_patch(l.ptex_face, l.u, l.v);
+                          handle[i] = &surface_impl(*m.surface).find_patch(l.ptex_face, l.u, l.v);
                       }
                     });
   std::vector<int> patch_vertices;  // bound vertices per PatchInfo
@@ -906,7 +907,7 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table,
   // A skin that reads a quarter of the surface's points or more (dense skins on cages with many
   // extraordinary vertices) shares the surface's full table, factorized once per affector;
   // sparser ones factorize their own points.
-  const LimitSurface::Impl& S = m.surface->impl();
+  const LimitSurfaceImpl& S = surface_impl(*m.surface);
   if (4 * points.size() >=
       static_cast<size_t>(S.refined_vertices) + static_cast<size_t>(S.local_points))
     m.shared_stencils = &S.all_stencils();
@@ -1012,7 +1013,7 @@ inline void blend_along_rest_arc(const float ql[4], const float qc[4], const flo
 }
 
 /// The scalar deform of one slot (everything the vectorised kernel defers).
-void deform_slot(const Deformer::Impl& m, const CageState& st, const kernel::Inputs& in,
+void deform_slot(const DeformerState& m, const CageState& st, const kernel::Inputs& in,
                  size_t slot) {
   const size_t i = static_cast<size_t>(m.slot_vertex[slot]);
   const float vin[3] = {in.skin[3 * i], in.skin[3 * i + 1], in.skin[3 * i + 2]};
@@ -1133,7 +1134,7 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
 
   // Per-frame state proportional to the cage, not the skin, in reused buffers.
   struct Lent {
-    const Deformer::Impl& m;
+    const DeformerState& m;
     std::unique_ptr<CageState> st;
     ~Lent() { m.return_state(std::move(st)); }
   } lent{m, m.borrow_state()};

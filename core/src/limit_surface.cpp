@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "limit_surface_impl.h"
+#include "make_error.h"
 #include "ptframes/error.h"
 
 namespace ptf {
@@ -270,7 +271,7 @@ const Far::StencilTableReal<double>* checked_local_points(const Far::PatchTable&
 
 }  // namespace
 
-const ControlStencils& LimitSurface::Impl::all_stencils() const {
+const ControlStencils& LimitSurfaceImpl::all_stencils() const {
   std::call_once(all_once, [&] {
     std::vector<int> every(static_cast<size_t>(refined_vertices + local_points));
     for (size_t i = 0; i < every.size(); ++i) every[i] = static_cast<int>(i);
@@ -279,7 +280,7 @@ const ControlStencils& LimitSurface::Impl::all_stencils() const {
   return every_point;
 }
 
-ControlStencils LimitSurface::Impl::factorize(const std::vector<int>& points) const {
+ControlStencils LimitSurfaceImpl::factorize(const std::vector<int>& points) const {
   const size_t total = static_cast<size_t>(refined_vertices) + static_cast<size_t>(local_points);
   const Far::StencilTableReal<double>* local =
       local_points > 0 ? patches->GetLocalPointStencilTable<double>() : nullptr;
@@ -374,10 +375,14 @@ ControlStencils LimitSurface::Impl::factorize(const std::vector<int>& points) co
   return out;
 }
 
-namespace {}  // namespace
-
-LimitSurface::LimitSurface() : impl_(std::make_unique<Impl>()) {}
-LimitSurface::~LimitSurface() = default;
+void LimitSurfaceOptions::validate() const {
+  if (isolation_level < 1 || isolation_level > 10)
+    throw make_error(ErrorCode::OutOfRange, "isolation level ", isolation_level,
+                     " is outside [1, 10]");
+  if (smooth_level < 1 || smooth_level > isolation_level)
+    throw make_error(ErrorCode::OutOfRange, "smooth isolation level ", smooth_level,
+                     " is outside [1, isolation level]");
+}
 
 namespace {
 
@@ -410,14 +415,13 @@ LiveSurfaces& live_surfaces() {
 
 }  // namespace
 
-std::shared_ptr<const LimitSurface> LimitSurface::create(const CageTopology& topology,
-                                                         const LimitSurfaceOptions& options) {
-  return create(topology, options, false);
-}
+namespace {
+std::shared_ptr<const LimitSurface> build(const CageTopology& topology,
+                                          const LimitSurfaceOptions& options);
+}  // namespace
 
 std::shared_ptr<const LimitSurface> LimitSurface::create(const CageTopology& topology,
-                                                         const LimitSurfaceOptions& options,
-                                                         bool topology_validated) {
+                                                         const LimitSurfaceOptions& options) {
   LiveSurfaces& live = live_surfaces();
   {
     std::lock_guard<std::mutex> lock(live.mutex);
@@ -426,7 +430,7 @@ std::shared_ptr<const LimitSurface> LimitSurface::create(const CageTopology& top
   // Built outside the lock; if another thread built the same surface meanwhile, its one is kept
   // and shared, so every caller ends up with the same object. A live surface's topology was
   // validated when it was built, so only a new one validates.
-  if (!topology_validated) validate_topology(topology);
+  validate_topology(topology);
   std::shared_ptr<const LimitSurface> built = build(topology, options);
   std::lock_guard<std::mutex> lock(live.mutex);
   if (std::shared_ptr<const LimitSurface> s = live.find(topology, options)) return s;
@@ -463,21 +467,13 @@ int sharp_level(const CageTopology& t, const LimitSurfaceOptions& options) {
   if (has_dart(t)) return 10;
   return std::max(options.isolation_level, std::min(10, static_cast<int>(std::ceil(s))));
 }
-}  // namespace
 
-std::shared_ptr<const LimitSurface> LimitSurface::build(const CageTopology& topology,
-                                                        const LimitSurfaceOptions& options) {
-  if (options.isolation_level < 1 || options.isolation_level > 10)
-    throw Error(
-        ErrorCode::OutOfRange,
-        "isolation level " + std::to_string(options.isolation_level) + " is outside [1, 10]");
-  if (options.smooth_level < 1 || options.smooth_level > options.isolation_level)
-    throw Error(ErrorCode::OutOfRange, "smooth isolation level " +
-                                           std::to_string(options.smooth_level) +
-                                           " is outside [1, isolation level]");
-
-  std::shared_ptr<LimitSurface> surface(new LimitSurface());
-  Impl& m = *surface->impl_;
+/// Builds the surface of a validated topology (create() without looking for a live surface).
+std::shared_ptr<const LimitSurface> build(const CageTopology& topology,
+                                          const LimitSurfaceOptions& options) {
+  options.validate();
+  auto surface = std::make_shared<LimitSurfaceImpl>();
+  LimitSurfaceImpl& m = *surface;
   m.topology = topology;
   m.options = options;
 
@@ -544,30 +540,49 @@ std::shared_ptr<const LimitSurface> LimitSurface::build(const CageTopology& topo
       if (q >= 0 && !m.ptex_surface[static_cast<size_t>(q)]) q = -1;
   return surface;
 }
+}  // namespace
+
+namespace {
+/// Checks an index argument: ptf::Error(OutOfRange) unless 0 <= i < n.
+void check_index(int i, size_t n, const char* what) {
+  if (i < 0 || static_cast<size_t>(i) >= n)
+    throw make_error(ErrorCode::OutOfRange, what, " ", i, " is outside [0, ", n, ")");
+}
+}  // namespace
 
 const CageTopology& LimitSurface::topology() const {
-  return impl_->topology;
+  return surface_impl(*this).topology;
 }
 const LimitSurfaceOptions& LimitSurface::options() const {
-  return impl_->options;
+  return surface_impl(*this).options;
 }
 int LimitSurface::ptex_face_count() const {
-  return static_cast<int>(impl_->ptex_to_face.size());
+  return static_cast<int>(surface_impl(*this).ptex_to_face.size());
 }
 int LimitSurface::first_ptex_of_face(int f) const {
-  return impl_->ptex_first.at(f);
+  const LimitSurfaceImpl& m = surface_impl(*this);
+  check_index(f, m.ptex_first.size(), "face");
+  return m.ptex_first[static_cast<size_t>(f)];
 }
 int LimitSurface::face_of_ptex(int p) const {
-  return impl_->ptex_to_face.at(p);
+  const LimitSurfaceImpl& m = surface_impl(*this);
+  check_index(p, m.ptex_to_face.size(), "ptex face");
+  return m.ptex_to_face[static_cast<size_t>(p)];
 }
 int LimitSurface::control_point_count() const {
-  return impl_->refined_vertices + impl_->local_points;
+  const LimitSurfaceImpl& m = surface_impl(*this);
+  return m.refined_vertices + m.local_points;
 }
 bool LimitSurface::has_surface(int p) const {
-  return impl_->ptex_surface.at(static_cast<size_t>(p)) != 0;
+  const LimitSurfaceImpl& m = surface_impl(*this);
+  check_index(p, m.ptex_surface.size(), "ptex face");
+  return m.ptex_surface[static_cast<size_t>(p)] != 0;
 }
 int LimitSurface::ptex_neighbor(int p, int e) const {
-  return impl_->ptex_adjacent.at(p).at(e);
+  const LimitSurfaceImpl& m = surface_impl(*this);
+  check_index(p, m.ptex_adjacent.size(), "ptex face");
+  check_index(e, 4, "ptex edge");
+  return m.ptex_adjacent[static_cast<size_t>(p)][static_cast<size_t>(e)];
 }
 
 namespace {
@@ -575,7 +590,7 @@ namespace {
 /// in parallel; every point is computed alone, so the result is the same for any thread count),
 /// then the local points. Computed in double whatever Out is.
 template <class Out>
-void refine_points(const LimitSurface::Impl& m, const float* cage_P, Out* out) {
+void refine_points(const LimitSurfaceImpl& m, const float* cage_P, Out* out) {
   std::vector<double> x(3 * (static_cast<size_t>(m.refined_vertices)));
   for (size_t i = 0; i < 3 * static_cast<size_t>(m.cage_vertices); ++i) x[i] = cage_P[i];
   for (const LevelMasks& L : m.levels) {
@@ -628,14 +643,13 @@ void refine_points(const LimitSurface::Impl& m, const float* cage_P, Out* out) {
 }  // namespace
 
 void LimitSurface::compute_control_points(const float* cage_P, double* out) const {
-  refine_points(*impl_, cage_P, out);
+  refine_points(surface_impl(*this), cage_P, out);
 }
 void LimitSurface::compute_control_points(const float* cage_P, float* out) const {
-  refine_points(*impl_, cage_P, out);
+  refine_points(surface_impl(*this), cage_P, out);
 }
 
-const Far::PatchTable::PatchHandle& LimitSurface::Impl::find_patch(int p, double u,
-                                                                   double v) const {
+const Far::PatchTable::PatchHandle& LimitSurfaceImpl::find_patch(int p, double u, double v) const {
   const Far::PatchTable::PatchHandle* h = patch_map->FindPatch(p, u, v);
   if (!h)
     throw Error(ErrorCode::DegenerateGeometry, "no limit patch for ptex face " + std::to_string(p));
@@ -717,7 +731,7 @@ void evaluate_regular(const Far::PatchParam& param, Far::ConstIndexArray cvs, co
 
 void LimitSurface::evaluate(const double* cp, const SurfaceLocation& at, SurfaceSample& out,
                             bool second) const {
-  const Impl& m = *impl_;
+  const LimitSurfaceImpl& m = surface_impl(*this);
   const double u = std::clamp(at.u, 0.0, 1.0), v = std::clamp(at.v, 0.0, 1.0);
   const Far::PatchTable::PatchHandle& h = m.find_patch(at.ptex_face, u, v);
   if (m.patches->GetPatchArrayDescriptor(h.arrayIndex).GetType() == Far::PatchDescriptor::REGULAR) {
@@ -733,7 +747,7 @@ void LimitSurface::evaluate(const double* cp, const SurfaceLocation& at, Surface
   m.patches->EvaluateBasis(h, u, v, wP, wDu, wDv, second ? wDuu : nullptr, second ? wDuv : nullptr,
                            second ? wDvv : nullptr);
   const Far::ConstIndexArray cvs = m.patches->GetPatchVertices(h);
-  const double s1 = Impl::derivative_correction(m.patches->GetPatchParam(h));
+  const double s1 = LimitSurfaceImpl::derivative_correction(m.patches->GetPatchParam(h));
   for (int c = 0; c < 3; ++c) {
     double P = 0, Du = 0, Dv = 0, Duu = 0, Duv = 0, Dvv = 0;
     for (int i = 0; i < cvs.size(); ++i) {
@@ -759,7 +773,8 @@ void LimitSurface::evaluate(const double* cp, const SurfaceLocation& at, Surface
 }
 
 void LimitSurface::cage_quad_corners(const float* P, int p, double q[4][3]) const {
-  const Impl& m = *impl_;
+  const LimitSurfaceImpl& m = surface_impl(*this);
+  check_index(p, m.ptex_to_face.size(), "ptex face");
   const int f = m.ptex_to_face[p];
   const int n = m.topology.face_sizes[f];
   const int* fv = m.topology.face_vertices.data() + m.face_offset[f];

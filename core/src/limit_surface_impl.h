@@ -56,7 +56,9 @@ struct LevelMasks {
   int from_parents = 0;    ///< how many of `order` depend on the level above only
 };
 
-struct LimitSurface::Impl {
+/// What LimitSurface::create builds: the public interface over its data. Every LimitSurface is one
+/// (its constructor is protected and nothing else derives from it).
+struct LimitSurfaceImpl final : LimitSurface {
   CageTopology topology;
   LimitSurfaceOptions options;
 
@@ -98,5 +100,10 @@ struct LimitSurface::Impl {
     return param.NonQuadRoot() ? 0.5 : 1.0;
   }
 };
+
+/// The data of a surface (every LimitSurface is a LimitSurfaceImpl).
+inline const LimitSurfaceImpl& surface_impl(const LimitSurface& surface) {
+  return static_cast<const LimitSurfaceImpl&>(surface);
+}
 
 }  // namespace ptf

@@ -26,16 +26,18 @@ BindTable sample_table() {
   const std::vector<float> skin = test::random_points_around(c, 100, 0.1, 1);
   std::vector<float> tw(100), rw(100);
   for (int i = 0; i < 100; ++i) tw[i] = i / 99.f, rw[i] = 1 - i / 99.f;
+  BindInputs in;
+  in.translation_weights = tw;
+  in.rotation_weights = rw;
+  LimitSurfaceOptions so;
+  so.isolation_level = 7;
+  so.smooth_level = 5;
   BindOptions o;
-  o.translation_weights = tw;
-  o.rotation_weights = rw;
-  o.surface.isolation_level = 7;
-  o.surface.smooth_level = 5;
   o.max_distance = 0.5;
   static const std::vector<int> sizes = {3, 4}, verts = {0, 1, 2, 3, 4, 5, 6};
-  o.skin_face_sizes = sizes;
-  o.skin_face_vertices = verts;  // some vertices stay unbound: the sentinel must round-trip too
-  return bind_to_limit_surface(c, skin, o);
+  in.skin_face_sizes = sizes;
+  in.skin_face_vertices = verts;  // some vertices stay unbound: the sentinel must round-trip too
+  return test::bind_cage(c, skin, in, o, so);
 }
 
 using test::expect_error;
@@ -62,8 +64,8 @@ TEST(BindIo, RoundTripIsExact) {
   DeformInputs in;
   in.cage_positions = posed;
   std::vector<float> oa(3 * t.skin_vertex_count()), ob(oa.size());
-  Deformer(a).deform(in, oa);
-  Deformer(b).deform(in, ob);
+  Deformer(a, test::surface_of(*a)).deform(in, oa);
+  Deformer(b, test::surface_of(*b)).deform(in, ob);
   EXPECT_EQ(oa, ob);
 }
 
@@ -146,7 +148,7 @@ TEST(BindIo, LayoutOfVersionTwoIsLittleEndianFieldByField) {
 TEST(BindIo, VersionOneDataStillLoads) {
   const Cage c = test::creased_cube();
   const std::vector<float> skin = test::random_points_around(c, 50, 0.1, 3);
-  const BindTable t = bind_to_limit_surface(c, skin);
+  const BindTable t = test::bind_cage(c, skin);
   std::vector<uint8_t> v1 = serialize_bind_table(t);
   // Header (32 bytes), 8 u32 and 3 u64 of counts, then the three version-2 u32 (no holes).
   const size_t extras = 32 + 8 * 4 + 3 * 8;

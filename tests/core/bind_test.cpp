@@ -41,7 +41,7 @@ struct DenseLimit {
 
 /// Worst excess (bound distance - brute-force distance) over the skin, relative to the diagonal.
 double worst_excess(const Cage& cage, const std::vector<float>& skin) {
-  const BindTable t = bind_to_limit_surface(cage, skin);
+  const BindTable t = test::bind_cage(cage, skin);
   auto s = LimitSurface::create(cage.topology);
   std::vector<double> cp(3 * static_cast<size_t>(s->control_point_count()));
   s->compute_control_points(cage.positions.data(), cp.data());
@@ -65,10 +65,12 @@ TEST(Bind, SkinsBoundToOneCageShareItsLimitSurface) {
   // A TD binding many skins to one affector: while a binding's surface is alive (a Deformer holds
   // it), the next bind to the same cage uses it instead of building it again.
   const Cage cage = test::creased_cube();
-  std::shared_ptr<const LimitSurface> first, second;
-  bind_to_limit_surface(cage, test::random_points_around(cage, 200, 0.1, 31), {}, &first);
-  const BindTable t =
-      bind_to_limit_surface(cage, test::random_points_around(cage, 300, 0.1, 32), {}, &second);
+  BindInputs in;
+  in.cage_positions = cage.positions;
+  std::shared_ptr<const LimitSurface> first = LimitSurface::create(cage.topology);
+  ptf::bind(*first, test::random_points_around(cage, 200, 0.1, 31), in);
+  std::shared_ptr<const LimitSurface> second = LimitSurface::create(cage.topology);
+  const BindTable t = ptf::bind(*second, test::random_points_around(cage, 300, 0.1, 32), in);
   EXPECT_EQ(first, second);
   EXPECT_EQ(t.skin_vertex_count(), 300u);
 }
@@ -112,7 +114,7 @@ TEST(Bind, PointsOnTheSurfaceBindToThemselves) {
         s->evaluate(cp.data(), {p, u, v}, x);
         skin.insert(skin.end(), {float(x.P[0]), float(x.P[1]), float(x.P[2])});
       }
-  const BindTable t = bind_to_limit_surface(c, skin);
+  const BindTable t = test::bind_cage(c, skin);
   for (size_t i = 0; i < t.skin_vertex_count(); ++i) {
     SurfaceSample x;
     const BoundLocation& l = t.locations()[i];
@@ -151,7 +153,7 @@ TEST(Bind, BorderVerticesBindToTheLowerPtexFace) {
           want.push_back(std::min(p, q));
         }
       }
-    const BindTable t = bind_to_limit_surface(c, skin);
+    const BindTable t = test::bind_cage(c, skin);
     for (size_t i = 0; i < want.size(); ++i)
       EXPECT_EQ(t.locations()[i].ptex_face, want[i]) << "vertex " << i;
   }
@@ -169,7 +171,7 @@ TEST(Bind, TessellationRateChangesCostNotResult) {
     auto distances = [&](int rate) {
       BindOptions o;
       o.tessellation_rate = rate;
-      const BindTable t = bind_to_limit_surface(c, skin, o);
+      const BindTable t = test::bind_cage(c, skin, {}, o);
       std::vector<double> d;
       for (size_t i = 0; i < t.skin_vertex_count(); ++i) {
         const BoundLocation& l = t.locations()[i];
@@ -201,12 +203,13 @@ TEST(Bind, QuadWithCoincidentCornersBindsEveryVertex) {
   c.topology.face_vertices = {0, 1, 2, 3};
   c.topology.boundary = BoundaryInterpolation::EdgeAndCorner;
   const std::vector<float> skin = {0, 0, 0, -1, -1, -1, -2, -2, -2, 10, -40, 0, 12, 10, 8};
+  LimitSurfaceOptions so;
+  so.isolation_level = 4;
+  so.smooth_level = 3;
   BindOptions o;
-  o.surface.isolation_level = 4;
-  o.surface.smooth_level = 3;
   for (int rate : {1, 2, 4}) {
     o.tessellation_rate = rate;
-    const BindTable t = bind_to_limit_surface(c, skin, o);
+    const BindTable t = test::bind_cage(c, skin, {}, o, so);
     for (size_t i = 0; i < t.skin_vertex_count(); ++i) {
       const BoundLocation& l = t.locations()[i];
       EXPECT_EQ(l.ptex_face, 0) << "rate " << rate << " vertex " << i;
@@ -219,7 +222,7 @@ TEST(Bind, QuadWithCoincidentCornersBindsEveryVertex) {
 TEST(Bind, FarAwayVerticesStillBind) {
   const Cage c = test::cube();
   const std::vector<float> skin = {1e6f, 2e6f, -3e6f, 0.f, 0.f, 1e7f};
-  const BindTable t = bind_to_limit_surface(c, skin);
+  const BindTable t = test::bind_cage(c, skin);
   EXPECT_EQ(t.unbound_count(), 0u);
   for (const BoundLocation& l : t.locations()) {
     EXPECT_TRUE(std::isfinite(l.u) && std::isfinite(l.v));
@@ -231,7 +234,7 @@ TEST(Bind, MaxDistanceLeavesFarVerticesUnbound) {
   const std::vector<float> skin = {0.f, 0.f, 1.1f, 0.f, 0.f, 5.f};
   BindOptions o;
   o.max_distance = 1.0;
-  const BindTable t = bind_to_limit_surface(c, skin, o);
+  const BindTable t = test::bind_cage(c, skin, {}, o);
   EXPECT_GE(t.locations()[0].ptex_face, 0);
   EXPECT_EQ(t.locations()[1].ptex_face, -1);
   EXPECT_EQ(t.unbound_count(), 1u);
@@ -242,30 +245,31 @@ TEST(Bind, FrameTypeAndWeightsAreStored) {
   const std::vector<float> skin = {0.f, 0.f, 1.1f, 0.3f, 0.f, 1.2f};
   BindOptions o;
   o.default_weights = frame_type_weights(FrameType::Poly);
-  BindTable t = bind_to_limit_surface(c, skin, o);
+  BindTable t = test::bind_cage(c, skin, {}, o);
   EXPECT_EQ(t.translation_weights(), (std::vector<float>{1.f, 1.f}));
   EXPECT_EQ(t.rotation_weights(), (std::vector<float>{1.f, 1.f}));
   const std::vector<float> tw = {0.25f, 0.5f};
-  o.translation_weights = tw;
-  t = bind_to_limit_surface(c, skin, o);
+  BindInputs in;
+  in.translation_weights = tw;
+  t = test::bind_cage(c, skin, in, o);
   EXPECT_EQ(t.translation_weights(), tw);
 }
 
 TEST(Bind, ProgressReachesOneAndCanCancel) {
   const Cage c = test::cube();
   const std::vector<float> skin = test::random_points_around(c, 10000, 0.1, 7);
-  BindOptions o;
+  BindInputs in;
   double last = 0;
-  o.progress = [&](double f) {
+  in.progress = [&](double f) {
     EXPECT_GE(f, last);
     last = f;
     return true;
   };
-  bind_to_limit_surface(c, skin, o);
+  test::bind_cage(c, skin, in);
   EXPECT_DOUBLE_EQ(last, 1.0);
-  o.progress = [](double) { return false; };
+  in.progress = [](double) { return false; };
   try {
-    bind_to_limit_surface(c, skin, o);
+    test::bind_cage(c, skin, in);
     FAIL() << "cancel ignored";
   } catch (const Error& e) {
     EXPECT_EQ(e.code(), ErrorCode::Cancelled);
@@ -275,35 +279,34 @@ TEST(Bind, ProgressReachesOneAndCanCancel) {
 using test::expect_error;
 
 TEST(BindBadInput, EmptySkin) {
-  expect_error([] { bind_to_limit_surface(test::cube(), std::vector<float>{}); },
-               ErrorCode::EmptyMesh, "skin has no vertices");
+  expect_error([] { test::bind_cage(test::cube(), std::vector<float>{}); }, ErrorCode::EmptyMesh,
+               "skin has no vertices");
 }
 TEST(BindBadInput, NonFiniteSkin) {
   const std::vector<float> skin = {0.f, 0.f, 0.f, 0.f, NAN, 0.f};
-  expect_error([&] { bind_to_limit_surface(test::cube(), skin); }, ErrorCode::NonFinite,
-               "skin vertex 1");
+  expect_error([&] { test::bind_cage(test::cube(), skin); }, ErrorCode::NonFinite, "skin vertex 1");
 }
 TEST(BindBadInput, HugeCoordinates) {
   // Found by fuzz_bind_data: finite but huge coordinates overflowed the frame math into NaN.
   const std::vector<float> skin = {0.f, 0.f, 2.1e38f};
-  expect_error([&] { bind_to_limit_surface(test::cube(), skin); }, ErrorCode::OutOfRange,
+  expect_error([&] { test::bind_cage(test::cube(), skin); }, ErrorCode::OutOfRange,
                "skin vertex 0 has a coordinate of 2.1e+38, beyond +-1e9");
   Cage c = test::cube();
   c.positions[5] = -3e9f;
   expect_error(
       [&] {
-        bind_to_limit_surface(c, std::vector<float>{0, 0, 0});
+        test::bind_cage(c, std::vector<float>{0, 0, 0});
       },
       ErrorCode::OutOfRange, "affector vertex 1 has a coordinate");
   // The largest accepted scale still binds and deforms to finite values.
   Cage big = test::cube();
   for (float& x : big.positions) x *= 1e8f;
   const std::vector<float> far = {0.f, 0.f, 9e8f, 1e8f, -1e8f, 5e8f};
-  auto t = std::make_shared<BindTable>(bind_to_limit_surface(big, far));
+  auto t = std::make_shared<BindTable>(test::bind_cage(big, far));
   DeformInputs in;
   in.cage_positions = big.positions;
   std::vector<float> out(far.size());
-  Deformer(t).deform(in, out);
+  Deformer(t, test::surface_of(*t)).deform(in, out);
   for (float x : out) EXPECT_TRUE(std::isfinite(x));
 }
 
@@ -312,50 +315,50 @@ TEST(BindBadInput, BadCage) {
   c.positions[0] = INFINITY;
   expect_error(
       [&] {
-        bind_to_limit_surface(c, std::vector<float>{0, 0, 0});
+        test::bind_cage(c, std::vector<float>{0, 0, 0});
       },
       ErrorCode::NonFinite, "affector vertex 0");
 }
 TEST(BindBadInput, WeightsOfWrongLength) {
   const std::vector<float> skin = {0.f, 0.f, 2.f}, w = {0.5f, 0.5f};
-  BindOptions o;
-  o.rotation_weights = w;
-  expect_error([&] { bind_to_limit_surface(test::cube(), skin, o); }, ErrorCode::SizeMismatch,
+  BindInputs in;
+  in.rotation_weights = w;
+  expect_error([&] { test::bind_cage(test::cube(), skin, in); }, ErrorCode::SizeMismatch,
                "rotation weights have 2 values for 1 skin vertices");
 }
 TEST(BindBadInput, WeightsOutOfRange) {
   const std::vector<float> skin = {0.f, 0.f, 2.f, 1.f, 1.f, 2.f}, w = {0.5f, 1.5f};
-  BindOptions o;
-  o.translation_weights = w;
-  expect_error([&] { bind_to_limit_surface(test::cube(), skin, o); }, ErrorCode::OutOfRange,
+  BindInputs in;
+  in.translation_weights = w;
+  expect_error([&] { test::bind_cage(test::cube(), skin, in); }, ErrorCode::OutOfRange,
                "translation weight of skin vertex 1 is outside [0, 1]");
   const std::vector<float> nan_w = {NAN, 0.f};
-  o.translation_weights = nan_w;
-  expect_error([&] { bind_to_limit_surface(test::cube(), skin, o); }, ErrorCode::OutOfRange,
+  in.translation_weights = nan_w;
+  expect_error([&] { test::bind_cage(test::cube(), skin, in); }, ErrorCode::OutOfRange,
                "skin vertex 0");
 }
 TEST(BindBadInput, BadOptions) {
   const std::vector<float> skin = {0.f, 0.f, 2.f};
   BindOptions o;
   o.tessellation_rate = -1;  // 0 is automatic
-  expect_error([&] { bind_to_limit_surface(test::cube(), skin, o); }, ErrorCode::OutOfRange,
+  expect_error([&] { test::bind_cage(test::cube(), skin, {}, o); }, ErrorCode::OutOfRange,
                "tessellation rate -1 is outside [0, 64]");
   o.tessellation_rate = 65;
-  expect_error([&] { bind_to_limit_surface(test::cube(), skin, o); }, ErrorCode::OutOfRange,
+  expect_error([&] { test::bind_cage(test::cube(), skin, {}, o); }, ErrorCode::OutOfRange,
                "tessellation rate 65");
   o = {};
   o.max_distance = NAN;
-  expect_error([&] { bind_to_limit_surface(test::cube(), skin, o); }, ErrorCode::OutOfRange,
+  expect_error([&] { test::bind_cage(test::cube(), skin, {}, o); }, ErrorCode::OutOfRange,
                "max distance");
 }
 
 TEST(BindBadInput, SkinFacesOutOfRange) {
   const std::vector<float> skin = {0.f, 0.f, 2.f, 1.f, 0.f, 2.f, 0.f, 1.f, 2.f};
   const std::vector<int> sizes = {3}, verts = {0, 1, 3};
-  BindOptions o;
-  o.skin_face_sizes = sizes;
-  o.skin_face_vertices = verts;
-  expect_error([&] { bind_to_limit_surface(test::cube(), skin, o); }, ErrorCode::InvalidFace,
+  BindInputs in;
+  in.skin_face_sizes = sizes;
+  in.skin_face_vertices = verts;
+  expect_error([&] { test::bind_cage(test::cube(), skin, in); }, ErrorCode::InvalidFace,
                "skin face uses vertex 3, out of range [0, 3)");
 }
 
@@ -369,7 +372,7 @@ TEST(Bind, NothingBindsToAHole) {
   open.topology.boundary = BoundaryInterpolation::None;
   for (const Cage& cage : {holed, open}) {
     const std::vector<float> skin = test::random_points_around(cage, 500, 0.1, 17);
-    auto table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
+    auto table = std::make_shared<BindTable>(test::bind_cage(cage, skin));
     auto surface = LimitSurface::create(cage.topology);
     int on_holes = 0, bound = 0;
     for (const BoundLocation& l : table->locations()) {
@@ -382,7 +385,7 @@ TEST(Bind, NothingBindsToAHole) {
     int without = 0;
     for (int p = 0; p < surface->ptex_face_count(); ++p) without += !surface->has_surface(p);
     EXPECT_GT(without, 0);
-    const Deformer d(table);
+    const Deformer d(table, test::surface_of(*table));
     std::vector<float> out(skin.size());
     DeformInputs in;
     in.cage_positions = cage.positions;

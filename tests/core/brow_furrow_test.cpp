@@ -31,9 +31,9 @@ FurrowResult furrow(FrameType type, double depth) {
   const PolyMesh skin = test::skin_grid(0.0, 8.0, nx, 0.2, 1.8, ny, 0.25);
   BindOptions o;
   o.default_weights = frame_type_weights(type);
-  auto table = std::make_shared<BindTable>(
-      bind_to_limit_surface(test::brow_strip(8, 0.0), skin.positions, o));
-  const Deformer d(table);
+  auto table =
+      std::make_shared<BindTable>(test::bind_cage(test::brow_strip(8, 0.0), skin.positions, {}, o));
+  const Deformer d(table, test::surface_of(*table));
   const Cage posed = test::brow_strip(8, depth);
   DeformInputs in;
   in.cage_positions = posed.positions;

@@ -34,8 +34,8 @@ TEST(DeformAllocation, NothingProportionalToTheSkinPerFrame) {
   const Cage cage = test::torus(16, 12);
   const size_t n = 200000;
   const std::vector<float> skin = test::random_points_around(cage, n, 0.1, 3);
-  auto table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
-  const Deformer d(table);
+  auto table = std::make_shared<BindTable>(test::bind_cage(cage, skin));
+  const Deformer d(table, test::surface_of(*table));
   std::vector<float> posed = cage.positions, out(skin.size());
   for (size_t k = 0; k < posed.size(); k += 3) posed[k + 2] += 0.1f * posed[k];
   for (OffsetSource source : {OffsetSource::Bind, OffsetSource::Input}) {

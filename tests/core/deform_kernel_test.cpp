@@ -214,8 +214,8 @@ TEST(DeformKernel, MatchesIndependentDoublePrecisionFormula) {
        {test::torus(12, 8), test::grid(6, 5), test::creased_cube(), test::pentagon_pyramid()})
     for (OffsetSource source : {OffsetSource::Bind, OffsetSource::Input}) {
       const std::vector<float> skin = test::random_points_around(cage, 3000, 0.1, 21);
-      auto table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
-      const Deformer d(table);
+      auto table = std::make_shared<BindTable>(test::bind_cage(cage, skin));
+      const Deformer d(table, test::surface_of(*table));
       const double worst = worst_against_reference(
           cage, skin, table, d, mixed_weights(skin.size() / 3, 4), posed(cage, 8), source);
       EXPECT_LT(worst, 1e-5 * diag_of(cage)) << cage.positions.size() / 3 << " cage vertices, "
@@ -239,8 +239,8 @@ TEST(DeformKernel, StencilGroupsMatchIndependentDoublePrecisionFormula) {
         if (std::string(isa) == "baseline")
           force = std::make_unique<ScopedEnv>("PTF_KERNEL", "baseline");
         const std::vector<float> skin = test::random_points_around(cage, count, 0.05, 31);
-        auto table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
-        const Deformer d(table);
+        auto table = std::make_shared<BindTable>(test::bind_cage(cage, skin));
+        const Deformer d(table, test::surface_of(*table));
         const DeformerStats st = d.stats();
         if (count == 300)
           EXPECT_GT(st.stencil_vertices, 0u)
@@ -260,12 +260,12 @@ TEST(DeformKernel, StencilGroupsMatchIndependentDoublePrecisionFormula) {
 TEST(DeformKernel, BaselineAndNativeKernelsAgree) {
   const Cage cage = test::torus(10, 6);
   const std::vector<float> skin = test::random_points_around(cage, 5000, 0.15, 2);
-  auto table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
-  const Deformer native(table);
+  auto table = std::make_shared<BindTable>(test::bind_cage(cage, skin));
+  const Deformer native(table, test::surface_of(*table));
   std::unique_ptr<Deformer> baseline;
   {
     const ScopedEnv force("PTF_KERNEL", "baseline");
-    baseline = std::make_unique<Deformer>(table);
+    baseline = std::make_unique<Deformer>(table, test::surface_of(*table));
   }
   EXPECT_STREQ(baseline->kernel_isa(), "baseline");
   const Weights w = mixed_weights(skin.size() / 3, 9);
@@ -284,8 +284,8 @@ TEST(DeformKernel, BaselineAndNativeKernelsAgree) {
 TEST(DeformKernel, UniformWeightsEqualFilledArrays) {
   const Cage cage = test::creased_cube();
   const std::vector<float> skin = test::random_points_around(cage, 2000, 0.15, 5);
-  auto table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
-  const Deformer d(table);
+  auto table = std::make_shared<BindTable>(test::bind_cage(cage, skin));
+  const Deformer d(table, test::surface_of(*table));
   const std::vector<float> now = posed(cage, 6);
   for (FrameType type : {FrameType::Poly, FrameType::Limit, FrameType::PolyTranslation}) {
     const FrameWeights fw = frame_type_weights(type);

@@ -51,8 +51,8 @@ TEST(Deformer, RestPoseReproducesInputForEveryFrameType) {
     for (FrameType type : {FrameType::Poly, FrameType::Limit, FrameType::PolyTranslation}) {
       BindOptions o;
       o.default_weights = frame_type_weights(type);
-      auto t = std::make_shared<BindTable>(bind_to_limit_surface(sc.cage, sc.skin, o));
-      const Deformer d(t);
+      auto t = std::make_shared<BindTable>(test::bind_cage(sc.cage, sc.skin, {}, o));
+      const Deformer d(t, test::surface_of(*t));
       EXPECT_LT(test::max_distance(deform(d, sc.cage.positions), sc.skin),
                 kRestTolerance * diag_of(sc.cage))
           << frame_type_name(type);
@@ -63,8 +63,8 @@ TEST(Deformer, RestPoseReproducesInputForRandomWeights) {
   std::mt19937 rng(5);
   std::uniform_real_distribution<float> u(0, 1);
   for (const Scene& sc : scenes()) {
-    auto t = std::make_shared<BindTable>(bind_to_limit_surface(sc.cage, sc.skin));
-    const Deformer d(t);
+    auto t = std::make_shared<BindTable>(test::bind_cage(sc.cage, sc.skin));
+    const Deformer d(t, test::surface_of(*t));
     std::vector<float> tw(t->skin_vertex_count()), rw(tw.size());
     for (float& x : tw) x = u(rng);
     for (float& x : rw) x = u(rng);
@@ -83,8 +83,8 @@ TEST(Deformer, RigidMotionOfCageMovesSkinRigidly) {
   std::uniform_real_distribution<float> u(0, 1);
   const std::vector<Scene> scenes_ = scenes();
   for (const Scene& sc : scenes_) {
-    auto t = std::make_shared<BindTable>(bind_to_limit_surface(sc.cage, sc.skin));
-    const Deformer d(t);
+    auto t = std::make_shared<BindTable>(test::bind_cage(sc.cage, sc.skin));
+    const Deformer d(t, test::surface_of(*t));
     std::vector<float> tw(t->skin_vertex_count()), rw(tw.size());
     for (float& x : tw) x = u(rng);
     for (float& x : rw) x = u(rng);
@@ -113,10 +113,11 @@ TEST(Deformer, WeightsChangeWithoutRebinding) {
   BindOptions poly_options;
   poly_options.default_weights = frame_type_weights(FrameType::Poly);
   auto poly_table =
-      std::make_shared<BindTable>(bind_to_limit_surface(cage, skin.positions, poly_options));
-  auto pt_table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin.positions));
+      std::make_shared<BindTable>(test::bind_cage(cage, skin.positions, {}, poly_options));
+  auto pt_table = std::make_shared<BindTable>(test::bind_cage(cage, skin.positions));
   const Cage posed = test::brow_strip(6, 1.0);
-  const Deformer poly(poly_table), pt(pt_table);
+  const Deformer poly(poly_table, test::surface_of(*poly_table)),
+      pt(pt_table, test::surface_of(*pt_table));
   // Overriding the bound POLY weights with POLY_TRANSLATION's equals binding with them.
   const std::vector<float> ones(poly_table->skin_vertex_count(), 1.f), zeros(ones.size(), 0.f);
   DeformInputs in;
@@ -131,8 +132,8 @@ TEST(Deformer, WeightsChangeWithoutRebinding) {
 TEST(Deformer, StrengthAndInfluenceBlendWithInput) {
   const Cage cage = test::cube();
   const std::vector<float> skin = test::random_points_around(cage, 50, 0.1, 3);
-  auto t = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
-  const Deformer d(t);
+  auto t = std::make_shared<BindTable>(test::bind_cage(cage, skin));
+  const Deformer d(t, test::surface_of(*t));
   std::vector<float> moved = cage.positions;
   for (size_t i = 0; i < moved.size(); i += 3) moved[i] += 1.0f;  // translate the cage by +x
   DeformInputs in;
@@ -153,8 +154,8 @@ TEST(Deformer, StrengthAndInfluenceBlendWithInput) {
 TEST(Deformer, OffsetSourceDecidesHowUpstreamMotionComposes) {
   const Cage cage = test::torus(8, 6);
   const std::vector<float> skin = test::random_points_around(cage, 300, 0.05, 12);
-  auto t = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
-  const Deformer d(t);
+  auto t = std::make_shared<BindTable>(test::bind_cage(cage, skin));
+  const Deformer d(t, test::surface_of(*t));
   std::mt19937 rng(8);
   double R[3][3], tr[3];
   test::random_rigid(rng, R, tr, 2.0);
@@ -183,8 +184,8 @@ TEST(Deformer, UnboundVerticesPassThrough) {
   const std::vector<float> skin = {0.f, 0.f, 1.1f, 0.f, 0.f, 9.f};
   BindOptions o;
   o.max_distance = 1.0;
-  auto t = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin, o));
-  const Deformer d(t);
+  auto t = std::make_shared<BindTable>(test::bind_cage(cage, skin, {}, o));
+  const Deformer d(t, test::surface_of(*t));
   std::vector<float> moved = cage.positions;
   for (float& x : moved) x *= 2.0f;
   const auto out = deform(d, moved);
@@ -197,8 +198,8 @@ TEST(Deformer, UnboundVerticesPassThrough) {
 TEST(Deformer, InPlaceDeformMatchesSeparateOutput) {
   const Cage cage = test::torus(8, 6);
   const std::vector<float> skin = test::random_points_around(cage, 500, 0.1, 9);
-  auto t = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
-  const Deformer d(t);
+  auto t = std::make_shared<BindTable>(test::bind_cage(cage, skin));
+  const Deformer d(t, test::surface_of(*t));
   std::vector<float> posed = cage.positions;
   for (size_t i = 2; i < posed.size(); i += 3) posed[i] += 0.3f * posed[i - 2];
   DeformInputs in;
@@ -216,8 +217,8 @@ TEST(Deformer, InPlaceDeformMatchesSeparateOutput) {
 TEST(Deformer, OutputIsBitIdenticalAcrossThreadCounts) {
   const Cage cage = test::fan(7);
   const std::vector<float> skin = test::random_points_around(cage, 20000, 0.1, 21);
-  auto t = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
-  const Deformer d(t);
+  auto t = std::make_shared<BindTable>(test::bind_cage(cage, skin));
+  const Deformer d(t, test::surface_of(*t));
   std::vector<float> posed = cage.positions;
   std::mt19937 rng(2);
   std::normal_distribution<float> g(0, 0.1f);
@@ -243,8 +244,8 @@ TEST(Deformer, ConcurrentDeformsOfOneDeformerMatchSerialOnes) {
   // own (the contract says const and thread-safe). Two threads deform different poses, many times.
   const Cage cage = test::fan(7);
   const std::vector<float> skin = test::random_points_around(cage, 5000, 0.1, 23);
-  auto t = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
-  const Deformer d(t);
+  auto t = std::make_shared<BindTable>(test::bind_cage(cage, skin));
+  const Deformer d(t, test::surface_of(*t));
   std::vector<float> pose[2] = {cage.positions, cage.positions};
   for (size_t k = 0; k < pose[1].size(); k += 3)
     pose[0][k + 2] += 0.2f * pose[0][k], pose[1][k] -= 0.3f * pose[1][k + 1];
@@ -265,8 +266,8 @@ TEST(Deformer, ConcurrentDeformsOfOneDeformerMatchSerialOnes) {
 TEST(Deformer, CollapsedCageGivesFiniteOutput) {
   const Cage cage = test::cube();
   const std::vector<float> skin = test::random_points_around(cage, 200, 0.1, 4);
-  auto t = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
-  const Deformer d(t);
+  auto t = std::make_shared<BindTable>(test::bind_cage(cage, skin));
+  const Deformer d(t, test::surface_of(*t));
   const std::vector<float> collapsed(cage.positions.size(), 0.25f);  // every vertex in one point
   for (float x : deform(d, collapsed)) ASSERT_TRUE(std::isfinite(x));
 }
@@ -278,8 +279,8 @@ class DeformerBadInput : public ::testing::Test {
   void SetUp() override {
     cage = test::cube();
     skin = test::random_points_around(cage, 20, 0.1, 8);
-    table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
-    deformer = std::make_unique<Deformer>(table);
+    table = std::make_shared<BindTable>(test::bind_cage(cage, skin));
+    deformer = std::make_unique<Deformer>(table, test::surface_of(*table));
     out.assign(skin.size(), -7.f);
   }
   /// Runs deform and checks that it threw and left `out` untouched.
@@ -330,7 +331,8 @@ TEST(Deformer, InputIsValidatedWhereItIsRead) {
   const std::vector<float> skin = {0.f, 0.f, 1.1f, 0.f, 0.f, 9.f};
   BindOptions o;
   o.max_distance = 1.0;
-  const Deformer d(std::make_shared<BindTable>(bind_to_limit_surface(cage, skin, o)));
+  auto t = std::make_shared<BindTable>(test::bind_cage(cage, skin, {}, o));
+  const Deformer d(t, test::surface_of(*t));
   DeformInputs in;
   in.cage_positions = cage.positions;
   in.offsets = OffsetSource::Bind;
@@ -362,8 +364,10 @@ TEST(Deformer, InputIsValidatedWhereItIsRead) {
 TEST(Deformer, SharesTheBindsLimitSurface) {
   const Cage cage = test::creased_cube();
   const std::vector<float> skin = test::random_points_around(cage, 300, 0.1, 4);
-  std::shared_ptr<const LimitSurface> surface;
-  auto table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin, {}, &surface));
+  std::shared_ptr<const LimitSurface> surface = LimitSurface::create(cage.topology);
+  BindInputs in;
+  in.cage_positions = cage.positions;
+  auto table = std::make_shared<BindTable>(ptf::bind(*surface, skin, in));
   ASSERT_NE(surface, nullptr);
   std::vector<float> posed = cage.positions;
   for (size_t k = 0; k < posed.size(); k += 3) posed[k + 1] += 0.1f * posed[k];
@@ -377,7 +381,7 @@ TEST(Deformer, SharesTheBindsLimitSurface) {
   std::weak_ptr<const LimitSurface> bind_surface = surface;
   surface.reset();
   ASSERT_TRUE(bind_surface.expired());
-  const Deformer fresh(table);
+  const Deformer fresh(table, test::surface_of(*table));
   EXPECT_EQ(deform(fresh, posed), via_shared);
   expect_error([&] { Deformer(table, LimitSurface::create(test::cube().topology)); },
                ErrorCode::TopologyMismatch, "affector creases changed");
@@ -385,6 +389,7 @@ TEST(Deformer, SharesTheBindsLimitSurface) {
   o.smooth_level = 4;
   expect_error([&] { Deformer(table, LimitSurface::create(cage.topology, o)); },
                ErrorCode::TopologyMismatch, "other options");
+  expect_error([&] { Deformer(table, nullptr); }, ErrorCode::EmptyMesh, "no limit surface");
 }
 
 TEST_F(DeformerBadInput, WeightsWrongLengthOrRange) {
@@ -443,8 +448,8 @@ TEST(Deformer, LimitFramesFollowThePosedLimitSurface) {
         }
     BindOptions o;
     o.default_weights = frame_type_weights(FrameType::Limit);
-    auto t = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin, o));
-    const Deformer d(t);
+    auto t = std::make_shared<BindTable>(test::bind_cage(cage, skin, {}, o));
+    const Deformer d(t, test::surface_of(*t));
     std::vector<float> posed = cage.positions;
     std::mt19937 rng(3);
     std::normal_distribution<float> g(0, 0.15f);

@@ -4,12 +4,15 @@
 #include <gtest/gtest.h>
 
 #include <array>
+#include <memory>
 #include <random>
 #include <string>
 #include <vector>
 
+#include "ptframes/bind_table.h"
 #include "ptframes/cage.h"
 #include "ptframes/error.h"
+#include "ptframes/limit_surface.h"
 #include "ptframes/mesh_io.h"
 
 namespace ptf::test {
@@ -56,6 +59,13 @@ PolyMesh skin_grid(double x0, double x1, int nx, double y0, double y1, int ny, d
 /// Random points in a box around the cage (bounding box grown by `margin` of its diagonal).
 std::vector<float> random_points_around(const Cage& cage, size_t count, double margin,
                                         unsigned seed);
+
+/// Binds a skin as a host does: the cage's limit surface first (LimitSurface::create with
+/// `surface`), then ptf::bind over it with the cage's positions as inputs.cage_positions.
+BindTable bind_cage(const Cage& cage, Span<const float> skin, BindInputs inputs = {},
+                    const BindOptions& options = {}, const LimitSurfaceOptions& surface = {});
+/// The limit surface of a table: LimitSurface::create with its topology and options.
+std::shared_ptr<const LimitSurface> surface_of(const BindTable& table);
 
 /// Applies a rigid transform x -> R x + t to #P*3 points.
 void apply_rigid(std::vector<float>& P, const double R[3][3], const double t[3]);

@@ -178,6 +178,24 @@ TEST(LimitSurface, PtexNeighboursAreMutual) {
   }
 }
 
+// Accessors that take an index check it and throw ptf::Error, never std::out_of_range or worse.
+TEST(LimitSurface, IndexArgumentsAreChecked) {
+  const Cage cube = test::cube();
+  auto s = LimitSurface::create(cube.topology);
+  double q[4][3];
+  test::expect_error([&] { s->cage_quad_corners(cube.positions.data(), 6, q); },
+                     ErrorCode::OutOfRange, "ptex face 6 is outside [0, 6)");
+  test::expect_error([&] { s->cage_quad_corners(cube.positions.data(), -1, q); },
+                     ErrorCode::OutOfRange, "ptex face -1");
+  test::expect_error([&] { s->face_of_ptex(6); }, ErrorCode::OutOfRange, "ptex face 6");
+  test::expect_error([&] { s->has_surface(-1); }, ErrorCode::OutOfRange, "ptex face -1");
+  test::expect_error([&] { s->first_ptex_of_face(6); }, ErrorCode::OutOfRange,
+                     "face 6 is outside [0, 6)");
+  test::expect_error([&] { s->ptex_neighbor(0, 4); }, ErrorCode::OutOfRange,
+                     "ptex edge 4 is outside [0, 4)");
+  EXPECT_GE(s->ptex_neighbor(5, 3), 0);
+}
+
 TEST(LimitSurface, LiveSurfacesAreSharedByTopologyAndOptions) {
   const Cage cube = test::cube(), creased = test::creased_cube();
   auto a = LimitSurface::create(cube.topology);

@@ -22,8 +22,8 @@ namespace {
 /// finiteness.
 void expect_binds_and_deforms(const Cage& cage, const std::vector<float>& skin,
                               double tolerance = 1e-5) {
-  auto t = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin));
-  const Deformer d(t);
+  auto t = std::make_shared<BindTable>(test::bind_cage(cage, skin));
+  const Deformer d(t, test::surface_of(*t));
   DeformInputs in;
   in.cage_positions = cage.positions;
   std::vector<float> out(skin.size());
@@ -97,7 +97,7 @@ TEST(ReliabilityMatrix, SkinFarAway) {
 TEST(ReliabilityMatrix, SkinOfOneAndOfZeroVertices) {
   expect_binds_and_deforms(test::torus(8, 6), {2.7f, 0.f, 0.f});
   try {
-    bind_to_limit_surface(test::cube(), std::vector<float>{});
+    test::bind_cage(test::cube(), std::vector<float>{});
     FAIL();
   } catch (const Error& e) {
     EXPECT_EQ(e.code(), ErrorCode::EmptyMesh);
@@ -110,7 +110,7 @@ TEST(ReliabilityMatrix, MemoryBudgetIsEnforced) {
   o.tessellation_rate = 64;
   o.memory_limit_bytes = 256u << 20;
   try {
-    bind_to_limit_surface(test::torus(64, 64), std::vector<float>{2.7f, 0.f, 0.f}, o);
+    test::bind_cage(test::torus(64, 64), std::vector<float>{2.7f, 0.f, 0.f}, {}, o);
     FAIL() << "no error";
   } catch (const Error& e) {
     EXPECT_EQ(e.code(), ErrorCode::ResourceLimit);
@@ -118,8 +118,7 @@ TEST(ReliabilityMatrix, MemoryBudgetIsEnforced) {
         << e.what();
   }
   o.tessellation_rate = 4;  // the same cage within budget binds
-  EXPECT_NO_THROW(
-      bind_to_limit_surface(test::torus(64, 64), std::vector<float>{2.7f, 0.f, 0.f}, o));
+  EXPECT_NO_THROW(test::bind_cage(test::torus(64, 64), std::vector<float>{2.7f, 0.f, 0.f}, {}, o));
 }
 
 #if !defined(__SANITIZE_ADDRESS__)
@@ -139,7 +138,7 @@ TEST(ReliabilityMatrix, ImpossibleAllocationIsAnError) {
     BindOptions o;
     o.tessellation_rate = 64;
     try {
-      bind_to_limit_surface(test::torus(64, 64), std::vector<float>{2.7f, 0.f, 0.f}, o);
+      test::bind_cage(test::torus(64, 64), std::vector<float>{2.7f, 0.f, 0.f}, {}, o);
       _exit(2);  // it fit after all: the test did not exercise the limit
     } catch (const Error& e) {
       _exit(e.code() == ErrorCode::ResourceLimit ? 0 : 1);
@@ -188,7 +187,7 @@ TEST(ReliabilityMatrix, MillionVertexBindStaysWithinMemoryBound) {
   if (pid == 0) {
     const long before = status_kb("VmRSS");
     try {
-      const BindTable t = bind_to_limit_surface(cage, skin);
+      const BindTable t = test::bind_cage(cage, skin);
       if (t.skin_vertex_count() != 1000000 || t.unbound_count() != 0) _exit(2);
     } catch (...) {
       _exit(3);

@@ -187,9 +187,9 @@ TEST_P(ShapeSuite, BindsAndDeformsAsOpenSubdivMeansIt) {
   for (FrameType type : {FrameType::Poly, FrameType::Limit, FrameType::PolyTranslation}) {
     BindOptions o;
     o.default_weights = frame_type_weights(type);
-    auto table = std::make_shared<BindTable>(bind_to_limit_surface(cage, skin, o));
+    auto table = std::make_shared<BindTable>(test::bind_cage(cage, skin, {}, o));
     EXPECT_EQ(table->unbound_count(), 0u) << frame_type_name(type);
-    const Deformer d(table);
+    const Deformer d(table, test::surface_of(*table));
     std::vector<float> out(skin.size());
     DeformInputs in;
     in.cage_positions = cage.positions;

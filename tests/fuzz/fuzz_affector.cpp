@@ -56,12 +56,16 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   t.boundary = (b.next() & 1) ? ptf::BoundaryInterpolation::EdgeAndCorner
                               : ptf::BoundaryInterpolation::EdgeOnly;
   try {
+    ptf::LimitSurfaceOptions so;
+    so.isolation_level = 4;
+    so.smooth_level = 3;
+    auto surface = ptf::LimitSurface::create(cage.topology, so);
     ptf::BindOptions o;
-    o.surface.isolation_level = 4;
-    o.surface.smooth_level = 3;
     o.tessellation_rate = 2;
-    auto table = std::make_shared<const ptf::BindTable>(ptf::bind_to_limit_surface(cage, skin, o));
-    ptf::Deformer deformer(table);
+    ptf::BindInputs bi;
+    bi.cage_positions = cage.positions;
+    auto table = std::make_shared<const ptf::BindTable>(ptf::bind(*surface, skin, bi, o));
+    ptf::Deformer deformer(table, surface);
     std::vector<float> posed = cage.positions;
     for (size_t i = 0; i < posed.size(); ++i) posed[i] += 0.1f * float(i % 7);
     ptf::DeformInputs in;

@@ -30,7 +30,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
         ptf::deserialize_bind_table(blob.data(), blob.size()));
     if (table->skin_vertex_count() > 20000 || table->rest_cage().topology.vertex_count > 2000)
       return 0;  // valid but too big to deform within the fuzzer's time budget
-    ptf::Deformer deformer(table);
+    ptf::Deformer deformer(
+        table, ptf::LimitSurface::create(table->rest_cage().topology, table->surface_options()));
     ptf::DeformInputs in;
     in.cage_positions = table->rest_cage().positions;
     std::vector<float> out(3 * table->skin_vertex_count());

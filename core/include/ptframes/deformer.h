@@ -20,7 +20,7 @@
 // the rest frames were blended along (the shorter one at rest, followed continuously), not the
 // pose's own shorter arc, which flips under rounding when the two frames are ~180 degrees apart.
 //
-// A Deformer is the runtime cache of a table: the limit surface and the rest frames, built once,
+// A Deformer is the runtime cache of a table over its limit surface: the rest frames, built once,
 // and the buffers of the last pose (proportional to the cage), which the next deform() reuses.
 // deform() is const and thread-safe (overlapping calls each get their own buffers); it runs in
 // parallel (TBB) and its output is bit-identical whatever the number of threads (on one CPU: the
@@ -77,12 +77,14 @@ struct DeformerStats {
 
 class Deformer {
  public:
-  /// Builds the runtime cache (limit surface, rest frames). Throws ptf::Error.
-  ///   surface  the table's limit surface when the caller has it (bind_to_limit_surface's
-  ///            surface_out); null: built here. One of another topology or other options is
-  ///            refused (ErrorCode::TopologyMismatch).
-  explicit Deformer(std::shared_ptr<const BindTable> table,
-                    std::shared_ptr<const LimitSurface> surface = nullptr);
+  /// Builds the runtime cache (rest frames, the patches and stencils the skin reads) of a table
+  /// over its limit surface, which the caller creates (LimitSurface::create with the table's
+  /// rest_cage().topology and surface_options()) or already has (the one the table was bound
+  /// to: nothing is built again). Throws ptf::Error.
+  ///   table    the binding, shared (the deformer keeps it); not null (else ErrorCode::EmptyMesh)
+  ///   surface  the table's limit surface, shared; not null (EmptyMesh); one of another topology
+  ///            or other options is refused (ErrorCode::TopologyMismatch)
+  Deformer(std::shared_ptr<const BindTable> table, std::shared_ptr<const LimitSurface> surface);
   ~Deformer();
   Deformer(const Deformer&) = delete;
   Deformer& operator=(const Deformer&) = delete;
@@ -102,9 +104,8 @@ class Deformer {
 
   DeformerStats stats() const;
 
-  struct Impl;
-
  private:
+  struct Impl;  // src/deformer.cpp
   std::shared_ptr<const BindTable> table_;
   std::unique_ptr<Impl> impl_;
 };

@@ -5,7 +5,9 @@
 //
 // A LimitSurface is built once per cage topology (OpenSubdiv Far adaptive patches, creases honoured
 // up to their sharpness, Gregory end caps at extraordinary vertices) and is immutable; evaluation
-// is stateless over caller buffers of control points, so posed cages need no rebuild.
+// is stateless over caller buffers of control points, so posed cages need no rebuild. It is the
+// input of everything downstream, as in OpenSubdiv: LimitSurface::create, then ptf::bind
+// (bind_table.h), then a Deformer of the table and the same surface (deformer.h).
 #pragma once
 
 #include <memory>
@@ -13,11 +15,6 @@
 #include "ptframes/cage.h"
 
 namespace ptf {
-
-class BindTable;
-struct BindOptions;
-template <class T>
-struct Span;
 
 struct LimitSurfaceOptions {
   /// Adaptive isolation depth of sharp features (1..10): a semi-sharp crease or corner of
@@ -35,6 +32,10 @@ struct LimitSurfaceOptions {
   /// OpenSubdiv isolates darts at this level, and their limit point needs the depth
   /// (catmark_inf_crease1: 1.7e-5 of the diagonal off at 8, 6e-6 at 9).
   int smooth_level = 8;
+
+  /// Checks the settings: 1 <= smooth_level <= isolation_level <= 10; throws
+  /// ptf::Error(OutOfRange) naming the level that is not. LimitSurface::create calls it.
+  void validate() const;
 
   bool operator==(const LimitSurfaceOptions& o) const {
     return isolation_level == o.isolation_level && smooth_level == o.smooth_level;
@@ -59,16 +60,21 @@ struct SurfaceSample {
   double Dvv[3];
 };
 
+/// The immutable limit surface of one cage topology. Its topology is validated by construction
+/// (create() validates it), so what takes a surface (ptf::bind, Deformer) does not check it again.
+/// Only create() makes one; the class is not meant to be derived from.
 class LimitSurface {
  public:
   /// The limit surface of a topology. While a surface of the same topology and options is alive
   /// anywhere in the process, that one is returned (surfaces are immutable and shared across
   /// threads): binding many skins to one cage, or loading a file where several modifiers use one
   /// affector, builds it once. Otherwise it is built, after validating the topology
-  /// (validate_topology); throws ptf::Error on bad topology or options.
+  /// (validate_topology) and the options (LimitSurfaceOptions::validate).
+  ///   topology  the cage's connectivity and sharpness (copied into the surface)
+  ///   options   isolation depths
+  /// Throws ptf::Error on bad topology or options.
   static std::shared_ptr<const LimitSurface> create(const CageTopology& topology,
                                                     const LimitSurfaceOptions& options = {});
-  ~LimitSurface();
   LimitSurface(const LimitSurface&) = delete;
   LimitSurface& operator=(const LimitSurface&) = delete;
 
@@ -77,8 +83,11 @@ class LimitSurface {
 
   int ptex_face_count() const;
   /// First ptex id of cage face f (a quad has one, an n-gon n consecutive ones).
+  ///   f  in [0, topology().face_count()), else ptf::Error(OutOfRange)
   int first_ptex_of_face(int f) const;
   /// Cage face that ptex face p belongs to.
+  ///   p  in [0, ptex_face_count()), else ptf::Error(OutOfRange) (as for every accessor below
+  ///      that takes a ptex face)
   int face_of_ptex(int p) const;
 
   /// Number of control points: the cage vertices followed by OpenSubdiv's local points.
@@ -102,33 +111,23 @@ class LimitSurface {
   void evaluate_cage(const float* cage_P, const SurfaceLocation& at, SurfaceSample& out) const;
 
   /// The four corners of ptex face p on the cage, in ptex order ((0,0), (1,0), (1,1), (0,1)).
+  ///   cage_P   #V*3 cage positions
+  ///   p        ptex face, in [0, ptex_face_count())
+  ///   corners  receives the four corners
   void cage_quad_corners(const float* cage_P, int p, double corners[4][3]) const;
 
   /// Ptex neighbour across edge e of ptex face p (edge 0: v=0, 1: u=1, 2: v=1, 3: u=0), or -1 on
   /// a boundary or where the neighbour has no surface.
+  ///   e  in [0, 3], else ptf::Error(OutOfRange)
   int ptex_neighbor(int p, int e) const;
   /// Whether ptex face p has a limit surface: not on a hole face, nor (with
   /// BoundaryInterpolation::None) on a face at a boundary. Only those are evaluated or bound to.
   bool has_surface(int p) const;
 
-  struct Impl;
-  const Impl& impl() const { return *impl_; }
-
- private:
-  LimitSurface();
-  /// create(), optionally without validating the topology again.
-  static std::shared_ptr<const LimitSurface> create(const CageTopology& topology,
-                                                    const LimitSurfaceOptions& options,
-                                                    bool topology_validated);
-  /// Builds a surface of a validated topology (create() without looking for a live surface).
-  static std::shared_ptr<const LimitSurface> build(const CageTopology& topology,
-                                                   const LimitSurfaceOptions& options);
-  // The bind validates its cage first and creates the surface without repeating that (OpenMesh
-  // connectivity: 3 ms on a 10000-face cage, a tenth of binding 10k vertices to it).
-  friend BindTable bind_to_limit_surface(const Cage& cage, Span<const float> skin_positions,
-                                         const BindOptions& options,
-                                         std::shared_ptr<const LimitSurface>* surface_out);
-  std::unique_ptr<Impl> impl_;
+ protected:
+  // The data lives in the internal class that create() builds (src/limit_surface_impl.h).
+  LimitSurface() = default;
+  ~LimitSurface() = default;
 };
 
 }  // namespace ptf
