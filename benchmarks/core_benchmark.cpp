@@ -35,16 +35,23 @@
 
 namespace {
 
-/// A bind as hosts do it (and as BM_Bind times it): the cage's limit surface, then the bind.
+/// The benchmarks' limit surface cache, as a host (the modifier) keeps one for its session.
+ptf::LimitSurfaceCache& surfaces() {
+  static ptf::LimitSurfaceCache cache;
+  return cache;
+}
+
+/// A bind as hosts do it (and as BM_Bind times it): the cage's limit surface from the cache (the
+/// live one while a deformer holds it), then the bind.
 ptf::BindTable bind_cage(const ptf::Cage& cage, ptf::Span<const float> skin) {
   ptf::BindInputs in;
   in.cage_positions = cage.positions;
-  return ptf::bind(*ptf::LimitSurface::create(cage.topology), skin, in);
+  return ptf::bind(*surfaces().get(cage.topology), skin, in);
 }
 
 /// The limit surface of a table (the live one while a deformer of the table holds it).
 std::shared_ptr<const ptf::LimitSurface> surface_of(const ptf::BindTable& table) {
-  return ptf::LimitSurface::create(table.rest_cage().topology, table.surface_options());
+  return surfaces().get(table.rest_cage().topology, table.surface_options());
 }
 
 ptf::Cage torus_cage(int n, bool triangulate) {
@@ -370,8 +377,8 @@ void BM_DeformerBuild(benchmark::State& state, const BenchCage* c, size_t n, int
   state.SetLabel(c->name + " cage");
 }
 
-/// Building a cage's limit surface (OpenSubdiv refinement, patches, stencils), cold: registered
-/// first, so no other benchmark holds a surface that LimitSurface::create could share.
+/// Building a cage's limit surface (OpenSubdiv refinement, patches, stencils), cold:
+/// LimitSurface::create always builds (only a LimitSurfaceCache shares).
 void BM_LimitSurface(benchmark::State& state, const BenchCage* c) {
   for (auto _ : state) benchmark::DoNotOptimize(ptf::LimitSurface::create(c->cage.topology));
   state.SetLabel(c->name + " cage, " + std::to_string(c->cage.topology.face_count()) + " faces");

@@ -146,6 +146,15 @@ unsigned int new_bind_id()
   return id;
 }
 
+/** The limit surfaces of this Blender session, shared by topology and options: several modifiers
+ * on one affector (a file load, many skins bound to one cage) build its surface once. Held
+ * weakly, so an affector no deformer uses anymore frees its surface. */
+ptf::LimitSurfaceCache &session_surfaces()
+{
+  static ptf::LimitSurfaceCache cache;
+  return cache;
+}
+
 /** Ends a bind request that failed: the reason stays on the panel until the next bind. */
 void fail_bind(SubdAffectorModifierData *smd_orig,
                SubdAffectorModifierData *smd,
@@ -193,7 +202,7 @@ void bind_to_affector(SubdAffectorModifierData *smd_orig,
     {
       CoreTimer timer(rt);
       /* The limit surface first (validating the topology), then the bind over it. */
-      std::shared_ptr<const ptf::LimitSurface> surface = ptf::LimitSurface::create(cage.topology);
+      std::shared_ptr<const ptf::LimitSurface> surface = session_surfaces().get(cage.topology);
       table = std::make_shared<const ptf::BindTable>(
           ptf::bind(*surface,
                     ptf::Span<const float>(&vertexCos[0][0], size_t(verts_num) * 3),
@@ -258,7 +267,7 @@ const ptf::Deformer *deformer_for(SubdAffectorModifierData *smd, Object *ob)
       auto table = std::make_shared<const ptf::BindTable>(ptf::deserialize_bind_table(
           static_cast<const uint8_t *>(smd->bind_data), size_t(smd->bind_data_size)));
       rt->deformer = std::make_unique<ptf::Deformer>(
-          table, ptf::LimitSurface::create(table->rest_cage().topology, table->surface_options()));
+          table, session_surfaces().get(table->rest_cage().topology, table->surface_options()));
     }
     catch (const std::bad_alloc &) {
       rt->load_error = "Out of memory";

@@ -385,57 +385,52 @@ void LimitSurfaceOptions::validate() const {
 }
 
 namespace {
-
-/// The surfaces alive in this process (one per affector in use, so a list). Weak references: it
-/// shares a surface while someone holds it and never keeps one alive.
-struct LiveSurfaces {
-  std::mutex mutex;
-  std::vector<std::weak_ptr<const LimitSurface>> surfaces;
-
-  /// A live surface of exactly this topology and these options, or null. Forgets dead entries.
-  std::shared_ptr<const LimitSurface> find(const CageTopology& t, const LimitSurfaceOptions& o) {
-    std::shared_ptr<const LimitSurface> found;
-    for (auto it = surfaces.begin(); it != surfaces.end();) {
-      std::shared_ptr<const LimitSurface> s = it->lock();
-      if (!s) {
-        it = surfaces.erase(it);
-        continue;
-      }
-      if (!found && s->options() == o && s->topology() == t) found = std::move(s);
-      ++it;
-    }
-    return found;
-  }
-};
-
-LiveSurfaces& live_surfaces() {
-  static LiveSurfaces live;
-  return live;
-}
-
-}  // namespace
-
-namespace {
 std::shared_ptr<const LimitSurface> build(const CageTopology& topology,
                                           const LimitSurfaceOptions& options);
 }  // namespace
 
 std::shared_ptr<const LimitSurface> LimitSurface::create(const CageTopology& topology,
                                                          const LimitSurfaceOptions& options) {
-  LiveSurfaces& live = live_surfaces();
+  validate_topology(topology);
+  return build(topology, options);
+}
+
+std::shared_ptr<const LimitSurface> LimitSurfaceCache::find(const CageTopology& t,
+                                                            const LimitSurfaceOptions& o) {
+  std::shared_ptr<const LimitSurface> found;
+  for (auto it = surfaces_.begin(); it != surfaces_.end();) {
+    std::shared_ptr<const LimitSurface> s = it->lock();
+    if (!s) {
+      it = surfaces_.erase(it);
+      continue;
+    }
+    if (!found && s->options() == o && s->topology() == t) found = std::move(s);
+    ++it;
+  }
+  return found;
+}
+
+std::shared_ptr<const LimitSurface> LimitSurfaceCache::get(const CageTopology& topology,
+                                                           const LimitSurfaceOptions& options) {
   {
-    std::lock_guard<std::mutex> lock(live.mutex);
-    if (std::shared_ptr<const LimitSurface> s = live.find(topology, options)) return s;
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (std::shared_ptr<const LimitSurface> s = find(topology, options)) return s;
   }
   // Built outside the lock; if another thread built the same surface meanwhile, its one is kept
   // and shared, so every caller ends up with the same object. A live surface's topology was
   // validated when it was built, so only a new one validates.
-  validate_topology(topology);
-  std::shared_ptr<const LimitSurface> built = build(topology, options);
-  std::lock_guard<std::mutex> lock(live.mutex);
-  if (std::shared_ptr<const LimitSurface> s = live.find(topology, options)) return s;
-  live.surfaces.push_back(built);
+  std::shared_ptr<const LimitSurface> built = LimitSurface::create(topology, options);
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (std::shared_ptr<const LimitSurface> s = find(topology, options)) return s;
+  surfaces_.push_back(built);
   return built;
+}
+
+size_t LimitSurfaceCache::live_count() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  size_t n = 0;
+  for (const auto& w : surfaces_) n += w.expired() ? 0 : 1;
+  return n;
 }
 
 namespace {
@@ -468,7 +463,7 @@ int sharp_level(const CageTopology& t, const LimitSurfaceOptions& options) {
   return std::max(options.isolation_level, std::min(10, static_cast<int>(std::ceil(s))));
 }
 
-/// Builds the surface of a validated topology (create() without looking for a live surface).
+/// Builds the surface of a validated topology.
 std::shared_ptr<const LimitSurface> build(const CageTopology& topology,
                                           const LimitSurfaceOptions& options) {
   options.validate();

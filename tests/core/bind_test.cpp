@@ -63,13 +63,14 @@ constexpr double kBindAccuracy = 1e-4;  // of the bounding-box diagonal
 
 TEST(Bind, SkinsBoundToOneCageShareItsLimitSurface) {
   // A TD binding many skins to one affector: while a binding's surface is alive (a Deformer holds
-  // it), the next bind to the same cage uses it instead of building it again.
+  // it), the next bind to the same cage gets it from the host's cache instead of building it again.
   const Cage cage = test::creased_cube();
   BindInputs in;
   in.cage_positions = cage.positions;
-  std::shared_ptr<const LimitSurface> first = LimitSurface::create(cage.topology);
+  LimitSurfaceCache cache;
+  std::shared_ptr<const LimitSurface> first = cache.get(cage.topology);
   ptf::bind(*first, test::random_points_around(cage, 200, 0.1, 31), in);
-  std::shared_ptr<const LimitSurface> second = LimitSurface::create(cage.topology);
+  std::shared_ptr<const LimitSurface> second = cache.get(cage.topology);
   const BindTable t = ptf::bind(*second, test::random_points_around(cage, 300, 0.1, 32), in);
   EXPECT_EQ(first, second);
   EXPECT_EQ(t.skin_vertex_count(), 300u);

@@ -376,8 +376,8 @@ TEST(Deformer, SharesTheBindsLimitSurface) {
     const Deformer shared(table, surface);
     via_shared = deform(shared, posed);
   }
-  // With the bind's surface gone, the next Deformer builds its own (LimitSurface::create shares
-  // live surfaces only), and deforms identically.
+  // With the bind's surface gone, the next Deformer gets a new one (a cache shares live surfaces
+  // only), and deforms identically.
   std::weak_ptr<const LimitSurface> bind_surface = surface;
   surface.reset();
   ASSERT_TRUE(bind_surface.expired());

@@ -243,14 +243,19 @@ double max_distance(const std::vector<float>& a, const std::vector<float>& b) {
   return m;
 }
 
+LimitSurfaceCache& surfaces() {
+  static LimitSurfaceCache cache;
+  return cache;
+}
+
 BindTable bind_cage(const Cage& cage, Span<const float> skin, BindInputs inputs,
                     const BindOptions& options, const LimitSurfaceOptions& surface) {
   inputs.cage_positions = cage.positions;
-  return bind(*LimitSurface::create(cage.topology, surface), skin, inputs, options);
+  return bind(*surfaces().get(cage.topology, surface), skin, inputs, options);
 }
 
 std::shared_ptr<const LimitSurface> surface_of(const BindTable& table) {
-  return LimitSurface::create(table.rest_cage().topology, table.surface_options());
+  return surfaces().get(table.rest_cage().topology, table.surface_options());
 }
 
 }  // namespace ptf::test

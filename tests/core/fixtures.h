@@ -60,11 +60,13 @@ PolyMesh skin_grid(double x0, double x1, int nx, double y0, double y1, int ny, d
 std::vector<float> random_points_around(const Cage& cage, size_t count, double margin,
                                         unsigned seed);
 
-/// Binds a skin as a host does: the cage's limit surface first (LimitSurface::create with
+/// The tests' limit surface cache (a host owns one; the tests share this one).
+LimitSurfaceCache& surfaces();
+/// Binds a skin as a host does: the cage's limit surface first (from surfaces(), with
 /// `surface`), then ptf::bind over it with the cage's positions as inputs.cage_positions.
 BindTable bind_cage(const Cage& cage, Span<const float> skin, BindInputs inputs = {},
                     const BindOptions& options = {}, const LimitSurfaceOptions& surface = {});
-/// The limit surface of a table: LimitSurface::create with its topology and options.
+/// The limit surface of a table: surfaces().get with its topology and options.
 std::shared_ptr<const LimitSurface> surface_of(const BindTable& table);
 
 /// Applies a rigid transform x -> R x + t to #P*3 points.

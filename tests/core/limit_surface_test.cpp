@@ -198,28 +198,42 @@ TEST(LimitSurface, IndexArgumentsAreChecked) {
 
 TEST(LimitSurface, LiveSurfacesAreSharedByTopologyAndOptions) {
   const Cage cube = test::cube(), creased = test::creased_cube();
-  auto a = LimitSurface::create(cube.topology);
-  auto b = LimitSurface::create(cube.topology);
+  LimitSurfaceCache cache;
+  auto a = cache.get(cube.topology);
+  auto b = cache.get(cube.topology);
   EXPECT_EQ(a, b);  // the same object: built once
-  EXPECT_NE(a, LimitSurface::create(cube.topology, {8, 4}));
-  EXPECT_NE(a, LimitSurface::create(creased.topology));
+  EXPECT_NE(a, cache.get(cube.topology, {8, 4}));
+  EXPECT_NE(a, cache.get(creased.topology));
   CageTopology moved_crease = creased.topology;
   moved_crease.edge_sharpness[0].sharpness = 1.2345f;  // a sharpness the fixture does not use
-  EXPECT_NE(LimitSurface::create(creased.topology), LimitSurface::create(moved_crease));
+  EXPECT_NE(cache.get(creased.topology), cache.get(moved_crease));
+  // Nothing caches behind the host's back: create() builds, another cache has its own.
+  EXPECT_NE(a, LimitSurface::create(cube.topology));
+  EXPECT_NE(a, LimitSurfaceCache().get(cube.topology));
+  EXPECT_EQ(cache.live_count(), 1u);
   // Nothing keeps a surface alive but its users.
   std::weak_ptr<const LimitSurface> weak = a;
   a.reset();
   b.reset();
   EXPECT_TRUE(weak.expired());
-  EXPECT_EQ(LimitSurface::create(cube.topology).use_count(), 1);
+  EXPECT_EQ(cache.live_count(), 0u);
+  EXPECT_EQ(cache.get(cube.topology).use_count(), 1);
+  // The surfaces outlive their cache.
+  std::shared_ptr<const LimitSurface> kept;
+  {
+    LimitSurfaceCache scoped;
+    kept = scoped.get(cube.topology);
+  }
+  EXPECT_EQ(kept->ptex_face_count(), 6);
 }
 
 TEST(LimitSurface, ConcurrentCreatesOfOneTopologyShareOneSurface) {
   const Cage fan = test::fan(11);
+  LimitSurfaceCache cache;
   std::shared_ptr<const LimitSurface> got[4];
   std::thread threads[4];
   for (int k = 0; k < 4; ++k)
-    threads[k] = std::thread([&, k] { got[k] = LimitSurface::create(fan.topology); });
+    threads[k] = std::thread([&, k] { got[k] = cache.get(fan.topology); });
   for (std::thread& t : threads) t.join();
   for (int k = 1; k < 4; ++k) EXPECT_EQ(got[k], got[0]);
 }

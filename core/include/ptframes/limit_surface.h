@@ -11,6 +11,8 @@
 #pragma once
 
 #include <memory>
+#include <mutex>
+#include <vector>
 
 #include "ptframes/cage.h"
 
@@ -65,11 +67,10 @@ struct SurfaceSample {
 /// Only create() makes one; the class is not meant to be derived from.
 class LimitSurface {
  public:
-  /// The limit surface of a topology. While a surface of the same topology and options is alive
-  /// anywhere in the process, that one is returned (surfaces are immutable and shared across
-  /// threads): binding many skins to one cage, or loading a file where several modifiers use one
-  /// affector, builds it once. Otherwise it is built, after validating the topology
-  /// (validate_topology) and the options (LimitSurfaceOptions::validate).
+  /// Builds the limit surface of a topology, after validating the topology (validate_topology)
+  /// and the options (LimitSurfaceOptions::validate). Every call builds a new one; a host that
+  /// binds many skins to one cage, or loads a file where several modifiers use one affector,
+  /// shares them through a LimitSurfaceCache. The surface is immutable: share it across threads.
   ///   topology  the cage's connectivity and sharpness (copied into the surface)
   ///   options   isolation depths
   /// Throws ptf::Error on bad topology or options.
@@ -128,6 +129,39 @@ class LimitSurface {
   // The data lives in the internal class that create() builds (src/limit_surface_impl.h).
   LimitSurface() = default;
   ~LimitSurface() = default;
+};
+
+/// Limit surfaces shared by topology and options, owned by the host (OpenSubdiv Bfr's
+/// SurfaceFactoryCache model; nothing is cached behind the host's back): binding many skins to
+/// one cage, or loading a file where several modifiers use one affector, builds the surface once.
+/// The cache holds its surfaces weakly: one is shared while someone holds it (a Deformer, the
+/// caller) and never kept alive by the cache. Thread-safe; the surfaces outlive it.
+class LimitSurfaceCache {
+ public:
+  LimitSurfaceCache() = default;
+  LimitSurfaceCache(const LimitSurfaceCache&) = delete;
+  LimitSurfaceCache& operator=(const LimitSurfaceCache&) = delete;
+
+  /// The surface of a topology: a live one of exactly this topology and these options that this
+  /// cache handed out, else a new one (LimitSurface::create, which validates), then shared. Two
+  /// threads asking for the same new surface at once both get the one that was stored first.
+  ///   topology  the cage's connectivity and sharpness
+  ///   options   isolation depths
+  /// Throws ptf::Error as LimitSurface::create does.
+  std::shared_ptr<const LimitSurface> get(const CageTopology& topology,
+                                          const LimitSurfaceOptions& options = {});
+
+  /// How many of the surfaces it handed out are alive.
+  size_t live_count() const;
+
+ private:
+  /// A live surface of exactly this topology and these options, or null; forgets dead entries.
+  /// Called with mutex_ held.
+  std::shared_ptr<const LimitSurface> find(const CageTopology& topology,
+                                           const LimitSurfaceOptions& options);
+  mutable std::mutex mutex_;
+  /// One per affector in use, so a list.
+  std::vector<std::weak_ptr<const LimitSurface>> surfaces_;
 };
 
 }  // namespace ptf
