@@ -502,6 +502,11 @@ def cmd_submit(argv):
     say("%s: %d unit(s) in %d task(s), array job %s, merge job %s -> %s"
         % (args.work, len(units), len(shards), array_job, merge_job,
            os.path.join(out_dir, "report.html")))
+    return print_jobs_and_wait(slurm, out_dir, array_job, merge_job, args)
+
+
+def print_jobs_and_wait(slurm, out_dir, array_job, merge_job, args):
+    """Prints the two job ids (what pipelines read) and, with --wait, waits for the merge job."""
     print(array_job, merge_job, flush=True)
     if args.wait:
         return wait_for_merge(slurm, out_dir, merge_job, args.poll)
@@ -544,10 +549,7 @@ def cmd_resubmit(argv):
         return SLURM_ERROR
     say("resubmitted %d shard(s) as array job %s, merge job %s" % (len(again), array_job,
                                                                    merge_job))
-    print(array_job, merge_job, flush=True)
-    if args.wait:
-        return wait_for_merge(slurm, out_dir, merge_job, args.poll)
-    return 0
+    return print_jobs_and_wait(slurm, out_dir, array_job, merge_job, args)
 
 
 # --- status ---------------------------------------------------------------------------------
