@@ -1,5 +1,5 @@
 add_executable(ptf_core_benchmark core_benchmark.cpp)
-target_link_libraries(ptf_core_benchmark PRIVATE ptframes::core benchmark::benchmark TBB::tbb)
+target_link_libraries(ptf_core_benchmark PRIVATE ptframes::core ptframes::mesh_io benchmark::benchmark TBB::tbb)
 
 # The real-shaped cages (scripts/benchmark_cages.py: a body cage, Blender's UV sphere, OpenSubdiv's
 # car and pawn), written at build time next to the benchmark; PTF_BENCHMARK_CAGES overrides.

@@ -11,12 +11,20 @@ target_compile_features(ptframes_core PUBLIC cxx_std_17)
 target_compile_options(ptframes_core PRIVATE -Wall -Wextra -Wno-unused-parameter -fno-math-errno)
 target_link_libraries(ptframes_core
   PUBLIC TBB::tbb
-  PRIVATE OpenSubdiv::osdCPU OpenMeshCore embree ZLIB::ZLIB)
+  PRIVATE OpenSubdiv::osdCPU embree ZLIB::ZLIB)
+
+# OBJ and weight-file reading (ptframes/mesh_io.h), on OpenMesh.
+add_library(ptframes_mesh_io STATIC ${PTF_MESH_IO_SOURCES})
+add_library(ptframes::mesh_io ALIAS ptframes_mesh_io)
+target_include_directories(ptframes_mesh_io PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_compile_options(ptframes_mesh_io PRIVATE -Wall -Wextra -Wno-unused-parameter)
+target_link_libraries(ptframes_mesh_io PUBLIC ptframes::core PRIVATE OpenMeshCore)
 
 add_executable(ptf cli/ptf.cpp)
-target_link_libraries(ptf PRIVATE ptframes::core)
+target_link_libraries(ptf PRIVATE ptframes::core ptframes::mesh_io)
 target_compile_options(ptf PRIVATE -Wall -Wextra)
 if(PTF_WERROR)
   target_compile_options(ptframes_core PRIVATE -Werror)
+  target_compile_options(ptframes_mesh_io PRIVATE -Werror)
   target_compile_options(ptf PRIVATE -Werror)
 endif()

@@ -1,5 +1,6 @@
 # The core's sources, shared by its own build (core/CMakeLists.txt) and Blender's
-# (blender_modifier/extern_ptframes.cmake). Sets PTF_CORE_SOURCES from PTF_CORE_DIR and gives the
+# (blender_modifier/extern_ptframes.cmake). Sets PTF_CORE_SOURCES and PTF_MESH_IO_SOURCES from
+# PTF_CORE_DIR, gives the
 # x86-64-v3 deform kernel its own ISA flags; call ptf_core_definitions(target) afterwards.
 set(PTF_CORE_SOURCES
   ${PTF_CORE_DIR}/src/atomic_file.cpp
@@ -7,14 +8,22 @@ set(PTF_CORE_SOURCES
   ${PTF_CORE_DIR}/src/bind_io.cpp
   ${PTF_CORE_DIR}/src/bind_table.cpp
   ${PTF_CORE_DIR}/src/cage.cpp
+  ${PTF_CORE_DIR}/src/closest_point_index.cpp
+  ${PTF_CORE_DIR}/src/control_stencils.cpp
   ${PTF_CORE_DIR}/src/deform_kernel.cpp
   ${PTF_CORE_DIR}/src/deform_kernel_baseline.cpp
   ${PTF_CORE_DIR}/src/deformer.cpp
+  ${PTF_CORE_DIR}/src/deformer_layout.cpp
+  ${PTF_CORE_DIR}/src/deformer_scalar.cpp
   ${PTF_CORE_DIR}/src/error.cpp
   ${PTF_CORE_DIR}/src/frame.cpp
+  ${PTF_CORE_DIR}/src/limit_projection.cpp
   ${PTF_CORE_DIR}/src/limit_surface.cpp
-  ${PTF_CORE_DIR}/src/mesh_io.cpp
+  ${PTF_CORE_DIR}/src/scalar_rules.cpp
 )
+# OBJ files and weight files (OpenMesh): the CLI's, the tests' and the benchmarks' own library;
+# Blender has its own mesh I/O and does not build it.
+set(PTF_MESH_IO_SOURCES ${PTF_CORE_DIR}/src/mesh_io.cpp)
 # The kernel's eight-float values only pass between its own internal inline functions: the note
 # that they change the ABI without AVX (the baseline build) concerns no caller.
 set_source_files_properties(${PTF_CORE_DIR}/src/deform_kernel_baseline.cpp PROPERTIES COMPILE_OPTIONS "-Wno-psabi")

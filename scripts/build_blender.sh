@@ -4,8 +4,6 @@
 #   scripts/build_blender.sh                              Blender 4.3.2 (Debian 13's source)
 #   PTF_BLENDER_VERSION=3.4.1 scripts/build_blender.sh    Blender 3.4.1 (Debian 12's), kept for
 #                                                         files and studios still on 3.x
-#   PTF_BLENDER_OPTIMIZE=full scripts/build_blender.sh    every directory at -O2 (default
-#                                                         'evaluation': see step 3)
 #
 # Configures the first time and builds incrementally after. Heavy state lives outside the clone, in
 # $PTF_CACHE (default ~/.cache/ptframes): the pristine source, the patched source and the build
@@ -29,10 +27,6 @@ src=$work/src               # pristine + our patches + the modifier and core sou
 bld=$work/build
 out=$repo/build/blender-$version
 jobs=${PTF_JOBS:-$(nproc)}
-optimize=${PTF_BLENDER_OPTIMIZE:-evaluation}
-case "$optimize" in evaluation|full) ;;
-  *) echo "build_blender.sh: PTF_BLENDER_OPTIMIZE must be evaluation or full, not '$optimize'" >&2; exit 2 ;;
-esac
 
 say() { printf '[blender] %s\n' "$*"; }
 
@@ -118,16 +112,6 @@ done
 export CCACHE_BASEDIR=$cache CCACHE_NOHASHDIR=1 CCACHE_MAXSIZE=${CCACHE_MAXSIZE:-8G}
 extra=()
 [ "$version" = 4.3.2 ] && extra=(-DWITH_VULKAN_BACKEND=OFF)  # Debian 12 has no shaderc for it
-# 'evaluation': what a frame of a rig runs (blenkernel, blenlib, bmesh, depsgraph, modifiers,
-# geometry, functions, draw) stays at Release's -O2; the directories that dominate the compile
-# time but not a frame compile at -O1, so that a cold build fits in CI's limit on two cores
-# (extern_ptframes.cmake applies it).
-o1_dirs=
-if [ "$optimize" = evaluation ]; then
-  o1_dirs="editors;makesrna;nodes;python;windowmanager;blenloader;io;compositor;sequencer;gpu;imbuf"
-  o1_dirs+=";render;shader_fx;blenfont"
-  [ "$version" = 4.3.2 ] && o1_dirs+=";animrig;asset_system"
-fi
 config=(
   -C "$src/build_files/cmake/config/blender_lite.cmake"
   -DCMAKE_BUILD_TYPE=Release
@@ -139,7 +123,6 @@ config=(
   -DWITH_HEADLESS=OFF -DWITH_GHOST_X11=ON -DWITH_GHOST_WAYLAND=OFF -DWITH_X11_XINPUT=ON
   -DWITH_INSTALL_PORTABLE=ON -DCMAKE_INSTALL_PREFIX="$bld/install"
   -DWITH_BUILDINFO=OFF
-  "-DPTF_O1_DIRECTORIES=$o1_dirs"
   ${extra[@]+"${extra[@]}"}
 )
 if [ ! -f "$bld/CMakeCache.txt" ] || [ "$(cat "$bld/.ptf-configure" 2>/dev/null)" != "${config[*]}" ]; then

@@ -282,6 +282,189 @@ const ptf::Deformer *deformer_for(SubdAffectorModifierData *smd, Object *ob)
   return rt->deformer.get();
 }
 
+/** Unbind requested: frees the original's binding (only the active depsgraph may write it), or
+ * reports why the last bind failed. */
+void unbind_or_report(SubdAffectorModifierData *smd,
+                      ModifierData *md,
+                      const ModifierEvalContext *ctx)
+{
+  Object *ob = ctx->object;
+  if (smd->bind_data != nullptr) {
+    if (!DEG_is_active(ctx->depsgraph)) {
+      BKE_modifier_set_error(ob, md, "Attempt to unbind from inactive dependency graph");
+      return;
+    }
+    SubdAffectorModifierData *smd_orig = reinterpret_cast<SubdAffectorModifierData *>(
+        BKE_modifier_get_original(ob, md));
+    MEM_SAFE_FREE(smd_orig->bind_data);
+    smd_orig->bind_data_size = 0;
+    smd_orig->bound_verts_num = 0;
+  }
+  else if (smd->bind_error[0] != '\0') {
+    BKE_modifier_set_error(ob, md, "Bind failed: %s", smd->bind_error);
+  }
+}
+
+/** What keeps the affector from being used (the panel's message), or null with its evaluated
+ * mesh in r_cage_mesh. */
+const char *affector_problem(Object *affector, const Mesh **r_cage_mesh)
+{
+  if (affector == nullptr) {
+    return "No affector object";
+  }
+  if (affector->type != OB_MESH) {
+    return "Affector is not a mesh";
+  }
+  if ((*r_cage_mesh = affector_cage_mesh(affector)) == nullptr) {
+    return "Affector has no evaluated mesh (is it hidden or disabled in viewports?)";
+  }
+  if (mesh_face_count(*r_cage_mesh) == 0) {
+    return "Affector has no faces";
+  }
+  return nullptr;
+}
+
+/** Whether the skin and the affector have the vertex and face counts they were bound with; else
+ * the modifier reports which changed. */
+bool counts_match_binding(const SubdAffectorModifierData *smd,
+                          Object *ob,
+                          ModifierData *md,
+                          const Mesh *cage_mesh,
+                          const int verts_num)
+{
+  const struct {
+    const char *what;
+    unsigned int bound, now;
+  } counts[] = {
+      {"Vertices", smd->bound_verts_num, uint(verts_num)},
+      {"Affector vertices", smd->bound_affector_verts_num, uint(mesh_vertex_count(cage_mesh))},
+      {"Affector faces", smd->bound_affector_faces_num, uint(mesh_face_count(cage_mesh))},
+  };
+  for (const auto &c : counts) {
+    if (c.bound != c.now) {
+      BKE_modifier_set_error(ob, md, "%s changed from %u to %u", c.what, c.bound, c.now);
+      return false;
+    }
+  }
+  return true;
+}
+
+/** The deform's per-vertex weights from the modifier's vertex groups into `in`. A named group
+ * that no longer exists (renamed, deleted) falls back to the frame type (or, for the influence
+ * group, to full influence, as Surface Deform does); returns the first such name, or null. */
+const char *read_vertex_groups(const SubdAffectorModifierData *smd,
+                               SubdAffectorRuntime *rt,
+                               Object *ob,
+                               Mesh *mesh,
+                               const int verts_num,
+                               ptf::DeformInputs &in)
+{
+  const ptf::FrameWeights defaults = frame_weights(smd->frame_type);
+  const struct {
+    const char *name;
+    bool invert;
+    std::vector<float> *weights;
+    ptf::Span<const float> *span;
+    std::optional<float> *uniform; /* null for the influence group: no influence means 1 */
+    float fallback;
+  } groups[] = {
+      {smd->translation_defgrp_name,
+       bool(smd->flags & MOD_SUBDAFF_INVERT_TRANSLATION_VGROUP),
+       &rt->translation,
+       &in.translation_weights,
+       &in.uniform_translation_weight,
+       defaults.translation},
+      {smd->rotation_defgrp_name,
+       bool(smd->flags & MOD_SUBDAFF_INVERT_ROTATION_VGROUP),
+       &rt->rotation,
+       &in.rotation_weights,
+       &in.uniform_rotation_weight,
+       defaults.rotation},
+      {smd->defgrp_name,
+       bool(smd->flags & MOD_SUBDAFF_INVERT_VGROUP),
+       &rt->influence,
+       &in.influence,
+       nullptr,
+       1.0f},
+  };
+  const char *missing = nullptr;
+  for (const auto &g : groups) {
+    const GroupWeights got = group_weights(ob, mesh, g.name, g.invert, verts_num, *g.weights);
+    if (got == GroupWeights::Read) {
+      *g.span = *g.weights;
+    }
+    else if (g.uniform != nullptr) {
+      /* No per-vertex array: the core applies the frame type's weight to every vertex. */
+      *g.uniform = g.fallback;
+    }
+    if (got == GroupWeights::Missing && missing == nullptr) {
+      missing = g.name;
+    }
+  }
+  return missing;
+}
+
+/** Bound and counts unchanged: deforms vertexCos in place, or reports why not (the core
+ * validates everything before it writes, so an error leaves the positions as they came). */
+void deform_bound(SubdAffectorModifierData *smd,
+                  ModifierData *md,
+                  Object *ob,
+                  Mesh *mesh,
+                  const Mesh *cage_mesh,
+                  const float mat[4][4],
+                  float (*vertexCos)[3],
+                  const int verts_num)
+{
+  const ptf::Deformer *deformer = deformer_for(smd, ob);
+  if (deformer == nullptr) {
+    return;
+  }
+  SubdAffectorRuntime *rt = static_cast<SubdAffectorRuntime *>(md->runtime);
+  try {
+    const ptf::CageTopology &bound = deformer->table().rest_cage().topology;
+    if (!same_topology(cage_mesh, bound)) {
+      /* The core's check names what changed (the boundary rule is checked on its own below). */
+      cage_topology(cage_mesh, rt->topology);
+      rt->topology.boundary = bound.boundary;
+      ptf::check_same_topology(bound, rt->topology);
+    }
+    if (bound.boundary != boundary_rule(smd)) {
+      BKE_modifier_set_error(
+          ob, md, "Boundary Smooth changed since bind: set it back or bind again");
+      return;
+    }
+    cage_positions(cage_mesh, mat, rt->cage);
+
+    ptf::DeformInputs in;
+    in.cage_positions = rt->cage;
+    in.skin_positions = ptf::Span<const float>(&vertexCos[0][0], size_t(verts_num) * 3);
+    const char *missing = read_vertex_groups(smd, rt, ob, mesh, verts_num, in);
+    in.strength = clamp_f(smd->strength, 0.0f, 1.0f);
+    in.offsets = (smd->flags & MOD_SUBDAFF_DYNAMIC_BIND) ? ptf::OffsetSource::Input :
+                                                           ptf::OffsetSource::Bind;
+    {
+      CoreTimer timer(rt);
+      deformer->deform(in, ptf::Span<float>(&vertexCos[0][0], size_t(verts_num) * 3));
+    }
+    if (missing != nullptr) {
+      BKE_modifier_set_warning(ob,
+                               md,
+                               "Vertex group \"%s\" not found: using the frame type; rename it "
+                               "back or pick another group",
+                               missing);
+    }
+  }
+  catch (const ptf::Error &e) {
+    BKE_modifier_set_error(ob, md, "%s", sentence(e.what()).c_str());
+  }
+  catch (const std::bad_alloc &) {
+    BKE_modifier_set_error(ob, md, "Out of memory");
+  }
+  catch (const std::exception &e) {
+    BKE_modifier_set_error(ob, md, "%s", e.what());
+  }
+}
+
 /** One evaluation: unbind, bind, or deform vertexCos in place. */
 void subd_affector_do(ModifierData *md,
                       const ModifierEvalContext *ctx,
@@ -291,42 +474,13 @@ void subd_affector_do(ModifierData *md,
 {
   SubdAffectorModifierData *smd = reinterpret_cast<SubdAffectorModifierData *>(md);
   Object *ob = ctx->object;
-
-  /* Unbind requested: free the original's data (only the active depsgraph may write it). */
   if (!(smd->flags & MOD_SUBDAFF_BIND)) {
-    if (smd->bind_data != nullptr) {
-      if (!DEG_is_active(ctx->depsgraph)) {
-        BKE_modifier_set_error(ob, md, "Attempt to unbind from inactive dependency graph");
-        return;
-      }
-      SubdAffectorModifierData *smd_orig = reinterpret_cast<SubdAffectorModifierData *>(
-          BKE_modifier_get_original(ob, md));
-      MEM_SAFE_FREE(smd_orig->bind_data);
-      smd_orig->bind_data_size = 0;
-      smd_orig->bound_verts_num = 0;
-    }
-    else if (smd->bind_error[0] != '\0') {
-      BKE_modifier_set_error(ob, md, "Bind failed: %s", smd->bind_error);
-    }
+    unbind_or_report(smd, md, ctx);
     return;
   }
-
   Object *affector = smd->affector;
   const Mesh *cage_mesh = nullptr;
-  const char *problem = nullptr;
-  if (affector == nullptr) {
-    problem = "No affector object";
-  }
-  else if (affector->type != OB_MESH) {
-    problem = "Affector is not a mesh";
-  }
-  else if ((cage_mesh = affector_cage_mesh(affector)) == nullptr) {
-    problem = "Affector has no evaluated mesh (is it hidden or disabled in viewports?)";
-  }
-  else if (mesh_face_count(cage_mesh) == 0) {
-    problem = "Affector has no faces";
-  }
-  if (problem != nullptr) {
+  if (const char *problem = affector_problem(affector, &cage_mesh)) {
     if (smd->bind_data == nullptr && DEG_is_active(ctx->depsgraph)) {
       /* A bind was asked for and cannot happen: end the request (the panel offers Bind again)
        * rather than bind later, in whatever pose the affector has when it becomes usable. */
@@ -354,120 +508,9 @@ void subd_affector_do(ModifierData *md,
     bind_to_affector(smd_orig, smd, ob, cage_mesh, mat, vertexCos, verts_num);
     return;
   }
-
   /* Bound: the inputs must still be the ones bound. */
-  if (smd->bound_verts_num != uint(verts_num)) {
-    BKE_modifier_set_error(
-        ob, md, "Vertices changed from %u to %u", smd->bound_verts_num, uint(verts_num));
-    return;
-  }
-  if (smd->bound_affector_verts_num != uint(mesh_vertex_count(cage_mesh))) {
-    BKE_modifier_set_error(ob,
-                           md,
-                           "Affector vertices changed from %u to %u",
-                           smd->bound_affector_verts_num,
-                           uint(mesh_vertex_count(cage_mesh)));
-    return;
-  }
-  if (smd->bound_affector_faces_num != uint(mesh_face_count(cage_mesh))) {
-    BKE_modifier_set_error(ob,
-                           md,
-                           "Affector faces changed from %u to %u",
-                           smd->bound_affector_faces_num,
-                           uint(mesh_face_count(cage_mesh)));
-    return;
-  }
-  const ptf::Deformer *deformer = deformer_for(smd, ob);
-  if (deformer == nullptr) {
-    return;
-  }
-  SubdAffectorRuntime *rt = static_cast<SubdAffectorRuntime *>(md->runtime);
-  try {
-    const ptf::CageTopology &bound = deformer->table().rest_cage().topology;
-    if (!same_topology(cage_mesh, bound)) {
-      /* The core's check names what changed (the boundary rule is checked on its own below). */
-      cage_topology(cage_mesh, rt->topology);
-      rt->topology.boundary = bound.boundary;
-      ptf::check_same_topology(bound, rt->topology);
-    }
-    if (bound.boundary != boundary_rule(smd)) {
-      BKE_modifier_set_error(
-          ob, md, "Boundary Smooth changed since bind: set it back or bind again");
-      return;
-    }
-    cage_positions(cage_mesh, mat, rt->cage);
-
-    ptf::DeformInputs in;
-    in.cage_positions = rt->cage;
-    in.skin_positions = ptf::Span<const float>(&vertexCos[0][0], size_t(verts_num) * 3);
-    const ptf::FrameWeights defaults = frame_weights(smd->frame_type);
-    /* A named group that no longer exists (renamed, deleted) falls back to the frame type (or, for
-     * the influence group, to full influence, as Surface Deform does) and says so. */
-    const char *missing = nullptr;
-    const struct {
-      const char *name;
-      bool invert;
-      std::vector<float> *weights;
-      ptf::Span<const float> *span;
-      std::optional<float> *uniform; /* null for the influence group: no influence means 1 */
-      float fallback;
-    } groups[] = {
-        {smd->translation_defgrp_name,
-         bool(smd->flags & MOD_SUBDAFF_INVERT_TRANSLATION_VGROUP),
-         &rt->translation,
-         &in.translation_weights,
-         &in.uniform_translation_weight,
-         defaults.translation},
-        {smd->rotation_defgrp_name,
-         bool(smd->flags & MOD_SUBDAFF_INVERT_ROTATION_VGROUP),
-         &rt->rotation,
-         &in.rotation_weights,
-         &in.uniform_rotation_weight,
-         defaults.rotation},
-        {smd->defgrp_name,
-         bool(smd->flags & MOD_SUBDAFF_INVERT_VGROUP),
-         &rt->influence,
-         &in.influence,
-         nullptr,
-         1.0f},
-    };
-    for (const auto &g : groups) {
-      const GroupWeights got = group_weights(ob, mesh, g.name, g.invert, verts_num, *g.weights);
-      if (got == GroupWeights::Read) {
-        *g.span = *g.weights;
-      }
-      else if (g.uniform != nullptr) {
-        /* No per-vertex array: the core applies the frame type's weight to every vertex. */
-        *g.uniform = g.fallback;
-      }
-      if (got == GroupWeights::Missing && missing == nullptr) {
-        missing = g.name;
-      }
-    }
-    in.strength = clamp_f(smd->strength, 0.0f, 1.0f);
-    in.offsets = (smd->flags & MOD_SUBDAFF_DYNAMIC_BIND) ? ptf::OffsetSource::Input :
-                                                           ptf::OffsetSource::Bind;
-    /* In place: the core validates everything before it writes. */
-    {
-      CoreTimer timer(rt);
-      deformer->deform(in, ptf::Span<float>(&vertexCos[0][0], size_t(verts_num) * 3));
-    }
-    if (missing != nullptr) {
-      BKE_modifier_set_warning(ob,
-                               md,
-                               "Vertex group \"%s\" not found: using the frame type; rename it "
-                               "back or pick another group",
-                               missing);
-    }
-  }
-  catch (const ptf::Error &e) {
-    BKE_modifier_set_error(ob, md, "%s", sentence(e.what()).c_str());
-  }
-  catch (const std::bad_alloc &) {
-    BKE_modifier_set_error(ob, md, "Out of memory");
-  }
-  catch (const std::exception &e) {
-    BKE_modifier_set_error(ob, md, "%s", e.what());
+  if (counts_match_binding(smd, ob, md, cage_mesh, verts_num)) {
+    deform_bound(smd, md, ob, mesh, cage_mesh, mat, vertexCos, verts_num);
   }
 }
 

@@ -10,6 +10,7 @@
 #include <fstream>
 #include <vector>
 
+#include "make_error.h"
 #include "ptframes/error.h"
 
 namespace ptf::detail {
@@ -20,21 +21,21 @@ void write_file_atomically(const std::string& path,
   const char suffix[] = ".tmp-XXXXXX";
   tmpl.insert(tmpl.end(), suffix, suffix + sizeof suffix);  // includes the terminating NUL
   const int fd = mkstemp(tmpl.data());
-  if (fd < 0) throw Error(ErrorCode::Io, "cannot write '" + path + "': " + std::strerror(errno));
+  if (fd < 0) throw make_error(ErrorCode::Io, "cannot write '", path, "': ", std::strerror(errno));
   fchmod(fd, 0644);  // mkstemp creates 0600; outputs are ordinary files
   close(fd);
   const std::string tmp(tmpl.data());
   try {
     {
       std::ofstream os(tmp, std::ios::binary | std::ios::trunc);
-      if (!os) throw Error(ErrorCode::Io, "cannot write '" + path + "'");
+      if (!os) throw make_error(ErrorCode::Io, "cannot write '", path, "'");
       write(os);
       os.flush();
-      if (!os) throw Error(ErrorCode::Io, "writing '" + path + "' failed (disk full?)");
+      if (!os) throw make_error(ErrorCode::Io, "writing '", path, "' failed (disk full?)");
     }
     if (std::rename(tmp.c_str(), path.c_str()) != 0)
-      throw Error(ErrorCode::Io,
-                  "cannot move the new file to '" + path + "': " + std::strerror(errno));
+      throw make_error(ErrorCode::Io, "cannot move the new file to '", path,
+                       "': ", std::strerror(errno));
   } catch (...) {
     std::remove(tmp.c_str());
     throw;

@@ -14,6 +14,7 @@
 #include <string>
 
 #include "atomic_file.h"
+#include "make_error.h"
 #include "ptframes/error.h"
 
 namespace ptf {
@@ -64,9 +65,8 @@ class Reader {
   Reader(const uint8_t* d, size_t n) : data(d), size(n) {}
   void need(uint64_t bytes) const {
     if (bytes > size - pos)
-      throw Error(ErrorCode::BindDataTruncated, "bind data is truncated (" + std::to_string(size) +
-                                                    " bytes, more expected at offset " +
-                                                    std::to_string(pos) + ")");
+      throw make_error(ErrorCode::BindDataTruncated, "bind data is truncated (", size,
+                       " bytes, more expected at offset ", pos, ")");
   }
   uint32_t u32() {
     need(4);
@@ -173,16 +173,15 @@ BindTable deserialize_bind_table(const uint8_t* data, size_t size) {
   h.pos = 8;
   const uint32_t header_size = h.u32();
   if (header_size != kHeaderSize)
-    throw Error(ErrorCode::BindDataCorrupt,
-                "bind data header size " + std::to_string(header_size) + " is invalid");
+    throw make_error(ErrorCode::BindDataCorrupt, "bind data header size ", header_size,
+                     " is invalid");
   h.u32();  // flags: none defined in version 1
   const uint64_t payload_size = h.u64();
   const uint32_t crc = h.u32();
   h.u32();
   if (payload_size > size - kHeaderSize)
-    throw Error(ErrorCode::BindDataTruncated, "bind data is truncated (" +
-                                                  std::to_string(size - kHeaderSize) + " of " +
-                                                  std::to_string(payload_size) + " payload bytes)");
+    throw make_error(ErrorCode::BindDataTruncated, "bind data is truncated (", size - kHeaderSize,
+                     " of ", payload_size, " payload bytes)");
   if (payload_size < size - kHeaderSize)
     throw Error(ErrorCode::BindDataCorrupt, "bind data has trailing bytes after its payload");
   const uint8_t* payload = data + kHeaderSize;
@@ -209,9 +208,8 @@ BindTable deserialize_bind_table(const uint8_t* data, size_t size) {
   const uint64_t expected = r.pos + 4 * (nf + nfv + 3 * ne + 2 * nc + nholes + 3 * nv + 3 * ns +
                                          3 * ns + 2 * ns + nsf + nsfv);
   if (expected != payload_size)
-    throw Error(ErrorCode::BindDataCorrupt,
-                "bind data sizes are inconsistent (payload of " + std::to_string(payload_size) +
-                    " bytes, counts need " + std::to_string(expected) + ")");
+    throw make_error(ErrorCode::BindDataCorrupt, "bind data sizes are inconsistent (payload of ",
+                     payload_size, " bytes, counts need ", expected, ")");
   if (boundary > (version >= 2 ? 2u : 1u))
     throw Error(ErrorCode::BindDataCorrupt, "bind data boundary rule is unknown");
   if (crease_method > 1 || triangles > 1)
@@ -264,7 +262,7 @@ BindTable deserialize_bind_table(const uint8_t* data, size_t size) {
                      std::move(rw), std::move(sfs), std::move(sfv));
   } catch (const Error& e) {
     // A blob whose checksum matches but whose content is invalid was written wrongly or forged.
-    throw Error(ErrorCode::BindDataCorrupt, std::string("bind data is invalid: ") + e.what());
+    throw make_error(ErrorCode::BindDataCorrupt, "bind data is invalid: ", e.what());
   }
 }
 
@@ -277,35 +275,34 @@ void save_bind_table(const BindTable& table, const std::string& path) {
 
 BindTable load_bind_table(const std::string& path, uint32_t* version) {
   std::ifstream is(path, std::ios::binary);
-  if (!is) throw Error(ErrorCode::Io, "cannot open '" + path + "'");
+  if (!is) throw make_error(ErrorCode::Io, "cannot open '", path, "'");
   std::vector<uint8_t> blob((std::istreambuf_iterator<char>(is)), std::istreambuf_iterator<char>());
-  if (is.bad()) throw Error(ErrorCode::Io, "cannot read '" + path + "'");
+  if (is.bad()) throw make_error(ErrorCode::Io, "cannot read '", path, "'");
   try {
     BindTable t = deserialize_bind_table(blob.data(), blob.size());
     if (version) *version = bind_data_version(blob.data(), blob.size());
     return t;
   } catch (const Error& e) {
-    throw Error(e.code(), path + ": " + e.what());
+    throw make_error(e.code(), path, ": ", e.what());
   }
 }
 
 uint32_t bind_data_version(const uint8_t* data, size_t size) {
   if (!data || size < 4)
-    throw Error(ErrorCode::BindDataTruncated, "bind data is truncated (" + std::to_string(size) +
-                                                  " bytes, the header alone has 32)");
+    throw make_error(ErrorCode::BindDataTruncated, "bind data is truncated (", size,
+                     " bytes, the header alone has 32)");
   if (std::memcmp(data, kMagic, 4) != 0)
     throw Error(ErrorCode::BindDataCorrupt, "not ptframes bind data (bad magic number)");
   if (size < 8)
-    throw Error(ErrorCode::BindDataTruncated, "bind data is truncated (" + std::to_string(size) +
-                                                  " bytes, the header alone has 32)");
+    throw make_error(ErrorCode::BindDataTruncated, "bind data is truncated (", size,
+                     " bytes, the header alone has 32)");
   const uint32_t version = uint32_t(data[4]) | uint32_t(data[5]) << 8 | uint32_t(data[6]) << 16 |
                            uint32_t(data[7]) << 24;
   if (version == 0) throw Error(ErrorCode::BindDataCorrupt, "bind data has format version 0");
   if (version > kBindFormatVersion)
-    throw Error(ErrorCode::BindDataVersion, "bind data format version " + std::to_string(version) +
-                                                " is newer than this ptframes reads (up to " +
-                                                std::to_string(kBindFormatVersion) +
-                                                "); update ptframes or rebind");
+    throw make_error(ErrorCode::BindDataVersion, "bind data format version ", version,
+                     " is newer than this ptframes reads (up to ", kBindFormatVersion,
+                     "); update ptframes or rebind");
   return version;
 }
 

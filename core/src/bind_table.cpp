@@ -3,18 +3,11 @@
 #include <cmath>
 #include <string>
 
+#include "make_error.h"
 #include "ptframes/error.h"
+#include "scalar_rules.h"
 
 namespace ptf {
-
-namespace {
-void check_unit_range(const std::vector<float>& w, const char* what) {
-  for (size_t i = 0; i < w.size(); ++i)
-    if (!(w[i] >= 0.0f && w[i] <= 1.0f))
-      throw Error(ErrorCode::OutOfRange, std::string(what) + " weight of skin vertex " +
-                                             std::to_string(i) + " is outside [0, 1]");
-}
-}  // namespace
 
 BindTable::BindTable(Cage rest_cage, LimitSurfaceOptions surface, std::vector<float> rest_skin,
                      std::vector<BoundLocation> locations, std::vector<float> translation_weights,
@@ -60,21 +53,20 @@ void BindTable::validate(bool topology) const {
       rotation_weights_.size() != n)
     throw Error(ErrorCode::SizeMismatch, "bind table arrays disagree on the skin vertex count");
   validate_points(rest_skin_.data(), rest_skin_.size(), "skin");
-  check_unit_range(translation_weights_, "translation");
-  check_unit_range(rotation_weights_, "rotation");
+  rules::check_unit_weights(translation_weights_, n, "translation weight");
+  rules::check_unit_weights(rotation_weights_, n, "rotation weight");
   size_t total = 0;
   for (size_t f = 0; f < skin_face_sizes_.size(); ++f) {
     if (skin_face_sizes_[f] < 3)
-      throw Error(ErrorCode::InvalidFace,
-                  "skin face " + std::to_string(f) + " has fewer than 3 vertices");
+      throw make_error(ErrorCode::InvalidFace, "skin face ", f, " has fewer than 3 vertices");
     total += static_cast<size_t>(skin_face_sizes_[f]);
   }
   if (total != skin_face_vertices_.size())
     throw Error(ErrorCode::InvalidFace, "skin face sizes do not match the face vertex list");
   for (int v : skin_face_vertices_)
     if (v < 0 || static_cast<size_t>(v) >= n)
-      throw Error(ErrorCode::InvalidFace, "a skin face uses vertex " + std::to_string(v) +
-                                              ", out of range [0, " + std::to_string(n) + ")");
+      throw make_error(ErrorCode::InvalidFace, "a skin face uses vertex ", v, ", out of range [0, ",
+                       n, ")");
   // The ptex face count follows from the topology: quads have one, n-gons n.
   int64_t nptex = 0;
   for (int s : rest_cage_.topology.face_sizes) nptex += s == 4 ? 1 : s;
@@ -83,15 +75,13 @@ void BindTable::validate(bool topology) const {
     if (l.ptex_face == -1) continue;
     if (l.ptex_face < 0 || l.ptex_face >= nptex || !(l.u >= 0.0f && l.u <= 1.0f) ||
         !(l.v >= 0.0f && l.v <= 1.0f))
-      throw Error(ErrorCode::BindDataCorrupt,
-                  "bound location of skin vertex " + std::to_string(i) + " is invalid");
+      throw make_error(ErrorCode::BindDataCorrupt, "bound location of skin vertex ", i,
+                       " is invalid");
   }
   if (surface_.isolation_level < 1 || surface_.isolation_level > 10 || surface_.smooth_level < 1 ||
       surface_.smooth_level > surface_.isolation_level)
-    throw Error(ErrorCode::OutOfRange, "isolation levels " +
-                                           std::to_string(surface_.isolation_level) + "/" +
-                                           std::to_string(surface_.smooth_level) +
-                                           " are outside 1 <= smooth <= isolation <= 10");
+    throw make_error(ErrorCode::OutOfRange, "isolation levels ", surface_.isolation_level, "/",
+                     surface_.smooth_level, " are outside 1 <= smooth <= isolation <= 10");
 }
 
 size_t BindTable::unbound_count() const {
@@ -119,21 +109,18 @@ bool BindTable::operator==(const BindTable& o) const {
 
 void check_same_topology(const CageTopology& bound, const CageTopology& now) {
   if (bound.vertex_count != now.vertex_count)
-    throw Error(ErrorCode::TopologyMismatch, "affector vertices changed from " +
-                                                 std::to_string(bound.vertex_count) + " to " +
-                                                 std::to_string(now.vertex_count));
+    throw make_error(ErrorCode::TopologyMismatch, "affector vertices changed from ",
+                     bound.vertex_count, " to ", now.vertex_count);
   if (bound.face_count() != now.face_count())
-    throw Error(ErrorCode::TopologyMismatch, "affector faces changed from " +
-                                                 std::to_string(bound.face_count()) + " to " +
-                                                 std::to_string(now.face_count()));
+    throw make_error(ErrorCode::TopologyMismatch, "affector faces changed from ",
+                     bound.face_count(), " to ", now.face_count());
   size_t offset = 0;
   for (int f = 0; f < bound.face_count(); ++f) {
     const int n = bound.face_sizes[f];
     bool same = n == now.face_sizes[f] && offset + n <= now.face_vertices.size();
     for (int k = 0; same && k < n; ++k)
       same = bound.face_vertices[offset + k] == now.face_vertices[offset + k];
-    if (!same)
-      throw Error(ErrorCode::TopologyMismatch, "affector face " + std::to_string(f) + " changed");
+    if (!same) throw make_error(ErrorCode::TopologyMismatch, "affector face ", f, " changed");
     offset += n;
   }
   if (bound.edge_sharpness != now.edge_sharpness || bound.vertex_sharpness != now.vertex_sharpness)

@@ -10,6 +10,7 @@
 #include <string>
 #include <unordered_set>
 
+#include "make_error.h"
 #include "ptframes/error.h"
 #include "vec.h"
 
@@ -39,34 +40,29 @@ bool has_repeated_vertex(const int* fv, int n) {
 
 void validate_topology(const CageTopology& t) {
   if (t.vertex_count <= 0 || t.face_sizes.empty())
-    throw Error(ErrorCode::EmptyMesh,
-                "affector has no " + std::string(t.vertex_count <= 0 ? "vertices" : "faces"));
+    throw make_error(ErrorCode::EmptyMesh, "affector has no ",
+                     t.vertex_count <= 0 ? "vertices" : "faces");
   size_t total = 0;
   for (int f = 0; f < t.face_count(); ++f) {
     if (t.face_sizes[f] < 3)
-      throw Error(ErrorCode::InvalidFace, "affector face " + std::to_string(f) + " has " +
-                                              std::to_string(t.face_sizes[f]) +
-                                              " vertices (at least 3 needed)");
+      throw make_error(ErrorCode::InvalidFace, "affector face ", f, " has ", t.face_sizes[f],
+                       " vertices (at least 3 needed)");
     if (t.face_sizes[f] > kOpenSubdivValenceLimit)
-      throw Error(ErrorCode::InvalidFace, "affector face " + std::to_string(f) + " has " +
-                                              std::to_string(t.face_sizes[f]) +
-                                              " vertices, more than OpenSubdiv's limit of " +
-                                              std::to_string(kOpenSubdivValenceLimit));
+      throw make_error(ErrorCode::InvalidFace, "affector face ", f, " has ", t.face_sizes[f],
+                       " vertices, more than OpenSubdiv's limit of ", kOpenSubdivValenceLimit);
     total += static_cast<size_t>(t.face_sizes[f]);
   }
   if (total != t.face_vertices.size())
-    throw Error(ErrorCode::InvalidFace, "affector face sizes add up to " + std::to_string(total) +
-                                            " but " + std::to_string(t.face_vertices.size()) +
-                                            " face vertex indices were given");
+    throw make_error(ErrorCode::InvalidFace, "affector face sizes add up to ", total, " but ",
+                     t.face_vertices.size(), " face vertex indices were given");
   size_t offset = 0;
   for (int f = 0; f < t.face_count(); ++f) {
     const int n = t.face_sizes[f];
     for (int k = 0; k < n; ++k) {
       const int v = t.face_vertices[offset + k];
       if (v < 0 || v >= t.vertex_count)
-        throw Error(ErrorCode::InvalidFace, "affector face " + std::to_string(f) + " uses vertex " +
-                                                std::to_string(v) + ", out of range [0, " +
-                                                std::to_string(t.vertex_count) + ")");
+        throw make_error(ErrorCode::InvalidFace, "affector face ", f, " uses vertex ", v,
+                         ", out of range [0, ", t.vertex_count, ")");
     }
     offset += n;
   }
@@ -76,10 +72,9 @@ void validate_topology(const CageTopology& t) {
   std::vector<int> faces_at(static_cast<size_t>(t.vertex_count), 0);
   for (int v : t.face_vertices)
     if (++faces_at[static_cast<size_t>(v)] > kOpenSubdivValenceLimit)
-      throw Error(ErrorCode::InvalidFace,
-                  "affector vertex " + std::to_string(v) + " is used by more than " +
-                      std::to_string(kOpenSubdivValenceLimit) +
-                      " face corners, OpenSubdiv's limit on a vertex's valence");
+      throw make_error(ErrorCode::InvalidFace, "affector vertex ", v, " is used by more than ",
+                       kOpenSubdivValenceLimit,
+                       " face corners, OpenSubdiv's limit on a vertex's valence");
 
   // Sharpness tags must name existing edges / vertices.
   std::unordered_set<uint64_t> edges;
@@ -97,36 +92,31 @@ void validate_topology(const CageTopology& t) {
   for (size_t i = 0; i < t.edge_sharpness.size(); ++i) {
     const EdgeSharpness& e = t.edge_sharpness[i];
     if (!std::isfinite(e.sharpness) || e.sharpness < 0)
-      throw Error(ErrorCode::OutOfRange, "affector crease " + std::to_string(i) +
-                                             " has sharpness " + num(e.sharpness) +
-                                             " (must be finite and >= 0)");
+      throw make_error(ErrorCode::OutOfRange, "affector crease ", i, " has sharpness ",
+                       num(e.sharpness), " (must be finite and >= 0)");
     if (e.v0 < 0 || e.v1 < 0 || e.v0 >= t.vertex_count || e.v1 >= t.vertex_count ||
         !edges.count(key(e.v0, e.v1)))
-      throw Error(ErrorCode::InvalidFace, "affector crease " + std::to_string(i) + " names edge " +
-                                              std::to_string(e.v0) + "-" + std::to_string(e.v1) +
-                                              ", which is not an edge of the cage");
+      throw make_error(ErrorCode::InvalidFace, "affector crease ", i, " names edge ", e.v0, "-",
+                       e.v1, ", which is not an edge of the cage");
   }
   for (size_t i = 0; i < t.vertex_sharpness.size(); ++i) {
     const VertexSharpness& c = t.vertex_sharpness[i];
     if (!std::isfinite(c.sharpness) || c.sharpness < 0)
-      throw Error(ErrorCode::OutOfRange, "affector corner " + std::to_string(i) +
-                                             " has sharpness " + num(c.sharpness) +
-                                             " (must be finite and >= 0)");
+      throw make_error(ErrorCode::OutOfRange, "affector corner ", i, " has sharpness ",
+                       num(c.sharpness), " (must be finite and >= 0)");
     if (c.vertex < 0 || c.vertex >= t.vertex_count)
-      throw Error(ErrorCode::InvalidFace, "affector corner " + std::to_string(i) +
-                                              " names vertex " + std::to_string(c.vertex) +
-                                              ", out of range");
+      throw make_error(ErrorCode::InvalidFace, "affector corner ", i, " names vertex ", c.vertex,
+                       ", out of range");
   }
   for (size_t i = 0; i < t.holes.size(); ++i) {
     const int h = t.holes[i];
     if (h < 0 || h >= t.face_count())
-      throw Error(ErrorCode::InvalidFace, "affector hole " + std::to_string(i) + " names face " +
-                                              std::to_string(h) + ", out of range [0, " +
-                                              std::to_string(t.face_count()) + ")");
+      throw make_error(ErrorCode::InvalidFace, "affector hole ", i, " names face ", h,
+                       ", out of range [0, ", t.face_count(), ")");
     if (i > 0 && h <= t.holes[i - 1])
-      throw Error(ErrorCode::InvalidFace,
-                  "affector holes must be listed once each in ascending order (face " +
-                      std::to_string(h) + " after " + std::to_string(t.holes[i - 1]) + ")");
+      throw make_error(ErrorCode::InvalidFace,
+                       "affector holes must be listed once each in ascending order (face ", h,
+                       " after ", t.holes[i - 1], ")");
   }
   if (t.holes.size() == t.face_sizes.size())
     throw Error(ErrorCode::EmptyMesh, "every affector face is a hole: there is no surface");
@@ -148,12 +138,11 @@ void validate_points(const float* P, size_t count, const char* what) {
   if (all_ok) return;
   for (size_t i = 0; i < count; ++i) {
     if (!std::isfinite(P[i]))
-      throw Error(ErrorCode::NonFinite, std::string(what) + " vertex " + std::to_string(i / 3) +
-                                            " has a non-finite coordinate");
+      throw make_error(ErrorCode::NonFinite, what, " vertex ", i / 3,
+                       " has a non-finite coordinate");
     if (std::abs(P[i]) > kMaxCoordinate)
-      throw Error(ErrorCode::OutOfRange, std::string(what) + " vertex " + std::to_string(i / 3) +
-                                             " has a coordinate of " + num(P[i]) +
-                                             ", beyond +-1e9");
+      throw make_error(ErrorCode::OutOfRange, what, " vertex ", i / 3, " has a coordinate of ",
+                       num(P[i]), ", beyond +-1e9");
   }
 }
 
@@ -172,9 +161,8 @@ double bounding_box_diagonal(const float* P, size_t n) {
 void validate_positions(const CageTopology& t, const float* P, size_t count) {
   const size_t want = static_cast<size_t>(t.vertex_count) * 3;
   if (count != want)
-    throw Error(ErrorCode::SizeMismatch, "affector has " + std::to_string(t.vertex_count) +
-                                             " vertices but " + std::to_string(count / 3) +
-                                             " positions were given");
+    throw make_error(ErrorCode::SizeMismatch, "affector has ", t.vertex_count, " vertices but ",
+                     count / 3, " positions were given");
   validate_points(P, count, "affector");
   const double diag = bounding_box_diagonal(P, static_cast<size_t>(t.vertex_count));
   if (!(diag > 0))
@@ -197,8 +185,7 @@ void validate_positions(const CageTopology& t, const float* P, size_t count) {
     // no area is a modelling error.
     if (0.5 * detail::length3(N) < min_area &&
         !has_repeated_vertex(t.face_vertices.data() + offset, n))
-      throw Error(ErrorCode::DegenerateGeometry,
-                  "affector face " + std::to_string(f) + " has zero area");
+      throw make_error(ErrorCode::DegenerateGeometry, "affector face ", f, " has zero area");
     offset += n;
   }
 }

@@ -1,12 +1,13 @@
 // The vectorised part of the deform kernel (internal, not installed): eight skin vertices of one
 // regular (bicubic B-spline) patch at a time, structure of arrays, fused from the patch evaluation
-// to the written position. deformer.cpp owns the layout and runs everything the kernel hands back
-// (fractional rotation weights, degenerate frames, irregular patches) through the scalar path.
+// to the written position. The Deformer owns the layout (deformer_layout.cpp) and runs everything
+// the kernel hands back (fractional rotation weights, degenerate frames, irregular patches)
+// through the per-vertex path (deformer_scalar.cpp).
 //
 // The kernel is compiled twice from deform_kernel.inc: once for the baseline ISA and once for
-// x86-64-v3 (AVX2 + FMA); deformer.cpp picks one per process at first use. Every vertex is computed
-// by the same instructions whatever the thread count, so results are bit-identical across thread
-// counts on one machine (not across ISAs: FMA rounds differently).
+// x86-64-v3 (AVX2 + FMA); kernel_for_this_cpu picks one per process at first use. Every vertex is
+// computed by the same instructions whatever the thread count, so results are bit-identical across
+// thread counts on one machine (not across ISAs: FMA rounds differently).
 #pragma once
 
 #include <cstddef>
@@ -74,7 +75,7 @@ struct Layout {
   const int32_t* support_vertex = nullptr;  ///< cage vertices of the stencil groups' supports
   const float* stencil_weights = nullptr;
   /// #groups: bit l set where lane l takes its limit rotation by a fallback rule chosen at rest
-  /// (deformer.cpp, LimitRule): such lanes go to the scalar path whenever they need it.
+  /// (deformer_state.h, LimitRule): such lanes go to the scalar path whenever they need it.
   const uint8_t* group_nondirect = nullptr;
 };
 
@@ -116,9 +117,15 @@ using DeformFn = size_t (*)(const Layout&, const Pose&, const Inputs&, size_t g0
 /// Frames of the regular groups in [g0, g1) into frames[g - g0] (irregular groups untouched).
 using FramesFn = void (*)(const Layout&, const Pose&, size_t g0, size_t g1, GroupFrames* frames);
 
+/// Lane bit l set where Du, Dv of lane l define a plane by the kernel's own copy of the
+/// degenerate-derivative rule (frames built from them are used, not deferred). Only tests call it:
+/// they check it against rules::derivatives_define_plane at the thresholds.
+using PlaneFn = uint32_t (*)(const float Du[3][kLanes], const float Dv[3][kLanes]);
+
 struct Kernel {
   DeformFn deform;
   FramesFn frames;
+  PlaneFn planes;
   const char* isa;
 };
 

@@ -5,10 +5,12 @@
 // shared headers with inline code, only builtins and the intrinsics' static inline functions.
 //
 // Lanes are eight floats (GCC/Clang vector extensions); the compiler lowers them to one AVX
-// register or two SSE ones. The arithmetic per lane mirrors the scalar kernel in deformer.cpp.
+// register or two SSE ones. The arithmetic per lane mirrors the per-vertex path in
+// deformer_scalar.cpp.
 #include <cstring>
 
 #include "deform_kernel.h"
+#include "degenerate_thresholds.h"
 
 #if defined(__x86_64__) || defined(__i386__)
 #include <immintrin.h>
@@ -92,12 +94,13 @@ struct Rot {
   V3 t, b, n;
 };
 
-/// Frame from first derivatives, lane by lane (the rule of rotation_from_derivatives_f in
-/// deformer.cpp); returns the lanes whose derivatives define a plane.
+/// Frame from first derivatives, lane by lane (rules::rotation_from_derivatives in
+/// scalar_rules.h); returns the lanes whose derivatives define a plane.
 PTF_INLINE vi rotation_from_derivatives(const V3& Du, const V3& Dv, Rot& R) {
   const V3 N = cross(Du, Dv);
   const vf lu2 = dot(Du, Du), lv2 = dot(Dv, Dv), ln2 = dot(N, N);
-  const vi ok = (lu2 > 1e-30f) & (lv2 > 1e-30f) & (ln2 > 1e-10f * lu2 * lv2);
+  const vi ok =
+      (lu2 > rules::kMinLength2) & (lv2 > rules::kMinLength2) & (ln2 > rules::kMinSin2 * lu2 * lv2);
   // Degenerate lanes get harmless values (they are recomputed by the scalar path).
   const vf inv_n = 1.0f / vsqrt(select(ok, ln2, splat(1.0f)));
   const vf inv_t = 1.0f / vsqrt(select(ok, lu2, splat(1.0f)));
@@ -168,18 +171,26 @@ PTF_INLINE void eval_limit(const Patch& p, const Pose& pose, vf u, vf v, V3& P, 
   Dv = scale(acc_dv, splat(p.scale));
 }
 
-/// Bilinear point and derivatives on the patch's ptex sub-quad (corners shared by all lanes).
-PTF_INLINE void eval_cage(const float* q, vf u, vf v, V3& C, V3& Cu, V3& Cv) {
+/// Bilinear point and derivatives on a ptex sub-quad of 12 corner coordinates (corner k, component
+/// c at q[3k + c]): floats shared by all lanes, or vf with each lane's own corners (the rule of
+/// rules::bilinear in scalar_rules.h).
+template <class Q>
+PTF_INLINE void bilinear(const Q* q, vf u, vf v, V3& C, V3& Cu, V3& Cv) {
   const vf w0 = (1.0f - u) * (1.0f - v), w1 = u * (1.0f - v), w2 = u * v, w3 = (1.0f - u) * v;
   vf* Cc[3] = {&C.x, &C.y, &C.z};
   vf* Cuc[3] = {&Cu.x, &Cu.y, &Cu.z};
   vf* Cvc[3] = {&Cv.x, &Cv.y, &Cv.z};
   for (int c = 0; c < 3; ++c) {
-    const float a = q[c], b = q[3 + c], d = q[6 + c], e = q[9 + c];
+    const Q a = q[c], b = q[3 + c], d = q[6 + c], e = q[9 + c];
     *Cc[c] = w0 * a + w1 * b + w2 * d + w3 * e;
     *Cuc[c] = (1.0f - v) * (b - a) + v * (d - e);
     *Cvc[c] = (1.0f - u) * (e - a) + u * (d - b);
   }
+}
+
+/// The cage on the patch's ptex sub-quad (corners shared by all lanes).
+PTF_INLINE void eval_cage(const float* q, vf u, vf v, V3& C, V3& Cu, V3& Cv) {
+  bilinear(q, u, v, C, Cu, Cv);
 }
 
 /// A group whose lanes lie on different patches: per lane, its patch's parameters, control points
@@ -270,17 +281,9 @@ PTF_INLINE void eval_limit_mixed(const MixedLanes& m, vf u, vf v, V3& P, V3& Du,
 
 /// eval_cage for a mixed group: per-lane sub-quad corners.
 PTF_INLINE void eval_cage_mixed(const MixedLanes& m, vf u, vf v, V3& C, V3& Cu, V3& Cv) {
-  const vf w0 = (1.0f - u) * (1.0f - v), w1 = u * (1.0f - v), w2 = u * v, w3 = (1.0f - u) * v;
-  vf* Cc[3] = {&C.x, &C.y, &C.z};
-  vf* Cuc[3] = {&Cu.x, &Cu.y, &Cu.z};
-  vf* Cvc[3] = {&Cv.x, &Cv.y, &Cv.z};
-  for (int c = 0; c < 3; ++c) {
-    const vf a = lanes_at(m.corners, c), b = lanes_at(m.corners, 3 + c);
-    const vf d = lanes_at(m.corners, 6 + c), e = lanes_at(m.corners, 9 + c);
-    *Cc[c] = w0 * a + w1 * b + w2 * d + w3 * e;
-    *Cuc[c] = (1.0f - v) * (b - a) + v * (d - e);
-    *Cvc[c] = (1.0f - u) * (e - a) + u * (d - b);
-  }
+  vf q[12];
+  for (int k = 0; k < 12; ++k) q[k] = lanes_at(m.corners, k);
+  bilinear(q, u, v, C, Cu, Cv);
 }
 
 /// Limit point and derivatives of a stencil group: weighted sums over its support, relative to
@@ -370,6 +373,79 @@ PTF_INLINE V3 load3(const float* rest, size_t stride, int plane, size_t slot) {
           load(rest + (plane + 2) * stride + slot)};
 }
 
+/// Which frame type each lane of a group takes (its weights t, r): masks of the pure types and
+/// whether any lane needs the limit's or the cage's rest planes.
+struct LaneTypes {
+  vf t;
+  vi r_limit, t_limit, t_cage;
+  uint32_t limit_lanes = 0, cage_lanes = 0;
+  bool any_t_not_cage = false, any_t_not_limit = false;
+  /// x_w = lerp(x_l, x_c, t), exact at t = 0 and t = 1.
+  PTF_INLINE V3 lerp(const V3& a, const V3& b) const {
+    const V3 m{a.x + t * (b.x - a.x), a.y + t * (b.y - a.y), a.z + t * (b.z - a.z)};
+    return select3(t_limit, a, select3(t_cage, b, m));
+  }
+};
+
+/// The lanes' skin offsets in their rest frames, R_rest^T (src - x_rest): from the precomputed
+/// planes (Layout::bind_offsets) when offsets are measured from the bind-time skin, else from the
+/// rest quaternions and origins.
+PTF_INLINE V3 rest_offsets(const Layout& L, const Inputs& in, size_t slot, const int32_t* vertex,
+                           const LaneTypes& ty) {
+  const float* rest = L.rest;
+  const size_t S = L.stride;
+  if (in.offsets_from_bind) {
+    // off = lerp(R_r^T (skin - x_l), R_r^T (skin - x_c), t), both precomputed.
+    const float* o = L.bind_offsets;
+    auto offsets_of = [&](int plane_l, int plane_c) {
+      V3 a{}, b{};
+      if (ty.any_t_not_cage) a = load3(o, S, plane_l, slot);
+      if (ty.any_t_not_limit) b = load3(o, S, plane_c, slot);
+      return ty.lerp(a, b);
+    };
+    if (ty.cage_lanes == 0) return offsets_of(kOffLL, kOffLC);
+    if (ty.limit_lanes == 0) return offsets_of(kOffCL, kOffCC);
+    return select3(ty.r_limit, offsets_of(kOffLL, kOffLC), offsets_of(kOffCL, kOffCC));
+  }
+  vf q[4];
+  if (ty.cage_lanes == 0) {
+    for (int k = 0; k < 4; ++k) q[k] = load(rest + (kQl + k) * S + slot);
+  } else if (ty.limit_lanes == 0) {
+    for (int k = 0; k < 4; ++k) q[k] = load(rest + (kQc + k) * S + slot);
+  } else {
+    for (int k = 0; k < 4; ++k)
+      q[k] =
+          select(ty.r_limit, load(rest + (kQl + k) * S + slot), load(rest + (kQc + k) * S + slot));
+  }
+  V3 xl_rest{}, xc_rest{};
+  if (ty.any_t_not_cage) xl_rest = load3(rest, S, kXl, slot);
+  if (ty.any_t_not_limit) xc_rest = load3(rest, S, kXc, slot);
+  const V3 x_rest = ty.lerp(xl_rest, xc_rest);
+  const V3 src = gather3(in.offset_src, vertex);
+  return rotate_by_inverse(q, V3{src.x - x_rest.x, src.y - x_rest.y, src.z - x_rest.z});
+}
+
+/// Blends the deformed positions with the input by strength x influence and writes the lanes of
+/// `write` (a lane bit mask).
+PTF_INLINE void write_lanes(const Inputs& in, const int32_t* vertex, uint32_t write, vi valid,
+                            V3 out) {
+  const vf blend = in.influence ? in.strength * gather(in.influence, vertex) : splat(in.strength);
+  if (bits(valid & (blend != 1.0f))) {
+    const V3 vin = gather3(in.skin, vertex);
+    const vi full = blend == 1.0f;
+    out = select3(full, out,
+                  V3{vin.x + blend * (out.x - vin.x), vin.y + blend * (out.y - vin.y),
+                     vin.z + blend * (out.z - vin.z)});
+  }
+  for (int l = 0; l < kLanes; ++l) {
+    if (!(write >> l & 1u)) continue;
+    float* o = in.out + 3 * static_cast<size_t>(vertex[l]);
+    o[0] = out.x[l];
+    o[1] = out.y[l];
+    o[2] = out.z[l];
+  }
+}
+
 size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, size_t g1,
               int32_t* deferred) {
   size_t n_deferred = 0;
@@ -422,72 +498,20 @@ size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, si
                             : Rc)
               : Rl;
       // Rest frame of the lane's type; planes of the other type are only read when a group mixes.
-      const uint32_t limit_lanes = bits(valid & r_limit), cage_lanes = bits(valid & r_cage);
-      const bool any_t_not_cage = bits(valid & ~t_cage) != 0,
-                 any_t_not_limit = bits(valid & ~t_limit) != 0;
-      // x_w = lerp(x_l, x_c, t), exact at t = 0 and t = 1.
-      auto lerp = [&](const V3& a, const V3& b) {
-        const V3 m{a.x + t * (b.x - a.x), a.y + t * (b.y - a.y), a.z + t * (b.z - a.z)};
-        return select3(t_limit, a, select3(t_cage, b, m));
-      };
-      const V3 x_now = lerp(xl, xc);
-      const float* rest = L.rest;
-      const size_t S = L.stride;
-      V3 off;
-      if (in.offsets_from_bind) {
-        // off = lerp(R_r^T (skin - x_l), R_r^T (skin - x_c), t), both precomputed.
-        const float* o = L.bind_offsets;
-        auto offsets_of = [&](int plane_l, int plane_c) {
-          V3 a{}, b{};
-          if (any_t_not_cage) a = load3(o, S, plane_l, slot);
-          if (any_t_not_limit) b = load3(o, S, plane_c, slot);
-          return lerp(a, b);
-        };
-        if (cage_lanes == 0) {
-          off = offsets_of(kOffLL, kOffLC);
-        } else if (limit_lanes == 0) {
-          off = offsets_of(kOffCL, kOffCC);
-        } else {
-          off = select3(r_limit, offsets_of(kOffLL, kOffLC), offsets_of(kOffCL, kOffCC));
-        }
-      } else {
-        vf q[4];
-        if (cage_lanes == 0) {
-          for (int k = 0; k < 4; ++k) q[k] = load(rest + (kQl + k) * S + slot);
-        } else if (limit_lanes == 0) {
-          for (int k = 0; k < 4; ++k) q[k] = load(rest + (kQc + k) * S + slot);
-        } else {
-          for (int k = 0; k < 4; ++k)
-            q[k] = select(r_limit, load(rest + (kQl + k) * S + slot),
-                          load(rest + (kQc + k) * S + slot));
-        }
-        V3 xl_rest{}, xc_rest{};
-        if (any_t_not_cage) xl_rest = load3(rest, S, kXl, slot);
-        if (any_t_not_limit) xc_rest = load3(rest, S, kXc, slot);
-        const V3 x_rest = lerp(xl_rest, xc_rest);
-        const V3 src = gather3(in.offset_src, vertex);
-        off = rotate_by_inverse(q, V3{src.x - x_rest.x, src.y - x_rest.y, src.z - x_rest.z});
-      }
+      LaneTypes ty;
+      ty.t = t;
+      ty.r_limit = r_limit;
+      ty.t_limit = t_limit;
+      ty.t_cage = t_cage;
+      ty.limit_lanes = bits(valid & r_limit);
+      ty.cage_lanes = bits(valid & r_cage);
+      ty.any_t_not_cage = bits(valid & ~t_cage) != 0;
+      ty.any_t_not_limit = bits(valid & ~t_limit) != 0;
+      const V3 x_now = ty.lerp(xl, xc);
+      const V3 off = rest_offsets(L, in, slot, vertex, ty);
       const V3 moved = apply(R, off);
-      V3 out{moved.x + x_now.x, moved.y + x_now.y, moved.z + x_now.z};
-      const vf blend =
-          in.influence ? in.strength * gather(in.influence, vertex) : splat(in.strength);
-      const uint32_t partial = bits(valid & (blend != 1.0f));
-      if (partial) {
-        const V3 vin = gather3(in.skin, vertex);
-        const vi full = blend == 1.0f;
-        out = select3(full, out,
-                      V3{vin.x + blend * (out.x - vin.x), vin.y + blend * (out.y - vin.y),
-                         vin.z + blend * (out.z - vin.z)});
-      }
-      const uint32_t write = bits(valid) & ~defer_bits;
-      for (int l = 0; l < kLanes; ++l) {
-        if (!(write >> l & 1u)) continue;
-        float* o = in.out + 3 * static_cast<size_t>(vertex[l]);
-        o[0] = out.x[l];
-        o[1] = out.y[l];
-        o[2] = out.z[l];
-      }
+      write_lanes(in, vertex, bits(valid) & ~defer_bits, valid,
+                  V3{moved.x + x_now.x, moved.y + x_now.y, moved.z + x_now.z});
     }
     for (int l = 0; l < kLanes; ++l)
       if (defer_bits >> l & 1u) deferred[n_deferred++] = static_cast<int32_t>(slot) + l;
@@ -533,8 +557,16 @@ void frames(const Layout& L, const Pose& pose, size_t g0, size_t g1, GroupFrames
   }
 }
 
+/// The lanes whose derivatives define a plane, by this kernel's rule (deform_kernel.h, PlaneFn).
+uint32_t planes(const float Du[3][kLanes], const float Dv[3][kLanes]) {
+  const V3 du = {load(Du[0]), load(Du[1]), load(Du[2])};
+  const V3 dv = {load(Dv[0]), load(Dv[1]), load(Dv[2])};
+  Rot R;
+  return bits(rotation_from_derivatives(du, dv, R));
+}
+
 }  // namespace
 
-const Kernel kernel = {&deform, &frames, PTF_KERNEL_ISA};
+const Kernel kernel = {&deform, &frames, &planes, PTF_KERNEL_ISA};
 
 }  // namespace ptf::kernel::PTF_KERNEL_NS

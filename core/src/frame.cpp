@@ -4,14 +4,15 @@
 #include <cstring>
 #include <string>
 
+#include "make_error.h"
 #include "ptframes/error.h"
 #include "ptframes/limit_surface.h"
+#include "scalar_rules.h"
 #include "vec.h"
 
 namespace ptf {
 
 using detail::cross3;
-using detail::dot3;
 using detail::length3;
 
 FrameType parse_frame_type(const char* name) {
@@ -20,8 +21,8 @@ FrameType parse_frame_type(const char* name) {
   if (s == "limit" || s == "LIMIT") return FrameType::Limit;
   if (s == "poly-translation" || s == "POLY_TRANSLATION" || s == "poly_translation")
     return FrameType::PolyTranslation;
-  throw Error(ErrorCode::Parse,
-              "unknown frame type '" + s + "' (expected poly, limit or poly-translation)");
+  throw make_error(ErrorCode::Parse, "unknown frame type '", s,
+                   "' (expected poly, limit or poly-translation)");
 }
 
 const char* frame_type_name(FrameType type) {
@@ -37,26 +38,7 @@ const char* frame_type_name(FrameType type) {
 }
 
 bool rotation_from_derivatives(const double Du[3], const double Dv[3], double R[3][3]) {
-  double N[3];
-  cross3(Du, Dv, N);
-  const double lu = length3(Du), lv = length3(Dv), ln = length3(N);
-  // |Du x Dv| = |Du||Dv| sin(angle): reject near-zero derivatives and angles below ~1e-6 rad.
-  if (!(lu > 1e-300) || !(lv > 1e-300) || !(ln > 1e-6 * lu * lv)) return false;
-  for (double& x : N) x /= ln;
-  double T[3];
-  const double d = dot3(Du, N);
-  for (int c = 0; c < 3; ++c) T[c] = Du[c] - d * N[c];
-  const double lt = length3(T);
-  if (!(lt > 0)) return false;
-  for (double& x : T) x /= lt;
-  double B[3];
-  cross3(N, T, B);
-  for (int r = 0; r < 3; ++r) {
-    R[r][0] = T[r];
-    R[r][1] = B[r];
-    R[r][2] = N[r];
-  }
-  return true;
+  return rules::rotation_from_derivatives(Du, Dv, R);
 }
 
 Frame limit_frame(const SurfaceSample& s, const Frame& fallback) {
@@ -110,7 +92,15 @@ bool cage_frame(const SurfaceSample& s, const double q[4][3], const double fallb
       std::memcpy(best, e, sizeof best);
     }
   }
-  // Build Du, Dv that span the plane of N with Du along the longest edge.
+  // Build Du, Dv that span the plane of N with Du along the longest edge. N is normalized first:
+  // its length is an area, so N x best would be cubic in the face's size and fall under the
+  // derivative-length threshold on small faces whose plane is perfectly defined.
+  const double ln = length3(N);
+  if (!(ln > 0) || !std::isfinite(ln)) {
+    std::memcpy(out.R, fallback_R, sizeof out.R);
+    return false;
+  }
+  for (double& x : N) x /= ln;
   double Dv[3];
   cross3(N, best, Dv);
   if (rotation_from_derivatives(best, Dv, out.R)) return true;

@@ -101,6 +101,13 @@ struct LimitSurfaceImpl final : LimitSurface {
   }
 };
 
+/// OpenSubdiv's local points' stencils (over refined vertices) of a patch table, checked once
+/// (control_stencils.cpp): null when the table has no local points.
+///   refined_vertices  cage vertices + every refined level
+/// Throws Error(DegenerateGeometry) when a stencil names a vertex out of range.
+const Far::StencilTableReal<double>* checked_local_points(const Far::PatchTable& patches,
+                                                          int refined_vertices);
+
 /// The data of a surface (every LimitSurface is a LimitSurfaceImpl).
 inline const LimitSurfaceImpl& surface_impl(const LimitSurface& surface) {
   return static_cast<const LimitSurfaceImpl&>(surface);

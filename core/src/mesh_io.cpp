@@ -109,7 +109,7 @@ struct ObjSideInfo {
 
 ObjSideInfo scan_obj(const std::string& path) {
   std::ifstream is(path);
-  if (!is) throw Error(ErrorCode::Io, "cannot open '" + path + "'");
+  if (!is) throw make_error(ErrorCode::Io, "cannot open '", path, "'");
   ObjSideInfo info;
   std::string line;
   size_t no = 0;
@@ -160,7 +160,7 @@ ObjSideInfo scan_obj(const std::string& path) {
       info.tags.emplace_back(no, rest);
     }
   }
-  if (is.bad()) throw Error(ErrorCode::Io, "cannot read '" + path + "'");
+  if (is.bad()) throw make_error(ErrorCode::Io, "cannot read '", path, "'");
   return info;
 }
 
@@ -168,9 +168,8 @@ ObjSideInfo scan_obj(const std::string& path) {
 
 static PolyMesh read_obj_with(const std::string& path, const ObjSideInfo& info) {
   if (info.malformed_face_line != 0)
-    throw Error(ErrorCode::Parse, path + ":" + std::to_string(info.malformed_face_line) +
-                                      ": face corner '" + info.malformed_token +
-                                      "' does not start with a vertex index");
+    throw make_error(ErrorCode::Parse, path, ":", info.malformed_face_line, ": face corner '",
+                     info.malformed_token, "' does not start with a vertex index");
   PolyMesh mesh;
   CollectingImporter importer(mesh);
   IO::Options opt;
@@ -182,32 +181,30 @@ static PolyMesh read_obj_with(const std::string& path, const ObjSideInfo& info) 
   } catch (const std::bad_alloc&) {
     throw;
   } catch (const std::exception& e) {  // the reader's own failures become ours
-    throw Error(ErrorCode::Parse, "'" + path + "' could not be read: " + e.what());
+    throw make_error(ErrorCode::Parse, "'", path, "' could not be read: ", e.what());
   }
   if (!ok && mesh.vertex_count() == 0)
-    throw Error(ErrorCode::Parse, "'" + path + "' is not a readable OBJ file or has no vertices");
+    throw make_error(ErrorCode::Parse, "'", path,
+                     "' is not a readable OBJ file or has no vertices");
   if (info.bad_index_line != 0)
-    throw Error(ErrorCode::Parse, "'" + path + "':" + std::to_string(info.bad_index_line) +
-                                      " has a face with a vertex index out of range");
+    throw make_error(ErrorCode::Parse, "'", path, "':", info.bad_index_line,
+                     " has a face with a vertex index out of range");
   if (mesh.vertex_count() != info.vertex_records)
-    throw Error(ErrorCode::Parse, "'" + path + "': " + std::to_string(info.vertex_records) +
-                                      " vertex records but " + std::to_string(mesh.vertex_count()) +
-                                      " vertices read");
+    throw make_error(ErrorCode::Parse, "'", path, "': ", info.vertex_records,
+                     " vertex records but ", mesh.vertex_count(), " vertices read");
   for (size_t f = 0; f < info.face_sizes.size(); ++f)
     if (info.face_sizes[f] < 3)
-      throw Error(ErrorCode::Parse, path + ":" + std::to_string(info.face_lines[f]) +
-                                        ": face has " + std::to_string(info.face_sizes[f]) +
-                                        " corner(s), at least 3 needed");
+      throw make_error(ErrorCode::Parse, path, ":", info.face_lines[f], ": face has ",
+                       info.face_sizes[f], " corner(s), at least 3 needed");
   mesh.face_sizes = info.face_sizes;
   mesh.face_vertices = info.face_vertices;
   for (size_t i = 0; i < mesh.face_vertices.size(); ++i)
     if (mesh.face_vertices[i] >= static_cast<int>(mesh.vertex_count()))
-      throw Error(ErrorCode::Parse, "'" + path + "' has a face using vertex " +
-                                        std::to_string(mesh.face_vertices[i] + 1) + " but only " +
-                                        std::to_string(mesh.vertex_count()) + " vertices");
+      throw make_error(ErrorCode::Parse, "'", path, "' has a face using vertex ",
+                       mesh.face_vertices[i] + 1, " but only ", mesh.vertex_count(), " vertices");
   for (float x : mesh.positions)
     if (!std::isfinite(x))
-      throw Error(ErrorCode::NonFinite, "'" + path + "' has a non-finite vertex coordinate");
+      throw make_error(ErrorCode::NonFinite, "'", path, "' has a non-finite vertex coordinate");
   return mesh;
 }
 
@@ -215,24 +212,16 @@ PolyMesh read_obj(const std::string& path) {
   return read_obj_with(path, scan_obj(path));
 }
 
-Cage read_obj_cage(const std::string& path, const CageRules& rules) {
-  const ObjSideInfo info = scan_obj(path);
-  PolyMesh mesh = read_obj_with(path, info);
-  Cage cage;
-  cage.topology.vertex_count = static_cast<int>(mesh.vertex_count());
-  cage.topology.face_sizes = std::move(mesh.face_sizes);
-  cage.topology.face_vertices = std::move(mesh.face_vertices);
-  cage.positions = std::move(mesh.positions);
-  std::vector<std::string> warned;
-  for (const auto& [line, text] : info.tags) {
-    // OpenSubdiv shape tags: "name ints/floats/strings values...".
-    std::istringstream ss(text);
-    std::string name, counts;
-    ss >> name >> counts;
-    auto fail = [&, line = line](const std::string& why) {
-      return make_error(ErrorCode::Parse, path, ":", line, ": ", why);
-    };
-    int ni = 0, nf = 0, ns = 0;
+namespace {
+
+/// One OpenSubdiv shape tag, "t name ints/floats/strings values...", read value by value; errors
+/// name the file and line.
+class ShapeTag {
+ public:
+  ShapeTag(const std::string& path, size_t line, const std::string& text)
+      : path_(path), line_(line), ss_(text) {
+    std::string counts;
+    ss_ >> name >> counts;
     if (std::sscanf(counts.c_str(), "%d/%d/%d", &ni, &nf, &ns) != 3)
       throw make_error(ErrorCode::Parse, path, ":", line, ": tag '", name,
                        "' has no int/float/string counts");
@@ -241,93 +230,127 @@ Cage read_obj_cage(const std::string& path, const CageRules& rules) {
         ns > kMaxTagValues)
       throw make_error(ErrorCode::Parse, path, ":", line, ": tag '", name, "' has invalid counts '",
                        counts, "'");
-    auto ints = [&](const char* what) {
-      std::vector<int> v(static_cast<size_t>(ni));
-      for (int& x : v)
-        if (!(ss >> x)) throw fail(std::string(what) + " tag is missing an integer");
-      return v;
-    };
-    auto floats = [&](const char* what) {
-      std::vector<float> v(static_cast<size_t>(nf));
-      for (float& x : v)
-        if (!(ss >> x)) throw fail(std::string(what) + " tag is missing a number");
-      return v;
-    };
-    auto one_string = [&](const char* what) {
-      std::string v;
-      if (ni != 0 || nf != 0 || ns != 1 || !(ss >> v))
-        throw fail(std::string(what) + " tag needs one string, e.g. 't " + what + " 0/0/1 ...'");
-      return v;
-    };
-    if (name == "crease") {
-      if (ni % 2 != 0 || nf < 1 || ns != 0)
-        throw fail(
-            "crease tag needs 2k vertex indices and one sharpness, e.g. 't crease 2/1/0 A B S'");
-      const std::vector<int> idx = ints("crease");
-      const std::vector<float> sharp = floats("crease");
-      // One sharpness for a chain of edges, or one per edge.
-      for (int k = 0; k + 1 < ni; k += 2)
-        cage.topology.edge_sharpness.push_back(
-            {idx[k], idx[k + 1], sharp[nf == 1 ? 0 : std::min(k / 2, nf - 1)]});
-    } else if (name == "corner") {
-      if (ni < 1 || nf < 1 || ns != 0)
-        throw fail("corner tag needs vertex indices and sharpness, e.g. 't corner 1/1/0 V S'");
-      const std::vector<int> idx = ints("corner");
-      const std::vector<float> sharp = floats("corner");
-      for (int k = 0; k < ni; ++k)
-        cage.topology.vertex_sharpness.push_back(
-            {idx[k], sharp[nf == 1 ? 0 : std::min(k, nf - 1)]});
-    } else if (name == "hole") {
-      if (ni < 1 || nf != 0 || ns != 0)
-        throw fail("hole tag needs face indices, e.g. 't hole 1/0/0 F'");
-      const std::vector<int> idx = ints("hole");
-      cage.topology.holes.insert(cage.topology.holes.end(), idx.begin(), idx.end());
-    } else if (name == "interpolateboundary") {
-      if (ni != 1 || nf != 0 || ns != 0)
-        throw fail(
-            "interpolateboundary tag needs one integer, e.g. 't interpolateboundary 1/0/0 2'");
-      const int rule = ints("interpolateboundary")[0];
-      if (rule < 0 || rule > 2)
-        throw fail("interpolateboundary " + std::to_string(rule) +
-                   " is unknown (0 none, 1 edge and corner, 2 edge only)");
-      cage.topology.boundary = rule == 0   ? BoundaryInterpolation::None
-                               : rule == 1 ? BoundaryInterpolation::EdgeAndCorner
-                                           : BoundaryInterpolation::EdgeOnly;
-    } else if (name == "creasemethod") {
-      const std::string m = one_string("creasemethod");
-      if (m != "normal" && m != "chaikin")
-        throw fail("creasemethod '" + m + "' is unknown (normal or chaikin)");
-      cage.topology.crease_method = m == "chaikin" ? CreaseMethod::Chaikin : CreaseMethod::Normal;
-    } else if (name == "smoothtriangles") {
-      const std::string m = one_string("smoothtriangles");
-      if (m != "catmark" && m != "smooth")
-        throw fail("smoothtriangles '" + m + "' is unknown (catmark or smooth)");
-      cage.topology.triangles =
-          m == "smooth" ? TriangleSubdivision::Smooth : TriangleSubdivision::Catmark;
-    } else if (name == "facevaryinginterpolateboundary" || name == "facevaryingpropagatecorners") {
-      // Face-varying data (UVs) does not move positions.
-    } else if (name == "vertexedit" || name == "edgeedit" || name == "faceedit") {
-      if (std::find(warned.begin(), warned.end(), name) == warned.end()) {
-        std::fprintf(stderr,
-                     "warning: %s: tag '%s' (a hierarchical edit) is ignored, as "
-                     "OpenSubdiv 3 ignores it\n",
-                     path.c_str(), name.c_str());
-        warned.push_back(name);
-      }
-    } else {
-      throw fail("unsupported tag '" + name + "'");
-    }
   }
-  std::sort(cage.topology.holes.begin(), cage.topology.holes.end());
-  cage.topology.holes.erase(std::unique(cage.topology.holes.begin(), cage.topology.holes.end()),
-                            cage.topology.holes.end());
-  if (rules.boundary) cage.topology.boundary = *rules.boundary;
-  if (rules.crease_method) cage.topology.crease_method = *rules.crease_method;
-  if (rules.triangles) cage.topology.triangles = *rules.triangles;
+  Error fail(const std::string& why) const {
+    return make_error(ErrorCode::Parse, path_, ":", line_, ": ", why);
+  }
+  std::vector<int> ints() {
+    std::vector<int> v(static_cast<size_t>(ni));
+    for (int& x : v)
+      if (!(ss_ >> x)) throw fail(name + " tag is missing an integer");
+    return v;
+  }
+  std::vector<float> floats() {
+    std::vector<float> v(static_cast<size_t>(nf));
+    for (float& x : v)
+      if (!(ss_ >> x)) throw fail(name + " tag is missing a number");
+    return v;
+  }
+  std::string one_string() {
+    std::string v;
+    if (ni != 0 || nf != 0 || ns != 1 || !(ss_ >> v))
+      throw fail(name + " tag needs one string, e.g. 't " + name + " 0/0/1 ...'");
+    return v;
+  }
+
+  std::string name;
+  int ni = 0, nf = 0, ns = 0;  ///< how many ints, floats, strings it has
+
+ private:
+  const std::string& path_;
+  size_t line_;
+  std::istringstream ss_;
+};
+
+/// Applies one shape tag to a cage's topology. Hierarchical edits, which OpenSubdiv 3 ignores
+/// too, get one warning per tag name on stderr (`warned` remembers the names).
+void apply_tag(ShapeTag& tag, const std::string& path, CageTopology& t,
+               std::vector<std::string>& warned) {
+  const std::string& name = tag.name;
+  const int ni = tag.ni, nf = tag.nf, ns = tag.ns;
+  if (name == "crease") {
+    if (ni % 2 != 0 || nf < 1 || ns != 0)
+      throw tag.fail(
+          "crease tag needs 2k vertex indices and one sharpness, e.g. 't crease 2/1/0 A B S'");
+    const std::vector<int> idx = tag.ints();
+    const std::vector<float> sharp = tag.floats();
+    // One sharpness for a chain of edges, or one per edge.
+    for (int k = 0; k + 1 < ni; k += 2)
+      t.edge_sharpness.push_back(
+          {idx[k], idx[k + 1], sharp[nf == 1 ? 0 : std::min(k / 2, nf - 1)]});
+  } else if (name == "corner") {
+    if (ni < 1 || nf < 1 || ns != 0)
+      throw tag.fail("corner tag needs vertex indices and sharpness, e.g. 't corner 1/1/0 V S'");
+    const std::vector<int> idx = tag.ints();
+    const std::vector<float> sharp = tag.floats();
+    for (int k = 0; k < ni; ++k)
+      t.vertex_sharpness.push_back({idx[k], sharp[nf == 1 ? 0 : std::min(k, nf - 1)]});
+  } else if (name == "hole") {
+    if (ni < 1 || nf != 0 || ns != 0)
+      throw tag.fail("hole tag needs face indices, e.g. 't hole 1/0/0 F'");
+    const std::vector<int> idx = tag.ints();
+    t.holes.insert(t.holes.end(), idx.begin(), idx.end());
+  } else if (name == "interpolateboundary") {
+    if (ni != 1 || nf != 0 || ns != 0)
+      throw tag.fail(
+          "interpolateboundary tag needs one integer, e.g. 't interpolateboundary 1/0/0 2'");
+    const int rule = tag.ints()[0];
+    if (rule < 0 || rule > 2)
+      throw tag.fail("interpolateboundary " + std::to_string(rule) +
+                     " is unknown (0 none, 1 edge and corner, 2 edge only)");
+    t.boundary = rule == 0   ? BoundaryInterpolation::None
+                 : rule == 1 ? BoundaryInterpolation::EdgeAndCorner
+                             : BoundaryInterpolation::EdgeOnly;
+  } else if (name == "creasemethod") {
+    const std::string m = tag.one_string();
+    if (m != "normal" && m != "chaikin")
+      throw tag.fail("creasemethod '" + m + "' is unknown (normal or chaikin)");
+    t.crease_method = m == "chaikin" ? CreaseMethod::Chaikin : CreaseMethod::Normal;
+  } else if (name == "smoothtriangles") {
+    const std::string m = tag.one_string();
+    if (m != "catmark" && m != "smooth")
+      throw tag.fail("smoothtriangles '" + m + "' is unknown (catmark or smooth)");
+    t.triangles = m == "smooth" ? TriangleSubdivision::Smooth : TriangleSubdivision::Catmark;
+  } else if (name == "facevaryinginterpolateboundary" || name == "facevaryingpropagatecorners") {
+    // Face-varying data (UVs) does not move positions.
+  } else if (name == "vertexedit" || name == "edgeedit" || name == "faceedit") {
+    if (std::find(warned.begin(), warned.end(), name) == warned.end()) {
+      std::fprintf(stderr,
+                   "warning: %s: tag '%s' (a hierarchical edit) is ignored, as "
+                   "OpenSubdiv 3 ignores it\n",
+                   path.c_str(), name.c_str());
+      warned.push_back(name);
+    }
+  } else {
+    throw tag.fail("unsupported tag '" + name + "'");
+  }
+}
+
+}  // namespace
+
+Cage read_obj_cage(const std::string& path, const CageRules& rules) {
+  const ObjSideInfo info = scan_obj(path);
+  PolyMesh mesh = read_obj_with(path, info);
+  Cage cage;
+  CageTopology& t = cage.topology;
+  t.vertex_count = static_cast<int>(mesh.vertex_count());
+  t.face_sizes = std::move(mesh.face_sizes);
+  t.face_vertices = std::move(mesh.face_vertices);
+  cage.positions = std::move(mesh.positions);
+  std::vector<std::string> warned;
+  for (const auto& [line, text] : info.tags) {
+    ShapeTag tag(path, line, text);
+    apply_tag(tag, path, t, warned);
+  }
+  std::sort(t.holes.begin(), t.holes.end());
+  t.holes.erase(std::unique(t.holes.begin(), t.holes.end()), t.holes.end());
+  if (rules.boundary) t.boundary = *rules.boundary;
+  if (rules.crease_method) t.crease_method = *rules.crease_method;
+  if (rules.triangles) t.triangles = *rules.triangles;
   try {
     validate_cage(cage);
   } catch (const Error& e) {
-    throw Error(e.code(), path + ": " + e.what());
+    throw make_error(e.code(), path, ": ", e.what());
   }
   return cage;
 }
@@ -353,7 +376,7 @@ void write_obj(const std::string& path, const PolyMesh& mesh) {
 
 std::vector<float> read_weights(const std::string& path, size_t expected_count) {
   std::ifstream is(path);
-  if (!is) throw Error(ErrorCode::Io, "cannot open weight file '" + path + "'");
+  if (!is) throw make_error(ErrorCode::Io, "cannot open weight file '", path, "'");
   std::vector<float> w;
   std::string line;
   size_t no = 0;
@@ -372,11 +395,10 @@ std::vector<float> read_weights(const std::string& path, size_t expected_count) 
                        " is outside [0, 1]");
     w.push_back(static_cast<float>(x));
   }
-  if (is.bad()) throw Error(ErrorCode::Io, "cannot read weight file '" + path + "'");
+  if (is.bad()) throw make_error(ErrorCode::Io, "cannot read weight file '", path, "'");
   if (w.size() != expected_count)
-    throw Error(ErrorCode::SizeMismatch, path + " has " + std::to_string(w.size()) +
-                                             " weights for " + std::to_string(expected_count) +
-                                             " skin vertices");
+    throw make_error(ErrorCode::SizeMismatch, path, " has ", w.size(), " weights for ",
+                     expected_count, " skin vertices");
   return w;
 }
 

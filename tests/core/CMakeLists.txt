@@ -12,9 +12,11 @@ add_executable(ptf_core_tests
   mesh_io_test.cpp
   cli_test.cpp
   reliability_test.cpp
+  scalar_rules_test.cpp
 )
-target_link_libraries(ptf_core_tests PRIVATE ptframes::core OpenSubdiv::osdCPU ZLIB::ZLIB GTest::gtest GTest::gtest_main)
-target_include_directories(ptf_core_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(ptf_core_tests PRIVATE ptframes::core ptframes::mesh_io OpenSubdiv::osdCPU ZLIB::ZLIB GTest::gtest GTest::gtest_main)
+# The rules' test includes the core's internal headers (core/src) next to the public ones.
+target_include_directories(ptf_core_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/core/src)
 include(GoogleTest)
 gtest_discover_tests(ptf_core_tests DISCOVERY_TIMEOUT 60)
 target_compile_definitions(ptf_core_tests PRIVATE PTF_BINARY="$<TARGET_FILE:ptf>")
@@ -22,7 +24,7 @@ add_dependencies(ptf_core_tests ptf)
 
 # Replaces the global operator new to count allocations, so it is a binary of its own.
 add_executable(ptf_core_alloc_tests fixtures.cpp deform_allocation_test.cpp)
-target_link_libraries(ptf_core_alloc_tests PRIVATE ptframes::core GTest::gtest GTest::gtest_main)
+target_link_libraries(ptf_core_alloc_tests PRIVATE ptframes::core ptframes::mesh_io GTest::gtest GTest::gtest_main)
 target_include_directories(ptf_core_alloc_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 gtest_discover_tests(ptf_core_alloc_tests DISCOVERY_TIMEOUT 60)
 
@@ -30,7 +32,7 @@ gtest_discover_tests(ptf_core_alloc_tests DISCOVERY_TIMEOUT 60)
 # fetched (no copy in this repository), then bound and deformed one by one. One ctest test: the
 # shapes are only known once converted. Its report is the table in docs/opensubdiv_shapes.md.
 add_executable(ptf_shape_suite_tests fixtures.cpp bfr_reference.cpp shape_suite_test.cpp)
-target_link_libraries(ptf_shape_suite_tests PRIVATE ptframes::core OpenSubdiv::osdCPU GTest::gtest GTest::gtest_main)
+target_link_libraries(ptf_shape_suite_tests PRIVATE ptframes::core ptframes::mesh_io OpenSubdiv::osdCPU GTest::gtest GTest::gtest_main)
 target_include_directories(ptf_shape_suite_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 set(PTF_SHAPE_SUITE_DIR ${CMAKE_CURRENT_BINARY_DIR}/opensubdiv_shapes)
 add_test(NAME shapes.convert

@@ -325,7 +325,7 @@ TEST(BindBadInput, WeightsOfWrongLength) {
   BindInputs in;
   in.rotation_weights = w;
   expect_error([&] { test::bind_cage(test::cube(), skin, in); }, ErrorCode::SizeMismatch,
-               "rotation weights have 2 values for 1 skin vertices");
+               "2 rotation weights for 1 skin vertices");
 }
 TEST(BindBadInput, WeightsOutOfRange) {
   const std::vector<float> skin = {0.f, 0.f, 2.f, 1.f, 1.f, 2.f}, w = {0.5f, 1.5f};

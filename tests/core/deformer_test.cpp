@@ -398,7 +398,7 @@ TEST_F(DeformerBadInput, WeightsWrongLengthOrRange) {
   DeformInputs in;
   in.cage_positions = cage.positions;
   in.translation_weights = short_w;
-  expect_rejected(in, ErrorCode::SizeMismatch, "translation weight has 19 values for 20");
+  expect_rejected(in, ErrorCode::SizeMismatch, "19 translation weights for 20 skin vertices");
   in.translation_weights = {};
   in.rotation_weights = bad_w;
   expect_rejected(in, ErrorCode::OutOfRange, "rotation weight of skin vertex 3 is outside [0, 1]");

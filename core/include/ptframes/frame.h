@@ -14,9 +14,9 @@ class LimitSurface;
 
 /// The memo's three frame types (DreamWorks TM 2013-001, sections 3-5).
 enum class FrameType {
-  Poly,             ///< rotation and translation from the cage (memo section 3): (r,t) = (1,1)
-  Limit,            ///< rotation and translation from the limit surface (section 4): (0,0)
-  PolyTranslation,  ///< rotation from the limit, translation from the cage (section 5): (0,1)
+  Poly,             ///< rotation and translation from the cage (memo section 3): (t, r) = (1, 1)
+  Limit,            ///< rotation and translation from the limit surface (section 4): (0, 0)
+  PolyTranslation,  ///< rotation from the limit, translation from the cage (section 5): (1, 0)
 };
 
 /// Per-vertex mixing weights, each in [0,1]: 0 takes the limit surface, 1 the cage.
@@ -49,9 +49,10 @@ struct Frame {
 };
 
 /// Builds a right-handed orthonormal rotation from surface derivatives: N = normalize(Du x Dv),
-/// tangent = Du projected off N and normalized, bitangent = N x tangent.
-/// Returns false (and leaves R untouched) when Du, Dv are too short or too parallel to define a
-/// plane; the caller then falls back (see limit_frame).
+/// tangent = normalize(Du) (orthogonal to N), bitangent = N x tangent.
+/// Returns false (and leaves R untouched) when Du, Dv define no plane: |Du|^2 or |Dv|^2 at most
+/// 1e-30, or sin^2 of their angle at most 1e-10 (the deformer's rule too); the caller then falls
+/// back (see limit_frame).
 bool rotation_from_derivatives(const double Du[3], const double Dv[3], double R[3][3]);
 
 /// Limit frame from a limit sample. When the derivatives are degenerate (possible at extraordinary

@@ -1,0 +1,278 @@
+// The closest-point index (closest_point_index.h): the tessellation, its cells' sagittas, the
+// Embree scene and the point query that turns its nearest triangles into start locations.
+#include "closest_point_index.h"
+
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <cmath>
+
+#include "closest_point.h"
+#include "ptframes/error.h"
+#include "scalar_rules.h"
+#include "vec.h"
+
+namespace ptf {
+
+ClosestPointIndex::ClosestPointIndex(const LimitSurface& surface, const double* cp, int rate)
+    : rate_(rate) {
+  tessellate(surface, cp);
+  build_scene();
+}
+
+void ClosestPointIndex::tessellate(const LimitSurface& surface, const double* cp) {
+  const int rate = rate_;
+  const int nptex = surface.ptex_face_count();
+  const int row = rate + 1;
+  const size_t nverts = static_cast<size_t>(nptex) * row * row;
+  verts_.resize(3 * nverts);
+  tris_.resize(static_cast<size_t>(nptex) * rate * rate * 2 * 3);
+  sagitta_.resize(static_cast<size_t>(nptex) * rate * rate);
+  surface_.resize(static_cast<size_t>(nptex));
+  for (int p = 0; p < nptex; ++p) surface_[static_cast<size_t>(p)] = surface.has_surface(p);
+  first_surface_ =
+      static_cast<int>(std::find(surface_.begin(), surface_.end(), 1) - surface_.begin());
+  tbb::parallel_for(0, nptex, [&](int p) {
+    // A hole has no surface: its cells stay out of the index (cell_bounds gives them empty
+    // bounds, which Embree skips).
+    if (!surface_[static_cast<size_t>(p)]) return;
+    // The limit on a grid of half cells: the even points are the tessellation's vertices, the
+    // odd ones the cell centres and edge midpoints that bound each cell's sagitta.
+    const int fine = 2 * rate + 1;
+    std::vector<double> half(3 * static_cast<size_t>(fine) * fine);
+    SurfaceSample s;
+    for (int j = 0; j < fine; ++j)
+      for (int i = 0; i < fine; ++i) {
+        surface.evaluate(cp, {p, double(i) / (2 * rate), double(j) / (2 * rate)}, s);
+        for (int c = 0; c < 3; ++c) half[3 * (static_cast<size_t>(j) * fine + i) + c] = s.P[c];
+      }
+    float* grid = &verts_[3 * static_cast<size_t>(p) * row * row];
+    for (int j = 0; j < row; ++j)
+      for (int i = 0; i < row; ++i)
+        for (int c = 0; c < 3; ++c)
+          grid[3 * (j * row + i) + c] =
+              float(half[3 * (static_cast<size_t>(2 * j) * fine + 2 * static_cast<size_t>(i)) + c]);
+    unsigned* t = &tris_[static_cast<size_t>(p) * rate * rate * 6];
+    const unsigned base = static_cast<unsigned>(p) * row * row;
+    for (int j = 0; j < rate; ++j)
+      for (int i = 0; i < rate; ++i) {
+        const unsigned v00 = base + j * row + i, v10 = v00 + 1, v01 = v00 + row, v11 = v01 + 1;
+        *t++ = v00;
+        *t++ = v10;
+        *t++ = v11;
+        *t++ = v00;
+        *t++ = v11;
+        *t++ = v01;
+        // Deviation at the cell centre and edge midpoints from the bilinear cell, with margin.
+        double q[4][3];
+        const int corner[4] = {j * row + i, j * row + i + 1, (j + 1) * row + i + 1,
+                               (j + 1) * row + i};
+        for (int k = 0; k < 4; ++k)
+          for (int c = 0; c < 3; ++c) q[k][c] = grid[3 * corner[k] + c];
+        double dev = 0;
+        const double mids[5][2] = {{0.5, 0.5}, {0.5, 0}, {0.5, 1}, {0, 0.5}, {1, 0.5}};
+        for (const auto& m : mids) {
+          const int row_j = 2 * j + int(2 * m[1]);
+          const double* P = &half[3 * (static_cast<size_t>(row_j) * fine +
+                                       static_cast<size_t>(2 * i + int(2 * m[0])))];
+          double bil[3];
+          rules::bilinear(q[0], q[1], q[2], q[3], m[0], m[1], bil);
+          for (int c = 0; c < 3; ++c) dev = std::max(dev, std::abs(P[c] - bil[c]));
+        }
+        sagitta_[static_cast<size_t>(p) * rate * rate + static_cast<size_t>(j * rate + i)] =
+            float(2.0 * std::sqrt(3.0) * dev);
+      }
+  });
+}
+
+void ClosestPointIndex::build_scene() {
+  // Owned from creation: a throw below releases what was made (the geometry is the scene's once
+  // attached).
+  device_.reset(rtcNewDevice("verbose=0"));
+  if (!device_) throw Error(ErrorCode::ResourceLimit, "Embree device could not be created");
+  scene_.reset(rtcNewScene(device_.get()));
+  if (!scene_) throw Error(ErrorCode::ResourceLimit, "Embree scene could not be created");
+  // One user primitive per cell, bounded by its triangles grown by its own sagitta: a query
+  // then reaches exactly the cells that could hold a closer surface point, instead of every
+  // triangle within the largest sagitta of the whole cage (on a creased, irregular cage the
+  // largest is 8x the median and as long as a cell).
+  RTCGeometry geom = rtcNewGeometry(device_.get(), RTC_GEOMETRY_TYPE_USER);
+  if (!geom) throw Error(ErrorCode::ResourceLimit, "Embree geometry could not be created");
+  rtcSetGeometryUserPrimitiveCount(geom, static_cast<unsigned>(sagitta_.size()));
+  rtcSetGeometryUserData(geom, this);
+  rtcSetGeometryBoundsFunction(geom, &ClosestPointIndex::cell_bounds, this);
+  rtcSetGeometryIntersectFunction(geom, [](const RTCIntersectFunctionNArguments*) {});
+  rtcSetGeometryOccludedFunction(geom, [](const RTCOccludedFunctionNArguments*) {});
+  rtcCommitGeometry(geom);
+  rtcAttachGeometry(scene_.get(), geom);
+  rtcReleaseGeometry(geom);
+  rtcCommitScene(scene_.get());
+  if (rtcGetDeviceError(device_.get()) != RTC_ERROR_NONE)
+    throw Error(ErrorCode::ResourceLimit, "Embree could not build the closest-point index");
+}
+
+/// The grid cell holding a location.
+unsigned ClosestPointIndex::cell_at(const SurfaceLocation& at) const {
+  const int i = std::clamp(static_cast<int>(at.u * rate_), 0, rate_ - 1);
+  const int j = std::clamp(static_cast<int>(at.v * rate_), 0, rate_ - 1);
+  return static_cast<unsigned>(at.ptex_face * rate_ * rate_ + j * rate_ + i);
+}
+
+Starts ClosestPointIndex::starts(const double x[3], const double* near,
+                                 const SurfaceLocation& near_at) const {
+  Query q;
+  q.self = this;
+  q.x = x;
+  RTCPointQuery pq;
+  pq.x = float(x[0]);
+  pq.y = float(x[1]);
+  pq.z = float(x[2]);
+  pq.time = 0.0f;
+  // A candidate that can matter (distance - its sagitta <= best_upper) has its grown cell bounds
+  // within best_upper of x, so the query starts from the best_upper of the cell that holds the
+  // neighbour's closest point: near x for a skin in order, it spares the traversal most cells.
+  pq.radius = INFINITY;
+  if (near) {
+    const unsigned cell = cell_at(near_at);
+    consider(q, 2 * cell);
+    consider(q, 2 * cell + 1);
+    pq.radius = radius_for(q.best_upper);
+  }
+  RTCPointQueryContext ctx;
+  rtcInitPointQueryContext(&ctx);
+  rtcPointQuery(scene_.get(), &pq, &ctx, &ClosestPointIndex::visit, &q);
+  // Insertion sort of at most kMaxStarts candidates, nearest first.
+  for (int i = 1; i < q.count; ++i)
+    for (int j = i; j > 0 && q.cand[j].d < q.cand[j - 1].d; --j)
+      std::swap(q.cand[j], q.cand[j - 1]);
+  Starts out;
+  for (int k = 0; k < q.count && out.count < kMaxStarts; ++k)
+    if (k == 0 || q.cand[k].d - q.cand[k].sagitta <= q.best_upper) {
+      out.lower_bound[out.count] = q.cand[k].d - q.cand[k].sagitta;
+      out.at[out.count++] = location_of(q.cand[k]);
+    }
+  if (out.count == 0) {  // unreachable for finite input
+    out.lower_bound[0] = 0;
+    out.at[out.count++] = {first_surface_, 0.5, 0.5};
+  }
+  return out;
+}
+
+SurfaceLocation ClosestPointIndex::location_of(const Candidate& c) const {
+  const int per_ptex = rate_ * rate_ * 2;
+  const int p = c.prim / per_ptex, local = c.prim % per_ptex;
+  const int cell = local / 2, j = cell / rate_, i = cell % rate_;
+  // Grid (i, j) of the triangle's corners; see the index layout above.
+  const double u00 = double(i) / rate_, v00 = double(j) / rate_, h = 1.0 / rate_;
+  double uv[3][2];
+  if (local % 2 == 0) {
+    uv[0][0] = u00;
+    uv[0][1] = v00;
+    uv[1][0] = u00 + h;
+    uv[1][1] = v00;
+    uv[2][0] = u00 + h;
+    uv[2][1] = v00 + h;
+  } else {
+    uv[0][0] = u00;
+    uv[0][1] = v00;
+    uv[1][0] = u00 + h;
+    uv[1][1] = v00 + h;
+    uv[2][0] = u00;
+    uv[2][1] = v00 + h;
+  }
+  SurfaceLocation at;
+  at.ptex_face = p;
+  at.u = c.w[0] * uv[0][0] + c.w[1] * uv[1][0] + c.w[2] * uv[2][0];
+  at.v = c.w[0] * uv[0][1] + c.w[1] * uv[1][1] + c.w[2] * uv[2][1];
+  return at;
+}
+
+/// Bounds of cell primID: its four grid corners grown by its sagitta (and a float's rounding).
+void ClosestPointIndex::cell_bounds(const RTCBoundsFunctionArguments* args) {
+  const auto& self = *static_cast<const ClosestPointIndex*>(args->geometryUserPtr);
+  RTCBounds& out = *args->bounds_o;
+  if (!self.surface_[args->primID / static_cast<unsigned>(self.rate_ * self.rate_)]) {
+    // Empty (lower > upper): Embree leaves the primitive out of the BVH.
+    out.lower_x = out.lower_y = out.lower_z = INFINITY;
+    out.upper_x = out.upper_y = out.upper_z = -INFINITY;
+    return;
+  }
+  const unsigned* t = &self.tris_[6 * static_cast<size_t>(args->primID)];
+  float lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+  for (int k : {0, 1, 2, 5})  // the cell's two triangles share 0 and 2: corners 0, 1, 2, 5
+    for (int c = 0; c < 3; ++c) {
+      const float x = self.verts_[3 * static_cast<size_t>(t[k]) + c];
+      lo[c] = std::min(lo[c], x);
+      hi[c] = std::max(hi[c], x);
+    }
+  const float grow = self.sagitta_[args->primID];
+  for (int c = 0; c < 3; ++c) {
+    const float pad = grow + 1e-6f * (std::abs(lo[c]) + std::abs(hi[c])) + 1e-30f;
+    lo[c] -= pad;
+    hi[c] += pad;
+  }
+  RTCBounds& b = *args->bounds_o;
+  b.lower_x = lo[0];
+  b.lower_y = lo[1];
+  b.lower_z = lo[2];
+  b.upper_x = hi[0];
+  b.upper_y = hi[1];
+  b.upper_z = hi[2];
+}
+
+/// Query radius beyond which no cell can hold a candidate: best_upper and a float's rounding.
+float ClosestPointIndex::radius_for(double best_upper) {
+  return float(best_upper * (1 + 1e-6)) + 1e-30f;
+}
+
+/// Embree's callback for a cell: both its triangles, then the query shrinks to what can matter.
+bool ClosestPointIndex::visit(RTCPointQueryFunctionArguments* args) {
+  Query& q = *static_cast<Query*>(args->userPtr);
+  consider(q, 2 * args->primID);
+  consider(q, 2 * args->primID + 1);
+  const float radius = radius_for(q.best_upper);
+  if (radius < args->query->radius) {
+    args->query->radius = radius;
+    return true;
+  }
+  return false;
+}
+
+/// Adds triangle `prim` to the query's candidates and bound.
+void ClosestPointIndex::consider(Query& q, unsigned prim) {
+  const ClosestPointIndex& self = *q.self;
+  const unsigned* t = &self.tris_[3 * static_cast<size_t>(prim)];
+  double a[3], b[3], c[3];
+  for (int k = 0; k < 3; ++k) {
+    a[k] = self.verts_[3 * t[0] + k];
+    b[k] = self.verts_[3 * t[1] + k];
+    c[k] = self.verts_[3 * t[2] + k];
+  }
+  Candidate cand;
+  cand.prim = static_cast<int>(prim);
+  detail::closest_point_on_triangle(q.x, a, b, c, cand.w);
+  double cpt[3];
+  for (int k = 0; k < 3; ++k) cpt[k] = cand.w[0] * a[k] + cand.w[1] * b[k] + cand.w[2] * c[k];
+  cand.d = std::sqrt(detail::distance_squared3(cpt, q.x));
+  cand.sagitta = self.sagitta_[prim / 2];
+  if (cand.d - cand.sagitta > q.best_upper) return;
+  q.best_upper = std::min(q.best_upper, cand.d + cand.sagitta);
+  // Keep the nearest triangle per ptex face, and the kMaxStarts nearest faces.
+  const int per_ptex = self.rate_ * self.rate_ * 2;
+  const int face = cand.prim / per_ptex;
+  int slot = -1;
+  for (int k = 0; k < q.count; ++k)
+    if (q.cand[k].prim / per_ptex == face) slot = k;
+  if (slot >= 0) {
+    if (cand.d < q.cand[slot].d) q.cand[slot] = cand;
+  } else if (q.count < kMaxStarts) {
+    q.cand[q.count++] = cand;
+  } else {
+    int worst = 0;
+    for (int k = 1; k < q.count; ++k)
+      if (q.cand[k].d > q.cand[worst].d) worst = k;
+    if (cand.d < q.cand[worst].d) q.cand[worst] = cand;
+  }
+}
+
+}  // namespace ptf

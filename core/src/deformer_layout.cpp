@@ -1,0 +1,435 @@
+// Building a Deformer's runtime cache from a binding (deformer_state.h): the patches its vertices
+// lie on and their points, which patches' vertices are evaluated from per-vertex stencils instead
+// (choose_stencil_patches), the slots and groups the kernel runs over, the stencil weights, and
+// the rest frames and offsets.
+#include <tbb/blocked_range.h>
+#include <tbb/enumerable_thread_specific.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <cstring>
+
+#include "deformer_state.h"
+#include "vec.h"
+
+namespace ptf {
+
+using detail::quat_from_matrix;
+
+void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vertex_patch,
+                                const std::vector<char>& patch_in_stencils) {
+  // Counting sort of the bound vertices by patch (stable: skin order within a patch), then
+  // kLanes slots per group; vertices of stencil patches are grouped by ptex face afterwards.
+  const size_t n = vertex_patch.size(), np = patches.size();
+  std::vector<size_t> first(np + 1, 0);
+  for (size_t i = 0; i < n; ++i)
+    if (vertex_patch[i] >= 0) ++first[static_cast<size_t>(vertex_patch[i]) + 1];
+  for (size_t p = 0; p < np; ++p) first[p + 1] += first[p];
+  std::vector<int32_t> sorted(first[np]);
+  {
+    std::vector<size_t> next(first.begin(), first.end() - 1);
+    for (size_t i = 0; i < n; ++i) {
+      if (vertex_patch[i] < 0)
+        unbound.push_back(static_cast<int32_t>(i));
+      else
+        sorted[next[static_cast<size_t>(vertex_patch[i])]++] = static_cast<int32_t>(i);
+    }
+  }
+  // Groups of one patch, full where the patch has the vertices; a remainder of fewer than
+  // kMixedBelow vertices (all of a patch on a sparse skin or a deep isolated patch) goes into mixed
+  // groups in patch order instead, whose lanes gather their own control points: a mixed lane costs
+  // about what a third of a one-patch group does (measured), so this keeps every group at least
+  // that full.
+  constexpr size_t kMixedBelow = 3;
+  std::vector<int32_t> rest_of_patches;
+  auto add_group = [&](int patch, const int32_t* members, int count, int stencil = -1) {
+    groups.push_back({patch, count, stencil});
+    for (int l = 0; l < kernel::kLanes; ++l) {
+      const int32_t i = members[l < count ? l : 0];
+      const BoundLocation& loc = t.locations()[static_cast<size_t>(i)];
+      slot_vertex.push_back(i);
+      slot_patch.push_back(vertex_patch[static_cast<size_t>(i)]);
+      slot_u.push_back(loc.u);
+      slot_v.push_back(loc.v);
+    }
+  };
+  std::vector<int32_t> in_stencils;  // by patch; sorted by ptex face below
+  for (size_t p = 0; p < np; ++p) {
+    size_t b = first[p];
+    if (patch_in_stencils[p]) {
+      in_stencils.insert(in_stencils.end(), sorted.begin() + static_cast<std::ptrdiff_t>(b),
+                         sorted.begin() + static_cast<std::ptrdiff_t>(first[p + 1]));
+      continue;
+    }
+    for (; b + kernel::kLanes <= first[p + 1]; b += kernel::kLanes)
+      add_group(static_cast<int>(p), &sorted[b], kernel::kLanes);
+    if (first[p + 1] - b >= kMixedBelow)
+      add_group(static_cast<int>(p), &sorted[b], static_cast<int>(first[p + 1] - b));
+    else
+      rest_of_patches.insert(rest_of_patches.end(), sorted.begin() + static_cast<std::ptrdiff_t>(b),
+                             sorted.begin() + static_cast<std::ptrdiff_t>(first[p + 1]));
+  }
+  for (size_t b = 0; b < rest_of_patches.size(); b += kernel::kLanes)
+    add_group(-1, &rest_of_patches[b],
+              static_cast<int>(std::min<size_t>(kernel::kLanes, rest_of_patches.size() - b)));
+  // Stencil groups: one ptex face each (its cage sub-quad and most of the support are shared),
+  // skin order within a face.
+  std::stable_sort(in_stencils.begin(), in_stencils.end(), [&](int32_t a, int32_t b) {
+    return t.locations()[static_cast<size_t>(a)].ptex_face <
+           t.locations()[static_cast<size_t>(b)].ptex_face;
+  });
+  for (size_t b = 0; b < in_stencils.size();) {
+    const int ptex = t.locations()[static_cast<size_t>(in_stencils[b])].ptex_face;
+    size_t e = b;
+    while (e < in_stencils.size() && e - b < kernel::kLanes &&
+           t.locations()[static_cast<size_t>(in_stencils[e])].ptex_face == ptex)
+      ++e;
+    kernel::StencilGroup sg;
+    sg.ptex = ptex;
+    add_group(-1, &in_stencils[b], static_cast<int>(e - b),
+              static_cast<int>(stencil_groups.size()));
+    stencil_groups.push_back(sg);
+    b = e;
+  }
+  const size_t nslots = slot_vertex.size();
+  rest.resize(kernel::kRestPlanes * nslots);
+  bind_offsets.resize(kernel::kOffsetPlanes * nslots);
+}
+
+namespace {
+
+/// Local numbering of the cage vertices one group touches (a stamp per cage vertex says whether
+/// it is numbered in the current group), so that nothing is cleared or sorted per vertex.
+struct SupportScratch {
+  std::vector<uint32_t> stamp;  ///< #V
+  std::vector<int> local;       ///< #V local index while stamped
+  std::vector<int> vertices;    ///< local index -> cage vertex
+  uint32_t current = 0;
+  void start(size_t cage_vertices) {
+    if (stamp.size() != cage_vertices)
+      stamp.assign(cage_vertices, 0), local.assign(cage_vertices, 0);
+    if (++current == 0) std::fill(stamp.begin(), stamp.end(), 0), current = 1;
+    vertices.clear();
+  }
+  /// The local index of cage vertex v, numbering it if new.
+  int index(int v) {
+    const size_t i = static_cast<size_t>(v);
+    if (stamp[i] != current) {
+      stamp[i] = current;
+      local[i] = static_cast<int>(vertices.size());
+      vertices.push_back(v);
+    }
+    return local[i];
+  }
+};
+
+}  // namespace
+
+void DeformerState::build_stencil_weights() {
+  // Per group: each lane's limit position and derivative weights over cage vertices (basis of its
+  // patch times the stencils of the patch's points, in double), accumulated on the support the
+  // lanes share; then the support sorted by cage vertex and the weights stored relative to its
+  // first vertex. Built in parallel, concatenated in group order.
+  struct Built {
+    std::vector<int32_t> support;
+    std::vector<float> weights;
+  };
+  std::vector<Built> built(stencil_groups.size());
+  size_t first_group = 0;
+  while (first_group < groups.size() && groups[first_group].stencil < 0) ++first_group;
+  const LimitSurfaceImpl& S = surface_impl(*surface);
+  const size_t cage_vertices = static_cast<size_t>(S.cage_vertices);
+  tbb::enumerable_thread_specific<SupportScratch> scratch;
+  tbb::parallel_for(
+      tbb::blocked_range<size_t>(0, stencil_groups.size(), 16),
+      [&](const tbb::blocked_range<size_t>& r) {
+        SupportScratch& sc = scratch.local();
+        std::vector<double> acc;  // local index * 3 * kLanes + component * kLanes + lane
+        std::vector<int> order;
+        for (size_t sgi = r.begin(); sgi < r.end(); ++sgi) {
+          const size_t slot0 = static_cast<size_t>(kernel::kLanes) * (first_group + sgi);
+          sc.start(cage_vertices);
+          acc.clear();
+          for (int l = 0; l < kernel::kLanes; ++l) {
+            const VertexSite site = this->site(slot0 + static_cast<size_t>(l));
+            const PatchInfo& pi = patches[static_cast<size_t>(site.patch)];
+            double wP[20], wDu[20], wDv[20];
+            S.patches->EvaluateBasis(pi.handle, double(site.u), double(site.v), wP, wDu, wDv);
+            const double corr =
+                LimitSurfaceImpl::derivative_correction(S.patches->GetPatchParam(pi.handle));
+            const int* cvs = &patch_cvs[static_cast<size_t>(pi.compact_offset)];
+            for (int k = 0; k < pi.ncv; ++k) {
+              const ControlStencils::Stencil cs = point_stencil(cvs[k]);
+              const double w[3] = {wP[k], wDu[k] * corr, wDv[k] * corr};
+              for (int e = 0; e < cs.size; ++e) {
+                const size_t j = static_cast<size_t>(sc.index(cs.vertex[e]));
+                if (acc.size() < (j + 1) * 3 * kernel::kLanes)
+                  acc.resize((j + 1) * 3 * kernel::kLanes, 0.0);
+                for (int c = 0; c < 3; ++c)
+                  acc[(j * 3 + static_cast<size_t>(c)) * kernel::kLanes + static_cast<size_t>(l)] +=
+                      w[c] * cs.weight[e];
+              }
+            }
+          }
+          // Sorted by cage vertex: a group reads the cage in order.
+          order.resize(sc.vertices.size());
+          for (size_t j = 0; j < order.size(); ++j) order[j] = static_cast<int>(j);
+          std::sort(order.begin(), order.end(),
+                    [&](int a, int b) { return sc.vertices[size_t(a)] < sc.vertices[size_t(b)]; });
+          Built& b = built[sgi];
+          b.support.resize(order.size());
+          for (size_t j = 0; j < order.size(); ++j) b.support[j] = sc.vertices[size_t(order[j])];
+          // support[0]'s weights are implied by the relative form (deform_kernel.h).
+          b.weights.resize((order.size() - 1) * 3 * kernel::kLanes);
+          for (size_t j = 1; j < order.size(); ++j)
+            for (size_t k = 0; k < 3 * static_cast<size_t>(kernel::kLanes); ++k)
+              b.weights[(j - 1) * 3 * kernel::kLanes + k] =
+                  float(acc[static_cast<size_t>(order[j]) * 3 * kernel::kLanes + k]);
+        }
+      });
+  size_t support_total = 0, weight_total = 0;
+  for (const Built& b : built) support_total += b.support.size(), weight_total += b.weights.size();
+  support_vertex.reserve(support_total);
+  stencil_weights.reserve(weight_total);
+  for (size_t sgi = 0; sgi < stencil_groups.size(); ++sgi) {
+    kernel::StencilGroup& sg = stencil_groups[sgi];
+    sg.support_begin = static_cast<int>(support_vertex.size());
+    sg.size = static_cast<int>(built[sgi].support.size());
+    sg.weights = stencil_weights.size();
+    support_vertex.insert(support_vertex.end(), built[sgi].support.begin(),
+                          built[sgi].support.end());
+    stencil_weights.insert(stencil_weights.end(), built[sgi].weights.begin(),
+                           built[sgi].weights.end());
+  }
+}
+
+void DeformerState::build_rest_frames(const float* rest_cage, const float* rest_skin) {
+  // Rest frames with the same kernels deform() uses, so the rest pose reproduces the input: the
+  // vectorised frames where both are regular, the scalar rules (fallbacks included) elsewhere.
+  CageState st;
+  prepare(rest_cage, st);
+  kernel::Pose pose{st.local_cvs.data(), st.origins.data(), st.corners.data(), rest_cage};
+  // Each vertex's limit rule, from the rest pose (LimitRule); the kernel defers the lanes whose
+  // rule is not kDirect.
+  limit_rule.assign(slot_count(), kDirect);
+  group_nondirect.assign(groups.size(), 0);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, groups.size(), 256),
+                    [&](const tbb::blocked_range<size_t>& r) {
+                      for (size_t g = r.begin(); g < r.end(); ++g)
+                        for (int l = 0; l < kernel::kLanes; ++l) {
+                          const size_t slot = kernel::kLanes * g + static_cast<size_t>(l);
+                          limit_rule[slot] = choose_limit_rule(*this, site(slot), st);
+                          if (limit_rule[slot] != kDirect)
+                            group_nondirect[g] = static_cast<uint8_t>(group_nondirect[g] | 1u << l);
+                        }
+                    });
+  const kernel::Layout L = layout();
+  constexpr size_t kChunk = 64;
+  tbb::parallel_for(
+      tbb::blocked_range<size_t>(0, groups.size(), kChunk),
+      [&](const tbb::blocked_range<size_t>& r) {
+        std::vector<kernel::GroupFrames> frames(kChunk);
+        for (size_t g0 = r.begin(); g0 < r.end(); g0 += kChunk) {
+          const size_t g1 = std::min(r.end(), g0 + kChunk);
+          kern->frames(L, pose, g0, g1, frames.data());
+          for (size_t g = g0; g < g1; ++g) {
+            const kernel::GroupFrames& f = frames[g - g0];
+            // Mixed groups clear limit_ok on Gregory lanes themselves.
+            const bool regular = groups[g].patch < 0 ||
+                                 kernel_patches[static_cast<size_t>(groups[g].patch)].regular >= 0;
+            for (int l = 0; l < kernel::kLanes; ++l) {
+              const size_t slot = kernel::kLanes * g + static_cast<size_t>(l);
+              VertexFrames vf;
+              if (regular && limit_rule[slot] == kDirect && (f.limit_ok >> l & 1u) &&
+                  (f.cage_ok >> l & 1u)) {
+                for (int k = 0; k < 9; ++k) {
+                  vf.Rl[k / 3][k % 3] = f.Rl[k][l];
+                  vf.Rc[k / 3][k % 3] = f.Rc[k][l];
+                }
+                for (int c = 0; c < 3; ++c) {
+                  vf.xl[c] = f.xl[c][l];
+                  vf.xc[c] = f.xc[c][l];
+                }
+              } else {
+                vertex_frames(*this, site(slot), st, limit_rule[slot], vf);
+              }
+              RestFrames rf;
+              quat_from_matrix(vf.Rl, rf.ql);
+              quat_from_matrix(vf.Rc, rf.qc);
+              std::memcpy(rf.xl, vf.xl, sizeof rf.xl);
+              std::memcpy(rf.xc, vf.xc, sizeof rf.xc);
+              set_rest_frames(slot, rf);
+              // The bind-time skin's offsets in the four pure rest frames (deform_kernel.h).
+              const float* skin = rest_skin + 3 * static_cast<size_t>(slot_vertex[slot]);
+              const float* rotations[2] = {rf.ql, rf.qc};
+              const float* origins[2] = {rf.xl, rf.xc};
+              for (int r = 0; r < 2; ++r)
+                for (int o = 0; o < 2; ++o) {
+                  float d[3], off[3];
+                  for (int c = 0; c < 3; ++c) d[c] = skin[c] - origins[o][c];
+                  detail::rotate_by_inverse(rotations[r], d, off);
+                  for (int c = 0; c < 3; ++c)
+                    bind_offsets[static_cast<size_t>(kernel::kOffLL + 3 * (2 * r + o) + c) *
+                                     slot_count() +
+                                 slot] = off[c];
+                }
+            }
+          }
+        }
+      });
+}
+
+namespace {
+
+/// Which patches' vertices go into stencil groups (deform_kernel.h): those where evaluating each
+/// vertex from weights over the cage (support size S per vertex) costs less than computing the
+/// patch's control points every pose (the sum C of their stencil sizes). A patch with m vertices
+/// goes there when m * S < C: deep patches around extraordinary vertices and along semi-sharp
+/// creases hold a few vertices each but need 16 points of ~10 weights (~130 near a valence-64
+/// pole); a regular patch of the cage (C = 16 = S) never does. Gregory patches always do (the
+/// patch path evaluates them one vertex at a time).
+std::vector<char> choose_stencil_patches(const DeformerState& m,
+                                         const std::vector<int>& patch_vertices) {
+  std::vector<char> out(m.patches.size(), 0);
+  const size_t cage_vertices = static_cast<size_t>(surface_impl(*m.surface).cage_vertices);
+  tbb::enumerable_thread_specific<SupportScratch> scratch;
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, m.patches.size(), 64),
+                    [&](const tbb::blocked_range<size_t>& r) {
+                      SupportScratch& sc = scratch.local();
+                      for (size_t p = r.begin(); p < r.end(); ++p) {
+                        const PatchInfo& pi = m.patches[p];
+                        if (!pi.regular) {
+                          out[p] = 1;
+                          continue;
+                        }
+                        const int* cvs = &m.patch_cvs[static_cast<size_t>(pi.compact_offset)];
+                        size_t cost = 0;
+                        sc.start(cage_vertices);
+                        for (int k = 0; k < pi.ncv; ++k) {
+                          const ControlStencils::Stencil cs = m.point_stencil(cvs[k]);
+                          cost += static_cast<size_t>(cs.size);
+                          for (int e = 0; e < cs.size; ++e) sc.index(cs.vertex[e]);
+                        }
+                        const size_t size = sc.vertices.size();
+                        out[p] = static_cast<size_t>(patch_vertices[p]) * size < cost;
+                      }
+                    });
+  return out;
+}
+
+}  // namespace
+
+void DeformerState::build(const BindTable& t) {
+  std::vector<int> vertex_patch, patch_vertices;
+  find_patches(t, vertex_patch, patch_vertices);
+  number_points();
+  const std::vector<char> in_stencils = choose_stencil_patches(*this, patch_vertices);
+  const std::vector<char> per_pose = place_patches(in_stencils);
+  build_slots(t, vertex_patch, in_stencils);
+  build_stencil_weights();
+  build_pose_stencils(per_pose);
+  build_rest_frames(t.rest_cage().positions.data(), t.rest_skin().data());
+}
+
+void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_patch,
+                                 std::vector<int>& patch_vertices) {
+  const Far::PatchTable& pt = *surface_impl(*surface).patches;
+
+  const size_t n = t.skin_vertex_count();
+  vertex_patch.assign(n, -1);
+  // Patches are looked up once; PatchInfo is shared by every vertex on the same patch.
+  std::vector<int> patch_slot(static_cast<size_t>(pt.GetNumPatchesTotal()), -1);
+  // The patch lookups (a quadtree descent each) in parallel, the slot numbering in skin order.
+  std::vector<const Far::PatchTable::PatchHandle*> handle(n, nullptr);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096),
+                    [&](const tbb::blocked_range<size_t>& r) {
+                      for (size_t i = r.begin(); i < r.end(); ++i) {
+                        const BoundLocation& l = t.locations()[i];
+                        if (l.ptex_face >= 0)
+                          handle[i] = &surface_impl(*surface).find_patch(l.ptex_face, l.u, l.v);
+                      }
+                    });
+  patch_vertices.clear();
+  for (size_t i = 0; i < n; ++i) {
+    const BoundLocation& l = t.locations()[i];
+    if (l.ptex_face < 0) continue;
+    const Far::PatchTable::PatchHandle& h = *handle[i];
+    int& slot = patch_slot[h.patchIndex];
+    if (slot < 0) {
+      PatchInfo pi;
+      pi.handle = h;
+      pi.cv_offset = h.vertIndex;
+      const Far::PatchParam& param = pt.GetPatchParam(h);
+      pi.regular =
+          pt.GetPatchArrayDescriptor(h.arrayIndex).GetType() == Far::PatchDescriptor::REGULAR;
+      pi.boundary = static_cast<uint8_t>(param.GetBoundary());
+      pi.scale = 1.0f / param.GetParamFraction();
+      pi.u0 = float(param.GetU());
+      pi.v0 = float(param.GetV());
+      pi.ptex = l.ptex_face;
+      pi.ncv = pt.GetPatchArrayDescriptor(h.arrayIndex).GetNumControlVertices();
+      slot = static_cast<int>(patches.size());
+      patches.push_back(pi);
+      patch_vertices.push_back(0);
+    }
+    ++patch_vertices[static_cast<size_t>(slot)];
+    vertex_patch[i] = slot;
+  }
+}
+
+void DeformerState::number_points() {
+  const Far::PatchTable& pt = *surface_impl(*surface).patches;
+  std::vector<int> cv_slot(static_cast<size_t>(surface->control_point_count()), -1);
+  // The patches' points, numbered compactly (shared between patches), and their stencils.
+  for (PatchInfo& pi : patches) {
+    pi.compact_offset = static_cast<int>(patch_cvs.size());
+    const Far::ConstIndexArray cvs = pt.GetPatchVertices(pi.handle);
+    for (int k = 0; k < pi.ncv; ++k) {
+      int& compact = cv_slot[cvs[k]];
+      if (compact < 0) {
+        compact = static_cast<int>(points.size());
+        points.push_back(cvs[k]);
+      }
+      patch_cvs.push_back(compact);
+    }
+  }
+  // A skin that reads a quarter of the surface's points or more (dense skins on cages with many
+  // extraordinary vertices) shares the surface's full table, factorized once per affector;
+  // sparser ones factorize their own points.
+  const LimitSurfaceImpl& S = surface_impl(*surface);
+  if (4 * points.size() >=
+      static_cast<size_t>(S.refined_vertices) + static_cast<size_t>(S.local_points))
+    shared_stencils = &S.all_stencils();
+  else
+    own_stencils = S.factorize(points);
+}
+
+std::vector<char> DeformerState::place_patches(const std::vector<char>& in_stencils) {
+  // Points computed every pose: those of the patches evaluated from them.
+  std::vector<char> per_pose(points.size(), 0);
+  for (size_t p = 0; p < patches.size(); ++p) {
+    PatchInfo& pi = patches[p];
+    pi.pose_points = !in_stencils[p];
+    if (pi.pose_points)
+      for (int k = 0; k < pi.ncv; ++k)
+        per_pose[static_cast<size_t>(
+            patch_cvs[static_cast<size_t>(pi.compact_offset) + static_cast<size_t>(k)])] = 1;
+    regular_slot.push_back(pi.pose_points && pi.regular ? regular_count++ : -1);
+    kernel_patches.push_back({pi.u0, pi.v0, pi.scale, pi.boundary, regular_slot.back(), pi.ptex});
+  }
+  return per_pose;
+}
+
+void DeformerState::build_pose_stencils(const std::vector<char>& per_pose) {
+  stencil_begin.push_back(0);
+  for (size_t i = 0; i < points.size(); ++i) {
+    if (!per_pose[i]) continue;
+    pose_cvs.push_back(static_cast<int>(i));
+    const ControlStencils::Stencil s = point_stencil(static_cast<int>(i));
+    stencil_vertex.insert(stencil_vertex.end(), s.vertex, s.vertex + s.size);
+    stencil_weight.insert(stencil_weight.end(), s.weight, s.weight + s.size);
+    stencil_begin.push_back(static_cast<int>(stencil_vertex.size()));
+  }
+}
+
+}  // namespace ptf

@@ -1,0 +1,305 @@
+// The Deformer's runtime cache (internal, not installed): what deformer_layout.cpp builds from a
+// binding once, what deformer.cpp prepares per pose and runs the kernel over, and what the
+// per-vertex path (deformer_scalar.cpp) reads for the vertices the kernel defers.
+#pragma once
+
+#include <algorithm>
+#include <cstdint>
+#include <memory>
+#include <mutex>
+#include <vector>
+
+#include "deform_kernel.h"
+#include "limit_surface_impl.h"
+#include "ptframes/bind_table.h"
+#include "scalar_rules.h"
+
+namespace ptf {
+
+/// Four floats in one SSE register (GCC/Clang vector extension: portable, no intrinsics).
+typedef float v4sf __attribute__((vector_size(16)));
+/// The same, loadable from any float address (std::vector only guarantees 16-byte alignment by
+/// the allocator, which is not a language guarantee).
+typedef float v4sf_unaligned __attribute__((vector_size(16), aligned(4)));
+
+/// Per-patch data the kernel needs, flattened out of Far::PatchTable.
+struct PatchInfo {
+  Far::PatchTable::PatchHandle handle;
+  int cv_offset = 0;        ///< into the patch table's control vertex table
+  int compact_offset = 0;   ///< into DeformerState::patch_cvs
+  bool pose_points = true;  ///< its points are computed every pose (else its vertices are in
+                            ///< stencil groups)
+  int ncv = 0;              ///< control vertices of the patch (16 regular, 20 Gregory)
+  bool regular = false;     ///< bicubic B-spline (16 CVs): the specialised path
+  uint8_t boundary = 0;     ///< PatchParam boundary mask (phantom rows folded into the basis)
+  float u0 = 0, v0 = 0;     ///< patch origin in ptex parameters
+  float scale = 1;          ///< patch parameter per ptex parameter (2^(depth - nonquad))
+  int ptex = -1;            ///< the ptex face the patch lies in
+};
+
+/// Per bound vertex: where to evaluate.
+struct VertexSite {
+  int patch = -1;  ///< index into PatchInfo, -1 unbound
+  int ptex = -1;
+  float u = 0, v = 0;
+};
+
+/// Rest frames of a vertex (unit quaternions w,x,y,z and origins).
+struct RestFrames {
+  float ql[4], xl[3];  ///< limit
+  float qc[4], xc[3];  ///< cage
+};
+
+/// Everything deform needs from one cage pose, computed once per pose (cost proportional to the
+/// cage, not the skin).
+struct CageState {
+  const float* cage = nullptr;  ///< #V*3 the pose's cage positions (the caller's, while in use)
+  std::vector<double> cp;       ///< the patches' points (DeformerState::patch_cvs numbering; only
+                                ///< those of pose_cvs are computed)
+  std::vector<float> corners;   ///< #ptex*12 cage sub-quad corners
+  /// Per regular patch in use: its 16 control points relative to the patch's first one, in float.
+  /// Patches deep in an isolated region span 2^-8 of a face; relative coordinates keep their
+  /// derivatives exact in float where absolute ones would not.
+  std::vector<float> local_cvs;  ///< #regular*64: 16 points as (x, y, z, 0), one SIMD lane each
+  std::vector<float> origins;    ///< #regular*3
+};
+
+/// The runtime cache of a Deformer (its Impl).
+struct DeformerState {
+  std::shared_ptr<const LimitSurface> surface;
+  std::vector<PatchInfo> patches;
+  std::vector<int> regular_slot;  ///< per PatchInfo: index of its block in CageState::local_cvs, -1
+  int regular_count = 0;
+  /// The control points of the patches that hold a bound vertex (isolating many extraordinary
+  /// vertices to depth 8 creates far more than a skin ever touches), numbered compactly.
+  std::vector<int> patch_cvs;  ///< per patch (PatchInfo::compact_offset), compact points
+  /// Their stencils: factorized for these points alone (own_stencils, per compact point), or, when
+  /// the skin reads a large part of the surface, the surface's own table of every point, shared by
+  /// the deformers of one affector (shared_stencils, by control point index).
+  ControlStencils own_stencils;
+  const ControlStencils* shared_stencils = nullptr;
+  std::vector<int> points;  ///< compact point -> control point index
+  ControlStencils::Stencil point_stencil(int compact) const {
+    return shared_stencils ? (*shared_stencils)[points[static_cast<size_t>(compact)]]
+                           : own_stencils[compact];
+  }
+  /// Of those, the points computed per pose (those of patches with pose_points), and their
+  /// stencils copied contiguously in that order so a pose streams through them.
+  std::vector<int> pose_cvs;        ///< compact points
+  std::vector<int> stencil_begin;   ///< #pose_cvs+1
+  std::vector<int> stencil_vertex;  ///< cage vertex per weight
+  std::vector<double> stencil_weight;
+
+  /// Vertices of patches too sparsely used to pay for their control points every pose (deep
+  /// patches around extraordinary vertices and along semi-sharp creases, Gregory patches) carry
+  /// their limit position and derivatives as weights over cage vertices instead, in groups of one
+  /// ptex face (kernel::StencilGroup).
+  std::vector<kernel::StencilGroup> stencil_groups;
+  std::vector<int32_t> support_vertex;
+  std::vector<float> stencil_weights;
+
+  /// Bound skin vertices in slots: sorted by patch, kernel::kLanes slots per group, padding slots
+  /// copying a valid one of their group so that every lane computes finite values.
+  const kernel::Kernel* kern = nullptr;
+  std::vector<kernel::Patch> kernel_patches;  ///< per PatchInfo
+  std::vector<kernel::Group> groups;
+  std::vector<int32_t> slot_vertex;   ///< #slots skin vertex
+  std::vector<int32_t> slot_patch;    ///< #slots patch (index into patches)
+  std::vector<float> slot_u, slot_v;  ///< #slots ptex parameters
+  std::vector<float> rest;            ///< kernel::kRestPlanes planes of #slots floats
+  std::vector<float> bind_offsets;    ///< kernel::kOffsetPlanes planes of #slots floats
+  std::vector<int32_t> unbound;       ///< skin vertices without a binding (passed through)
+  /// Per slot, where its limit rotation comes from (LimitRule), chosen at the rest pose.
+  std::vector<uint8_t> limit_rule;
+  /// Per group, the lanes whose limit rule is not kDirect (bit l: lane l): the kernel defers them.
+  std::vector<uint8_t> group_nondirect;
+
+  size_t slot_count() const { return slot_vertex.size(); }
+  VertexSite site(size_t slot) const {
+    const int patch = slot_patch[slot];
+    return {patch, patches[static_cast<size_t>(patch)].ptex, slot_u[slot], slot_v[slot]};
+  }
+  RestFrames rest_frames(size_t slot) const {
+    RestFrames rf;
+    const size_t S = slot_count();
+    for (int k = 0; k < 4; ++k) {
+      rf.ql[k] = rest[(kernel::kQl + k) * S + slot];
+      rf.qc[k] = rest[(kernel::kQc + k) * S + slot];
+    }
+    for (int k = 0; k < 3; ++k) {
+      rf.xl[k] = rest[(kernel::kXl + k) * S + slot];
+      rf.xc[k] = rest[(kernel::kXc + k) * S + slot];
+    }
+    return rf;
+  }
+  void set_rest_frames(size_t slot, const RestFrames& rf) {
+    const size_t S = slot_count();
+    for (int k = 0; k < 4; ++k) {
+      rest[(kernel::kQl + k) * S + slot] = rf.ql[k];
+      rest[(kernel::kQc + k) * S + slot] = rf.qc[k];
+    }
+    for (int k = 0; k < 3; ++k) {
+      rest[(kernel::kXl + k) * S + slot] = rf.xl[k];
+      rest[(kernel::kXc + k) * S + slot] = rf.xc[k];
+    }
+  }
+  kernel::Layout layout() const {
+    return {groups.data(),         kernel_patches.data(), slot_vertex.data(),
+            slot_patch.data(),     slot_u.data(),         slot_v.data(),
+            rest.data(),           bind_offsets.data(),   slot_count(),
+            stencil_groups.data(), support_vertex.data(), stencil_weights.data(),
+            group_nondirect.data()};
+  }
+
+  void prepare(const float* cage_P, CageState& st) const;
+
+  /// The last pose's state, lent to the next deform: its buffers are reused instead of
+  /// allocated, faulted in and zeroed every frame (for a cage with many extraordinary vertices
+  /// that is tens of MB and a third of the frame). A deform that finds it lent (a concurrent
+  /// one) builds its own.
+  mutable std::mutex spare_mutex;
+  mutable std::unique_ptr<CageState> spare_state;
+  std::unique_ptr<CageState> borrow_state() const {
+    std::unique_lock<std::mutex> lock(spare_mutex, std::try_to_lock);
+    if (lock.owns_lock() && spare_state) return std::move(spare_state);
+    return std::make_unique<CageState>();
+  }
+  /// Gives a borrowed state back for the next deform, unless another deform gave its own back
+  /// first (st keeps it then, and frees it).
+  void return_state(std::unique_ptr<CageState>& st) const {
+    std::lock_guard<std::mutex> lock(spare_mutex);
+    if (!spare_state) spare_state.swap(st);
+  }
+  /// Builds the cache from a binding on `surface` (set, with `kern`, before): the steps below in
+  /// order (deformer_layout.cpp).
+  void build(const BindTable& t);
+  /// The patch of every bound vertex, looked up once per vertex (PatchInfo shared per patch):
+  /// vertex_patch[i] indexes patches (-1 unbound), patch_vertices counts the vertices per patch.
+  void find_patches(const BindTable& t, std::vector<int>& vertex_patch,
+                    std::vector<int>& patch_vertices);
+  /// The patches' points numbered compactly (shared between patches) and their stencils.
+  void number_points();
+  /// Sets which patches compute their points every pose (not in stencil groups) and their kernel
+  /// patches; returns which compact points a pose computes.
+  std::vector<char> place_patches(const std::vector<char>& in_stencils);
+  /// The stencils of the points a pose computes, copied contiguously in that order.
+  void build_pose_stencils(const std::vector<char>& per_pose);
+  void build_slots(const BindTable& t, const std::vector<int>& vertex_patch,
+                   const std::vector<char>& patch_in_stencils);
+  void build_stencil_weights();
+  void build_rest_frames(const float* rest_cage, const float* rest_skin);
+
+  /// Limit position and first derivatives at a site.
+  /// exact: in double from the patch's points even on a regular patch (the fallback rules, where
+  /// derivatives nearly vanish and the float tensor product would cancel).
+  __attribute__((always_inline)) void eval_limit(const VertexSite& site, const CageState& st,
+                                                 float P[3], float Du[3], float Dv[3],
+                                                 bool exact = false) const {
+    const PatchInfo& pi = patches[site.patch];
+    const int slot = regular_slot[site.patch];
+    if (slot >= 0 && !exact) {
+      const float s = std::clamp(site.u * pi.scale - pi.u0, 0.0f, 1.0f);
+      const float t = std::clamp(site.v * pi.scale - pi.v0, 0.0f, 1.0f);
+      float bs[4], ds[4], bt[4], dt[4];
+      rules::bspline_basis(s, pi.boundary & 8, pi.boundary & 2, bs, ds);
+      rules::bspline_basis(t, pi.boundary & 1, pi.boundary & 4, bt, dt);
+      const v4sf Bs = {bs[0], bs[1], bs[2], bs[3]}, Ds = {ds[0], ds[1], ds[2], ds[3]};
+      const v4sf Bt = {bt[0], bt[1], bt[2], bt[3]}, Dt = {dt[0], dt[1], dt[2], dt[3]};
+      // Tensor product, one control point per 4-float vector (SSE on any x86-64).
+      const v4sf_unaligned* x =
+          reinterpret_cast<const v4sf_unaligned*>(&st.local_cvs[64 * static_cast<size_t>(slot)]);
+      v4sf p = {0, 0, 0, 0}, du = p, dv = p;
+      for (int i = 0; i < 4; ++i, x += 4) {
+        const v4sf rp = Bs[0] * x[0] + Bs[1] * x[1] + Bs[2] * x[2] + Bs[3] * x[3];
+        const v4sf rd = Ds[0] * x[0] + Ds[1] * x[1] + Ds[2] * x[2] + Ds[3] * x[3];
+        p += Bt[i] * rp;
+        du += Bt[i] * rd;
+        dv += Dt[i] * rp;
+      }
+      const float* o = &st.origins[3 * static_cast<size_t>(slot)];
+      for (int c = 0; c < 3; ++c) {
+        P[c] = o[c] + p[c];
+        Du[c] = du[c] * pi.scale;
+        Dv[c] = dv[c] * pi.scale;
+      }
+      return;
+    }
+    double wP[20], wDu[20], wDv[20];
+    surface_impl(*surface).patches->EvaluateBasis(pi.handle, double(site.u), double(site.v), wP,
+                                                  wDu, wDv);
+    const int ncv = surface_impl(*surface)
+                        .patches->GetPatchArrayDescriptor(pi.handle.arrayIndex)
+                        .GetNumControlVertices();
+    const double corr = LimitSurfaceImpl::derivative_correction(
+        surface_impl(*surface).patches->GetPatchParam(pi.handle));
+    // A patch of the stencil groups has no points in the pose state: this path only runs for its
+    // vertices when the kernel defers them (degenerate frames, fractional rotation weights), so its
+    // points are computed here from the surface's stencils.
+    double own[20 * 3];
+    const int* cvs = &patch_cvs[static_cast<size_t>(pi.compact_offset)];
+    if (!pi.pose_points) {
+      for (int k = 0; k < ncv; ++k) {
+        const ControlStencils::Stencil cs = point_stencil(cvs[k]);
+        double a[3] = {0, 0, 0};
+        for (int e = 0; e < cs.size; ++e)
+          for (int c = 0; c < 3; ++c) a[c] += cs.weight[e] * double(st.cage[3 * cs.vertex[e] + c]);
+        for (int c = 0; c < 3; ++c) own[3 * k + c] = a[c];
+      }
+    }
+    double p[3] = {0, 0, 0}, du[3] = {0, 0, 0}, dv[3] = {0, 0, 0};
+    for (int k = 0; k < ncv; ++k) {
+      const double* x = pi.pose_points ? st.cp.data() + 3 * static_cast<size_t>(cvs[k])
+                                       : own + 3 * static_cast<size_t>(k);
+      for (int c = 0; c < 3; ++c) {
+        p[c] += wP[k] * x[c];
+        du[c] += wDu[k] * x[c];
+        dv[c] += wDv[k] * x[c];
+      }
+    }
+    for (int c = 0; c < 3; ++c) {
+      P[c] = float(p[c]);
+      Du[c] = float(du[c] * corr);
+      Dv[c] = float(dv[c] * corr);
+    }
+  }
+};
+
+/// Frames of one vertex on one cage state (limit and cage, with the fallbacks of frame.h).
+struct VertexFrames {
+  float Rl[3][3], xl[3];
+  float Rc[3][3], xc[3];
+};
+
+/// Where a vertex's limit rotation comes from. Vanishing or parallel derivatives (an
+/// extraordinary vertex, an infinitely sharp corner, a surface folding back on itself) are
+/// evaluated nearer the ptex face centre, 1e-4 then 1e-2 of the way; where the centre lies on the
+/// same fold (a face that folds along a diagonal, as faces with a repeated vertex do), at fixed
+/// points of the vertex's patch (the centres of its four quarters); only then is the cage frame
+/// used (frame.h's rule). Everything is evaluated on the vertex's own patch, so that only this
+/// deformer's points are needed. The rule is chosen once, at the rest pose, with a margin
+/// (kRestMinSin2): a pose uses the vertex's rule, so a rigid motion of the cage moves its frame
+/// rigidly; only a pose where that rule degenerates too (kMinSin2) goes further down the list.
+enum LimitRule : uint8_t {
+  kDirect = 0,
+  kNearer4 = 1,
+  kNearer2 = 2,
+  kQuarter0 = 3,  ///< kQuarter0 + k: the centre of quarter k of the patch (k in 0..3)
+  kCageRotation = kQuarter0 + 4,
+};
+
+/// The rule of a vertex, from the rest pose: the first that defines a plane with the rest margin
+/// (rules::kRestMinSin2).
+uint8_t choose_limit_rule(const DeformerState& m, const VertexSite& site, const CageState& rest);
+
+/// Both frames of a vertex on a cage state: the limit's by `rule` (then the rules after it, then
+/// the cage frame), the cage's from its bilinear derivatives (then the sub-quad's Newell normal,
+/// then the limit frame); the identity where nothing defines a plane.
+void vertex_frames(const DeformerState& m, const VertexSite& site, const CageState& st, int rule,
+                   VertexFrames& f);
+
+/// The scalar deform of one slot: everything the vectorised kernel defers (fractional rotation
+/// weights, degenerate frames, irregular patches), with the same rules.
+void deform_slot(const DeformerState& m, const CageState& st, const kernel::Inputs& in,
+                 size_t slot);
+
+}  // namespace ptf

@@ -1,0 +1,207 @@
+// The projection onto the limit surface (limit_projection.h).
+#include "limit_projection.h"
+
+#include <algorithm>
+#include <cstring>
+
+#include "vec.h"
+
+namespace ptf {
+namespace {
+
+using detail::dot3;
+
+/// Box-constrained Newton on one ptex face.
+LocalMin newton_in_face(const LimitSurface& surface, const double* cp, const double x[3],
+                        SurfaceLocation at, int max_iterations) {
+  auto objective = [&](const SurfaceLocation& l, SurfaceSample& s, bool second) {
+    surface.evaluate(cp, l, s, second);
+    double d[3];
+    detail::sub3(s.P, x, d);
+    return 0.5 * dot3(d, d);
+  };
+  if (!std::isfinite(at.u) || !std::isfinite(at.v)) at = {at.ptex_face, 0.5, 0.5};
+  at.u = std::clamp(at.u, 0.0, 1.0);
+  at.v = std::clamp(at.v, 0.0, 1.0);
+  SurfaceSample s;
+  double f = objective(at, s, true);
+  double gu = 0, gv = 0;
+  for (int it = 0; it < max_iterations; ++it) {
+    double d[3];
+    detail::sub3(s.P, x, d);
+    gu = dot3(s.Du, d);
+    gv = dot3(s.Dv, d);
+    double a = dot3(s.Du, s.Du), b = dot3(s.Du, s.Dv), c = dot3(s.Dv, s.Dv);
+    const double ha = a + dot3(s.Duu, d), hb = b + dot3(s.Duv, d), hc = c + dot3(s.Dvv, d);
+    if (ha > 0 && ha * hc - hb * hb > 1e-12 * (a * c + 1e-300)) {
+      a = ha;
+      b = hb;
+      c = hc;
+    } else {  // Gauss-Newton with a little damping keeps the step a descent direction
+      const double damp = 1e-9 * (a + c) + 1e-300;
+      a += damp;
+      c += damp;
+    }
+    // Active set: a parameter on a bound whose descent direction leaves the box stays fixed and
+    // the step is the Newton step of the remaining parameter.
+    const bool fix_u = (at.u <= 0 && gu > 0) || (at.u >= 1 && gu < 0);
+    const bool fix_v = (at.v <= 0 && gv > 0) || (at.v >= 1 && gv < 0);
+    double su = 0, sv = 0;
+    if (fix_u && fix_v) break;
+    if (fix_u) {
+      sv = c > 0 ? -gv / c : 0;
+    } else if (fix_v) {
+      su = a > 0 ? -gu / a : 0;
+    } else {
+      const double det = a * c - b * b;
+      if (!(det > 0)) break;
+      su = -(c * gu - b * gv) / det;
+      sv = -(a * gv - b * gu) / det;
+    }
+    // A step below the stored float precision is not taken: quadratic convergence makes the
+    // point it would reach indistinguishable, and it would cost an evaluation.
+    if (std::abs(su) + std::abs(sv) < 1e-7) break;
+    double t = 1.0;
+    bool improved = false;
+    SurfaceSample s2;
+    SurfaceLocation next = at;
+    for (int ls = 0; ls < 30; ++ls, t *= 0.5) {
+      next.u = std::clamp(at.u + t * su, 0.0, 1.0);
+      next.v = std::clamp(at.v + t * sv, 0.0, 1.0);
+      const double f2 = objective(next, s2, true);
+      if (f2 < f) {
+        improved = true;
+        f = f2;
+        break;
+      }
+    }
+    if (!improved) break;
+    const double moved = std::abs(next.u - at.u) + std::abs(next.v - at.v);
+    at = next;
+    s = s2;
+    // 1e-7 of a face is the float (u,v) that is stored; Newton converges quadratically here, so
+    // the step after this one would be far below it.
+    if (moved < 1e-7) break;
+  }
+  double d[3];
+  detail::sub3(s.P, x, d);
+  gu = dot3(s.Du, d);
+  gv = dot3(s.Dv, d);
+  LocalMin m;
+  m.at = at;
+  m.f = f;
+  std::memcpy(m.P, s.P, sizeof m.P);
+  // f decreases by leaving the box through the bound the iterate sits on: continue next door.
+  const double eps = 1e-9;
+  double best = 0;
+  auto consider = [&](bool on_bound, double outward, int edge) {
+    if (on_bound && outward > best) {
+      best = outward;
+      m.exit_edge = edge;
+    }
+  };
+  consider(at.v <= eps, gv, 0);
+  consider(at.u >= 1 - eps, -gu, 1);
+  consider(at.v >= 1 - eps, -gv, 2);
+  consider(at.u <= eps, gu, 3);
+  return m;
+}
+
+/// Whether minimum a is preferred over b: nearer, and between distances equal to rounding (a
+/// point on a ptex border is a minimum of both faces) the lower ptex face, so that the face a
+/// border vertex is bound to does not depend on the order the search visited them in. (The
+/// face matters: frames take their tangent from its parametrization.)
+bool preferred(const LocalMin& a, const LocalMin& b) {
+  if (!(b.f < INFINITY)) return a.f < b.f;  // nothing found yet
+  const double tie = 1e-12 * b.f + 1e-300;
+  if (a.f < b.f - tie) return true;
+  return a.f <= b.f + tie && a.at.ptex_face < b.at.ptex_face;
+}
+
+/// Ptex faces a vertex's search has already minimized in, from any start.
+struct SearchedFaces {
+  static constexpr int kMax = 64;
+  int face[kMax];
+  int count = 0;
+  bool contains(int p) const { return std::find(face, face + count, p) != face + count; }
+  void add(int p) {
+    if (count < kMax) face[count++] = p;
+  }
+};
+
+/// Closest point from a start location, following the minimum across ptex borders. A walk stops
+/// at a face an earlier walk of this vertex minimized in: it would descend to the minimum found
+/// there again.
+LocalMin closest_point_from(const LimitSurface& surface, const double* cp, const double x[3],
+                            SurfaceLocation start, int max_iterations, SearchedFaces& searched) {
+  LocalMin best = newton_in_face(surface, cp, x, start, max_iterations);
+  int visited[16];
+  int nvisited = 0;
+  visited[nvisited++] = best.at.ptex_face;
+  searched.add(best.at.ptex_face);
+  LocalMin cur = best;
+  while (cur.exit_edge >= 0 && nvisited < 16) {
+    const int next = surface.ptex_neighbor(cur.at.ptex_face, cur.exit_edge);
+    if (next < 0 || std::find(visited, visited + nvisited, next) != visited + nvisited) break;
+    if (searched.contains(next)) break;
+    visited[nvisited++] = next;
+    searched.add(next);
+    // Seed in the neighbour: where the exit point lies on the shared edge. Edges are walked
+    // counter-clockwise (edge 0: v = 0, 1: u = 1, 2: v = 1, 3: u = 0), so a shared edge runs the
+    // other way in the neighbour; both ends of the correspondence are tried, which keeps the
+    // seed right even where a sub-quad's ptex orientation disagrees. Without a shared edge found
+    // (a face adjacent to itself on tiny cages), samples along every border decide.
+    const auto on_edge = [next](int e, double a) {
+      const double uv[4][2] = {{a, 0}, {1, a}, {1 - a, 1}, {0, 1 - a}};
+      return SurfaceLocation{next, uv[e][0], uv[e][1]};
+    };
+    const double along[4] = {cur.at.u, cur.at.v, 1 - cur.at.u, 1 - cur.at.v};
+    const double a = along[cur.exit_edge];
+    SurfaceLocation seed{next, 0.5, 0.5};
+    double seed_f = INFINITY;
+    SurfaceSample s;
+    const auto try_seed = [&](const SurfaceLocation& l) {
+      surface.evaluate(cp, l, s);
+      const double f = 0.5 * detail::distance_squared3(s.P, x);
+      if (f < seed_f) {
+        seed_f = f;
+        seed = l;
+      }
+    };
+    bool shared = false;
+    for (int e = 0; e < 4; ++e)
+      if (surface.ptex_neighbor(next, e) == cur.at.ptex_face) {
+        shared = true;
+        try_seed(on_edge(e, 1 - a));
+        try_seed(on_edge(e, a));
+      }
+    if (!shared)
+      for (int e = 0; e < 4; ++e)
+        for (int k = 0; k <= 8; ++k) try_seed(on_edge(e, k / 8.0));
+    cur = newton_in_face(surface, cp, x, seed, max_iterations);
+    if (preferred(cur, best))
+      best = cur;
+    else if (cur.f > best.f * (1 + 1e-12) + 1e-300)
+      break;  // no better over there: stop
+  }
+  return best;
+}
+
+}  // namespace
+
+LocalMin closest_point(const LimitSurface& surface, const double* cp, const double x[3],
+                       const Starts& starts, int max_iterations) {
+  LocalMin best;
+  SearchedFaces searched;
+  for (int k = 0; k < starts.count; ++k) {
+    // Starts come nearest first; one whose region cannot beat the best distance found is skipped,
+    // and so is one in a face already searched.
+    if (k > 0 && starts.lower_bound[k] >= std::sqrt(2.0 * best.f)) continue;
+    if (searched.contains(starts.at[k].ptex_face)) continue;
+    const LocalMin m = closest_point_from(surface, cp, x, starts.at[k], max_iterations, searched);
+    if (preferred(m, best)) best = m;
+  }
+  return best;
+}
+
+}  // namespace ptf
