@@ -60,6 +60,13 @@ endif()
 if(PTF_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)
+  # The regression check's image I/O and metric are OpenImageIO's (tests/scripts import it).
+  execute_process(COMMAND ${Python3_EXECUTABLE} -c "import OpenImageIO"
+                  RESULT_VARIABLE ptf_no_oiio OUTPUT_QUIET ERROR_QUIET)
+  if(ptf_no_oiio)
+    message(FATAL_ERROR "tests/scripts need OpenImageIO's Python module in ${Python3_EXECUTABLE}: "
+                        "install python3-openimageio (scripts/install_deps.sh does)")
+  endif()
   add_subdirectory(tests)
 endif()
 if(PTF_BUILD_BENCHMARKS)

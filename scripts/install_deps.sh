@@ -23,11 +23,12 @@ core_pkgs=(
   libgtest-dev libgmock-dev libbenchmark-dev
   clang llvm libclang-rt-dev
   clang-format clang-tidy flake8  # scripts/lint.sh
+  python3 python3-numpy python3-openimageio  # the build's scripts and tests/scripts
 )
 # Lite Blender + OpenSubdiv + TBB + Python, GUI-capable (X11), and what its tests use.
 blender_pkgs=(
   dpkg-dev
-  python3-dev python3-numpy
+  python3-dev
   libpng-dev libjpeg-dev zlib1g-dev libzstd-dev libfreetype-dev libepoxy-dev
   libx11-dev libxi-dev libxxf86vm-dev libxfixes-dev libxrender-dev libxkbcommon-dev libxcursor-dev
   libxrandr-dev libxinerama-dev libgl-dev libegl-dev libgl1-mesa-dri libegl-mesa0

@@ -43,7 +43,7 @@ import sys
 import time
 
 import bpy
-from ptframes_tools import bpy_compat  # the add-on the build installs and enables
+from ptframes_tools import bpy_compat, frame_types  # the add-on the build installs and enables
 
 
 def parse_args():
@@ -309,7 +309,7 @@ def run_case(cage_kind, faces, size, frames):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     n = max(4, int(round(math.sqrt(faces / (2 if cage_kind == "irregular" else 1)))))
     results = []
-    contenders = [("SubD Affector " + ft, 'SUBD_AFFECTOR', ft, False) for ft in ('POLY', 'LIMIT', 'POLY_TRANSLATION')]
+    contenders = [("SubD Affector " + ft, 'SUBD_AFFECTOR', ft, False) for ft in frame_types.FRAME_TYPES]
     contenders += [("Surface Deform", 'SURFACE_DEFORM', None, False),
                    ("Surface Deform + Subsurf 2", 'SURFACE_DEFORM', None, True),
                    (FLOOR, 'SUBD_AFFECTOR', 'POLY_TRANSLATION', False)]

@@ -17,11 +17,11 @@ import sys
 import bpy
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from ptframes_tools import brow_furrow  # noqa: E402
+from ptframes_tools import brow_furrow, frame_types  # noqa: E402
 
 NX = 8
 DEPTH = 1.0
-FRAME_TYPES = ('POLY', 'LIMIT', 'POLY_TRANSLATION')
+FRAME_TYPES = tuple(frame_types.FRAME_TYPES)
 LABELS = {'POLY': "POLY", 'LIMIT': "LIMIT", 'POLY_TRANSLATION': "POLY TRANSLATION"}
 
 

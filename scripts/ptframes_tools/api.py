@@ -17,6 +17,13 @@ from . import bpy_compat, frame_types
 PREVIEW_ATTRIBUTE = "PTF Frame Types"
 
 
+def modifier_frame_types():
+    """The modifier's frame types as its RNA enum defines them, in the panel's order:
+    a tuple of (identifier, name, description), ready for an EnumProperty's items."""
+    prop = bpy.types.SubdAffectorModifier.bl_rna.properties['frame_type']
+    return tuple((item.identifier, item.name, item.description) for item in prop.enum_items)
+
+
 def has_affector_modifier(obj):
     """Whether obj is a mesh with at least one SubD Affector modifier."""
     return obj is not None and obj.type == 'MESH' and any(

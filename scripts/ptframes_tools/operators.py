@@ -4,11 +4,8 @@ from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from . import api
 
-FRAME_TYPE_ITEMS = (
-    ('POLY', "Poly", "Rotation and translation from the cage"),
-    ('LIMIT', "Limit", "Rotation and translation from the limit surface"),
-    ('POLY_TRANSLATION', "Poly Translation", "Rotation from the limit surface, translation from the cage"),
-)
+#: The modifier's own frame types (its RNA enum): the same names and descriptions as its panel.
+FRAME_TYPE_ITEMS = api.modifier_frame_types()
 
 TARGET_ITEMS = (
     ('SELECTED', "Selected", "Selected vertices (in Weight Paint: the vertex selection mask)"),

@@ -20,13 +20,13 @@ from mathutils.bvhtree import BVHTree
 
 import numpy as np
 
-from . import bpy_compat
+from . import bpy_compat, frame_types
 from .brow_furrow import furrow_strip, grid, grid_faces
 
 BIND_FRAME = 0
 FRAMES = (1, 2, 3)
 RESOLUTION = (320, 240)
-FRAME_TYPES = ('POLY', 'LIMIT', 'POLY_TRANSLATION')
+FRAME_TYPES = tuple(frame_types.FRAME_TYPES)
 
 BACKGROUND = (0.16, 0.17, 0.19)
 CAGE_COLOUR = (0.03, 0.03, 0.03, 1.0)

@@ -20,10 +20,10 @@ from mathutils import Vector
 
 sys.path.insert(0, os.path.dirname(__file__))
 import ptf_testing as T  # noqa: E402
-from ptframes_tools import bpy_compat  # noqa: E402
+from ptframes_tools import bpy_compat, frame_types  # noqa: E402
 
 TOL = 1e-5
-FRAME_TYPES = ('POLY', 'LIMIT', 'POLY_TRANSLATION')
+FRAME_TYPES = tuple(frame_types.FRAME_TYPES)
 
 
 def write(folder):

@@ -37,6 +37,18 @@ class Painting(T.unittest.TestCase):
         self.assertEqual(addon_utils.check("ptframes_tools"), (True, True))
         self.assertTrue(hasattr(bpy.types, "VIEW3D_PT_ptf_frame_types"))
 
+    def test_frame_types_are_the_modifiers(self):
+        # One definition of the frame types on the Python side, tied to the modifier's RNA enum:
+        # the operators show RNA's own items, the presets name exactly those types in that order
+        # (their weights are tied to the C++ ones by test_fill_everything_equals_the_frame_type).
+        from ptframes_tools import operators
+        rna = bpy.types.SubdAffectorModifier.bl_rna.properties['frame_type'].enum_items
+        self.assertEqual([i.identifier for i in rna], list(frame_types.FRAME_TYPES))
+        self.assertEqual(operators.FRAME_TYPE_ITEMS,
+                         tuple((i.identifier, i.name, i.description) for i in rna))
+        fill = bpy.ops.object.ptf_fill_frame_type.get_rna_type()
+        self.assertEqual(fill.properties['frame_type'].enum_items.keys(), list(frame_types.FRAME_TYPES))
+
     def test_setup_groups_keeps_the_deformation(self):
         before = T.evaluated(self.skin)
         with bpy.context.temp_override(object=self.skin):

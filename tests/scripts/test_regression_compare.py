@@ -1,20 +1,19 @@
-"""regression_compare: PNG reading and writing, the image metric and its thresholds, the geometry
-tolerance, the reference position files and the HTML report of scripts/ptf_regression.py (plain
-Python and numpy, no Blender)."""
+"""regression_compare: image reading and writing (OpenImageIO), the image metric and its
+thresholds, the geometry tolerance, the reference position files and the HTML report of
+scripts/ptf_regression.py (plain Python, numpy and OpenImageIO, no Blender)."""
 import contextlib
 import io
 import json
 import os
 import shutil
-import struct
 import sys
 import tempfile
 import unittest
-import zlib
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "scripts"))
 
 import numpy as np  # noqa: E402
+import OpenImageIO as oiio  # noqa: E402
 
 from ptframes_tools import regression_compare as C  # noqa: E402
 
@@ -30,52 +29,14 @@ def synthetic_image(width=320, height=240, channels=3, seed=1):
     return np.clip(image, 0, 255).astype(np.uint8)
 
 
-def encode_png(pixels, filters, depth=8):
-    """An independent PNG encoder for the reader's tests: row y uses filter filters[y % len]."""
+def write_with_oiio(path, pixels, fmt):
+    """Writes an array with OpenImageIO directly, in pixel format fmt (e.g. oiio.UINT16)."""
     height, width, channels = pixels.shape
-    color = {1: 0, 2: 4, 3: 2, 4: 6}[channels]
-    if depth == 16:
-        raw = pixels.astype(">u2").view(np.uint8).reshape(height, -1)
-    else:
-        raw = pixels.astype(np.uint8).reshape(height, -1)
-    bpp = channels * depth // 8
-    out = bytearray()
-    prior = [0] * raw.shape[1]
-    for y in range(height):
-        row = [int(v) for v in raw[y]]
-        kind = filters[y % len(filters)]
-        filtered = []
-        for x, value in enumerate(row):
-            a = row[x - bpp] if x >= bpp else 0
-            b = prior[x]
-            c = prior[x - bpp] if x >= bpp else 0
-            if kind == 0:
-                predictor = 0
-            elif kind == 1:
-                predictor = a
-            elif kind == 2:
-                predictor = b
-            elif kind == 3:
-                predictor = (a + b) // 2
-            else:
-                p = a + b - c
-                pa, pb, pc = abs(p - a), abs(p - b), abs(p - c)
-                predictor = a if pa <= pb and pa <= pc else (b if pb <= pc else c)
-            filtered.append((value - predictor) & 0xFF)
-        out.append(kind)
-        out += bytes(filtered)
-        prior = row
-
-    def chunk(kind, body):
-        return (struct.pack(">I", len(body)) + kind + body
-                + struct.pack(">I", zlib.crc32(kind + body)))
-
-    return (b"\x89PNG\r\n\x1a\n"
-            + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, depth, color, 0, 0, 0))
-            + chunk(b"tEXt", b"Comment\x00ignored")
-            + chunk(b"IDAT", zlib.compress(bytes(out))[:10])
-            + chunk(b"IDAT", zlib.compress(bytes(out))[10:])
-            + chunk(b"IEND", b""))
+    out = oiio.ImageOutput.create(path)
+    assert out.open(path, oiio.ImageSpec(width, height, channels, fmt)), oiio.geterror()
+    assert out.write_image(pixels), out.geterror()
+    out.close()
+    return path
 
 
 class Temp(unittest.TestCase):
@@ -94,39 +55,39 @@ class Temp(unittest.TestCase):
         return self.path(name)
 
 
-class Png(Temp):
+class ImageFiles(Temp):
     def test_write_then_read_rgb_and_rgba(self):
         for channels in (3, 4):
             image = synthetic_image(37, 23, channels)
-            C.write_png(self.path("a.png"), image)
-            back = C.read_png(self.path("a.png"))
+            C.write_image(self.path("a.png"), image)
+            back = C.read_image(self.path("a.png"))
             self.assertEqual(back.dtype, np.uint8)
-            np.testing.assert_array_equal(back, image)
-
-    def test_every_filter_type_and_split_image_data(self):
-        image = synthetic_image(29, 15, 3)
-        for filters in ([0], [1], [2], [3], [4], [0, 1, 2, 3, 4]):
-            path = self.write_bytes("f.png", encode_png(image, filters))
-            np.testing.assert_array_equal(C.read_png(path), image, "filters %s" % filters)
+            np.testing.assert_array_equal(back, image[:, :, :3])
+        self.assertEqual(os.listdir(self.dir), ["a.png"])  # nothing left beside it
 
     def test_grey_grey_alpha_and_sixteen_bits(self):
         grey = synthetic_image(17, 9, 3)[:, :, :1]
-        path = self.write_bytes("g.png", encode_png(grey, [4, 3]))
-        np.testing.assert_array_equal(C.rgb8(C.read_png(path)), np.repeat(grey, 3, axis=2))
-        grey_alpha = synthetic_image(17, 9, 4)[:, :, 2:]
-        path = self.write_bytes("ga.png", encode_png(grey_alpha, [1, 2]))
-        np.testing.assert_array_equal(C.read_png(path), grey_alpha)
+        path = write_with_oiio(self.path("g.png"), grey, oiio.UINT8)
+        np.testing.assert_array_equal(C.read_image(path), np.repeat(grey, 3, axis=2))
+        grey_alpha = np.ascontiguousarray(synthetic_image(17, 9, 4)[:, :, 2:])
+        path = write_with_oiio(self.path("ga.png"), grey_alpha, oiio.UINT8)
+        np.testing.assert_array_equal(C.read_image(path), np.repeat(grey_alpha[:, :, :1], 3, axis=2))
         wide = synthetic_image(11, 7, 3).astype(np.uint16) * 257
-        path = self.write_bytes("w.png", encode_png(wide, [0, 1, 2, 3, 4], depth=16))
-        back = C.read_png(path)
-        self.assertEqual(back.dtype, np.uint16)
-        np.testing.assert_array_equal(back, wide)
-        np.testing.assert_array_equal(C.rgb8(back), (wide // 257).astype(np.uint8))
+        path = write_with_oiio(self.path("w.png"), wide, oiio.UINT16)
+        np.testing.assert_array_equal(C.read_image(path), (wide // 257).astype(np.uint8))
 
-    def test_not_a_png_is_refused(self):
-        path = self.write_bytes("x.png", b"GIF89a....")
-        with self.assertRaisesRegex(ValueError, "not a PNG"):
-            C.read_png(path)
+    def test_format_is_read_from_the_contents(self):
+        image = synthetic_image(13, 8, 3)
+        C.write_image(self.path("a.tif"), image)
+        os.replace(self.path("a.tif"), self.path("renamed.png"))
+        np.testing.assert_array_equal(C.read_image(self.path("renamed.png")), image)
+
+    def test_not_an_image_is_refused(self):
+        path = self.path("x.png")
+        with open(path, "wb") as f:
+            f.write(b"GIF89a....")
+        with self.assertRaisesRegex(ValueError, "x.png is not a readable image"):
+            C.read_image(path)
 
 
 class Images(Temp):
@@ -185,19 +146,19 @@ class Images(Temp):
     def test_files_and_difference_image(self):
         image = self.reference.copy()
         image[10:15, 10:15] = np.clip(image[10:15, 10:15].astype(np.int16) + 20, 0, 255)
-        C.write_png(self.path("ref.png"), self.reference)
-        C.write_png(self.path("new.png"), image)
+        C.write_image(self.path("ref.png"), self.reference)
+        C.write_image(self.path("new.png"), image)
         result = C.compare_image_files(self.path("ref.png"), self.path("new.png"),
                                        self.path("diff.png"))
         self.assertTrue(result.passed, result.message)  # 25 pixels: under 0.1 %
         self.assertEqual((result.differing_pixels, result.max_difference), (25, 20))
-        diff = C.read_png(self.path("diff.png"))
+        diff = C.read_image(self.path("diff.png"))
         self.assertEqual(diff.shape, self.reference.shape)
         self.assertEqual(int(diff[0, 0].max()), 0)
         self.assertEqual(int(diff[12, 12].max()), 20 * C.DIFFERENCE_SCALE)
 
     def test_missing_reference_fails(self):
-        C.write_png(self.path("new.png"), self.reference)
+        C.write_image(self.path("new.png"), self.reference)
         result = C.compare_image_files(self.path("none.png"), self.path("new.png"),
                                        self.path("diff.png"))
         self.assertFalse(result.passed)
