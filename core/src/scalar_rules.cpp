@@ -11,14 +11,21 @@ void check_unit_weights(Span<const float> w, size_t n, const char* what) {
   if (w.empty()) return;
   if (w.size != n)
     throw make_error(ErrorCode::SizeMismatch, w.size, " ", what, "s for ", n, " skin vertices");
-  // A branch-free (vectorised, parallel) pass first: a deform checks its weights every frame.
-  const bool all_ok = tbb::parallel_reduce(
-      tbb::blocked_range<size_t>(0, n, 1 << 16), true,
-      [&](const tbb::blocked_range<size_t>& r, bool ok) {
-        for (size_t i = r.begin(); i < r.end(); ++i) ok &= is_unit_weight(w[i]);
-        return ok;
-      },
-      [](bool a, bool b) { return a && b; });
+  // A branch-free (vectorised) pass first, in parallel for large skins: a deform checks its
+  // weights every frame. Small ones stay on the calling thread (a task costs more than they do).
+  constexpr size_t kGrain = size_t(1) << 16;
+  const auto range_ok = [&](size_t begin, size_t end) {
+    bool ok = true;
+    for (size_t i = begin; i < end; ++i) ok &= is_unit_weight(w[i]);
+    return ok;
+  };
+  const bool all_ok = n <= kGrain ? range_ok(0, n)
+                                  : tbb::parallel_reduce(
+                                        tbb::blocked_range<size_t>(0, n, kGrain), true,
+                                        [&](const tbb::blocked_range<size_t>& r, bool ok) {
+                                          return ok && range_ok(r.begin(), r.end());
+                                        },
+                                        [](bool a, bool b) { return a && b; });
   if (all_ok) return;
   for (size_t i = 0; i < n; ++i)
     if (!is_unit_weight(w[i]))
