@@ -16,6 +16,7 @@ using detail::matrix_from_quat;
 using detail::quat_from_matrix;
 using detail::quat_nlerp;
 using rules::kMinSin2;
+using rules::kRestMaxConditioning;
 using rules::kRestMinSin2;
 
 namespace {
@@ -43,12 +44,8 @@ inline bool cage_rotation_fallback(const float* q, float R[3][3]) {
   return ok;
 }
 
-/// The limit rotation of `site` by rule `rule` (kDirect .. kCageRotation - 1); false where it
-/// defines no plane at the given threshold. Du, Dv: the site's own derivatives (kDirect).
-inline bool limit_rotation_by(const DeformerState& m, const VertexSite& site, const CageState& st,
-                              const float Du[3], const float Dv[3], int rule, float min_sin2,
-                              float R[3][3]) {
-  if (rule == kDirect) return rules::rotation_from_derivatives(Du, Dv, R, min_sin2);
+/// Where rule `rule` (kNearer4 .. kCageRotation - 1) evaluates the limit frame of `site`.
+inline VertexSite rule_site(const DeformerState& m, const VertexSite& site, int rule) {
   const PatchInfo& pi = m.patches[site.patch];
   const float lo_u = pi.u0 / pi.scale, hi_u = (pi.u0 + 1) / pi.scale;
   const float lo_v = pi.v0 / pi.scale, hi_v = (pi.v0 + 1) / pi.scale;
@@ -62,20 +59,106 @@ inline bool limit_rotation_by(const DeformerState& m, const VertexSite& site, co
     near.u = std::clamp(site.u + (0.5f - site.u) * towards_centre, lo_u, hi_u);
     near.v = std::clamp(site.v + (0.5f - site.v) * towards_centre, lo_v, hi_v);
   }
+  return near;
+}
+
+/// The limit rotation of `site` by rule `rule` (kDirect .. kCageRotation - 1); false where it
+/// defines no plane at the given threshold. Du, Dv: the site's own derivatives (kDirect).
+inline bool limit_rotation_by(const DeformerState& m, const VertexSite& site, const CageState& st,
+                              const float Du[3], const float Dv[3], int rule, float min_sin2,
+                              float R[3][3]) {
+  if (rule == kDirect) return rules::rotation_from_derivatives(Du, Dv, R, min_sin2);
   float P2[3], Du2[3], Dv2[3];
-  m.eval_limit(near, st, P2, Du2, Dv2, /*exact=*/true);
+  m.eval_limit(rule_site(m, site, rule), st, P2, Du2, Dv2, /*exact=*/true);
   return rules::rotation_from_derivatives(Du2, Dv2, R, min_sin2);
+}
+
+/// Whether the limit frame at `at` is well conditioned on cage state `st`: rounding the patch's
+/// points by a relative epsilon turns it by at most about kRestMaxConditioning epsilon. With
+/// gu = sum |wDu_k| |x_k - x_0| the size Du has before its terms cancel (likewise gv), that bound
+/// is (gu / |Du| + gv / |Dv|) / sin(Du, Dv). Relative sizes and an angle only: a rotation, a
+/// translation or a scaling of the cage leaves the verdict unchanged, where absolute thresholds on
+/// |Du| would pass a derivative that is nothing but rounding (a fold of faces back to back).
+inline bool frame_conditioned(const DeformerState& m, const VertexSite& at, const CageState& st) {
+  double wDu[20], wDv[20], x[20 * 3];  // derivative weights (up to a common factor), points - x_0
+  int count = 16;
+  const int slot = m.regular_slot[at.patch];
+  if (slot >= 0) {  // a regular patch: the tensor product of its B-spline bases, points in the pose
+    const PatchInfo& pi = m.patches[at.patch];
+    float s, t;
+    pi.patch_coords(at.u, at.v, s, t);
+    double bs[4], ds[4], bt[4], dt[4];
+    rules::bspline_basis(double(s), pi.boundary & 8, pi.boundary & 2, bs, ds);
+    rules::bspline_basis(double(t), pi.boundary & 1, pi.boundary & 4, bt, dt);
+    const float* local = &st.local_cvs[64 * static_cast<size_t>(slot)];  // relative to point 0
+    for (int k = 0; k < 16; ++k) {
+      wDu[k] = ds[k % 4] * bt[k / 4];
+      wDv[k] = bs[k % 4] * dt[k / 4];
+      for (int c = 0; c < 3; ++c) x[3 * k + c] = local[4 * k + c];
+    }
+  } else {
+    DeformerState::ExactBasis b;
+    m.exact_basis(at, st, b);
+    count = b.count;
+    for (int k = 0; k < count; ++k) {
+      wDu[k] = b.wDu[k], wDv[k] = b.wDv[k];
+      for (int c = 0; c < 3; ++c) x[3 * k + c] = b.x[3 * k + c] - b.x[c];
+    }
+  }
+  double du[3] = {0, 0, 0}, dv[3] = {0, 0, 0}, gu = 0, gv = 0;
+  for (int k = 1; k < count; ++k) {
+    const double* d = x + 3 * static_cast<size_t>(k);
+    const double len = std::sqrt(detail::dot3(d, d));
+    for (int c = 0; c < 3; ++c) du[c] += wDu[k] * d[c], dv[c] += wDv[k] * d[c];
+    gu += std::abs(wDu[k]) * len;
+    gv += std::abs(wDv[k]) * len;
+  }
+  double N[3];
+  detail::cross3(du, dv, N);
+  const double lu = std::sqrt(detail::dot3(du, du)), lv = std::sqrt(detail::dot3(dv, dv));
+  const double ln = std::sqrt(detail::dot3(N, N));
+  return lu > 0 && lv > 0 && (gu / lu + gv / lv) * lu * lv <= double(kRestMaxConditioning) * ln;
 }
 
 }  // namespace
 
+void DeformerState::exact_basis(const VertexSite& site, const CageState& st, ExactBasis& b) const {
+  const PatchInfo& pi = patches[site.patch];
+  const LimitSurfaceImpl& impl = surface_impl(*surface);
+  impl.patches->EvaluateBasis(pi.handle, double(site.u), double(site.v), b.wP, b.wDu, b.wDv);
+  b.count = impl.patches->GetPatchArrayDescriptor(pi.handle.arrayIndex).GetNumControlVertices();
+  b.corr = LimitSurfaceImpl::derivative_correction(impl.patches->GetPatchParam(pi.handle));
+  const int* cvs = &patch_cvs[static_cast<size_t>(pi.compact_offset)];
+  for (int k = 0; k < b.count; ++k) {
+    double* x = b.x + 3 * static_cast<size_t>(k);
+    if (pi.pose_points) {
+      for (int c = 0; c < 3; ++c) x[c] = st.cp[3 * static_cast<size_t>(cvs[k]) + c];
+      continue;
+    }
+    // A patch of the stencil groups has no points in the pose state: this path only runs for its
+    // vertices when the kernel defers them (degenerate frames, fractional rotation weights), so
+    // its points are computed here from the surface's stencils.
+    const ControlStencils::Stencil cs = point_stencil(cvs[k]);
+    x[0] = x[1] = x[2] = 0;
+    for (int e = 0; e < cs.size; ++e)
+      for (int c = 0; c < 3; ++c) x[c] += cs.weight[e] * double(st.cage[3 * cs.vertex[e] + c]);
+  }
+}
+
 uint8_t choose_limit_rule(const DeformerState& m, const VertexSite& site, const CageState& rest) {
   float P[3], Du[3], Dv[3], R[3][3];
   m.eval_limit(site, rest, P, Du, Dv);
-  for (int rule = kDirect; rule < kCageRotation; ++rule)
-    if (limit_rotation_by(m, site, rest, Du, Dv, rule, kRestMinSin2, R))
+  // The first rule whose frame is well conditioned; where none is (every point of the patch sits
+  // on a degenerate piece of surface, as on a face with two distinct vertices, whose derivatives
+  // cancel exactly because its points repeat exactly), the first that defines a plane.
+  int first_plane = kCageRotation;
+  for (int rule = kDirect; rule < kCageRotation; ++rule) {
+    if (!limit_rotation_by(m, site, rest, Du, Dv, rule, kRestMinSin2, R)) continue;
+    if (frame_conditioned(m, rule == kDirect ? site : rule_site(m, site, rule), rest))
       return static_cast<uint8_t>(rule);
-  return kCageRotation;
+    if (first_plane == kCageRotation) first_plane = rule;
+  }
+  return static_cast<uint8_t>(first_plane);
 }
 
 void vertex_frames(const DeformerState& m, const VertexSite& site, const CageState& st, int rule,

@@ -35,6 +35,12 @@ struct PatchInfo {
   float u0 = 0, v0 = 0;     ///< patch origin in ptex parameters
   float scale = 1;          ///< patch parameter per ptex parameter (2^(depth - nonquad))
   int ptex = -1;            ///< the ptex face the patch lies in
+
+  /// The patch's own parameters (s, t) in [0, 1] of ptex parameters (u, v).
+  void patch_coords(float u, float v, float& s, float& t) const {
+    s = std::clamp(u * scale - u0, 0.0f, 1.0f);
+    t = std::clamp(v * scale - v0, 0.0f, 1.0f);
+  }
 };
 
 /// Per bound vertex: where to evaluate.
@@ -198,8 +204,8 @@ struct DeformerState {
     const PatchInfo& pi = patches[site.patch];
     const int slot = regular_slot[site.patch];
     if (slot >= 0 && !exact) {
-      const float s = std::clamp(site.u * pi.scale - pi.u0, 0.0f, 1.0f);
-      const float t = std::clamp(site.v * pi.scale - pi.v0, 0.0f, 1.0f);
+      float s, t;
+      pi.patch_coords(site.u, site.v, s, t);
       float bs[4], ds[4], bt[4], dt[4];
       rules::bspline_basis(s, pi.boundary & 8, pi.boundary & 2, bs, ds);
       rules::bspline_basis(t, pi.boundary & 1, pi.boundary & 4, bt, dt);
@@ -224,44 +230,31 @@ struct DeformerState {
       }
       return;
     }
-    double wP[20], wDu[20], wDv[20];
-    surface_impl(*surface).patches->EvaluateBasis(pi.handle, double(site.u), double(site.v), wP,
-                                                  wDu, wDv);
-    const int ncv = surface_impl(*surface)
-                        .patches->GetPatchArrayDescriptor(pi.handle.arrayIndex)
-                        .GetNumControlVertices();
-    const double corr = LimitSurfaceImpl::derivative_correction(
-        surface_impl(*surface).patches->GetPatchParam(pi.handle));
-    // A patch of the stencil groups has no points in the pose state: this path only runs for its
-    // vertices when the kernel defers them (degenerate frames, fractional rotation weights), so its
-    // points are computed here from the surface's stencils.
-    double own[20 * 3];
-    const int* cvs = &patch_cvs[static_cast<size_t>(pi.compact_offset)];
-    if (!pi.pose_points) {
-      for (int k = 0; k < ncv; ++k) {
-        const ControlStencils::Stencil cs = point_stencil(cvs[k]);
-        double a[3] = {0, 0, 0};
-        for (int e = 0; e < cs.size; ++e)
-          for (int c = 0; c < 3; ++c) a[c] += cs.weight[e] * double(st.cage[3 * cs.vertex[e] + c]);
-        for (int c = 0; c < 3; ++c) own[3 * k + c] = a[c];
-      }
-    }
+    ExactBasis b;
+    exact_basis(site, st, b);
     double p[3] = {0, 0, 0}, du[3] = {0, 0, 0}, dv[3] = {0, 0, 0};
-    for (int k = 0; k < ncv; ++k) {
-      const double* x = pi.pose_points ? st.cp.data() + 3 * static_cast<size_t>(cvs[k])
-                                       : own + 3 * static_cast<size_t>(k);
+    for (int k = 0; k < b.count; ++k)
       for (int c = 0; c < 3; ++c) {
-        p[c] += wP[k] * x[c];
-        du[c] += wDu[k] * x[c];
-        dv[c] += wDv[k] * x[c];
+        p[c] += b.wP[k] * b.x[3 * k + c];
+        du[c] += b.wDu[k] * b.x[3 * k + c];
+        dv[c] += b.wDv[k] * b.x[3 * k + c];
       }
-    }
     for (int c = 0; c < 3; ++c) {
       P[c] = float(p[c]);
-      Du[c] = float(du[c] * corr);
-      Dv[c] = float(dv[c] * corr);
+      Du[c] = float(du[c] * b.corr);
+      Dv[c] = float(dv[c] * b.corr);
     }
   }
+
+  /// A site's limit basis on its patch, in double: weights of the position and first derivatives
+  /// over the patch's points, the points on cage state `st`, and the ptex derivative correction.
+  struct ExactBasis {
+    double wP[20], wDu[20], wDv[20];
+    double x[20 * 3];  ///< #count by 3 patch points
+    int count = 0;
+    double corr = 1;  ///< Du = corr sum wDu x
+  };
+  void exact_basis(const VertexSite& site, const CageState& st, ExactBasis& b) const;
 };
 
 /// Frames of one vertex on one cage state (limit and cage, with the fallbacks of frame.h).
@@ -276,8 +269,10 @@ struct VertexFrames {
 /// same fold (a face that folds along a diagonal, as faces with a repeated vertex do), at fixed
 /// points of the vertex's patch (the centres of its four quarters); only then is the cage frame
 /// used (frame.h's rule). Everything is evaluated on the vertex's own patch, so that only this
-/// deformer's points are needed. The rule is chosen once, at the rest pose, with a margin
-/// (kRestMinSin2): a pose uses the vertex's rule, so a rigid motion of the cage moves its frame
+/// deformer's points are needed. The rule is chosen once, at the rest pose, with margins: the
+/// first whose frame is well conditioned (kRestMaxConditioning: rounding of the patch's points
+/// barely turns it, judged by rotation- and translation-invariant quantities) and defines a plane
+/// (kRestMinSin2). A pose uses the vertex's rule, so a rigid motion of the cage moves its frame
 /// rigidly; only a pose where that rule degenerates too (kMinSin2) goes further down the list.
 enum LimitRule : uint8_t {
   kDirect = 0,

@@ -13,5 +13,9 @@ constexpr float kMinSin2 = 1e-10f;
 /// The same at the rest pose, where a vertex's fallback rule is chosen once: 100x larger, so that
 /// a rigid motion of the cage, which changes the angle only by rounding, never crosses kMinSin2.
 constexpr float kRestMinSin2 = 1e-8f;
+/// The largest conditioning of a frame a vertex takes from its own derivatives at rest (deformer
+/// rules, deformer_scalar.cpp): float rounding of the patch (6e-8 relative) then turns the frame by
+/// at most about 6e-5 rad, typically far less; worse conditioned sites take the next rule.
+constexpr float kRestMaxConditioning = 1e3f;
 
 }  // namespace ptf::rules

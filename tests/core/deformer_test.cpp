@@ -107,6 +107,45 @@ TEST(Deformer, RigidMotionOfCageMovesSkinRigidly) {
   }
 }
 
+// Faces back to back fold over at their shared rim, where the derivative across the rim vanishes:
+// there the exact evaluation leaves only rounding (|Dv| ~ 1e-15 against |Du| ~ 0.1), whose
+// direction a rigid motion changes at will. Skin bound on the rim must still move rigidly, i.e.
+// its frame must come from a well-conditioned rule, chosen from rotation-invariant quantities.
+TEST(Deformer, SkinOnAFoldMovesRigidly) {
+  const Cage cage = test::back_to_back();
+  const auto surface = LimitSurface::create(cage.topology);
+  std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
+  surface->compute_control_points(cage.positions.data(), cp.data());
+  const double diag = diag_of(cage);
+  std::vector<float> skin;
+  for (int p = 0; p < surface->ptex_face_count(); ++p)
+    for (int k = 0; k <= 16; ++k)
+      for (const SurfaceLocation at :
+           {SurfaceLocation{p, k / 16.0, 0}, SurfaceLocation{p, 0, k / 16.0}}) {
+        SurfaceSample s;
+        surface->evaluate(cp.data(), at, s);
+        // Off the plane of the cage by 2 % of the diagonal: bound to the rim or next to it.
+        for (double side : {-0.02, 0.02})
+          skin.insert(skin.end(), {float(s.P[0]), float(s.P[1] + side * diag), float(s.P[2])});
+      }
+  std::mt19937 rng(29);
+  for (FrameType type : {FrameType::Limit, FrameType::PolyTranslation}) {
+    BindOptions o;
+    o.default_weights = frame_type_weights(type);
+    auto t = std::make_shared<BindTable>(test::bind_cage(cage, skin, {}, o));
+    const Deformer d(t, test::surface_of(*t));
+    for (int trial = 0; trial < 8; ++trial) {
+      double R[3][3], tr[3];
+      test::random_rigid(rng, R, tr, 3 * diag);
+      std::vector<float> moved = cage.positions, expected = skin;
+      test::apply_rigid(moved, R, tr);
+      test::apply_rigid(expected, R, tr);
+      EXPECT_LT(test::max_distance(deform(d, moved), expected), 1e-5 * diag)
+          << frame_type_name(type) << ", motion " << trial;
+    }
+  }
+}
+
 TEST(Deformer, WeightsChangeWithoutRebinding) {
   const Cage cage = test::brow_strip(6, 0.0);
   const PolyMesh skin = test::skin_grid(0.5, 5.5, 20, 0.2, 1.8, 8, 0.3);
