@@ -34,6 +34,7 @@ blender_pkgs=(
   libxrandr-dev libxinerama-dev libgl-dev libegl-dev libgl1-mesa-dri libegl-mesa0
   libpugixml-dev libfftw3-dev libgmp-dev libboost-dev
   libopenimageio-dev
+  lld  # links Blender 4.3.2 (scripts/build_blender.sh)
   xvfb xauth openimageio-tools python3-matplotlib
   slurm-wlm munge  # the farm test: scripts/slurm_local.sh runs its own daemons, not the services
 )
