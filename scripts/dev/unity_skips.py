@@ -33,7 +33,7 @@ def batch_sources(unity_file):
 
 
 def main(log_path, source_root, build_dir="."):
-    lines = [ANSI.sub("", l.rstrip("\n")) for l in open(log_path, errors="replace")]
+    lines = [ANSI.sub("", text.rstrip("\n")) for text in open(log_path, errors="replace")]
     skips = []
     unity, current, errors = None, None, {}  # errors: unity line -> error files
 
