@@ -149,7 +149,7 @@ if [ ! -f "$bld/CMakeCache.txt" ] || [ "$(cat "$bld/.ptf-configure" 2>/dev/null)
 fi
 
 # 4. Build (Ninja prints [done/total] progress) and install into the clone.
-say "building with $jobs jobs (cold on 2 cores: about 30 min for 3.4.1, 70 for 4.3.2; incremental: seconds)"
+say "building with $jobs jobs (cold on 2 cores: about 30 min for 3.4.1, 17 for 4.3.2; incremental: seconds)"
 cmake --build "$bld" -j "$jobs" 2>&1 | grep -E '^\[[0-9]+/[0-9]+\]|error|FAILED' \
   | awk '{ if ($0 ~ /^\[/) { n++; if (n % 100 == 0) print; } else print; fflush() }' || true
 cmake --build "$bld" -j "$jobs"   # reports failure with the full error if the filtered run failed

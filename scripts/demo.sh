@@ -10,7 +10,7 @@ out=${PTF_DEMO_DIR:-$repo/build/demo}
 say() { printf '[demo] %s\n' "$*"; }
 
 "$repo/scripts/install_deps.sh" --blender
-say "building the patched Blender if needed (cold: about 70 min; afterwards seconds)"
+say "building the patched Blender if needed (cold: about 17 min; afterwards seconds)"
 "$repo/scripts/build_blender.sh"
 blender=$repo/build/blender/bin/blender
 

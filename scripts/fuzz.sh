@@ -21,10 +21,11 @@ cmake -S "$repo" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_
   -DCMAKE_CXX_COMPILER_LAUNCHER=ccache >/dev/null
 cmake --build "$build"
 mkdir -p "$build/artifacts"
-# Inputs per target in a default run (about 50 s each here). With the fixed seed a run of this
-# length repeats exactly what was verified clean; a SECONDS argument or PTF_FUZZ_SEED switches to
-# time-bounded hunting.
-declare -A runs=([fuzz_bind_data]=400000 [fuzz_obj_reader]=100000 [fuzz_affector]=35000)
+# Inputs per target in a default run, each well inside the 3 x SECONDS cap (measured on 2 cores:
+# bind data about 3,400 inputs/s, OBJ reader 320/s, affector 580/s, so about a minute each). With
+# the fixed seed a run of this length repeats exactly what was verified clean (a run the cap cut
+# short would not); a SECONDS argument or PTF_FUZZ_SEED switches to time-bounded hunting.
+declare -A runs=([fuzz_bind_data]=200000 [fuzz_obj_reader]=20000 [fuzz_affector]=35000)
 for target in fuzz_bind_data fuzz_obj_reader fuzz_affector; do
   work=$build/corpus/$target   # new inputs of this run; the committed seeds stay untouched
   rm -rf "$work" && mkdir -p "$work"  # every run starts from the committed seeds alone

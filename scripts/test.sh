@@ -17,7 +17,7 @@ say() { printf '[test] %s\n' "$*"; }
 "$repo/scripts/install_deps.sh" --blender
 
 version=${PTF_BLENDER_VERSION:-4.3.2}
-say "building the patched Blender $version (cold: about 70 min; afterwards seconds)"
+say "building the patched Blender $version (cold: about 17 min; afterwards seconds)"
 PTF_BLENDER_VERSION=$version "$repo/scripts/build_blender.sh"
 # A scene saved bound by Blender 3.4.1 must open in 4.3.2 bound (tests/blender/cross_version.py):
 # run when this clone has built both (PTF_BLENDER_VERSION=3.4.1 scripts/build_blender.sh once).
