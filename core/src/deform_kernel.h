@@ -77,6 +77,9 @@ struct Layout {
   /// #groups: bit l set where lane l takes its limit rotation by a fallback rule chosen at rest
   /// (deformer_state.h, LimitRule): such lanes go to the scalar path whenever they need it.
   const uint8_t* group_nondirect = nullptr;
+  /// #groups: bit l set where lane l's cage rotation is the sub-quad's Newell normal by the rule
+  /// chosen at rest (its bilinear derivatives define no plane there): deferred likewise.
+  const uint8_t* group_cage_newell = nullptr;
 };
 
 /// One cage pose, prepared once per deform (cost proportional to the cage).

@@ -467,11 +467,12 @@ size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, si
     const vi r_limit = r == 0.0f, r_cage = r == 1.0f;
     const vi t_limit = t == 0.0f, t_cage = t == 1.0f;
     // Deferred: fractional rotation weights (quaternion blend), lanes on Gregory patches, and
-    // lanes that need a limit rotation whose rest rule is a fallback.
+    // lanes that need a limit or cage rotation whose rest rule is a fallback.
     const vi lane_bit = {1, 2, 4, 8, 16, 32, 64, 128};
     const vi nondirect = (lane_bit & static_cast<int32_t>(L.group_nondirect[g])) != 0;
-    vi defer =
-        valid & (~(r_limit | r_cage) | (mixed ? lanes.irregular : vi{}) | (nondirect & r_limit));
+    const vi newell = (lane_bit & static_cast<int32_t>(L.group_cage_newell[g])) != 0;
+    vi defer = valid & (~(r_limit | r_cage) | (mixed ? lanes.irregular : vi{}) |
+                        (nondirect & r_limit) | (newell & r_cage));
     const vf u = load(L.u + slot), v = load(L.v + slot);
 
     V3 xl{}, xc, Cu, Cv;

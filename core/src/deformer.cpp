@@ -127,7 +127,7 @@ DeformerStats Deformer::stats() const {
       bytes(m.support_vertex) + bytes(m.stencil_weights) + bytes(m.kernel_patches) +
       bytes(m.groups) + bytes(m.slot_vertex) + bytes(m.slot_patch) + bytes(m.slot_u) +
       bytes(m.slot_v) + bytes(m.rest) + bytes(m.bind_offsets) + bytes(m.unbound) +
-      bytes(m.limit_rule) + bytes(m.group_nondirect);
+      bytes(m.limit_rule) + bytes(m.group_nondirect) + bytes(m.group_cage_newell);
   return s;
 }
 

@@ -213,16 +213,19 @@ void DeformerState::build_rest_frames(const float* rest_cage, const float* rest_
   // rule is not kDirect.
   limit_rule.assign(slot_count(), kDirect);
   group_nondirect.assign(groups.size(), 0);
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, groups.size(), 256),
-                    [&](const tbb::blocked_range<size_t>& r) {
-                      for (size_t g = r.begin(); g < r.end(); ++g)
-                        for (int l = 0; l < kernel::kLanes; ++l) {
-                          const size_t slot = kernel::kLanes * g + static_cast<size_t>(l);
-                          limit_rule[slot] = choose_limit_rule(*this, site(slot), st);
-                          if (limit_rule[slot] != kDirect)
-                            group_nondirect[g] = static_cast<uint8_t>(group_nondirect[g] | 1u << l);
-                        }
-                    });
+  group_cage_newell.assign(groups.size(), 0);
+  tbb::parallel_for(
+      tbb::blocked_range<size_t>(0, groups.size(), 256), [&](const tbb::blocked_range<size_t>& r) {
+        for (size_t g = r.begin(); g < r.end(); ++g)
+          for (int l = 0; l < kernel::kLanes; ++l) {
+            const size_t slot = kernel::kLanes * g + static_cast<size_t>(l);
+            limit_rule[slot] = choose_limit_rule(*this, site(slot), st);
+            if (limit_rule[slot] != kDirect)
+              group_nondirect[g] = static_cast<uint8_t>(group_nondirect[g] | 1u << l);
+            if (choose_cage_newell(*this, site(slot), st))
+              group_cage_newell[g] = static_cast<uint8_t>(group_cage_newell[g] | 1u << l);
+          }
+      });
   const kernel::Layout L = layout();
   constexpr size_t kChunk = 64;
   tbb::parallel_for(
@@ -240,8 +243,8 @@ void DeformerState::build_rest_frames(const float* rest_cage, const float* rest_
             for (int l = 0; l < kernel::kLanes; ++l) {
               const size_t slot = kernel::kLanes * g + static_cast<size_t>(l);
               VertexFrames vf;
-              if (regular && limit_rule[slot] == kDirect && (f.limit_ok >> l & 1u) &&
-                  (f.cage_ok >> l & 1u)) {
+              if (regular && limit_rule[slot] == kDirect && !cage_by_newell(slot) &&
+                  (f.limit_ok >> l & 1u) && (f.cage_ok >> l & 1u)) {
                 for (int k = 0; k < 9; ++k) {
                   vf.Rl[k / 3][k % 3] = f.Rl[k][l];
                   vf.Rc[k / 3][k % 3] = f.Rc[k][l];
@@ -251,7 +254,7 @@ void DeformerState::build_rest_frames(const float* rest_cage, const float* rest_
                   vf.xc[c] = f.xc[c][l];
                 }
               } else {
-                vertex_frames(*this, site(slot), st, limit_rule[slot], vf);
+                vertex_frames(*this, site(slot), st, limit_rule[slot], cage_by_newell(slot), vf);
               }
               RestFrames rf;
               quat_from_matrix(vf.Rl, rf.ql);

@@ -161,13 +161,19 @@ uint8_t choose_limit_rule(const DeformerState& m, const VertexSite& site, const 
   return static_cast<uint8_t>(first_plane);
 }
 
+bool choose_cage_newell(const DeformerState& m, const VertexSite& site, const CageState& rest) {
+  float C[3], Cu[3], Cv[3], R[3][3];
+  eval_cage(rest.corners.data() + 12 * static_cast<size_t>(site.ptex), site.u, site.v, C, Cu, Cv);
+  return !rules::rotation_from_derivatives(Cu, Cv, R, kRestMinSin2);
+}
+
 void vertex_frames(const DeformerState& m, const VertexSite& site, const CageState& st, int rule,
-                   VertexFrames& f) {
+                   bool newell, VertexFrames& f) {
   const float* corners = st.corners.data();
   float Du[3], Dv[3], Cu[3], Cv[3];
   m.eval_limit(site, st, f.xl, Du, Dv);
   eval_cage(corners + 12 * static_cast<size_t>(site.ptex), site.u, site.v, f.xc, Cu, Cv);
-  const bool cage_ok = rules::rotation_from_derivatives(Cu, Cv, f.Rc) ||
+  const bool cage_ok = (!newell && rules::rotation_from_derivatives(Cu, Cv, f.Rc)) ||
                        cage_rotation_fallback(corners + 12 * static_cast<size_t>(site.ptex), f.Rc);
   bool limit_ok = false;
   for (int r = rule; r < kCageRotation && !limit_ok; ++r)
@@ -190,7 +196,7 @@ namespace {
 /// a skipped part could matter (a degenerate rotation that falls back to the other frame) this
 /// defers to vertex_frames, so the result is always the one vertex_frames gives.
 inline void vertex_frames_for(const DeformerState& m, const VertexSite& site, const CageState& st,
-                              int rule, float t, float r, VertexFrames& f) {
+                              int rule, bool newell, float t, float r, VertexFrames& f) {
   const float* q = st.corners.data() + 12 * static_cast<size_t>(site.ptex);
   if (r == 0.0f && rule == kDirect) {
     float Du[3], Dv[3];
@@ -203,7 +209,7 @@ inline void vertex_frames_for(const DeformerState& m, const VertexSite& site, co
       }
       return;
     }
-  } else if (r == 1.0f && t == 1.0f) {
+  } else if (r == 1.0f && t == 1.0f && !newell) {
     float Cu[3], Cv[3];
     eval_cage(q, site.u, site.v, f.xc, Cu, Cv);
     if (rules::rotation_from_derivatives(Cu, Cv, f.Rc)) {
@@ -211,7 +217,7 @@ inline void vertex_frames_for(const DeformerState& m, const VertexSite& site, co
       return;
     }
   }
-  vertex_frames(m, site, st, rule, f);
+  vertex_frames(m, site, st, rule, newell, f);
 }
 
 /// conj(a) b for unit quaternions (w, x, y, z): the rotation from frame a to frame b, which a rigid
@@ -267,7 +273,7 @@ void deform_slot(const DeformerState& m, const CageState& st, const kernel::Inpu
   const float tt = in.translation ? in.translation[i] : in.uniform_translation;
   const float rr = in.rotation ? in.rotation[i] : in.uniform_rotation;
   VertexFrames f;
-  vertex_frames_for(m, m.site(slot), st, m.limit_rule[slot], tt, rr, f);
+  vertex_frames_for(m, m.site(slot), st, m.limit_rule[slot], m.cage_by_newell(slot), tt, rr, f);
   const RestFrames rf = m.rest_frames(slot);
 
   // R_rest^T is applied as the inverse rotation of the rest quaternion (cheaper than a matrix).

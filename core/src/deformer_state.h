@@ -119,6 +119,11 @@ struct DeformerState {
   std::vector<uint8_t> limit_rule;
   /// Per group, the lanes whose limit rule is not kDirect (bit l: lane l): the kernel defers them.
   std::vector<uint8_t> group_nondirect;
+  std::vector<uint8_t> group_cage_newell;  ///< #groups, kernel::Layout::group_cage_newell
+  /// Whether a slot's cage rotation is the Newell normal by its rest rule (choose_cage_newell).
+  bool cage_by_newell(size_t slot) const {
+    return (group_cage_newell[slot / kernel::kLanes] >> (slot % kernel::kLanes) & 1u) != 0;
+  }
 
   size_t slot_count() const { return slot_vertex.size(); }
   VertexSite site(size_t slot) const {
@@ -150,11 +155,20 @@ struct DeformerState {
     }
   }
   kernel::Layout layout() const {
-    return {groups.data(),         kernel_patches.data(), slot_vertex.data(),
-            slot_patch.data(),     slot_u.data(),         slot_v.data(),
-            rest.data(),           bind_offsets.data(),   slot_count(),
-            stencil_groups.data(), support_vertex.data(), stencil_weights.data(),
-            group_nondirect.data()};
+    return {groups.data(),
+            kernel_patches.data(),
+            slot_vertex.data(),
+            slot_patch.data(),
+            slot_u.data(),
+            slot_v.data(),
+            rest.data(),
+            bind_offsets.data(),
+            slot_count(),
+            stencil_groups.data(),
+            support_vertex.data(),
+            stencil_weights.data(),
+            group_nondirect.data(),
+            group_cage_newell.data()};
   }
 
   void prepare(const float* cage_P, CageState& st) const;
@@ -282,15 +296,20 @@ enum LimitRule : uint8_t {
   kCageRotation = kQuarter0 + 4,
 };
 
-/// The rule of a vertex, from the rest pose: the first that defines a plane with the rest margin
-/// (rules::kRestMinSin2).
+/// The rule of a vertex, from the rest pose: the first well-conditioned one that defines a plane
+/// with the rest margin (rules::kRestMaxConditioning, rules::kRestMinSin2).
 uint8_t choose_limit_rule(const DeformerState& m, const VertexSite& site, const CageState& rest);
 
+/// Whether a vertex's cage rotation is the sub-quad's Newell normal, from the rest pose: where its
+/// bilinear derivatives define no plane with the rest margin (rules::kRestMinSin2), so that a rigid
+/// motion, which changes their angle only by rounding, cannot switch between the two.
+bool choose_cage_newell(const DeformerState& m, const VertexSite& site, const CageState& rest);
+
 /// Both frames of a vertex on a cage state: the limit's by `rule` (then the rules after it, then
-/// the cage frame), the cage's from its bilinear derivatives (then the sub-quad's Newell normal,
-/// then the limit frame); the identity where nothing defines a plane.
+/// the cage frame), the cage's from its bilinear derivatives unless `newell` (then, or else, the
+/// sub-quad's Newell normal, then the limit frame); the identity where nothing defines a plane.
 void vertex_frames(const DeformerState& m, const VertexSite& site, const CageState& st, int rule,
-                   VertexFrames& f);
+                   bool newell, VertexFrames& f);
 
 /// The scalar deform of one slot: everything the vectorised kernel defers (fractional rotation
 /// weights, degenerate frames, irregular patches), with the same rules.
