@@ -73,38 +73,14 @@ inline bool limit_rotation_by(const DeformerState& m, const VertexSite& site, co
   return rules::rotation_from_derivatives(Du2, Dv2, R, min_sin2);
 }
 
-/// Whether the limit frame at `at` is well conditioned on cage state `st`: rounding the patch's
-/// points by a relative epsilon turns it by at most about kRestMaxConditioning epsilon. With
-/// gu = sum |wDu_k| |x_k - x_0| the size Du has before its terms cancel (likewise gv), that bound
-/// is (gu / |Du| + gv / |Dv|) / sin(Du, Dv). Relative sizes and an angle only: a rotation, a
+/// Whether a frame from derivative weights wDu, wDv (#count, up to a common factor) over points x
+/// (#count by 3, relative to point 0) is well conditioned: rounding the points by a relative
+/// epsilon turns it by at most about kRestMaxConditioning epsilon. With gu = sum |wDu_k| |x_k| the
+/// size Du has before its terms cancel (likewise gv), that bound is
+/// (gu / |Du| + gv / |Dv|) / sin(Du, Dv). Relative sizes and an angle only: a rotation, a
 /// translation or a scaling of the cage leaves the verdict unchanged, where absolute thresholds on
 /// |Du| would pass a derivative that is nothing but rounding (a fold of faces back to back).
-inline bool frame_conditioned(const DeformerState& m, const VertexSite& at, const CageState& st) {
-  double wDu[20], wDv[20], x[20 * 3];  // derivative weights (up to a common factor), points - x_0
-  int count = 16;
-  const int slot = m.regular_slot[at.patch];
-  if (slot >= 0) {  // a regular patch: the tensor product of its B-spline bases, points in the pose
-    const PatchInfo& pi = m.patches[at.patch];
-    float s, t;
-    pi.patch_coords(at.u, at.v, s, t);
-    double bs[4], ds[4], bt[4], dt[4];
-    rules::bspline_basis(double(s), pi.boundary & 8, pi.boundary & 2, bs, ds);
-    rules::bspline_basis(double(t), pi.boundary & 1, pi.boundary & 4, bt, dt);
-    const float* local = &st.local_cvs[64 * static_cast<size_t>(slot)];  // relative to point 0
-    for (int k = 0; k < 16; ++k) {
-      wDu[k] = ds[k % 4] * bt[k / 4];
-      wDv[k] = bs[k % 4] * dt[k / 4];
-      for (int c = 0; c < 3; ++c) x[3 * k + c] = local[4 * k + c];
-    }
-  } else {
-    DeformerState::ExactBasis b;
-    m.exact_basis(at, st, b);
-    count = b.count;
-    for (int k = 0; k < count; ++k) {
-      wDu[k] = b.wDu[k], wDv[k] = b.wDv[k];
-      for (int c = 0; c < 3; ++c) x[3 * k + c] = b.x[3 * k + c] - b.x[c];
-    }
-  }
+inline bool well_conditioned(const double* wDu, const double* wDv, const double* x, int count) {
   double du[3] = {0, 0, 0}, dv[3] = {0, 0, 0}, gu = 0, gv = 0;
   for (int k = 1; k < count; ++k) {
     const double* d = x + 3 * static_cast<size_t>(k);
@@ -118,6 +94,51 @@ inline bool frame_conditioned(const DeformerState& m, const VertexSite& at, cons
   const double lu = std::sqrt(detail::dot3(du, du)), lv = std::sqrt(detail::dot3(dv, dv));
   const double ln = std::sqrt(detail::dot3(N, N));
   return lu > 0 && lv > 0 && (gu / lu + gv / lv) * lu * lv <= double(kRestMaxConditioning) * ln;
+}
+
+/// The rest verdicts on the limit frame of `site` by rule `rule`: whether it defines a plane with
+/// the rest margin (kRestMinSin2, on the derivatives a pose computes: the float tensor product of
+/// a regular patch for kDirect, the exact basis otherwise) and whether it is well conditioned (on a
+/// regular patch from its B-spline bases over the pose's local points, relative to point 0; else
+/// from the exact basis). The exact basis is evaluated at most once for both.
+inline void rest_rule_verdict(const DeformerState& m, const VertexSite& site, int rule,
+                              const CageState& rest, bool& plane, bool& conditioned) {
+  const VertexSite at = rule == kDirect ? site : rule_site(m, site, rule);
+  const int slot = m.regular_slot[at.patch];
+  float P[3], Du[3], Dv[3], R[3][3];
+  DeformerState::ExactBasis b;
+  if (rule == kDirect && slot >= 0) {
+    m.eval_limit(at, rest, P, Du, Dv);
+  } else {
+    m.exact_basis(at, rest, b);
+    b.evaluate(P, Du, Dv);
+  }
+  plane = rules::rotation_from_derivatives(Du, Dv, R, kRestMinSin2);
+  conditioned = false;
+  if (!plane) return;
+  double wDu[20], wDv[20], x[20 * 3];
+  int count = 16;
+  if (slot >= 0) {
+    const PatchInfo& pi = m.patches[at.patch];
+    float s, t;
+    pi.patch_coords(at.u, at.v, s, t);
+    double bs[4], ds[4], bt[4], dt[4];
+    rules::bspline_basis(double(s), pi.boundary & 8, pi.boundary & 2, bs, ds);
+    rules::bspline_basis(double(t), pi.boundary & 1, pi.boundary & 4, bt, dt);
+    const float* local = &rest.local_cvs[64 * static_cast<size_t>(slot)];
+    for (int k = 0; k < 16; ++k) {
+      wDu[k] = ds[k % 4] * bt[k / 4];
+      wDv[k] = bs[k % 4] * dt[k / 4];
+      for (int c = 0; c < 3; ++c) x[3 * k + c] = local[4 * k + c];
+    }
+  } else {
+    count = b.count;
+    for (int k = 0; k < count; ++k) {
+      wDu[k] = b.wDu[k], wDv[k] = b.wDv[k];
+      for (int c = 0; c < 3; ++c) x[3 * k + c] = b.x[3 * k + c] - b.x[c];
+    }
+  }
+  conditioned = well_conditioned(wDu, wDv, x, count);
 }
 
 }  // namespace
@@ -146,17 +167,15 @@ void DeformerState::exact_basis(const VertexSite& site, const CageState& st, Exa
 }
 
 uint8_t choose_limit_rule(const DeformerState& m, const VertexSite& site, const CageState& rest) {
-  float P[3], Du[3], Dv[3], R[3][3];
-  m.eval_limit(site, rest, P, Du, Dv);
   // The first rule whose frame is well conditioned; where none is (every point of the patch sits
   // on a degenerate piece of surface, as on a face with two distinct vertices, whose derivatives
   // cancel exactly because its points repeat exactly), the first that defines a plane.
   int first_plane = kCageRotation;
   for (int rule = kDirect; rule < kCageRotation; ++rule) {
-    if (!limit_rotation_by(m, site, rest, Du, Dv, rule, kRestMinSin2, R)) continue;
-    if (frame_conditioned(m, rule == kDirect ? site : rule_site(m, site, rule), rest))
-      return static_cast<uint8_t>(rule);
-    if (first_plane == kCageRotation) first_plane = rule;
+    bool plane = false, conditioned = false;
+    rest_rule_verdict(m, site, rule, rest, plane, conditioned);
+    if (conditioned) return static_cast<uint8_t>(rule);
+    if (plane && first_plane == kCageRotation) first_plane = rule;
   }
   return static_cast<uint8_t>(first_plane);
 }

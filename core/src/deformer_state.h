@@ -246,18 +246,7 @@ struct DeformerState {
     }
     ExactBasis b;
     exact_basis(site, st, b);
-    double p[3] = {0, 0, 0}, du[3] = {0, 0, 0}, dv[3] = {0, 0, 0};
-    for (int k = 0; k < b.count; ++k)
-      for (int c = 0; c < 3; ++c) {
-        p[c] += b.wP[k] * b.x[3 * k + c];
-        du[c] += b.wDu[k] * b.x[3 * k + c];
-        dv[c] += b.wDv[k] * b.x[3 * k + c];
-      }
-    for (int c = 0; c < 3; ++c) {
-      P[c] = float(p[c]);
-      Du[c] = float(du[c] * b.corr);
-      Dv[c] = float(dv[c] * b.corr);
-    }
+    b.evaluate(P, Du, Dv);
   }
 
   /// A site's limit basis on its patch, in double: weights of the position and first derivatives
@@ -267,6 +256,22 @@ struct DeformerState {
     double x[20 * 3];  ///< #count by 3 patch points
     int count = 0;
     double corr = 1;  ///< Du = corr sum wDu x
+
+    /// Position and first derivatives: summed in double, then rounded to float.
+    void evaluate(float P[3], float Du[3], float Dv[3]) const {
+      double p[3] = {0, 0, 0}, du[3] = {0, 0, 0}, dv[3] = {0, 0, 0};
+      for (int k = 0; k < count; ++k)
+        for (int c = 0; c < 3; ++c) {
+          p[c] += wP[k] * x[3 * k + c];
+          du[c] += wDu[k] * x[3 * k + c];
+          dv[c] += wDv[k] * x[3 * k + c];
+        }
+      for (int c = 0; c < 3; ++c) {
+        P[c] = float(p[c]);
+        Du[c] = float(du[c] * corr);
+        Dv[c] = float(dv[c] * corr);
+      }
+    }
   };
   void exact_basis(const VertexSite& site, const CageState& st, ExactBasis& b) const;
 };
