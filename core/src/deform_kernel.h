@@ -87,7 +87,8 @@ struct Pose {
   const float* local_cvs =
       nullptr;  ///< #regular*64: 16 control points (x,y,z,0) relative to the origin
   const float* origins = nullptr;  ///< #regular*3
-  const float* corners = nullptr;  ///< #ptex*12 cage sub-quad corners
+  /// #ptex*12 cage sub-quads: corner 0, then the offsets of corners 1, 2, 3 from it
+  const float* corners = nullptr;
   const float* cage = nullptr;     ///< #V*3 cage positions (read by the stencil groups)
 };
 

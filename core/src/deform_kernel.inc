@@ -171,20 +171,20 @@ PTF_INLINE void eval_limit(const Patch& p, const Pose& pose, vf u, vf v, V3& P, 
   Dv = scale(acc_dv, splat(p.scale));
 }
 
-/// Bilinear point and derivatives on a ptex sub-quad of 12 corner coordinates (corner k, component
-/// c at q[3k + c]): floats shared by all lanes, or vf with each lane's own corners (the rule of
-/// rules::bilinear in scalar_rules.h).
+/// Bilinear point and derivatives on a ptex sub-quad of 12 coordinates: its (0,0) corner and the
+/// offsets of corners 1, 2, 3 from it (component c of entry k at q[3k + c]); floats shared by all
+/// lanes, or vf with each lane's own (the rule of rules::bilinear_from_offsets in scalar_rules.h).
 template <class Q>
 PTF_INLINE void bilinear(const Q* q, vf u, vf v, V3& C, V3& Cu, V3& Cv) {
-  const vf w0 = (1.0f - u) * (1.0f - v), w1 = u * (1.0f - v), w2 = u * v, w3 = (1.0f - u) * v;
+  const vf w1 = u * (1.0f - v), w2 = u * v, w3 = (1.0f - u) * v;
   vf* Cc[3] = {&C.x, &C.y, &C.z};
   vf* Cuc[3] = {&Cu.x, &Cu.y, &Cu.z};
   vf* Cvc[3] = {&Cv.x, &Cv.y, &Cv.z};
   for (int c = 0; c < 3; ++c) {
-    const Q a = q[c], b = q[3 + c], d = q[6 + c], e = q[9 + c];
-    *Cc[c] = w0 * a + w1 * b + w2 * d + w3 * e;
-    *Cuc[c] = (1.0f - v) * (b - a) + v * (d - e);
-    *Cvc[c] = (1.0f - u) * (e - a) + u * (d - b);
+    const Q a = q[c], d1 = q[3 + c], d2 = q[6 + c], d3 = q[9 + c];
+    *Cc[c] = a + (w1 * d1 + w2 * d2 + w3 * d3);
+    *Cuc[c] = (1.0f - v) * d1 + v * (d2 - d3);
+    *Cvc[c] = (1.0f - u) * d3 + u * (d2 - d1);
   }
 }
 
@@ -293,24 +293,38 @@ PTF_INLINE void eval_limit_stencil(const Layout& L, const Pose& pose, const Sten
   const int32_t* sv = L.support_vertex + sg.support_begin;
   const float* w = L.stencil_weights + sg.weights;
   const float* x0 = pose.cage + 3 * static_cast<size_t>(sv[0]);
-  V3 p{}, du{}, dv{};
-  for (int j = 1; j < sg.size; ++j, w += static_cast<size_t>(3 * kLanes)) {
-    const float* x = pose.cage + 3 * static_cast<size_t>(sv[j]);
-    const float dx = x[0] - x0[0], dy = x[1] - x0[1], dz = x[2] - x0[2];
-    const vf wp = load(w), wu = load(w + kLanes), wv = load(w + static_cast<size_t>(2 * kLanes));
-    p.x += wp * dx;
-    p.y += wp * dy;
-    p.z += wp * dz;
-    du.x += wu * dx;
-    du.y += wu * dy;
-    du.z += wu * dz;
-    dv.x += wv * dx;
-    dv.y += wv * dy;
-    dv.z += wv * dz;
+  // Float sums over blocks of kBlock terms, the blocks' totals summed in double: a valence-N
+  // support has 2N+8 terms, and one float accumulator over all of them lets rounding grow with
+  // N (catmark_pole360: 8.8e-6 of the diagonal under a rigid motion, 1.2e-6 with this).
+  constexpr int kBlock = 32;
+  double acc[9][kLanes] = {};
+  for (int j0 = 1; j0 < sg.size; j0 += kBlock) {
+    const int j1 = sg.size - j0 < kBlock ? sg.size : j0 + kBlock;
+    V3 p{}, du{}, dv{};
+    for (int j = j0; j < j1; ++j, w += static_cast<size_t>(3 * kLanes)) {
+      const float* x = pose.cage + 3 * static_cast<size_t>(sv[j]);
+      const float dx = x[0] - x0[0], dy = x[1] - x0[1], dz = x[2] - x0[2];
+      const vf wp = load(w), wu = load(w + kLanes), wv = load(w + static_cast<size_t>(2 * kLanes));
+      p.x += wp * dx;
+      p.y += wp * dy;
+      p.z += wp * dz;
+      du.x += wu * dx;
+      du.y += wu * dy;
+      du.z += wu * dz;
+      dv.x += wv * dx;
+      dv.y += wv * dy;
+      dv.z += wv * dz;
+    }
+    const vf part[9] = {p.x, p.y, p.z, du.x, du.y, du.z, dv.x, dv.y, dv.z};
+    for (int k = 0; k < 9; ++k)
+      for (int l = 0; l < kLanes; ++l) acc[k][l] += part[k][l];
   }
-  P = {p.x + x0[0], p.y + x0[1], p.z + x0[2]};
-  Du = du;
-  Dv = dv;
+  vf sum[9];
+  for (int k = 0; k < 9; ++k)
+    for (int l = 0; l < kLanes; ++l) sum[k][l] = static_cast<float>(acc[k][l]);
+  P = {sum[0] + x0[0], sum[1] + x0[1], sum[2] + x0[2]};
+  Du = {sum[3], sum[4], sum[5]};
+  Dv = {sum[6], sum[7], sum[8]};
 }
 
 /// A group's limit point and derivatives: from its patch's shared control points, its stencils,

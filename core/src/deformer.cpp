@@ -35,7 +35,8 @@ struct Deformer::Impl : DeformerState {};
 
 namespace {
 
-/// The cage's ptex sub-quad corners of a pose: #ptex*12 floats.
+/// The cage's ptex sub-quads of a pose: #ptex*12 floats, per sub-quad its (0,0) corner and the
+/// offsets of the other three from it, taken in double (kernel::Pose::corners).
 void ptex_corners(const LimitSurface& surface, const float* cage_P, std::vector<float>& out) {
   const int n = surface.ptex_face_count();
   out.resize(static_cast<size_t>(n) * 12);
@@ -43,9 +44,11 @@ void ptex_corners(const LimitSurface& surface, const float* cage_P, std::vector<
     double q[4][3];
     for (int p = r.begin(); p < r.end(); ++p) {
       surface.cage_quad_corners(cage_P, p, q);
-      for (int k = 0; k < 4; ++k)
-        for (int c = 0; c < 3; ++c)
-          out[12 * static_cast<size_t>(p) + 3 * static_cast<size_t>(k) + c] = float(q[k][c]);
+      float* o = out.data() + 12 * static_cast<size_t>(p);
+      for (int c = 0; c < 3; ++c) {
+        o[c] = float(q[0][c]);
+        for (int k = 1; k < 4; ++k) o[3 * k + c] = float(q[k][c] - q[0][c]);
+      }
     }
   });
 }

@@ -23,18 +23,19 @@ namespace {
 
 /// The cage's bilinear point and derivatives on a ptex sub-quad given as 12 floats.
 inline void eval_cage(const float* q, float u, float v, float C[3], float Cu[3], float Cv[3]) {
-  rules::bilinear(q, q + 3, q + 6, q + 9, u, v, C, Cu, Cv);
+  rules::bilinear_from_offsets(q, q + 3, q + 6, q + 9, u, v, C, Cu, Cv);
 }
 
 /// eval_cage's point alone (same arithmetic, so the same result).
 inline void cage_point(const float* q, float u, float v, float C[3]) {
-  rules::bilinear(q, q + 3, q + 6, q + 9, u, v, C);
+  rules::bilinear_from_offsets(q, q + 3, q + 6, q + 9, u, v, C);
 }
 
 /// Sub-quad Newell normal fallback for a cage frame whose bilinear derivatives degenerate.
 inline bool cage_rotation_fallback(const float* q, float R[3][3]) {
-  double corners[4][3], fallback[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
-  for (int k = 0; k < 4; ++k)
+  // The Newell normal and the edges are translation-invariant: corner 0 at the origin.
+  double corners[4][3] = {}, fallback[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+  for (int k = 1; k < 4; ++k)
     for (int c = 0; c < 3; ++c) corners[k][c] = q[3 * k + c];
   SurfaceSample s{};
   Frame f;

@@ -62,7 +62,8 @@ struct CageState {
   const float* cage = nullptr;  ///< #V*3 the pose's cage positions (the caller's, while in use)
   std::vector<double> cp;       ///< the patches' points (DeformerState::patch_cvs numbering; only
                                 ///< those of pose_cvs are computed)
-  std::vector<float> corners;   ///< #ptex*12 cage sub-quad corners
+  std::vector<float>
+      corners;  ///< #ptex*12 sub-quads: corner 0 and the offsets of corners 1-3 (kernel::Pose)
   /// Per regular patch in use: its 16 control points relative to the patch's first one, in float.
   /// Patches deep in an isolated region span 2^-8 of a face; relative coordinates keep their
   /// derivatives exact in float where absolute ones would not.

@@ -53,6 +53,20 @@ inline void bilinear(const T q0[3], const T q1[3], const T q2[3], const T q3[3],
   }
 }
 
+/// rules::bilinear for a sub-quad stored as its (0,0) corner q0 and the other corners' offsets from
+/// it, d1 = q1 - q0, d2 = q2 - q0, d3 = q3 - q0 (the deformer's pose layout). The offsets of a
+/// small face far from the origin keep their relative precision in float, where absolute corners
+/// would carry the rounding of their magnitude into the derivatives (and so into the frame).
+template <class T>
+inline void bilinear_from_offsets(const T q0[3], const T d1[3], const T d2[3], const T d3[3], T u,
+                                  T v, T C[3], T Cu[3] = nullptr, T Cv[3] = nullptr) {
+  for (int c = 0; c < 3; ++c) {
+    C[c] = q0[c] + (u * (1 - v) * d1[c] + u * v * d2[c] + (1 - u) * v * d3[c]);
+    if (Cu) Cu[c] = (1 - v) * d1[c] + v * (d2[c] - d3[c]);
+    if (Cv) Cv[c] = (1 - u) * d3[c] + u * (d2[c] - d1[c]);
+  }
+}
+
 /// Whether derivatives of squared lengths lu2, lv2 whose cross product has squared length ln2
 /// define a plane: neither vanishes and sin^2 of their angle exceeds min_sin2.
 template <class T>

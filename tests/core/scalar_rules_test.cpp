@@ -69,6 +69,27 @@ TEST(ScalarRules, BilinearInterpolatesTheCorners) {
   }
 }
 
+TEST(ScalarRules, BilinearFromOffsetsIsTheBilinearMap) {
+  // A small sub-quad far from the origin, as the deformer's pose stores it: corner 0 and the
+  // offsets of the others. Same map as rules::bilinear on the absolute corners.
+  const double q[4][3] = {
+      {100, -50, 20}, {100.002, -50, 20.001}, {100.002, -49.997, 20}, {100, -49.997, 20.002}};
+  double d[4][3];
+  for (int k = 0; k < 4; ++k)
+    for (int c = 0; c < 3; ++c) d[k][c] = q[k][c] - q[0][c];
+  for (double u : {0.0, 0.3, 1.0})
+    for (double v : {0.0, 0.7, 1.0}) {
+      double C[3], Cu[3], Cv[3], E[3], Eu[3], Ev[3];
+      rules::bilinear(q[0], q[1], q[2], q[3], u, v, C, Cu, Cv);
+      rules::bilinear_from_offsets(q[0], d[1], d[2], d[3], u, v, E, Eu, Ev);
+      for (int c = 0; c < 3; ++c) {
+        EXPECT_NEAR(E[c], C[c], 1e-12);
+        EXPECT_NEAR(Eu[c], Cu[c], 1e-9);  // the absolute corners' own rounding, 1e-14 / 1e-3
+        EXPECT_NEAR(Ev[c], Cv[c], 1e-9);
+      }
+    }
+}
+
 TEST(ScalarRules, RotationIsOrthonormalRightHandedAlongDu) {
   const double Du[3] = {2, 0.5, 0.1}, Dv[3] = {0.3, 1.5, -0.2};
   double R[3][3];

@@ -202,8 +202,9 @@ TEST_P(ShapeSuite, BindsAndDeformsAsOpenSubdivMeansIt) {
     d.deform(in, out);
     const double floor = test::max_distance(out, skin) / diag;
     EXPECT_LT(rest, kRestTolerance) << frame_type_name(type);
-    // Beyond 1e-5 only where the input's rounding alone moves the skin about as far.
-    EXPECT_LT(rigid, std::max(kRigidTolerance, 2 * floor))
+    // 1e-5 on every shape, the floor included (catmark_bishop's is 7.6e-6): the deformer adds
+    // little rounding of its own to the input's.
+    EXPECT_LT(rigid, kRigidTolerance)
         << frame_type_name(type) << ", input-rounding floor " << floor;
     row.rest = std::max(row.rest, rest);
     row.rigid = std::max(row.rigid, rigid);
