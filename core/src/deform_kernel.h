@@ -89,7 +89,7 @@ struct Pose {
   const float* origins = nullptr;  ///< #regular*3
   /// #ptex*12 cage sub-quads: corner 0, then the offsets of corners 1, 2, 3 from it
   const float* corners = nullptr;
-  const float* cage = nullptr;     ///< #V*3 cage positions (read by the stencil groups)
+  const float* cage = nullptr;  ///< #V*3 cage positions (read by the stencil groups)
 };
 
 /// Per-call inputs, indexed by skin vertex.
