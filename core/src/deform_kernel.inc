@@ -46,10 +46,22 @@ PTF_INLINE vf vmin(vf a, vf b) {
 PTF_INLINE vf vmax(vf a, vf b) {
   return select(a > b, a, b);
 }
+/// Lane bit l set where lane l of `mask` is set. Every mask here is a comparison's result or a
+/// combination of them (each lane all ones or zero), so its sign bits are its lanes: one movemask
+/// (a loop over the lanes extracted each one, a fifth of the kernel's time on a regular cage).
 PTF_INLINE uint32_t bits(vi mask) {
+#if defined(__AVX__)
+  return static_cast<uint32_t>(_mm256_movemask_ps(reinterpret_cast<__m256>(mask)));
+#elif defined(__SSE__)
+  __m128 lo, hi;
+  std::memcpy(&lo, &mask, 16);
+  std::memcpy(&hi, reinterpret_cast<const char*>(&mask) + 16, 16);
+  return static_cast<uint32_t>(_mm_movemask_ps(lo) | _mm_movemask_ps(hi) << 4);
+#else
   uint32_t m = 0;
   for (int l = 0; l < kLanes; ++l) m |= (mask[l] ? 1u : 0u) << l;
   return m;
+#endif
 }
 
 /// IEEE square root per lane (exactly rounded, like std::sqrt).
