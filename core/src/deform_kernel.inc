@@ -501,17 +501,19 @@ size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, si
                         (nondirect & r_limit) | (newell & r_cage));
     const vf u = load(L.u + slot), v = load(L.v + slot);
 
-    V3 xl{}, xc, Cu, Cv;
+    V3 xl{}, xc{}, Cu{}, Cv{};
     Rot Rl{}, Rc{};
     const bool need_limit = bits(valid & ~defer & (r_limit | ~t_cage)) != 0;
     const bool need_cage_rotation = bits(valid & ~defer & r_cage) != 0;
+    // LIMIT lanes (t = r = 0) read nothing of the cage.
+    const bool need_cage = need_cage_rotation || bits(valid & ~defer & ~t_limit) != 0;
     if (need_limit) {
       V3 Du, Dv;
       group_limit(L, pose, grp, lanes, u, v, xl, Du, Dv);
       const vi ok = rotation_from_derivatives(Du, Dv, Rl);
       defer |= valid & r_limit & ~ok;
     }
-    group_cage(L, pose, grp, lanes, u, v, xc, Cu, Cv);
+    if (need_cage) group_cage(L, pose, grp, lanes, u, v, xc, Cu, Cv);
     if (need_cage_rotation) {
       const vi ok = rotation_from_derivatives(Cu, Cv, Rc);
       defer |= valid & r_cage & ~ok;

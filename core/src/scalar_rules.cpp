@@ -15,9 +15,10 @@ void check_unit_weights(Span<const float> w, size_t n, const char* what) {
   // weights every frame. Small ones stay on the calling thread (a task costs more than they do).
   constexpr size_t kGrain = size_t(1) << 16;
   const auto range_ok = [&](size_t begin, size_t end) {
-    bool ok = true;
-    for (size_t i = begin; i < end; ++i) ok &= is_unit_weight(w[i]);
-    return ok;
+    // Bitwise, not is_unit_weight's &&: a short-circuit keeps the compiler from vectorising.
+    int ok = 1;
+    for (size_t i = begin; i < end; ++i) ok &= int(w[i] >= 0.0f) & int(w[i] <= 1.0f);
+    return ok != 0;
   };
   const bool all_ok = n <= kGrain ? range_ok(0, n)
                                   : tbb::parallel_reduce(
