@@ -19,6 +19,7 @@
 #include <cstring>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 
 #include "deform_kernel.h"
@@ -31,7 +32,23 @@
 
 namespace ptf {
 
-struct Deformer::Impl : DeformerState {};
+struct Deformer::Impl : DeformerState {
+  /// The table's default weights when every vertex has the same (a frame type bound for the whole
+  /// skin, the modifier's usual case): deforms then splat them instead of gathering #N of each.
+  std::optional<float> uniform_t, uniform_r;
+};
+
+namespace {
+
+/// The common value of w, or none when it has two.
+std::optional<float> common_value(const std::vector<float>& w) {
+  if (w.empty()) return std::nullopt;
+  for (const float x : w)
+    if (x != w[0]) return std::nullopt;
+  return w[0];
+}
+
+}  // namespace
 
 namespace {
 
@@ -102,6 +119,8 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table,
   check_same_topology(t.rest_cage().topology, surface->topology());
   m.surface = std::move(surface);
   m.build(t);
+  m.uniform_t = common_value(t.translation_weights());
+  m.uniform_r = common_value(t.rotation_weights());
 }
 
 Deformer::~Deformer() = default;
@@ -201,14 +220,20 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
   k.skin = skin;
   k.offset_src = in.offsets == OffsetSource::Bind ? t.rest_skin().data() : skin;
   k.offsets_from_bind = k.offset_src == t.rest_skin().data();
+  // Per vertex: the caller's arrays, else one uniform value (the caller's, or the table's where
+  // all its vertices share one), else the table's arrays.
+  const std::optional<float> uniform_t =
+      in.uniform_translation_weight ? in.uniform_translation_weight : m.uniform_t;
+  const std::optional<float> uniform_r =
+      in.uniform_rotation_weight ? in.uniform_rotation_weight : m.uniform_r;
   k.translation = !in.translation_weights.empty() ? in.translation_weights.data
-                  : in.uniform_translation_weight ? nullptr
+                  : uniform_t                     ? nullptr
                                                   : t.translation_weights().data();
   k.rotation = !in.rotation_weights.empty() ? in.rotation_weights.data
-               : in.uniform_rotation_weight ? nullptr
+               : uniform_r                  ? nullptr
                                             : t.rotation_weights().data();
-  k.uniform_translation = in.uniform_translation_weight.value_or(0.0f);
-  k.uniform_rotation = in.uniform_rotation_weight.value_or(0.0f);
+  k.uniform_translation = uniform_t.value_or(0.0f);
+  k.uniform_rotation = uniform_r.value_or(0.0f);
   k.influence = in.influence.empty() ? nullptr : in.influence.data;
   k.strength = in.strength;
   k.out = out.data;
