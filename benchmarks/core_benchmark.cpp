@@ -208,14 +208,17 @@ std::vector<float> placed_skin(const ptf::Cage& cage, size_t count, bool near_ex
   return P;
 }
 
-/// A pose of the modifier's default: one uniform weight for every vertex (no weight arrays read
-/// or validated), offsets from the bind-time skin, POLY_TRANSLATION.
-ptf::DeformInputs uniform_pose(const std::vector<float>& skin, const std::vector<float>& posed) {
+/// A pose of the modifier's default: one frame type for every vertex (no weight arrays read or
+/// validated, as when the binding's default weights are one frame type), offsets from the
+/// bind-time skin; POLY_TRANSLATION unless told.
+ptf::DeformInputs uniform_pose(const std::vector<float>& skin, const std::vector<float>& posed,
+                               ptf::FrameType type = ptf::FrameType::PolyTranslation) {
   ptf::DeformInputs in;
   in.cage_positions = posed;
   in.skin_positions = skin;
-  in.uniform_translation_weight = 1.0f;
-  in.uniform_rotation_weight = 0.0f;
+  const ptf::FrameWeights w = ptf::frame_type_weights(type);
+  in.uniform_translation_weight = w.translation;
+  in.uniform_rotation_weight = w.rotation;
   in.offsets = ptf::OffsetSource::Bind;
   return in;
 }
@@ -329,18 +332,20 @@ void BM_Deform(benchmark::State& state, const BenchCage* c, size_t n, int thread
                  b.deformer->kernel_isa());
 }
 
-void BM_DeformUniform(benchmark::State& state, const BenchCage* c, size_t n, int threads) {
+void BM_DeformUniform(benchmark::State& state, const BenchCage* c, size_t n, int threads,
+                      ptf::FrameType type) {
   Bound& b = bound(*c, n);
   const std::vector<float> posed = posed_cage(c->cage);
   std::vector<float> out(3 * n);
-  const ptf::DeformInputs in = uniform_pose(b.skin, posed);
+  const ptf::DeformInputs in = uniform_pose(b.skin, posed, type);
   tbb::task_arena arena(threads);
   for (auto _ : state) arena.execute([&] { b.deformer->deform(in, out); });
   per_vertex(state, n);
   const ptf::DeformerStats st = b.deformer->stats();
   state.counters["stencil_share"] = double(st.stencil_vertices) / double(st.bound_vertices);
   state.counters["runtime_bytes_per_vertex"] = double(st.runtime_bytes) / double(st.bound_vertices);
-  state.SetLabel(c->name + " cage, uniform POLY_TRANSLATION, " + b.deformer->kernel_isa());
+  state.SetLabel(c->name + " cage, uniform " + ptf::frame_type_name(type) + ", " +
+                 b.deformer->kernel_isa());
 }
 
 /// BM_DeformUniform with the caches flushed before every pose (64 MB written, untimed): what a
@@ -406,11 +411,13 @@ void register_all() {
   for (const BenchCage& c : cages())
     for (size_t n : c.torus ? torus_sizes : real_sizes)
       for (int t : {1, 2}) {
-        benchmark::RegisterBenchmark(args_name("BM_DeformUniform", c, n, t).c_str(),
-                                     BM_DeformUniform, &c, n, t)
-            ->Unit(benchmark::kMillisecond)
-            ->MinTime(0.2)
-            ->UseRealTime();
+        for (int type : {2, 0, 1})  // POLY_TRANSLATION first: the figures quoted as the default
+          benchmark::RegisterBenchmark(
+              (args_name("BM_DeformUniform", c, n, t) + "/type:" + std::to_string(type)).c_str(),
+              BM_DeformUniform, &c, n, t, static_cast<ptf::FrameType>(type))
+              ->Unit(benchmark::kMillisecond)
+              ->MinTime(0.2)
+              ->UseRealTime();
         benchmark::RegisterBenchmark(args_name("BM_DeformUniformCold", c, n, t).c_str(),
                                      BM_DeformUniformCold, &c, n, t)
             ->Unit(benchmark::kMillisecond)

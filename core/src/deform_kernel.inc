@@ -472,11 +472,27 @@ PTF_INLINE void write_lanes(const Inputs& in, const int32_t* vertex, uint32_t wr
   }
 }
 
-size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, size_t g1,
-              int32_t* deferred) {
-  size_t n_deferred = 0;
+/// The frame type of a group whose lanes all have one pure pair of weights (t, r), or kNone. A
+/// pure group's lane masks are constants and what its type does not read is compiled out; a
+/// deform with uniform weights (the modifier's usual case: a frame type bound for the whole skin)
+/// runs every group so, and one with weight arrays each group whose lanes agree, with the same
+/// instructions: equal weights give bit-identical results either way.
+enum class Uniform { kNone, kPoly, kLimit, kPolyTranslation };
+
+/// A frame type as a value the dispatch below can pass to a generic lambda.
+template <Uniform k>
+struct TypeTag {
+  static constexpr Uniform value = k;
+};
+
+/// Deforms group g with weights t, r (read only for kNone), appending the slots it cannot finish.
+template <Uniform kType>
+PTF_INLINE void deform_group(const Layout& L, const Pose& pose, const Inputs& in, size_t g, vf t_in,
+                             vf r_in, int32_t* deferred, size_t& n_deferred) {
+  constexpr bool kPoly = kType == Uniform::kPoly, kLimit = kType == Uniform::kLimit,
+                 kAny = kType == Uniform::kNone;
   const vi lane_index = {0, 1, 2, 3, 4, 5, 6, 7};
-  for (size_t g = g0; g < g1; ++g) {
+  {
     const Group& grp = L.groups[g];
     const size_t slot = static_cast<size_t>(kLanes) * g;
     const int32_t* vertex = L.vertex + slot;
@@ -484,12 +500,16 @@ size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, si
     const vi valid = lane_index < grp.count;
     if (grp.stencil < 0 && !mixed && L.patches[grp.patch].regular < 0) {
       for (int l = 0; l < grp.count; ++l) deferred[n_deferred++] = static_cast<int32_t>(slot) + l;
-      continue;
+      return;
     }
     MixedLanes lanes;
     if (mixed) lanes = mixed_lanes(L, pose, slot);
-    const vf t = in.translation ? gather(in.translation, vertex) : splat(in.uniform_translation);
-    const vf r = in.rotation ? gather(in.rotation, vertex) : splat(in.uniform_rotation);
+    const vf t = !kAny            ? splat(kLimit ? 0.0f : 1.0f)
+                 : in.translation ? gather(in.translation, vertex)
+                                  : splat(in.uniform_translation);
+    const vf r = !kAny         ? splat(kPoly ? 1.0f : 0.0f)
+                 : in.rotation ? gather(in.rotation, vertex)
+                               : splat(in.uniform_rotation);
     const vi r_limit = r == 0.0f, r_cage = r == 1.0f;
     const vi t_limit = t == 0.0f, t_cage = t == 1.0f;
     // Deferred: fractional rotation weights (quaternion blend), lanes on Gregory patches, and
@@ -503,49 +523,113 @@ size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, si
 
     V3 xl{}, xc{}, Cu{}, Cv{};
     Rot Rl{}, Rc{};
-    const bool need_limit = bits(valid & ~defer & (r_limit | ~t_cage)) != 0;
-    const bool need_cage_rotation = bits(valid & ~defer & r_cage) != 0;
+    const bool need_limit = !kPoly && (!kAny || bits(valid & ~defer & (r_limit | ~t_cage)) != 0);
+    const bool need_cage_rotation = kPoly || (kAny && bits(valid & ~defer & r_cage) != 0);
     // LIMIT lanes (t = r = 0) read nothing of the cage.
-    const bool need_cage = need_cage_rotation || bits(valid & ~defer & ~t_limit) != 0;
+    const bool need_cage =
+        !kLimit && (!kAny || need_cage_rotation || bits(valid & ~defer & ~t_limit) != 0);
     if (need_limit) {
       V3 Du, Dv;
       group_limit(L, pose, grp, lanes, u, v, xl, Du, Dv);
       const vi ok = rotation_from_derivatives(Du, Dv, Rl);
-      defer |= valid & r_limit & ~ok;
+      defer |= valid & (kAny ? r_limit : ~vi{}) & ~ok;
     }
     if (need_cage) group_cage(L, pose, grp, lanes, u, v, xc, Cu, Cv);
     if (need_cage_rotation) {
       const vi ok = rotation_from_derivatives(Cu, Cv, Rc);
-      defer |= valid & r_cage & ~ok;
+      defer |= valid & (kAny ? r_cage : ~vi{}) & ~ok;
     }
     const uint32_t defer_bits = bits(defer);
     if ((bits(valid) & ~defer_bits) != 0) {
-      const Rot R =
-          need_cage_rotation
-              ? (need_limit ? Rot{select3(r_limit, Rl.t, Rc.t), select3(r_limit, Rl.b, Rc.b),
-                                  select3(r_limit, Rl.n, Rc.n)}
-                            : Rc)
-              : Rl;
-      // Rest frame of the lane's type; planes of the other type are only read when a group mixes.
-      LaneTypes ty;
-      ty.t = t;
-      ty.r_limit = r_limit;
-      ty.t_limit = t_limit;
-      ty.t_cage = t_cage;
-      ty.limit_lanes = bits(valid & r_limit);
-      ty.cage_lanes = bits(valid & r_cage);
-      ty.any_t_not_cage = bits(valid & ~t_cage) != 0;
-      ty.any_t_not_limit = bits(valid & ~t_limit) != 0;
-      const V3 x_now = ty.lerp(xl, xc);
-      const V3 off = rest_offsets(L, in, slot, vertex, ty);
-      const V3 moved = apply(R, off);
+      V3 moved, x_now;
+      if constexpr (!kAny) {
+        // One pure type: its rotation, its translation and its precomputed offsets, no masks.
+        const Rot& R = kPoly ? Rc : Rl;
+        x_now = kLimit ? xl : xc;
+        V3 off;
+        if (in.offsets_from_bind) {
+          off = load3(L.bind_offsets, L.stride, kPoly ? kOffCC : kLimit ? kOffLL : kOffLC, slot);
+        } else {
+          LaneTypes ty;
+          ty.t = t;
+          ty.r_limit = r_limit;
+          ty.t_limit = t_limit;
+          ty.t_cage = t_cage;
+          ty.limit_lanes = kPoly ? 0u : bits(valid);
+          ty.cage_lanes = kPoly ? bits(valid) : 0u;
+          ty.any_t_not_cage = kLimit;
+          ty.any_t_not_limit = !kLimit;
+          off = rest_offsets(L, in, slot, vertex, ty);
+        }
+        moved = apply(R, off);
+      } else {
+        const Rot R =
+            need_cage_rotation
+                ? (need_limit ? Rot{select3(r_limit, Rl.t, Rc.t), select3(r_limit, Rl.b, Rc.b),
+                                    select3(r_limit, Rl.n, Rc.n)}
+                              : Rc)
+                : Rl;
+        // Rest frame of the lane's type; planes of the other type are only read when a group
+        // mixes.
+        LaneTypes ty;
+        ty.t = t;
+        ty.r_limit = r_limit;
+        ty.t_limit = t_limit;
+        ty.t_cage = t_cage;
+        ty.limit_lanes = bits(valid & r_limit);
+        ty.cage_lanes = bits(valid & r_cage);
+        ty.any_t_not_cage = bits(valid & ~t_cage) != 0;
+        ty.any_t_not_limit = bits(valid & ~t_limit) != 0;
+        x_now = ty.lerp(xl, xc);
+        const V3 off = rest_offsets(L, in, slot, vertex, ty);
+        moved = apply(R, off);
+      }
       write_lanes(in, vertex, bits(valid) & ~defer_bits, valid,
                   V3{moved.x + x_now.x, moved.y + x_now.y, moved.z + x_now.z});
     }
     for (int l = 0; l < kLanes; ++l)
       if (defer_bits >> l & 1u) deferred[n_deferred++] = static_cast<int32_t>(slot) + l;
   }
-  return n_deferred;
+}
+
+size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, size_t g1,
+              int32_t* deferred) {
+  size_t n = 0;
+  if (!in.translation && !in.rotation) {
+    const float t = in.uniform_translation, r = in.uniform_rotation;
+    const vf tv = splat(t), rv = splat(r);
+    auto run = [&](auto type) {
+      for (size_t g = g0; g < g1; ++g)
+        deform_group<decltype(type)::value>(L, pose, in, g, tv, rv, deferred, n);
+    };
+    if (t == 1.0f && r == 1.0f)
+      run(TypeTag<Uniform::kPoly>{});
+    else if (t == 0.0f && r == 0.0f)
+      run(TypeTag<Uniform::kLimit>{});
+    else if (t == 1.0f && r == 0.0f)
+      run(TypeTag<Uniform::kPolyTranslation>{});
+    else
+      run(TypeTag<Uniform::kNone>{});
+    return n;
+  }
+  const vi lane_index = {0, 1, 2, 3, 4, 5, 6, 7};
+  for (size_t g = g0; g < g1; ++g) {
+    const int32_t* vertex = L.vertex + static_cast<size_t>(kLanes) * g;
+    const vf t = in.translation ? gather(in.translation, vertex) : splat(in.uniform_translation);
+    const vf r = in.rotation ? gather(in.rotation, vertex) : splat(in.uniform_rotation);
+    const uint32_t valid = bits(lane_index < L.groups[g].count);
+    const uint32_t t1 = bits(t == 1.0f) & valid, r1 = bits(r == 1.0f) & valid;
+    const uint32_t t0 = bits(t == 0.0f) & valid, r0 = bits(r == 0.0f) & valid;
+    if (t1 == valid && r1 == valid)
+      deform_group<Uniform::kPoly>(L, pose, in, g, t, r, deferred, n);
+    else if (t0 == valid && r0 == valid)
+      deform_group<Uniform::kLimit>(L, pose, in, g, t, r, deferred, n);
+    else if (t1 == valid && r0 == valid)
+      deform_group<Uniform::kPolyTranslation>(L, pose, in, g, t, r, deferred, n);
+    else
+      deform_group<Uniform::kNone>(L, pose, in, g, t, r, deferred, n);
+  }
+  return n;
 }
 
 void frames(const Layout& L, const Pose& pose, size_t g0, size_t g1, GroupFrames* out) {
