@@ -344,6 +344,8 @@ void BM_DeformUniform(benchmark::State& state, const BenchCage* c, size_t n, int
   const ptf::DeformerStats st = b.deformer->stats();
   state.counters["stencil_share"] = double(st.stencil_vertices) / double(st.bound_vertices);
   state.counters["runtime_bytes_per_vertex"] = double(st.runtime_bytes) / double(st.bound_vertices);
+  state.counters["pose_points"] = double(st.pose_points);
+  state.counters["pose_weights"] = double(st.pose_weights);
   state.SetLabel(c->name + " cage, uniform " + ptf::frame_type_name(type) + ", " +
                  b.deformer->kernel_isa());
 }
