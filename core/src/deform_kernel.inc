@@ -492,104 +492,102 @@ PTF_INLINE void deform_group(const Layout& L, const Pose& pose, const Inputs& in
   constexpr bool kPoly = kType == Uniform::kPoly, kLimit = kType == Uniform::kLimit,
                  kAny = kType == Uniform::kNone;
   const vi lane_index = {0, 1, 2, 3, 4, 5, 6, 7};
-  {
-    const Group& grp = L.groups[g];
-    const size_t slot = static_cast<size_t>(kLanes) * g;
-    const int32_t* vertex = L.vertex + slot;
-    const bool mixed = grp.patch < 0 && grp.stencil < 0;
-    const vi valid = lane_index < grp.count;
-    if (grp.stencil < 0 && !mixed && L.patches[grp.patch].regular < 0) {
-      for (int l = 0; l < grp.count; ++l) deferred[n_deferred++] = static_cast<int32_t>(slot) + l;
-      return;
-    }
-    MixedLanes lanes;
-    if (mixed) lanes = mixed_lanes(L, pose, slot);
-    const vf t = !kAny            ? splat(kLimit ? 0.0f : 1.0f)
-                 : in.translation ? gather(in.translation, vertex)
-                                  : splat(in.uniform_translation);
-    const vf r = !kAny         ? splat(kPoly ? 1.0f : 0.0f)
-                 : in.rotation ? gather(in.rotation, vertex)
-                               : splat(in.uniform_rotation);
-    const vi r_limit = r == 0.0f, r_cage = r == 1.0f;
-    const vi t_limit = t == 0.0f, t_cage = t == 1.0f;
-    // Deferred: fractional rotation weights (quaternion blend), lanes on Gregory patches, and
-    // lanes that need a limit or cage rotation whose rest rule is a fallback.
-    const vi lane_bit = {1, 2, 4, 8, 16, 32, 64, 128};
-    const vi nondirect = (lane_bit & static_cast<int32_t>(L.group_nondirect[g])) != 0;
-    const vi newell = (lane_bit & static_cast<int32_t>(L.group_cage_newell[g])) != 0;
-    vi defer = valid & (~(r_limit | r_cage) | (mixed ? lanes.irregular : vi{}) |
-                        (nondirect & r_limit) | (newell & r_cage));
-    const vf u = load(L.u + slot), v = load(L.v + slot);
+  const Group& grp = L.groups[g];
+  const size_t slot = static_cast<size_t>(kLanes) * g;
+  const int32_t* vertex = L.vertex + slot;
+  const bool mixed = grp.patch < 0 && grp.stencil < 0;
+  const vi valid = lane_index < grp.count;
+  if (grp.stencil < 0 && !mixed && L.patches[grp.patch].regular < 0) {
+    for (int l = 0; l < grp.count; ++l) deferred[n_deferred++] = static_cast<int32_t>(slot) + l;
+    return;
+  }
+  MixedLanes lanes;
+  if (mixed) lanes = mixed_lanes(L, pose, slot);
+  const vf t = !kAny            ? splat(kLimit ? 0.0f : 1.0f)
+               : in.translation ? gather(in.translation, vertex)
+                                : splat(in.uniform_translation);
+  const vf r = !kAny         ? splat(kPoly ? 1.0f : 0.0f)
+               : in.rotation ? gather(in.rotation, vertex)
+                             : splat(in.uniform_rotation);
+  const vi r_limit = r == 0.0f, r_cage = r == 1.0f;
+  const vi t_limit = t == 0.0f, t_cage = t == 1.0f;
+  // Deferred: fractional rotation weights (quaternion blend), lanes on Gregory patches, and
+  // lanes that need a limit or cage rotation whose rest rule is a fallback.
+  const vi lane_bit = {1, 2, 4, 8, 16, 32, 64, 128};
+  const vi nondirect = (lane_bit & static_cast<int32_t>(L.group_nondirect[g])) != 0;
+  const vi newell = (lane_bit & static_cast<int32_t>(L.group_cage_newell[g])) != 0;
+  vi defer = valid & (~(r_limit | r_cage) | (mixed ? lanes.irregular : vi{}) |
+                      (nondirect & r_limit) | (newell & r_cage));
+  const vf u = load(L.u + slot), v = load(L.v + slot);
 
-    V3 xl{}, xc{}, Cu{}, Cv{};
-    Rot Rl{}, Rc{};
-    const bool need_limit = !kPoly && (!kAny || bits(valid & ~defer & (r_limit | ~t_cage)) != 0);
-    const bool need_cage_rotation = kPoly || (kAny && bits(valid & ~defer & r_cage) != 0);
-    // LIMIT lanes (t = r = 0) read nothing of the cage.
-    const bool need_cage =
-        !kLimit && (!kAny || need_cage_rotation || bits(valid & ~defer & ~t_limit) != 0);
-    if (need_limit) {
-      V3 Du, Dv;
-      group_limit(L, pose, grp, lanes, u, v, xl, Du, Dv);
-      const vi ok = rotation_from_derivatives(Du, Dv, Rl);
-      defer |= valid & (kAny ? r_limit : ~vi{}) & ~ok;
-    }
-    if (need_cage) group_cage(L, pose, grp, lanes, u, v, xc, Cu, Cv);
-    if (need_cage_rotation) {
-      const vi ok = rotation_from_derivatives(Cu, Cv, Rc);
-      defer |= valid & (kAny ? r_cage : ~vi{}) & ~ok;
-    }
-    const uint32_t defer_bits = bits(defer);
-    if ((bits(valid) & ~defer_bits) != 0) {
-      V3 moved, x_now;
-      if constexpr (!kAny) {
-        // One pure type: its rotation, its translation and its precomputed offsets, no masks.
-        const Rot& R = kPoly ? Rc : Rl;
-        x_now = kLimit ? xl : xc;
-        V3 off;
-        if (in.offsets_from_bind) {
-          off = load3(L.bind_offsets, L.stride, kPoly ? kOffCC : kLimit ? kOffLL : kOffLC, slot);
-        } else {
-          LaneTypes ty;
-          ty.t = t;
-          ty.r_limit = r_limit;
-          ty.t_limit = t_limit;
-          ty.t_cage = t_cage;
-          ty.limit_lanes = kPoly ? 0u : bits(valid);
-          ty.cage_lanes = kPoly ? bits(valid) : 0u;
-          ty.any_t_not_cage = kLimit;
-          ty.any_t_not_limit = !kLimit;
-          off = rest_offsets(L, in, slot, vertex, ty);
-        }
-        moved = apply(R, off);
+  V3 xl{}, xc{}, Cu{}, Cv{};
+  Rot Rl{}, Rc{};
+  const bool need_limit = !kPoly && (!kAny || bits(valid & ~defer & (r_limit | ~t_cage)) != 0);
+  const bool need_cage_rotation = kPoly || (kAny && bits(valid & ~defer & r_cage) != 0);
+  // LIMIT lanes (t = r = 0) read nothing of the cage.
+  const bool need_cage =
+      !kLimit && (!kAny || need_cage_rotation || bits(valid & ~defer & ~t_limit) != 0);
+  if (need_limit) {
+    V3 Du, Dv;
+    group_limit(L, pose, grp, lanes, u, v, xl, Du, Dv);
+    const vi ok = rotation_from_derivatives(Du, Dv, Rl);
+    defer |= valid & (kAny ? r_limit : ~vi{}) & ~ok;
+  }
+  if (need_cage) group_cage(L, pose, grp, lanes, u, v, xc, Cu, Cv);
+  if (need_cage_rotation) {
+    const vi ok = rotation_from_derivatives(Cu, Cv, Rc);
+    defer |= valid & (kAny ? r_cage : ~vi{}) & ~ok;
+  }
+  const uint32_t defer_bits = bits(defer);
+  if ((bits(valid) & ~defer_bits) != 0) {
+    V3 moved, x_now;
+    if constexpr (!kAny) {
+      // One pure type: its rotation, its translation and its precomputed offsets, no masks.
+      const Rot& R = kPoly ? Rc : Rl;
+      x_now = kLimit ? xl : xc;
+      V3 off;
+      if (in.offsets_from_bind) {
+        off = load3(L.bind_offsets, L.stride, kPoly ? kOffCC : kLimit ? kOffLL : kOffLC, slot);
       } else {
-        const Rot R =
-            need_cage_rotation
-                ? (need_limit ? Rot{select3(r_limit, Rl.t, Rc.t), select3(r_limit, Rl.b, Rc.b),
-                                    select3(r_limit, Rl.n, Rc.n)}
-                              : Rc)
-                : Rl;
-        // Rest frame of the lane's type; planes of the other type are only read when a group
-        // mixes.
         LaneTypes ty;
         ty.t = t;
         ty.r_limit = r_limit;
         ty.t_limit = t_limit;
         ty.t_cage = t_cage;
-        ty.limit_lanes = bits(valid & r_limit);
-        ty.cage_lanes = bits(valid & r_cage);
-        ty.any_t_not_cage = bits(valid & ~t_cage) != 0;
-        ty.any_t_not_limit = bits(valid & ~t_limit) != 0;
-        x_now = ty.lerp(xl, xc);
-        const V3 off = rest_offsets(L, in, slot, vertex, ty);
-        moved = apply(R, off);
+        ty.limit_lanes = kPoly ? 0u : bits(valid);
+        ty.cage_lanes = kPoly ? bits(valid) : 0u;
+        ty.any_t_not_cage = kLimit;
+        ty.any_t_not_limit = !kLimit;
+        off = rest_offsets(L, in, slot, vertex, ty);
       }
-      write_lanes(in, vertex, bits(valid) & ~defer_bits, valid,
-                  V3{moved.x + x_now.x, moved.y + x_now.y, moved.z + x_now.z});
+      moved = apply(R, off);
+    } else {
+      const Rot R =
+          need_cage_rotation
+              ? (need_limit ? Rot{select3(r_limit, Rl.t, Rc.t), select3(r_limit, Rl.b, Rc.b),
+                                  select3(r_limit, Rl.n, Rc.n)}
+                            : Rc)
+              : Rl;
+      // Rest frame of the lane's type; planes of the other type are only read when a group
+      // mixes.
+      LaneTypes ty;
+      ty.t = t;
+      ty.r_limit = r_limit;
+      ty.t_limit = t_limit;
+      ty.t_cage = t_cage;
+      ty.limit_lanes = bits(valid & r_limit);
+      ty.cage_lanes = bits(valid & r_cage);
+      ty.any_t_not_cage = bits(valid & ~t_cage) != 0;
+      ty.any_t_not_limit = bits(valid & ~t_limit) != 0;
+      x_now = ty.lerp(xl, xc);
+      const V3 off = rest_offsets(L, in, slot, vertex, ty);
+      moved = apply(R, off);
     }
-    for (int l = 0; l < kLanes; ++l)
-      if (defer_bits >> l & 1u) deferred[n_deferred++] = static_cast<int32_t>(slot) + l;
+    write_lanes(in, vertex, bits(valid) & ~defer_bits, valid,
+                V3{moved.x + x_now.x, moved.y + x_now.y, moved.z + x_now.z});
   }
+  for (int l = 0; l < kLanes; ++l)
+    if (defer_bits >> l & 1u) deferred[n_deferred++] = static_cast<int32_t>(slot) + l;
 }
 
 size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, size_t g1,
