@@ -463,6 +463,26 @@ PTF_INLINE void write_lanes(const Inputs& in, const int32_t* vertex, uint32_t wr
                   V3{vin.x + blend * (out.x - vin.x), vin.y + blend * (out.y - vin.y),
                      vin.z + blend * (out.z - vin.z)});
   }
+#if defined(__AVX__)
+  // Transposed to one (x, y, z, 0) per lane by unpacks and shuffles, each written as 8 + 4 bytes:
+  // half the instructions of extracting 24 floats one by one.
+  const __m256 x = reinterpret_cast<__m256>(out.x), y = reinterpret_cast<__m256>(out.y),
+               z = reinterpret_cast<__m256>(out.z), zero = _mm256_setzero_ps();
+  const __m256 xy_lo = _mm256_unpacklo_ps(x, y), xy_hi = _mm256_unpackhi_ps(x, y);
+  const __m256 z0_lo = _mm256_unpacklo_ps(z, zero), z0_hi = _mm256_unpackhi_ps(z, zero);
+  // Lane l is in the 128-bit half l / 4 of xyz[l % 4].
+  const __m256 xyz[4] = {_mm256_shuffle_ps(xy_lo, z0_lo, _MM_SHUFFLE(1, 0, 1, 0)),
+                         _mm256_shuffle_ps(xy_lo, z0_lo, _MM_SHUFFLE(3, 2, 3, 2)),
+                         _mm256_shuffle_ps(xy_hi, z0_hi, _MM_SHUFFLE(1, 0, 1, 0)),
+                         _mm256_shuffle_ps(xy_hi, z0_hi, _MM_SHUFFLE(3, 2, 3, 2))};
+  for (int l = 0; l < kLanes; ++l) {
+    if (!(write >> l & 1u)) continue;
+    const __m128 p = l < 4 ? _mm256_castps256_ps128(xyz[l]) : _mm256_extractf128_ps(xyz[l - 4], 1);
+    float* o = in.out + 3 * static_cast<size_t>(vertex[l]);
+    _mm_storel_pi(reinterpret_cast<__m64*>(o), p);
+    _mm_store_ss(o + 2, _mm_movehl_ps(p, p));
+  }
+#else
   for (int l = 0; l < kLanes; ++l) {
     if (!(write >> l & 1u)) continue;
     float* o = in.out + 3 * static_cast<size_t>(vertex[l]);
@@ -470,6 +490,7 @@ PTF_INLINE void write_lanes(const Inputs& in, const int32_t* vertex, uint32_t wr
     o[1] = out.y[l];
     o[2] = out.z[l];
   }
+#endif
 }
 
 /// The frame type of a group whose lanes all have one pure pair of weights (t, r), or kNone. A
