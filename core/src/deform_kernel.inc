@@ -307,7 +307,7 @@ PTF_INLINE void eval_limit_stencil(const Layout& L, const Pose& pose, const Sten
   const float* x0 = pose.cage + 3 * static_cast<size_t>(sv[0]);
   // Float sums over blocks of kBlock terms, the blocks' totals summed in double: a valence-N
   // support has 2N+8 terms, and one float accumulator over all of them lets rounding grow with
-  // N (catmark_pole360: 8.8e-6 of the diagonal under a rigid motion, 1.2e-6 with this).
+  // N (catmark_pole360: 8.8e-6 of the diagonal under a rigid motion, 1.5e-6 with this).
   constexpr int kBlock = 32;
   double acc[9][kLanes] = {};
   for (int j0 = 1; j0 < sg.size; j0 += kBlock) {

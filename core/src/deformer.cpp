@@ -48,10 +48,6 @@ std::optional<float> common_value(const std::vector<float>& w) {
   return w[0];
 }
 
-}  // namespace
-
-namespace {
-
 /// The cage's ptex sub-quads of a pose: #ptex*12 floats, per sub-quad its (0,0) corner and the
 /// offsets of the other three from it, taken in double (kernel::Pose::corners).
 void ptex_corners(const LimitSurface& surface, const float* cage_P, std::vector<float>& out) {
