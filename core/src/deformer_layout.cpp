@@ -98,20 +98,20 @@ void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vert
 
 namespace {
 
-/// Local numbering of the cage vertices one group touches (a stamp per cage vertex says whether
-/// it is numbered in the current group), so that nothing is cleared or sorted per vertex.
+/// Local numbering of the items (cage vertices, patch points) one group touches (a stamp per item
+/// says whether it is numbered in the current group), so that nothing is cleared or sorted per
+/// vertex.
 struct SupportScratch {
-  std::vector<uint32_t> stamp;  ///< #V
-  std::vector<int> local;       ///< #V local index while stamped
-  std::vector<int> vertices;    ///< local index -> cage vertex
+  std::vector<uint32_t> stamp;  ///< #items
+  std::vector<int> local;       ///< #items local index while stamped
+  std::vector<int> vertices;    ///< local index -> item
   uint32_t current = 0;
-  void start(size_t cage_vertices) {
-    if (stamp.size() != cage_vertices)
-      stamp.assign(cage_vertices, 0), local.assign(cage_vertices, 0);
+  void start(size_t items) {
+    if (stamp.size() != items) stamp.assign(items, 0), local.assign(items, 0);
     if (++current == 0) std::fill(stamp.begin(), stamp.end(), 0), current = 1;
     vertices.clear();
   }
-  /// The local index of cage vertex v, numbering it if new.
+  /// The local index of item v, numbering it if new.
   int index(int v) {
     const size_t i = static_cast<size_t>(v);
     if (stamp[i] != current) {
@@ -139,17 +139,29 @@ void DeformerState::build_stencil_weights() {
   while (first_group < groups.size() && groups[first_group].stencil < 0) ++first_group;
   const LimitSurfaceImpl& S = surface_impl(*surface);
   const size_t cage_vertices = static_cast<size_t>(S.cage_vertices);
-  tbb::enumerable_thread_specific<SupportScratch> scratch;
+  // The lanes' basis weights are first summed per patch point (the group's lanes lie on one or a
+  // few neighbouring patches, which share most of their points), then each point's stencil is
+  // applied once for all lanes: kLanes * 3 weights per stencil entry in one vectorisable loop,
+  // where applying it lane by lane repeated the lookups up to kLanes times.
+  struct Scratch {
+    SupportScratch cage;    ///< the group's support (cage vertices)
+    SupportScratch points;  ///< the group's patch points (compact numbering)
+  };
+  constexpr size_t kRow = 3 * static_cast<size_t>(kernel::kLanes);  // P, Du, Dv per lane
+  tbb::enumerable_thread_specific<Scratch> scratch;
   tbb::parallel_for(
       tbb::blocked_range<size_t>(0, stencil_groups.size(), 16),
       [&](const tbb::blocked_range<size_t>& r) {
-        SupportScratch& sc = scratch.local();
-        std::vector<double> acc;  // local index * 3 * kLanes + component * kLanes + lane
+        Scratch& sc = scratch.local();
+        std::vector<double> acc;  // support index * kRow + component * kLanes + lane
+        std::vector<double> W;    // point index * kRow + component * kLanes + lane
         std::vector<int> order;
         for (size_t sgi = r.begin(); sgi < r.end(); ++sgi) {
           const size_t slot0 = static_cast<size_t>(kernel::kLanes) * (first_group + sgi);
-          sc.start(cage_vertices);
+          sc.cage.start(cage_vertices);
+          sc.points.start(points.size());
           acc.clear();
+          W.clear();
           for (int l = 0; l < kernel::kLanes; ++l) {
             const VertexSite site = this->site(slot0 + static_cast<size_t>(l));
             const PatchInfo& pi = patches[static_cast<size_t>(site.patch)];
@@ -159,26 +171,34 @@ void DeformerState::build_stencil_weights() {
                 LimitSurfaceImpl::derivative_correction(S.patches->GetPatchParam(pi.handle));
             const int* cvs = &patch_cvs[static_cast<size_t>(pi.compact_offset)];
             for (int k = 0; k < pi.ncv; ++k) {
-              const ControlStencils::Stencil cs = point_stencil(cvs[k]);
-              const double w[3] = {wP[k], wDu[k] * corr, wDv[k] * corr};
-              for (int e = 0; e < cs.size; ++e) {
-                const size_t j = static_cast<size_t>(sc.index(cs.vertex[e]));
-                if (acc.size() < (j + 1) * 3 * kernel::kLanes)
-                  acc.resize((j + 1) * 3 * kernel::kLanes, 0.0);
-                for (int c = 0; c < 3; ++c)
-                  acc[(j * 3 + static_cast<size_t>(c)) * kernel::kLanes + static_cast<size_t>(l)] +=
-                      w[c] * cs.weight[e];
-              }
+              const size_t q = static_cast<size_t>(sc.points.index(cvs[k]));
+              if (W.size() < (q + 1) * kRow) W.resize((q + 1) * kRow, 0.0);
+              double* wq = &W[q * kRow + static_cast<size_t>(l)];
+              wq[0] += wP[k];
+              wq[kernel::kLanes] += wDu[k] * corr;
+              wq[2 * kernel::kLanes] += wDv[k] * corr;
+            }
+          }
+          for (size_t q = 0; q < sc.points.vertices.size(); ++q) {
+            const ControlStencils::Stencil cs = point_stencil(sc.points.vertices[q]);
+            const double* wq = &W[q * kRow];
+            for (int e = 0; e < cs.size; ++e) {
+              const size_t j = static_cast<size_t>(sc.cage.index(cs.vertex[e]));
+              if (acc.size() < (j + 1) * kRow) acc.resize((j + 1) * kRow, 0.0);
+              double* a = &acc[j * kRow];
+              const double we = cs.weight[e];
+              for (size_t m = 0; m < kRow; ++m) a[m] += wq[m] * we;
             }
           }
           // Sorted by cage vertex: a group reads the cage in order.
-          order.resize(sc.vertices.size());
+          const std::vector<int>& support = sc.cage.vertices;
+          order.resize(support.size());
           for (size_t j = 0; j < order.size(); ++j) order[j] = static_cast<int>(j);
           std::sort(order.begin(), order.end(),
-                    [&](int a, int b) { return sc.vertices[size_t(a)] < sc.vertices[size_t(b)]; });
+                    [&](int a, int b) { return support[size_t(a)] < support[size_t(b)]; });
           Built& b = built[sgi];
           b.support.resize(order.size());
-          for (size_t j = 0; j < order.size(); ++j) b.support[j] = sc.vertices[size_t(order[j])];
+          for (size_t j = 0; j < order.size(); ++j) b.support[j] = support[size_t(order[j])];
           // support[0]'s weights are implied by the relative form (deform_kernel.h).
           b.weights.resize((order.size() - 1) * 3 * kernel::kLanes);
           for (size_t j = 1; j < order.size(); ++j)
