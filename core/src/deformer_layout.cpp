@@ -174,9 +174,10 @@ void DeformerState::build_stencil_weights() {
               const size_t q = static_cast<size_t>(sc.points.index(cvs[k]));
               if (W.size() < (q + 1) * kRow) W.resize((q + 1) * kRow, 0.0);
               double* wq = &W[q * kRow + static_cast<size_t>(l)];
+              constexpr size_t kL = kernel::kLanes;
               wq[0] += wP[k];
-              wq[kernel::kLanes] += wDu[k] * corr;
-              wq[2 * kernel::kLanes] += wDv[k] * corr;
+              wq[kL] += wDu[k] * corr;
+              wq[2 * kL] += wDv[k] * corr;
             }
           }
           for (size_t q = 0; q < sc.points.vertices.size(); ++q) {
