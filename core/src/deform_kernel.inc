@@ -413,6 +413,20 @@ struct LaneTypes {
   }
 };
 
+/// The LaneTypes of a group's valid lanes with weights t and the masks of their pure values.
+PTF_INLINE LaneTypes lane_types(vf t, vi r_limit, vi r_cage, vi t_limit, vi t_cage, vi valid) {
+  LaneTypes ty;
+  ty.t = t;
+  ty.r_limit = r_limit;
+  ty.t_limit = t_limit;
+  ty.t_cage = t_cage;
+  ty.limit_lanes = bits(valid & r_limit);
+  ty.cage_lanes = bits(valid & r_cage);
+  ty.any_t_not_cage = bits(valid & ~t_cage) != 0;
+  ty.any_t_not_limit = bits(valid & ~t_limit) != 0;
+  return ty;
+}
+
 /// The lanes' skin offsets in their rest frames, R_rest^T (src - x_rest): from the precomputed
 /// planes (Layout::bind_offsets) when offsets are measured from the bind-time skin, else from the
 /// rest quaternions and origins.
@@ -570,16 +584,8 @@ PTF_INLINE void deform_group(const Layout& L, const Pose& pose, const Inputs& in
       if (in.offsets_from_bind) {
         off = load3(L.bind_offsets, L.stride, kPoly ? kOffCC : kLimit ? kOffLL : kOffLC, slot);
       } else {
-        LaneTypes ty;
-        ty.t = t;
-        ty.r_limit = r_limit;
-        ty.t_limit = t_limit;
-        ty.t_cage = t_cage;
-        ty.limit_lanes = kPoly ? 0u : bits(valid);
-        ty.cage_lanes = kPoly ? bits(valid) : 0u;
-        ty.any_t_not_cage = kLimit;
-        ty.any_t_not_limit = !kLimit;
-        off = rest_offsets(L, in, slot, vertex, ty);
+        off = rest_offsets(L, in, slot, vertex,
+                           lane_types(t, r_limit, r_cage, t_limit, t_cage, valid));
       }
       moved = apply(R, off);
     } else {
@@ -591,15 +597,7 @@ PTF_INLINE void deform_group(const Layout& L, const Pose& pose, const Inputs& in
               : Rl;
       // Rest frame of the lane's type; planes of the other type are only read when a group
       // mixes.
-      LaneTypes ty;
-      ty.t = t;
-      ty.r_limit = r_limit;
-      ty.t_limit = t_limit;
-      ty.t_cage = t_cage;
-      ty.limit_lanes = bits(valid & r_limit);
-      ty.cage_lanes = bits(valid & r_cage);
-      ty.any_t_not_cage = bits(valid & ~t_cage) != 0;
-      ty.any_t_not_limit = bits(valid & ~t_limit) != 0;
+      const LaneTypes ty = lane_types(t, r_limit, r_cage, t_limit, t_cage, valid);
       x_now = ty.lerp(xl, xc);
       const V3 off = rest_offsets(L, in, slot, vertex, ty);
       moved = apply(R, off);

@@ -201,11 +201,10 @@ void DeformerState::build_stencil_weights() {
           b.support.resize(order.size());
           for (size_t j = 0; j < order.size(); ++j) b.support[j] = support[size_t(order[j])];
           // support[0]'s weights are implied by the relative form (deform_kernel.h).
-          b.weights.resize((order.size() - 1) * 3 * kernel::kLanes);
+          b.weights.resize((order.size() - 1) * kRow);
           for (size_t j = 1; j < order.size(); ++j)
-            for (size_t k = 0; k < 3 * static_cast<size_t>(kernel::kLanes); ++k)
-              b.weights[(j - 1) * 3 * kernel::kLanes + k] =
-                  float(acc[static_cast<size_t>(order[j]) * 3 * kernel::kLanes + k]);
+            for (size_t k = 0; k < kRow; ++k)
+              b.weights[(j - 1) * kRow + k] = float(acc[static_cast<size_t>(order[j]) * kRow + k]);
         }
       });
   size_t support_total = 0, weight_total = 0;
