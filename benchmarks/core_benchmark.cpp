@@ -9,8 +9,9 @@
 //   "body" — a quad-dominant torso tube, 716 quads, 84 extraordinary vertices of valence 3 and 5,
 //            three open boundaries; "uvsphere" — Blender's UV sphere (two valence-64 triangle
 //            poles); "catmark_car", "catmark_pawn" — OpenSubdiv's regression shapes (creases).
-//   Skin: N points near the limit surface (a jittered grid in every ptex face, 2 % of the cage's
-//   size off the surface along its normal), in ptex order.
+//   Skin: N of the vertices of the cage's subdivision (limit positions on every ptex face's grid,
+//   cage vertices and ptex borders included), 0.1-1 % of the cage's size outside the surface, in
+//   a Subdivision Surface's vertex order: the skins the Blender benchmark binds (surface_skin).
 // Then the two limits, tori:
 //   "regular" — a 32 x 32 quad torus (1024 faces, every vertex valence 4);
 //   "irregular" — the same torus with every quad split in two triangles (2048 faces, every
@@ -104,9 +105,13 @@ void push_off_surface(const ptf::SurfaceSample& s, double distance, std::vector<
   for (int c = 0; c < 3; ++c) P.push_back(float(s.P[c] + d * N[c]));
 }
 
-/// `count` points near the limit surface of `cage`: a jittered k x k grid in every ptex face
-/// (k chosen so the total reaches count; the last face's points are cut), moved off the surface
-/// along its normal by up to 2 % of the cage's bounding-box diagonal, either side.
+/// `count` points near the limit surface of `cage`, made as the Blender benchmark makes its skins
+/// (scripts/ptf_benchmark_blender.py): the vertices of the cage's subdivision at the first level
+/// that has `count` of them (limit positions on every ptex face's grid, its (0,0) corner and
+/// u = 0, v = 0 borders included, so points sit exactly on cage vertices and ptex borders), a
+/// random `count` of them, each moved outward along its normal by 0.1 to 1 % of the cage's
+/// bounding-box diagonal; in the order a Subdivision Surface numbers them (cage vertices, then
+/// edge points, then face interiors), so the writes of a deform scatter as they do in Blender.
 std::vector<float> surface_skin(const ptf::Cage& cage, size_t count) {
   const auto surface = ptf::LimitSurface::create(cage.topology);
   std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
@@ -117,19 +122,50 @@ std::vector<float> surface_skin(const ptf::Cage& cage, size_t count) {
            hi[i % 3] = std::max(hi[i % 3], cage.positions[i]);
   const double diag = std::hypot(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]);
   const int nptex = surface->ptex_face_count();
-  const int k = std::max(1, static_cast<int>(std::ceil(std::sqrt(double(count) / nptex))));
+  // Per ptex face an r x r grid (half-open: u, v in [0, 1) in steps of 1/r): r = m on a quad's
+  // face, m / 2 on an n-gon's sub-quads (a level subdivides a quad into 4 faces, an n-gon into n),
+  // m the first power of two that makes `count` points.
+  const ptf::CageTopology& t = cage.topology;
+  std::vector<int> halved(static_cast<size_t>(nptex), 0);
+  for (int f = 0; f < static_cast<int>(t.face_sizes.size()); ++f)
+    if (t.face_sizes[f] != 4)
+      for (int k = 0; k < t.face_sizes[f]; ++k)
+        halved[size_t(surface->first_ptex_of_face(f) + k)] = 1;
+  auto points_at = [&](int m) {
+    size_t total = 0;
+    for (int p = 0; p < nptex; ++p)
+      total += size_t(std::max(1, m >> halved[size_t(p)]) * std::max(1, m >> halved[size_t(p)]));
+    return total;
+  };
+  int m = 1;
+  while (points_at(m) < count) m *= 2;
+  struct Site {
+    int ptex, i, j, r;
+  };
+  std::vector<Site> sites[3];  // cage-vertex corners, border points, interiors
+  for (int p = 0; p < nptex; ++p) {
+    const int r = std::max(1, m >> halved[size_t(p)]);
+    for (int j = 0; j < r; ++j)
+      for (int i = 0; i < r; ++i)
+        sites[(i == 0 && j == 0) ? 0 : (i == 0 || j == 0) ? 1 : 2].push_back({p, i, j, r});
+  }
+  std::vector<Site> all;
+  for (const auto& k : sites) all.insert(all.end(), k.begin(), k.end());
   std::mt19937 rng(1234);
-  std::uniform_real_distribution<double> jitter(-0.4, 0.4), off(-0.02, 0.02);
+  std::vector<size_t> pick(all.size());
+  for (size_t i = 0; i < pick.size(); ++i) pick[i] = i;
+  std::shuffle(pick.begin(), pick.end(), rng);
+  pick.resize(std::min(count, pick.size()));
+  std::sort(pick.begin(), pick.end());
+  std::uniform_real_distribution<double> off(0.001, 0.01);
   std::vector<float> P;
   P.reserve(3 * count);
-  for (int p = 0; p < nptex && P.size() < 3 * count; ++p)
-    for (int j = 0; j < k && P.size() < 3 * count; ++j)
-      for (int i = 0; i < k && P.size() < 3 * count; ++i) {
-        ptf::SurfaceSample s;
-        surface->evaluate(cp.data(), {p, (i + 0.5 + jitter(rng)) / k, (j + 0.5 + jitter(rng)) / k},
-                          s);
-        push_off_surface(s, off(rng) * diag, P);
-      }
+  for (const size_t k : pick) {
+    const Site& x = all[k];
+    ptf::SurfaceSample s;
+    surface->evaluate(cp.data(), {x.ptex, double(x.i) / x.r, double(x.j) / x.r}, s);
+    push_off_surface(s, off(rng) * diag, P);
+  }
   return P;
 }
 
