@@ -34,6 +34,11 @@ if(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
   # AVX2 and FMA (deform_kernel.cpp).
   set_source_files_properties(${PTF_CORE_DIR}/src/deform_kernel_x86_64_v3.cpp
                               PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma")
+  # Likewise with AVX-512, called only when the CPU has its F, VL, BW and DQ parts.
+  list(APPEND PTF_CORE_SOURCES ${PTF_CORE_DIR}/src/deform_kernel_x86_64_v4.cpp)
+  set_source_files_properties(
+    ${PTF_CORE_DIR}/src/deform_kernel_x86_64_v4.cpp
+    PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma;-mavx512f;-mavx512vl;-mavx512bw;-mavx512dq")
 endif()
 
 function(ptf_core_definitions target)

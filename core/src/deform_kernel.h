@@ -113,9 +113,11 @@ struct GroupFrames {
            cage_ok = 0;  ///< lane bit set: the frame came from non-degenerate derivatives
 };
 
-/// Deforms groups [g0, g1). Lanes it cannot finish (irregular patch, fractional rotation weight,
-/// a needed frame with degenerate derivatives) are left unwritten and their slots appended to
-/// `deferred`; returns how many were appended (at most kLanes * (g1 - g0)).
+/// Deforms groups [g0, g1), g0 even and g1 even or the group count (a kernel may run groups 2k
+/// and 2k + 1 together: the split between calls must not part them). Lanes it cannot finish
+/// (irregular patch, fractional rotation weight, a needed frame with degenerate derivatives) are
+/// left unwritten and their slots appended to `deferred`; returns how many were appended (at most
+/// kLanes * (g1 - g0)).
 using DeformFn = size_t (*)(const Layout&, const Pose&, const Inputs&, size_t g0, size_t g1,
                             int32_t* deferred);
 /// Frames of the regular groups in [g0, g1) into frames[g - g0] (irregular groups untouched).
@@ -139,8 +141,12 @@ extern const Kernel kernel;
 namespace x86_64_v3 {
 extern const Kernel kernel;
 }
+namespace x86_64_v4 {
+extern const Kernel kernel;
+}
 
-/// The kernel for this CPU (x86-64-v3 when AVX2 and FMA are there).
+/// The kernel for this CPU: x86-64-v4 with AVX-512 (F, VL, BW, DQ), else x86-64-v3 with AVX2 and
+/// FMA, else baseline. PTF_KERNEL=x86-64-v3 or PTF_KERNEL=baseline in the environment caps it.
 const Kernel& kernel_for_this_cpu();
 
 }  // namespace ptf::kernel

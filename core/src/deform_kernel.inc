@@ -23,33 +23,68 @@ namespace {
 /// evaluation out of line and spills its registers).
 #define PTF_INLINE inline __attribute__((always_inline))
 
-typedef float vf __attribute__((vector_size(32)));
-typedef int32_t vi __attribute__((vector_size(32)));
+/// W floats and W lane masks: one group (W = kLanes), or, in the kernel built with
+/// PTF_KERNEL_PAIRS, two consecutive groups on one patch side by side (W = 2 kLanes, one AVX-512
+/// register). Every helper below is written once for both: a lane computes the same operations in
+/// the same order whatever W is.
+template <int W>
+struct Lanes;
+template <>
+struct Lanes<8> {
+  typedef float F __attribute__((vector_size(32)));
+  typedef int32_t I __attribute__((vector_size(32)));
+};
+template <>
+struct Lanes<16> {
+  typedef float F __attribute__((vector_size(64)));
+  typedef int32_t I __attribute__((vector_size(64)));
+};
+typedef Lanes<kLanes>::F vf;
+typedef Lanes<kLanes>::I vi;
+/// The lane count of a float vector type.
+template <class F>
+constexpr int width_of = static_cast<int>(sizeof(F) / sizeof(float));
+/// The mask type of a float vector type.
+template <class F>
+using MaskOf = typename Lanes<width_of<F>>::I;
 
-PTF_INLINE vf load(const float* p) {
-  vf v;
+template <class F>
+PTF_INLINE F load(const float* p) {
+  F v;
   std::memcpy(&v, p, sizeof v);
   return v;
 }
-PTF_INLINE void store(float* p, vf v) {
+template <class F>
+PTF_INLINE void store(float* p, F v) {
   std::memcpy(p, &v, sizeof v);
 }
-PTF_INLINE vf splat(float x) {
-  return vf{} + x;
+template <class F>
+PTF_INLINE F splat(float x) {
+  return F{} + x;
 }
-PTF_INLINE vf select(vi mask, vf a, vf b) {
-  return reinterpret_cast<vf>((reinterpret_cast<vi>(a) & mask) | (reinterpret_cast<vi>(b) & ~mask));
+template <class F, class I>
+PTF_INLINE F select(I mask, F a, F b) {
+  return reinterpret_cast<F>((reinterpret_cast<I>(a) & mask) | (reinterpret_cast<I>(b) & ~mask));
 }
-PTF_INLINE vf vmin(vf a, vf b) {
+template <class F>
+PTF_INLINE F vmin(F a, F b) {
   return select(a < b, a, b);
 }
-PTF_INLINE vf vmax(vf a, vf b) {
+template <class F>
+PTF_INLINE F vmax(F a, F b) {
   return select(a > b, a, b);
+}
+/// The low and high kLanes lanes of a pair's vector.
+template <class V, class H>
+PTF_INLINE void halves(const V& v, H& lo, H& hi) {
+  static_assert(sizeof(V) == 2 * sizeof(H), "halves of a pair");
+  std::memcpy(&lo, &v, sizeof lo);
+  std::memcpy(&hi, reinterpret_cast<const char*>(&v) + sizeof lo, sizeof hi);
 }
 /// Lane bit l set where lane l of `mask` is set. Every mask here is a comparison's result or a
 /// combination of them (each lane all ones or zero), so its sign bits are its lanes: one movemask
 /// (a loop over the lanes extracted each one, a fifth of the kernel's time on a regular cage).
-PTF_INLINE uint32_t bits(vi mask) {
+PTF_INLINE uint32_t bits(Lanes<8>::I mask) {
 #if defined(__AVX__)
   return static_cast<uint32_t>(_mm256_movemask_ps(reinterpret_cast<__m256>(mask)));
 #elif defined(__SSE__)
@@ -59,13 +94,24 @@ PTF_INLINE uint32_t bits(vi mask) {
   return static_cast<uint32_t>(_mm_movemask_ps(lo) | _mm_movemask_ps(hi) << 4);
 #else
   uint32_t m = 0;
-  for (int l = 0; l < kLanes; ++l) m |= (mask[l] ? 1u : 0u) << l;
+  for (int l = 0; l < 8; ++l) m |= (mask[l] ? 1u : 0u) << l;
   return m;
 #endif
 }
+#if defined(PTF_KERNEL_PAIRS)
+PTF_INLINE uint32_t bits(Lanes<16>::I mask) {
+#if defined(__AVX512DQ__)
+  return static_cast<uint32_t>(_mm512_movepi32_mask(reinterpret_cast<__m512i>(mask)));
+#else
+  Lanes<8>::I lo, hi;
+  halves(mask, lo, hi);
+  return bits(lo) | bits(hi) << 8;
+#endif
+}
+#endif
 
 /// IEEE square root per lane (exactly rounded, like std::sqrt).
-PTF_INLINE vf vsqrt(vf x) {
+PTF_INLINE Lanes<8>::F vsqrt(Lanes<8>::F x) {
 #if defined(__AVX__)
   return reinterpret_cast<vf>(_mm256_sqrt_ps(reinterpret_cast<__m256>(x)));
 #elif defined(__SSE__)
@@ -74,48 +120,74 @@ PTF_INLINE vf vsqrt(vf x) {
   std::memcpy(&hi, reinterpret_cast<const char*>(&x) + 16, 16);
   lo = _mm_sqrt_ps(lo);
   hi = _mm_sqrt_ps(hi);
-  vf r;
+  Lanes<8>::F r;
   std::memcpy(&r, &lo, 16);
   std::memcpy(reinterpret_cast<char*>(&r) + 16, &hi, 16);
   return r;
 #else
-  vf r;
-  for (int l = 0; l < kLanes; ++l) r[l] = __builtin_sqrtf(x[l]);
+  Lanes<8>::F r;
+  for (int l = 0; l < 8; ++l) r[l] = __builtin_sqrtf(x[l]);
   return r;
 #endif
 }
+#if defined(PTF_KERNEL_PAIRS)
+PTF_INLINE Lanes<16>::F vsqrt(Lanes<16>::F x) {
+#if defined(__AVX512F__)
+  // The zero-masked form: GCC 12's _mm512_sqrt_ps reads an undefined vector, which -Wall flags.
+  return reinterpret_cast<Lanes<16>::F>(
+      _mm512_maskz_sqrt_ps(static_cast<__mmask16>(0xffff), reinterpret_cast<__m512>(x)));
+#else
+  Lanes<8>::F lo, hi;
+  halves(x, lo, hi);
+  lo = vsqrt(lo);
+  hi = vsqrt(hi);
+  Lanes<16>::F r;
+  std::memcpy(&r, &lo, sizeof lo);
+  std::memcpy(reinterpret_cast<char*>(&r) + sizeof lo, &hi, sizeof hi);
+  return r;
+#endif
+}
+#endif
 
-struct V3 {
-  vf x, y, z;
+template <class F>
+struct V3T {
+  F x, y, z;
 };
-PTF_INLINE V3 cross(const V3& a, const V3& b) {
+using V3 = V3T<vf>;
+template <class F>
+PTF_INLINE V3T<F> cross(const V3T<F>& a, const V3T<F>& b) {
   return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
 }
-PTF_INLINE vf dot(const V3& a, const V3& b) {
+template <class F>
+PTF_INLINE F dot(const V3T<F>& a, const V3T<F>& b) {
   return a.x * b.x + a.y * b.y + a.z * b.z;
 }
-PTF_INLINE V3 scale(const V3& a, vf s) {
+template <class F>
+PTF_INLINE V3T<F> scale(const V3T<F>& a, F s) {
   return {a.x * s, a.y * s, a.z * s};
 }
-PTF_INLINE V3 select3(vi m, const V3& a, const V3& b) {
+template <class F>
+PTF_INLINE V3T<F> select3(MaskOf<F> m, const V3T<F>& a, const V3T<F>& b) {
   return {select(m, a.x, b.x), select(m, a.y, b.y), select(m, a.z, b.z)};
 }
 
 /// A rotation as its three columns: tangent, bitangent, normal.
-struct Rot {
-  V3 t, b, n;
+template <class F>
+struct RotT {
+  V3T<F> t, b, n;
 };
 
 /// Frame from first derivatives, lane by lane (rules::rotation_from_derivatives in
 /// scalar_rules.h); returns the lanes whose derivatives define a plane.
-PTF_INLINE vi rotation_from_derivatives(const V3& Du, const V3& Dv, Rot& R) {
-  const V3 N = cross(Du, Dv);
-  const vf lu2 = dot(Du, Du), lv2 = dot(Dv, Dv), ln2 = dot(N, N);
-  const vi ok =
+template <class F>
+PTF_INLINE MaskOf<F> rotation_from_derivatives(const V3T<F>& Du, const V3T<F>& Dv, RotT<F>& R) {
+  const V3T<F> N = cross(Du, Dv);
+  const F lu2 = dot(Du, Du), lv2 = dot(Dv, Dv), ln2 = dot(N, N);
+  const MaskOf<F> ok =
       (lu2 > rules::kMinLength2) & (lv2 > rules::kMinLength2) & (ln2 > rules::kMinSin2 * lu2 * lv2);
   // Degenerate lanes get harmless values (they are recomputed by the scalar path).
-  const vf inv_n = 1.0f / vsqrt(select(ok, ln2, splat(1.0f)));
-  const vf inv_t = 1.0f / vsqrt(select(ok, lu2, splat(1.0f)));
+  const F inv_n = 1.0f / vsqrt(select(ok, ln2, splat<F>(1.0f)));
+  const F inv_t = 1.0f / vsqrt(select(ok, lu2, splat<F>(1.0f)));
   R.n = scale(N, inv_n);
   R.t = scale(Du, inv_t);
   R.b = cross(R.n, R.t);
@@ -123,7 +195,8 @@ PTF_INLINE vi rotation_from_derivatives(const V3& Du, const V3& Dv, Rot& R) {
 }
 
 /// Uniform cubic B-spline basis and derivative at s with boundary phantom points folded in.
-PTF_INLINE void bspline_basis(vf s, bool lo, bool hi, vf B[4], vf D[4]) {
+template <class F>
+PTF_INLINE void bspline_basis(F s, bool lo, bool hi, F B[4], F D[4]) {
   static constexpr float k0[4] = {1.0f / 6, 4.0f / 6, 1.0f / 6, 0.0f},
                          k1[4] = {-0.5f, 0.0f, 0.5f, 0.0f};
   static constexpr float k2[4] = {0.5f, -1.0f, 0.5f, 0.0f},
@@ -135,34 +208,36 @@ PTF_INLINE void bspline_basis(vf s, bool lo, bool hi, vf B[4], vf D[4]) {
   if (lo) {
     B[1] += 2.0f * B[0];
     B[2] -= B[0];
-    B[0] = splat(0.0f);
+    B[0] = splat<F>(0.0f);
     D[1] += 2.0f * D[0];
     D[2] -= D[0];
-    D[0] = splat(0.0f);
+    D[0] = splat<F>(0.0f);
   }
   if (hi) {
     B[2] += 2.0f * B[3];
     B[1] -= B[3];
-    B[3] = splat(0.0f);
+    B[3] = splat<F>(0.0f);
     D[2] += 2.0f * D[3];
     D[1] -= D[3];
-    D[3] = splat(0.0f);
+    D[3] = splat<F>(0.0f);
   }
 }
 
 /// Limit point and derivatives on a regular patch; the control points are shared by all lanes.
-PTF_INLINE void eval_limit(const Patch& p, const Pose& pose, vf u, vf v, V3& P, V3& Du, V3& Dv) {
-  const vf s = vmin(vmax(u * p.scale - p.u0, splat(0.0f)), splat(1.0f));
-  const vf t = vmin(vmax(v * p.scale - p.v0, splat(0.0f)), splat(1.0f));
-  vf Bs[4], Ds[4], Bt[4], Dt[4];
+template <class F>
+PTF_INLINE void eval_limit(const Patch& p, const Pose& pose, F u, F v, V3T<F>& P, V3T<F>& Du,
+                           V3T<F>& Dv) {
+  const F s = vmin(vmax(u * p.scale - p.u0, splat<F>(0.0f)), splat<F>(1.0f));
+  const F t = vmin(vmax(v * p.scale - p.v0, splat<F>(0.0f)), splat<F>(1.0f));
+  F Bs[4], Ds[4], Bt[4], Dt[4];
   bspline_basis(s, p.boundary & 8, p.boundary & 2, Bs, Ds);
   bspline_basis(t, p.boundary & 1, p.boundary & 4, Bt, Dt);
   const float* x = pose.local_cvs + 64 * static_cast<size_t>(p.regular);
-  V3 acc_p{}, acc_du{}, acc_dv{};
+  V3T<F> acc_p{}, acc_du{}, acc_dv{};
   for (int i = 0; i < 4; ++i, x += 16) {
-    V3 rp, rd;
-    vf* rpc[3] = {&rp.x, &rp.y, &rp.z};
-    vf* rdc[3] = {&rd.x, &rd.y, &rd.z};
+    V3T<F> rp, rd;
+    F* rpc[3] = {&rp.x, &rp.y, &rp.z};
+    F* rdc[3] = {&rd.x, &rd.y, &rd.z};
     for (int c = 0; c < 3; ++c) {
       *rpc[c] = Bs[0] * x[c] + Bs[1] * x[4 + c] + Bs[2] * x[8 + c] + Bs[3] * x[12 + c];
       *rdc[c] = Ds[0] * x[c] + Ds[1] * x[4 + c] + Ds[2] * x[8 + c] + Ds[3] * x[12 + c];
@@ -179,19 +254,19 @@ PTF_INLINE void eval_limit(const Patch& p, const Pose& pose, vf u, vf v, V3& P, 
   }
   const float* o = pose.origins + 3 * static_cast<size_t>(p.regular);
   P = {acc_p.x + o[0], acc_p.y + o[1], acc_p.z + o[2]};
-  Du = scale(acc_du, splat(p.scale));
-  Dv = scale(acc_dv, splat(p.scale));
+  Du = scale(acc_du, splat<F>(p.scale));
+  Dv = scale(acc_dv, splat<F>(p.scale));
 }
 
 /// Bilinear point and derivatives on a ptex sub-quad of 12 coordinates: its (0,0) corner and the
 /// offsets of corners 1, 2, 3 from it (component c of entry k at q[3k + c]); floats shared by all
 /// lanes, or vf with each lane's own (the rule of rules::bilinear_from_offsets in scalar_rules.h).
-template <class Q>
-PTF_INLINE void bilinear(const Q* q, vf u, vf v, V3& C, V3& Cu, V3& Cv) {
-  const vf w1 = u * (1.0f - v), w2 = u * v, w3 = (1.0f - u) * v;
-  vf* Cc[3] = {&C.x, &C.y, &C.z};
-  vf* Cuc[3] = {&Cu.x, &Cu.y, &Cu.z};
-  vf* Cvc[3] = {&Cv.x, &Cv.y, &Cv.z};
+template <class Q, class F>
+PTF_INLINE void bilinear(const Q* q, F u, F v, V3T<F>& C, V3T<F>& Cu, V3T<F>& Cv) {
+  const F w1 = u * (1.0f - v), w2 = u * v, w3 = (1.0f - u) * v;
+  F* Cc[3] = {&C.x, &C.y, &C.z};
+  F* Cuc[3] = {&Cu.x, &Cu.y, &Cu.z};
+  F* Cvc[3] = {&Cv.x, &Cv.y, &Cv.z};
   for (int c = 0; c < 3; ++c) {
     const Q a = q[c], d1 = q[3 + c], d2 = q[6 + c], d3 = q[9 + c];
     *Cc[c] = a + (w1 * d1 + w2 * d2 + w3 * d3);
@@ -201,7 +276,8 @@ PTF_INLINE void bilinear(const Q* q, vf u, vf v, V3& C, V3& Cu, V3& Cv) {
 }
 
 /// The cage on the patch's ptex sub-quad (corners shared by all lanes).
-PTF_INLINE void eval_cage(const float* q, vf u, vf v, V3& C, V3& Cu, V3& Cv) {
+template <class F>
+PTF_INLINE void eval_cage(const float* q, F u, F v, V3T<F>& C, V3T<F>& Cu, V3T<F>& Cv) {
   bilinear(q, u, v, C, Cu, Cv);
 }
 
@@ -247,10 +323,10 @@ PTF_INLINE void bspline_basis_lanes(vf s, vi lo, vi hi, vf B[4], vf D[4]) {
   auto fold = [&](vf w[4]) {
     w[1] = select(lo, w[1] + 2.0f * w[0], w[1]);
     w[2] = select(lo, w[2] - w[0], w[2]);
-    w[0] = select(lo, splat(0.0f), w[0]);
+    w[0] = select(lo, splat<vf>(0.0f), w[0]);
     w[2] = select(hi, w[2] + 2.0f * w[3], w[2]);
     w[1] = select(hi, w[1] - w[3], w[1]);
-    w[3] = select(hi, splat(0.0f), w[3]);
+    w[3] = select(hi, splat<vf>(0.0f), w[3]);
   };
   fold(B);
   fold(D);
@@ -258,8 +334,8 @@ PTF_INLINE void bspline_basis_lanes(vf s, vi lo, vi hi, vf B[4], vf D[4]) {
 
 /// eval_limit for a mixed group: the same tensor product with per-lane control points.
 PTF_INLINE void eval_limit_mixed(const MixedLanes& m, vf u, vf v, V3& P, V3& Du, V3& Dv) {
-  const vf s = vmin(vmax(u * m.scale - m.u0, splat(0.0f)), splat(1.0f));
-  const vf t = vmin(vmax(v * m.scale - m.v0, splat(0.0f)), splat(1.0f));
+  const vf s = vmin(vmax(u * m.scale - m.u0, splat<vf>(0.0f)), splat<vf>(1.0f));
+  const vf t = vmin(vmax(v * m.scale - m.v0, splat<vf>(0.0f)), splat<vf>(1.0f));
   vf Bs[4], Ds[4], Bt[4], Dt[4];
   bspline_basis_lanes(s, m.lo_s, m.hi_s, Bs, Ds);
   bspline_basis_lanes(t, m.lo_t, m.hi_t, Bt, Dt);
@@ -316,7 +392,8 @@ PTF_INLINE void eval_limit_stencil(const Layout& L, const Pose& pose, const Sten
     for (int j = j0; j < j1; ++j, w += static_cast<size_t>(3 * kLanes)) {
       const float* x = pose.cage + 3 * static_cast<size_t>(sv[j]);
       const float dx = x[0] - x0[0], dy = x[1] - x0[1], dz = x[2] - x0[2];
-      const vf wp = load(w), wu = load(w + kLanes), wv = load(w + static_cast<size_t>(2 * kLanes));
+      const vf wp = load<vf>(w), wu = load<vf>(w + kLanes),
+               wv = load<vf>(w + static_cast<size_t>(2 * kLanes));
       p.x += wp * dx;
       p.y += wp * dy;
       p.z += wp * dz;
@@ -364,24 +441,27 @@ PTF_INLINE void group_cage(const Layout& L, const Pose& pose, const Group& grp,
 }
 
 /// out = R(q)^T d for unit quaternions q = (w, x, y, z) per lane (rotate_by_inverse in vec.h).
-PTF_INLINE V3 rotate_by_inverse(const vf q[4], const V3& d) {
-  const V3 u{-q[1], -q[2], -q[3]};
-  V3 t = cross(u, d);
+template <class F>
+PTF_INLINE V3T<F> rotate_by_inverse(const F q[4], const V3T<F>& d) {
+  const V3T<F> u{-q[1], -q[2], -q[3]};
+  V3T<F> t = cross(u, d);
   t = {t.x * 2.0f, t.y * 2.0f, t.z * 2.0f};
-  const V3 ut = cross(u, t);
+  const V3T<F> ut = cross(u, t);
   return {d.x + q[0] * t.x + ut.x, d.y + q[0] * t.y + ut.y, d.z + q[0] * t.z + ut.z};
 }
 
-PTF_INLINE V3 apply(const Rot& R, const V3& o) {
+template <class F>
+PTF_INLINE V3T<F> apply(const RotT<F>& R, const V3T<F>& o) {
   // R[r][c] with columns t, b, n: row r is (t_r, b_r, n_r).
   return {R.t.x * o.x + R.b.x * o.y + R.n.x * o.z, R.t.y * o.x + R.b.y * o.y + R.n.y * o.z,
           R.t.z * o.x + R.b.z * o.y + R.n.z * o.z};
 }
 
 /// Lane l's vertex gather: x[3*vertex + c].
-PTF_INLINE V3 gather3(const float* x, const int32_t* vertex) {
-  V3 r;
-  for (int l = 0; l < kLanes; ++l) {
+template <class F>
+PTF_INLINE V3T<F> gather3(const float* x, const int32_t* vertex) {
+  V3T<F> r;
+  for (int l = 0; l < width_of<F>; ++l) {
     const float* p = x + 3 * static_cast<size_t>(vertex[l]);
     r.x[l] = p[0];
     r.y[l] = p[1];
@@ -389,33 +469,37 @@ PTF_INLINE V3 gather3(const float* x, const int32_t* vertex) {
   }
   return r;
 }
-PTF_INLINE vf gather(const float* x, const int32_t* vertex) {
-  vf r;
-  for (int l = 0; l < kLanes; ++l) r[l] = x[vertex[l]];
+template <class F>
+PTF_INLINE F gather(const float* x, const int32_t* vertex) {
+  F r;
+  for (int l = 0; l < width_of<F>; ++l) r[l] = x[vertex[l]];
   return r;
 }
-PTF_INLINE V3 load3(const float* rest, size_t stride, int plane, size_t slot) {
-  return {load(rest + plane * stride + slot), load(rest + (plane + 1) * stride + slot),
-          load(rest + (plane + 2) * stride + slot)};
+template <class F>
+PTF_INLINE V3T<F> load3(const float* rest, size_t stride, int plane, size_t slot) {
+  return {load<F>(rest + plane * stride + slot), load<F>(rest + (plane + 1) * stride + slot),
+          load<F>(rest + (plane + 2) * stride + slot)};
 }
 
 /// Which frame type each lane of a group takes (its weights t, r): masks of the pure types and
 /// whether any lane needs the limit's or the cage's rest planes.
+template <class F>
 struct LaneTypes {
-  vf t;
-  vi r_limit, t_limit, t_cage;
+  F t;
+  MaskOf<F> r_limit, t_limit, t_cage;
   uint32_t limit_lanes = 0, cage_lanes = 0;
   bool any_t_not_cage = false, any_t_not_limit = false;
   /// x_w = lerp(x_l, x_c, t), exact at t = 0 and t = 1.
-  PTF_INLINE V3 lerp(const V3& a, const V3& b) const {
-    const V3 m{a.x + t * (b.x - a.x), a.y + t * (b.y - a.y), a.z + t * (b.z - a.z)};
+  PTF_INLINE V3T<F> lerp(const V3T<F>& a, const V3T<F>& b) const {
+    const V3T<F> m{a.x + t * (b.x - a.x), a.y + t * (b.y - a.y), a.z + t * (b.z - a.z)};
     return select3(t_limit, a, select3(t_cage, b, m));
   }
 };
 
 /// The LaneTypes of a group's valid lanes with weights t and the masks of their pure values.
-PTF_INLINE LaneTypes lane_types(vf t, vi r_limit, vi r_cage, vi t_limit, vi t_cage, vi valid) {
-  LaneTypes ty;
+template <class F, class I = MaskOf<F>>
+PTF_INLINE LaneTypes<F> lane_types(F t, I r_limit, I r_cage, I t_limit, I t_cage, I valid) {
+  LaneTypes<F> ty;
   ty.t = t;
   ty.r_limit = r_limit;
   ty.t_limit = t_limit;
@@ -430,48 +514,50 @@ PTF_INLINE LaneTypes lane_types(vf t, vi r_limit, vi r_cage, vi t_limit, vi t_ca
 /// The lanes' skin offsets in their rest frames, R_rest^T (src - x_rest): from the precomputed
 /// planes (Layout::bind_offsets) when offsets are measured from the bind-time skin, else from the
 /// rest quaternions and origins.
-PTF_INLINE V3 rest_offsets(const Layout& L, const Inputs& in, size_t slot, const int32_t* vertex,
-                           const LaneTypes& ty) {
+template <class F>
+PTF_INLINE V3T<F> rest_offsets(const Layout& L, const Inputs& in, size_t slot,
+                               const int32_t* vertex, const LaneTypes<F>& ty) {
   const float* rest = L.rest;
   const size_t S = L.stride;
   if (in.offsets_from_bind) {
     // off = lerp(R_r^T (skin - x_l), R_r^T (skin - x_c), t), both precomputed.
     const float* o = L.bind_offsets;
     auto offsets_of = [&](int plane_l, int plane_c) {
-      V3 a{}, b{};
-      if (ty.any_t_not_cage) a = load3(o, S, plane_l, slot);
-      if (ty.any_t_not_limit) b = load3(o, S, plane_c, slot);
+      V3T<F> a{}, b{};
+      if (ty.any_t_not_cage) a = load3<F>(o, S, plane_l, slot);
+      if (ty.any_t_not_limit) b = load3<F>(o, S, plane_c, slot);
       return ty.lerp(a, b);
     };
     if (ty.cage_lanes == 0) return offsets_of(kOffLL, kOffLC);
     if (ty.limit_lanes == 0) return offsets_of(kOffCL, kOffCC);
     return select3(ty.r_limit, offsets_of(kOffLL, kOffLC), offsets_of(kOffCL, kOffCC));
   }
-  vf q[4];
+  F q[4];
   if (ty.cage_lanes == 0) {
-    for (int k = 0; k < 4; ++k) q[k] = load(rest + (kQl + k) * S + slot);
+    for (int k = 0; k < 4; ++k) q[k] = load<F>(rest + (kQl + k) * S + slot);
   } else if (ty.limit_lanes == 0) {
-    for (int k = 0; k < 4; ++k) q[k] = load(rest + (kQc + k) * S + slot);
+    for (int k = 0; k < 4; ++k) q[k] = load<F>(rest + (kQc + k) * S + slot);
   } else {
     for (int k = 0; k < 4; ++k)
-      q[k] =
-          select(ty.r_limit, load(rest + (kQl + k) * S + slot), load(rest + (kQc + k) * S + slot));
+      q[k] = select(ty.r_limit, load<F>(rest + (kQl + k) * S + slot),
+                    load<F>(rest + (kQc + k) * S + slot));
   }
-  V3 xl_rest{}, xc_rest{};
-  if (ty.any_t_not_cage) xl_rest = load3(rest, S, kXl, slot);
-  if (ty.any_t_not_limit) xc_rest = load3(rest, S, kXc, slot);
-  const V3 x_rest = ty.lerp(xl_rest, xc_rest);
-  const V3 src = gather3(in.offset_src, vertex);
-  return rotate_by_inverse(q, V3{src.x - x_rest.x, src.y - x_rest.y, src.z - x_rest.z});
+  V3T<F> xl_rest{}, xc_rest{};
+  if (ty.any_t_not_cage) xl_rest = load3<F>(rest, S, kXl, slot);
+  if (ty.any_t_not_limit) xc_rest = load3<F>(rest, S, kXc, slot);
+  const V3T<F> x_rest = ty.lerp(xl_rest, xc_rest);
+  const V3T<F> src = gather3<F>(in.offset_src, vertex);
+  return rotate_by_inverse(q, V3T<F>{src.x - x_rest.x, src.y - x_rest.y, src.z - x_rest.z});
 }
 
 /// Blends the deformed positions with the input by strength x influence and writes the lanes of
 /// `write` (a lane bit mask).
 PTF_INLINE void write_lanes(const Inputs& in, const int32_t* vertex, uint32_t write, vi valid,
                             V3 out) {
-  const vf blend = in.influence ? in.strength * gather(in.influence, vertex) : splat(in.strength);
+  const vf blend =
+      in.influence ? in.strength * gather<vf>(in.influence, vertex) : splat<vf>(in.strength);
   if (bits(valid & (blend != 1.0f))) {
-    const V3 vin = gather3(in.skin, vertex);
+    const V3 vin = gather3<vf>(in.skin, vertex);
     const vi full = blend == 1.0f;
     out = select3(full, out,
                   V3{vin.x + blend * (out.x - vin.x), vin.y + blend * (out.y - vin.y),
@@ -507,6 +593,25 @@ PTF_INLINE void write_lanes(const Inputs& in, const int32_t* vertex, uint32_t wr
 #endif
 }
 
+#if defined(PTF_KERNEL_PAIRS)
+/// write_lanes for a pair: each group's half as above (the same operations per lane).
+PTF_INLINE void write_lanes(const Inputs& in, const int32_t* vertex, uint32_t write,
+                            Lanes<2 * kLanes>::I valid, const V3T<Lanes<2 * kLanes>::F>& out) {
+  vi valid_lo, valid_hi;
+  halves(valid, valid_lo, valid_hi);
+  V3 lo, hi;
+  halves(out.x, lo.x, hi.x);
+  halves(out.y, lo.y, hi.y);
+  halves(out.z, lo.z, hi.z);
+  constexpr uint32_t kHalf = (1u << kLanes) - 1;
+  write_lanes(in, vertex, write & kHalf, valid_lo, lo);
+  write_lanes(in, vertex + kLanes, write >> kLanes & kHalf, valid_hi, hi);
+}
+constexpr bool kPairs = true;
+#else
+constexpr bool kPairs = false;
+#endif
+
 /// The frame type of a group whose lanes all have one pure pair of weights (t, r), or kNone. A
 /// pure group's lane masks are constants and what its type does not read is compiled out; a
 /// deform with uniform weights (the modifier's usual case: a frame type bound for the whole skin)
@@ -520,93 +625,165 @@ struct TypeTag {
   static constexpr Uniform value = k;
 };
 
-/// Deforms group g with weights t, r (read only for kNone), appending the slots it cannot finish.
-template <Uniform kType>
-PTF_INLINE void deform_group(const Layout& L, const Pose& pose, const Inputs& in, size_t g, vf t_in,
-                             vf r_in, int32_t* deferred, size_t& n_deferred) {
+/// The pure frame type of the `valid` lanes (a lane bit mask) with weights t, r, or kNone.
+template <class F>
+PTF_INLINE Uniform pure_type(F t, F r, uint32_t valid) {
+  const uint32_t t1 = bits(t == 1.0f) & valid, r1 = bits(r == 1.0f) & valid;
+  const uint32_t t0 = bits(t == 0.0f) & valid, r0 = bits(r == 0.0f) & valid;
+  if (t1 == valid && r1 == valid) return Uniform::kPoly;
+  if (t0 == valid && r0 == valid) return Uniform::kLimit;
+  if (t1 == valid && r0 == valid) return Uniform::kPolyTranslation;
+  return Uniform::kNone;
+}
+
+/// Lane l's index l, and its bit 1 << l.
+template <class I>
+PTF_INLINE I lane_indices() {
+  I r;
+  for (int l = 0; l < static_cast<int>(sizeof(I) / sizeof(int32_t)); ++l) r[l] = l;
+  return r;
+}
+
+/// Deforms group g (W = kLanes), or the pair of groups g, g + 1 (W = 2 kLanes: both on one
+/// regular patch, one pure frame type, pairs_with_next), with weights t, r (read only for kNone),
+/// appending the slots it cannot finish.
+template <Uniform kType, int W = kLanes>
+PTF_INLINE void deform_group(const Layout& L, const Pose& pose, const Inputs& in, size_t g,
+                             typename Lanes<W>::F t_in, typename Lanes<W>::F r_in,
+                             int32_t* deferred, size_t& n_deferred) {
+  using F = typename Lanes<W>::F;
+  using I = typename Lanes<W>::I;
+  constexpr bool kPair = W == 2 * kLanes;
+  static_assert(W == kLanes || (kPair && kType != Uniform::kNone), "pairs have one frame type");
   constexpr bool kPoly = kType == Uniform::kPoly, kLimit = kType == Uniform::kLimit,
                  kAny = kType == Uniform::kNone;
-  const vi lane_index = {0, 1, 2, 3, 4, 5, 6, 7};
+  const I lane_index = lane_indices<I>();
   const Group& grp = L.groups[g];
   const size_t slot = static_cast<size_t>(kLanes) * g;
   const int32_t* vertex = L.vertex + slot;
-  const bool mixed = grp.patch < 0 && grp.stencil < 0;
-  const vi valid = lane_index < grp.count;
-  if (grp.stencil < 0 && !mixed && L.patches[grp.patch].regular < 0) {
+  const bool mixed = !kPair && grp.patch < 0 && grp.stencil < 0;
+  I lanes_below;  // lane l is valid below this: the group's count, in a pair each half's own
+  uint32_t nondirect_bits = L.group_nondirect[g], newell_bits = L.group_cage_newell[g];
+  for (int l = 0; l < W; ++l)
+    lanes_below[l] = l < kLanes ? grp.count : kLanes + L.groups[g + 1].count;
+  if constexpr (kPair) {
+    nondirect_bits |= static_cast<uint32_t>(L.group_nondirect[g + 1]) << kLanes;
+    newell_bits |= static_cast<uint32_t>(L.group_cage_newell[g + 1]) << kLanes;
+  }
+  const I valid = lane_index < lanes_below;
+  if (!kPair && grp.stencil < 0 && !mixed && L.patches[grp.patch].regular < 0) {
     for (int l = 0; l < grp.count; ++l) deferred[n_deferred++] = static_cast<int32_t>(slot) + l;
     return;
   }
   MixedLanes lanes;
-  if (mixed) lanes = mixed_lanes(L, pose, slot);
-  const vf t = !kAny            ? splat(kLimit ? 0.0f : 1.0f)
-               : in.translation ? gather(in.translation, vertex)
-                                : splat(in.uniform_translation);
-  const vf r = !kAny         ? splat(kPoly ? 1.0f : 0.0f)
-               : in.rotation ? gather(in.rotation, vertex)
-                             : splat(in.uniform_rotation);
-  const vi r_limit = r == 0.0f, r_cage = r == 1.0f;
-  const vi t_limit = t == 0.0f, t_cage = t == 1.0f;
+  I irregular{};
+  if constexpr (!kPair) {
+    if (mixed) {
+      lanes = mixed_lanes(L, pose, slot);
+      irregular = lanes.irregular;
+    }
+  }
+  const F t = !kAny            ? splat<F>(kLimit ? 0.0f : 1.0f)
+              : in.translation ? t_in
+                               : splat<F>(in.uniform_translation);
+  const F r = !kAny         ? splat<F>(kPoly ? 1.0f : 0.0f)
+              : in.rotation ? r_in
+                            : splat<F>(in.uniform_rotation);
+  const I r_limit = r == 0.0f, r_cage = r == 1.0f;
+  const I t_limit = t == 0.0f, t_cage = t == 1.0f;
   // Deferred: fractional rotation weights (quaternion blend), lanes on Gregory patches, and
   // lanes that need a limit or cage rotation whose rest rule is a fallback.
-  const vi lane_bit = {1, 2, 4, 8, 16, 32, 64, 128};
-  const vi nondirect = (lane_bit & static_cast<int32_t>(L.group_nondirect[g])) != 0;
-  const vi newell = (lane_bit & static_cast<int32_t>(L.group_cage_newell[g])) != 0;
-  vi defer = valid & (~(r_limit | r_cage) | (mixed ? lanes.irregular : vi{}) |
-                      (nondirect & r_limit) | (newell & r_cage));
-  const vf u = load(L.u + slot), v = load(L.v + slot);
+  const I lane_bit = (I{} + 1) << lane_index;
+  const I nondirect = (lane_bit & static_cast<int32_t>(nondirect_bits)) != 0;
+  const I newell = (lane_bit & static_cast<int32_t>(newell_bits)) != 0;
+  I defer = valid & (~(r_limit | r_cage) | irregular | (nondirect & r_limit) | (newell & r_cage));
+  const F u = load<F>(L.u + slot), v = load<F>(L.v + slot);
 
-  V3 xl{}, xc{}, Cu{}, Cv{};
-  Rot Rl{}, Rc{};
+  V3T<F> xl{}, xc{}, Cu{}, Cv{};
+  RotT<F> Rl{}, Rc{};
   const bool need_limit = !kPoly && (!kAny || bits(valid & ~defer & (r_limit | ~t_cage)) != 0);
   const bool need_cage_rotation = kPoly || (kAny && bits(valid & ~defer & r_cage) != 0);
   // LIMIT lanes (t = r = 0) read nothing of the cage.
   const bool need_cage =
       !kLimit && (!kAny || need_cage_rotation || bits(valid & ~defer & ~t_limit) != 0);
   if (need_limit) {
-    V3 Du, Dv;
-    group_limit(L, pose, grp, lanes, u, v, xl, Du, Dv);
-    const vi ok = rotation_from_derivatives(Du, Dv, Rl);
-    defer |= valid & (kAny ? r_limit : ~vi{}) & ~ok;
+    V3T<F> Du, Dv;
+    if constexpr (kPair)
+      eval_limit(L.patches[grp.patch], pose, u, v, xl, Du, Dv);
+    else
+      group_limit(L, pose, grp, lanes, u, v, xl, Du, Dv);
+    const I ok = rotation_from_derivatives(Du, Dv, Rl);
+    defer |= valid & (kAny ? r_limit : ~I{}) & ~ok;
   }
-  if (need_cage) group_cage(L, pose, grp, lanes, u, v, xc, Cu, Cv);
+  if (need_cage) {
+    if constexpr (kPair)
+      eval_cage(pose.corners + 12 * static_cast<size_t>(L.patches[grp.patch].ptex), u, v, xc, Cu,
+                Cv);
+    else
+      group_cage(L, pose, grp, lanes, u, v, xc, Cu, Cv);
+  }
   if (need_cage_rotation) {
-    const vi ok = rotation_from_derivatives(Cu, Cv, Rc);
-    defer |= valid & (kAny ? r_cage : ~vi{}) & ~ok;
+    const I ok = rotation_from_derivatives(Cu, Cv, Rc);
+    defer |= valid & (kAny ? r_cage : ~I{}) & ~ok;
   }
   const uint32_t defer_bits = bits(defer);
   if ((bits(valid) & ~defer_bits) != 0) {
-    V3 moved, x_now;
+    V3T<F> moved, x_now;
     if constexpr (!kAny) {
       // One pure type: its rotation, its translation and its precomputed offsets, no masks.
-      const Rot& R = kPoly ? Rc : Rl;
+      const RotT<F>& R = kPoly ? Rc : Rl;
       x_now = kLimit ? xl : xc;
-      V3 off;
+      V3T<F> off;
       if (in.offsets_from_bind) {
-        off = load3(L.bind_offsets, L.stride, kPoly ? kOffCC : kLimit ? kOffLL : kOffLC, slot);
+        off = load3<F>(L.bind_offsets, L.stride, kPoly ? kOffCC : kLimit ? kOffLL : kOffLC, slot);
       } else {
         off = rest_offsets(L, in, slot, vertex,
                            lane_types(t, r_limit, r_cage, t_limit, t_cage, valid));
       }
       moved = apply(R, off);
     } else {
-      const Rot R =
+      const RotT<F> R =
           need_cage_rotation
-              ? (need_limit ? Rot{select3(r_limit, Rl.t, Rc.t), select3(r_limit, Rl.b, Rc.b),
-                                  select3(r_limit, Rl.n, Rc.n)}
+              ? (need_limit ? RotT<F>{select3(r_limit, Rl.t, Rc.t), select3(r_limit, Rl.b, Rc.b),
+                                      select3(r_limit, Rl.n, Rc.n)}
                             : Rc)
               : Rl;
       // Rest frame of the lane's type; planes of the other type are only read when a group
       // mixes.
-      const LaneTypes ty = lane_types(t, r_limit, r_cage, t_limit, t_cage, valid);
+      const LaneTypes<F> ty = lane_types(t, r_limit, r_cage, t_limit, t_cage, valid);
       x_now = ty.lerp(xl, xc);
-      const V3 off = rest_offsets(L, in, slot, vertex, ty);
+      const V3T<F> off = rest_offsets(L, in, slot, vertex, ty);
       moved = apply(R, off);
     }
     write_lanes(in, vertex, bits(valid) & ~defer_bits, valid,
-                V3{moved.x + x_now.x, moved.y + x_now.y, moved.z + x_now.z});
+                V3T<F>{moved.x + x_now.x, moved.y + x_now.y, moved.z + x_now.z});
   }
-  for (int l = 0; l < kLanes; ++l)
+  for (int l = 0; l < W; ++l)
     if (defer_bits >> l & 1u) deferred[n_deferred++] = static_cast<int32_t>(slot) + l;
+}
+
+#if defined(PTF_KERNEL_PAIRS)
+/// The pair g, g + 1 of one pure frame type, out of line: the uniform and the weight-array loops
+/// both call this one body (inlined into each, the compiler fused its multiply-adds differently
+/// there, and equal weights gave results one rounding apart).
+template <Uniform kType>
+__attribute__((noinline)) void deform_pair(const Layout& L, const Pose& pose, const Inputs& in,
+                                           size_t g, int32_t* deferred, size_t& n_deferred) {
+  using F2 = Lanes<2 * kLanes>::F;  // the weights are the type's own: not read
+  deform_group<kType, 2 * kLanes>(L, pose, in, g, F2{}, F2{}, deferred, n_deferred);
+}
+#endif
+
+/// Whether groups g and g + 1 run as one pair (kernels built with PTF_KERNEL_PAIRS): both on one
+/// regular patch, whose control points the 2 kLanes lanes then share. Only an even g starts a
+/// pair, and callers start at even groups, so the pairs (and the results) do not depend on how
+/// the groups are split between calls.
+PTF_INLINE bool pairs_with_next(const Layout& L, size_t g, size_t g1) {
+  if (!kPairs || g % 2 != 0 || g + 1 >= g1) return false;
+  const Group& a = L.groups[g];
+  const Group& b = L.groups[g + 1];
+  return a.stencil < 0 && b.stencil < 0 && a.patch >= 0 && a.patch == b.patch &&
+         L.patches[a.patch].regular >= 0;
 }
 
 size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, size_t g1,
@@ -614,10 +791,21 @@ size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, si
   size_t n = 0;
   if (!in.translation && !in.rotation) {
     const float t = in.uniform_translation, r = in.uniform_rotation;
-    const vf tv = splat(t), rv = splat(r);
+    const vf tv = splat<vf>(t), rv = splat<vf>(r);
     auto run = [&](auto type) {
-      for (size_t g = g0; g < g1; ++g)
-        deform_group<decltype(type)::value>(L, pose, in, g, tv, rv, deferred, n);
+      constexpr Uniform k = decltype(type)::value;
+      for (size_t g = g0; g < g1; ++g) {
+#if defined(PTF_KERNEL_PAIRS)
+        if constexpr (k != Uniform::kNone) {
+          if (pairs_with_next(L, g, g1)) {
+            deform_pair<k>(L, pose, in, g, deferred, n);
+            ++g;
+            continue;
+          }
+        }
+#endif
+        deform_group<k>(L, pose, in, g, tv, rv, deferred, n);
+      }
     };
     if (t == 1.0f && r == 1.0f)
       run(TypeTag<Uniform::kPoly>{});
@@ -629,22 +817,52 @@ size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, si
       run(TypeTag<Uniform::kNone>{});
     return n;
   }
-  const vi lane_index = {0, 1, 2, 3, 4, 5, 6, 7};
-  for (size_t g = g0; g < g1; ++g) {
+  const vi lane_index = lane_indices<vi>();
+  auto weights_of = [&](auto lanes_type, size_t g, auto& t, auto& r) {
+    using F = decltype(lanes_type);
     const int32_t* vertex = L.vertex + static_cast<size_t>(kLanes) * g;
-    const vf t = in.translation ? gather(in.translation, vertex) : splat(in.uniform_translation);
-    const vf r = in.rotation ? gather(in.rotation, vertex) : splat(in.uniform_rotation);
-    const uint32_t valid = bits(lane_index < L.groups[g].count);
-    const uint32_t t1 = bits(t == 1.0f) & valid, r1 = bits(r == 1.0f) & valid;
-    const uint32_t t0 = bits(t == 0.0f) & valid, r0 = bits(r == 0.0f) & valid;
-    if (t1 == valid && r1 == valid)
-      deform_group<Uniform::kPoly>(L, pose, in, g, t, r, deferred, n);
-    else if (t0 == valid && r0 == valid)
-      deform_group<Uniform::kLimit>(L, pose, in, g, t, r, deferred, n);
-    else if (t1 == valid && r0 == valid)
-      deform_group<Uniform::kPolyTranslation>(L, pose, in, g, t, r, deferred, n);
-    else
-      deform_group<Uniform::kNone>(L, pose, in, g, t, r, deferred, n);
+    t = in.translation ? gather<F>(in.translation, vertex) : splat<F>(in.uniform_translation);
+    r = in.rotation ? gather<F>(in.rotation, vertex) : splat<F>(in.uniform_rotation);
+  };
+  for (size_t g = g0; g < g1; ++g) {
+#if defined(PTF_KERNEL_PAIRS)
+    {
+      if (pairs_with_next(L, g, g1)) {
+        using F2 = Lanes<2 * kLanes>::F;
+        F2 t, r;
+        weights_of(F2{}, g, t, r);
+        const uint32_t valid = bits(lane_index < L.groups[g].count) |
+                               bits(lane_index < L.groups[g + 1].count) << kLanes;
+        const Uniform k = pure_type(t, r, valid);
+        if (k != Uniform::kNone) {
+          if (k == Uniform::kPoly)
+            deform_pair<Uniform::kPoly>(L, pose, in, g, deferred, n);
+          else if (k == Uniform::kLimit)
+            deform_pair<Uniform::kLimit>(L, pose, in, g, deferred, n);
+          else
+            deform_pair<Uniform::kPolyTranslation>(L, pose, in, g, deferred, n);
+          ++g;
+          continue;
+        }
+      }
+    }
+#endif
+    vf t, r;
+    weights_of(vf{}, g, t, r);
+    switch (pure_type(t, r, bits(lane_index < L.groups[g].count))) {
+      case Uniform::kPoly:
+        deform_group<Uniform::kPoly>(L, pose, in, g, t, r, deferred, n);
+        break;
+      case Uniform::kLimit:
+        deform_group<Uniform::kLimit>(L, pose, in, g, t, r, deferred, n);
+        break;
+      case Uniform::kPolyTranslation:
+        deform_group<Uniform::kPolyTranslation>(L, pose, in, g, t, r, deferred, n);
+        break;
+      case Uniform::kNone:
+        deform_group<Uniform::kNone>(L, pose, in, g, t, r, deferred, n);
+        break;
+    }
   }
   return n;
 }
@@ -655,9 +873,9 @@ void frames(const Layout& L, const Pose& pose, size_t g0, size_t g1, GroupFrames
     const bool mixed = grp.patch < 0 && grp.stencil < 0;
     if (grp.stencil < 0 && !mixed && L.patches[grp.patch].regular < 0) continue;
     const size_t slot = static_cast<size_t>(kLanes) * g;
-    const vf u = load(L.u + slot), v = load(L.v + slot);
+    const vf u = load<vf>(L.u + slot), v = load<vf>(L.v + slot);
     V3 P, Du, Dv, C, Cu, Cv;
-    Rot Rl, Rc;
+    RotT<vf> Rl, Rc;
     MixedLanes lanes;
     if (mixed) lanes = mixed_lanes(L, pose, slot);
     group_limit(L, pose, grp, lanes, u, v, P, Du, Dv);
@@ -666,7 +884,7 @@ void frames(const Layout& L, const Pose& pose, size_t g0, size_t g1, GroupFrames
     group_cage(L, pose, grp, lanes, u, v, C, Cu, Cv);
     const vi okc = rotation_from_derivatives(Cu, Cv, Rc);
     GroupFrames& f = out[g - g0];
-    const auto put_rot = [](const Rot& R, float dst[9][kLanes]) {
+    const auto put_rot = [](const RotT<vf>& R, float dst[9][kLanes]) {
       const V3* cols[3] = {&R.t, &R.b, &R.n};
       for (int c = 0; c < 3; ++c) {
         store(dst[0 + c], cols[c]->x);
@@ -689,9 +907,9 @@ void frames(const Layout& L, const Pose& pose, size_t g0, size_t g1, GroupFrames
 
 /// The lanes whose derivatives define a plane, by this kernel's rule (deform_kernel.h, PlaneFn).
 uint32_t planes(const float Du[3][kLanes], const float Dv[3][kLanes]) {
-  const V3 du = {load(Du[0]), load(Du[1]), load(Du[2])};
-  const V3 dv = {load(Dv[0]), load(Dv[1]), load(Dv[2])};
-  Rot R;
+  const V3 du = {load<vf>(Du[0]), load<vf>(Du[1]), load<vf>(Du[2])};
+  const V3 dv = {load<vf>(Dv[0]), load<vf>(Dv[1]), load<vf>(Dv[2])};
+  RotT<vf> R;
   return bits(rotation_from_derivatives(du, dv, R));
 }
 

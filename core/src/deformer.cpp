@@ -250,11 +250,14 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
   const kernel::Layout L = m.layout();
 
   constexpr size_t kChunk = 64;  // groups per kernel call: the deferred slots fit on the stack
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, m.groups.size(), kChunk),
+  // Split in pairs of groups, which a kernel may run together (kernel::DeformFn).
+  const size_t ngroups = m.groups.size();
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, (ngroups + 1) / 2, kChunk / 2),
                     [&](const tbb::blocked_range<size_t>& r) {
                       int32_t deferred[kChunk * kernel::kLanes];
-                      for (size_t g0 = r.begin(); g0 < r.end(); g0 += kChunk) {
-                        const size_t g1 = std::min(r.end(), g0 + kChunk);
+                      const size_t end = std::min(ngroups, 2 * r.end());
+                      for (size_t g0 = 2 * r.begin(); g0 < end; g0 += kChunk) {
+                        const size_t g1 = std::min(end, g0 + kChunk);
                         const size_t nd = m.kern->deform(L, pose, k, g0, g1, deferred);
                         for (size_t j = 0; j < nd; ++j)
                           deform_slot(m, st, k, static_cast<size_t>(deferred[j]));

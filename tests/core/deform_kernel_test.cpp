@@ -152,6 +152,19 @@ Weights mixed_weights(size_t n, unsigned seed) {
   return w;
 }
 
+/// One pure frame type for every vertex with influences mixed: every group of the kernel is pure
+/// (the x86-64-v4 kernel runs two groups of one patch as one pair then).
+Weights pure_weights(size_t n, FrameType type, unsigned seed) {
+  Weights w = mixed_weights(n, seed);
+  const FrameWeights pure = frame_type_weights(type);
+  w.t.assign(n, pure.translation);
+  w.r.assign(n, pure.rotation);
+  return w;
+}
+
+/// The kernels a test runs on this CPU: the one it picks, then each it can be capped to.
+const char* const kForcedKernels[] = {nullptr, "x86-64-v3", "baseline"};
+
 std::vector<float> posed(const Cage& c, unsigned seed) {
   std::vector<float> P = c.positions;
   std::mt19937 rng(seed);
@@ -209,18 +222,32 @@ double worst_against_reference(const Cage& cage, const std::vector<float>& skin,
 
 // The kernel's float result against the double reference: 1e-5 of the diagonal (float rounding of
 // frames and offsets; the limit evaluation is checked at the same tolerance in deformer_test).
+// Every kernel this CPU runs, with weights mixed lane by lane and with each pure frame type.
 TEST(DeformKernel, MatchesIndependentDoublePrecisionFormula) {
-  for (const Cage& cage :
-       {test::torus(12, 8), test::grid(6, 5), test::creased_cube(), test::pentagon_pyramid()})
-    for (OffsetSource source : {OffsetSource::Bind, OffsetSource::Input}) {
+  for (const char* forced : kForcedKernels) {
+    std::unique_ptr<ScopedEnv> force;
+    if (forced) force = std::make_unique<ScopedEnv>("PTF_KERNEL", forced);
+    for (const Cage& cage :
+         {test::torus(12, 8), test::grid(6, 5), test::creased_cube(), test::pentagon_pyramid()}) {
       const std::vector<float> skin = test::random_points_around(cage, 3000, 0.1, 21);
       auto table = std::make_shared<BindTable>(test::bind_cage(cage, skin));
       const Deformer d(table, test::surface_of(*table));
-      const double worst = worst_against_reference(
-          cage, skin, table, d, mixed_weights(skin.size() / 3, 4), posed(cage, 8), source);
-      EXPECT_LT(worst, 1e-5 * diag_of(cage)) << cage.positions.size() / 3 << " cage vertices, "
-                                             << (source == OffsetSource::Bind ? "bind" : "input");
+      const size_t n = skin.size() / 3;
+      const std::pair<const char*, Weights> weights[] = {
+          {"mixed", mixed_weights(n, 4)},
+          {"POLY", pure_weights(n, FrameType::Poly, 5)},
+          {"LIMIT", pure_weights(n, FrameType::Limit, 6)},
+          {"POLY_TRANSLATION", pure_weights(n, FrameType::PolyTranslation, 7)}};
+      for (const auto& [name, w] : weights)
+        for (OffsetSource source : {OffsetSource::Bind, OffsetSource::Input}) {
+          const double worst =
+              worst_against_reference(cage, skin, table, d, w, posed(cage, 8), source);
+          EXPECT_LT(worst, 1e-5 * diag_of(cage))
+              << cage.positions.size() / 3 << " cage vertices, " << name << " weights, "
+              << (source == OffsetSource::Bind ? "bind" : "input") << ", " << d.kernel_isa();
+        }
     }
+  }
 }
 
 // Vertices on sparsely used patches (around extraordinary vertices, along semi-sharp creases, on
@@ -234,10 +261,9 @@ TEST(DeformKernel, StencilGroupsMatchIndependentDoublePrecisionFormula) {
   for (const Cage& cage : {test::cube(), test::fan(9), test::uv_sphere(32, 12),
                            test::pentagon_pyramid(), semi, test::creased_cube()})
     for (size_t count : {300, 5000})
-      for (const char* isa : {"native", "baseline"}) {
+      for (const char* forced : kForcedKernels) {
         std::unique_ptr<ScopedEnv> force;
-        if (std::string(isa) == "baseline")
-          force = std::make_unique<ScopedEnv>("PTF_KERNEL", "baseline");
+        if (forced) force = std::make_unique<ScopedEnv>("PTF_KERNEL", forced);
         const std::vector<float> skin = test::random_points_around(cage, count, 0.05, 31);
         auto table = std::make_shared<BindTable>(test::bind_cage(cage, skin));
         const Deformer d(table, test::surface_of(*table));
@@ -255,29 +281,40 @@ TEST(DeformKernel, StencilGroupsMatchIndependentDoublePrecisionFormula) {
       }
 }
 
-// Both builds of the kernel compute the same thing; they differ by FMA rounding only (1e-6 of the
-// diagonal). On a CPU without AVX2 both are the baseline kernel and agree exactly.
+// Every build of the kernel computes the same thing; they differ by FMA rounding only (1e-6 of the
+// diagonal), with weights mixed and pure (the x86-64-v4 kernel's pairs). On a CPU without AVX2
+// all are the baseline kernel and agree exactly.
 TEST(DeformKernel, BaselineAndNativeKernelsAgree) {
   const Cage cage = test::torus(10, 6);
   const std::vector<float> skin = test::random_points_around(cage, 5000, 0.15, 2);
   auto table = std::make_shared<BindTable>(test::bind_cage(cage, skin));
   const Deformer native(table, test::surface_of(*table));
-  std::unique_ptr<Deformer> baseline;
+  std::unique_ptr<Deformer> v3, baseline;
+  {
+    const ScopedEnv force("PTF_KERNEL", "x86-64-v3");
+    v3 = std::make_unique<Deformer>(table, test::surface_of(*table));
+  }
   {
     const ScopedEnv force("PTF_KERNEL", "baseline");
     baseline = std::make_unique<Deformer>(table, test::surface_of(*table));
   }
   EXPECT_STREQ(baseline->kernel_isa(), "baseline");
-  const Weights w = mixed_weights(skin.size() / 3, 9);
-  DeformInputs in;
+  EXPECT_STRNE(v3->kernel_isa(), "x86-64-v4");
+  const size_t n = skin.size() / 3;
   const std::vector<float> now = posed(cage, 3);
-  in.cage_positions = now;
-  in.translation_weights = w.t;
-  in.rotation_weights = w.r;
-  std::vector<float> a(skin.size()), b(skin.size());
-  native.deform(in, a);
-  baseline->deform(in, b);
-  EXPECT_LT(test::max_distance(a, b), 1e-6 * diag_of(cage)) << native.kernel_isa();
+  for (const Weights& w : {mixed_weights(n, 9), pure_weights(n, FrameType::Limit, 9),
+                           pure_weights(n, FrameType::PolyTranslation, 9)}) {
+    DeformInputs in;
+    in.cage_positions = now;
+    in.translation_weights = w.t;
+    in.rotation_weights = w.r;
+    std::vector<float> a(skin.size()), b(skin.size()), c(skin.size());
+    native.deform(in, a);
+    v3->deform(in, b);
+    baseline->deform(in, c);
+    EXPECT_LT(test::max_distance(a, c), 1e-6 * diag_of(cage)) << native.kernel_isa();
+    EXPECT_LT(test::max_distance(b, c), 1e-6 * diag_of(cage)) << v3->kernel_isa();
+  }
 }
 
 // Uniform weights are the same computation as arrays filled with the weight: bit for bit.
