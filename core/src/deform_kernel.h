@@ -120,7 +120,8 @@ struct GroupFrames {
 /// kLanes * (g1 - g0)).
 using DeformFn = size_t (*)(const Layout&, const Pose&, const Inputs&, size_t g0, size_t g1,
                             int32_t* deferred);
-/// Frames of the regular groups in [g0, g1) into frames[g - g0] (irregular groups untouched).
+/// Frames of the regular groups in [g0, g1) into frames[g - g0] (irregular groups untouched);
+/// g0, g1 as for DeformFn.
 using FramesFn = void (*)(const Layout&, const Pose&, size_t g0, size_t g1, GroupFrames* frames);
 
 /// Lane bit l set where Du, Dv of lane l define a plane by the kernel's own copy of the

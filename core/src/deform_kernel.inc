@@ -867,41 +867,75 @@ size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, si
   return n;
 }
 
+/// A group's frames (W = kLanes, F = vf) or a pair's (W = 2 kLanes: out[0] and out[1]) into
+/// GroupFrames, with the arithmetic deform_group uses, so that the rest pose gives back its input.
+template <class F>
+PTF_INLINE void group_frames(const Layout& L, const Pose& pose, size_t g, GroupFrames* out) {
+  constexpr int W = width_of<F>;
+  constexpr bool kPair = W == 2 * kLanes;
+  using I = MaskOf<F>;
+  const Group& grp = L.groups[g];
+  const bool mixed = !kPair && grp.patch < 0 && grp.stencil < 0;
+  const size_t slot = static_cast<size_t>(kLanes) * g;
+  const F u = load<F>(L.u + slot), v = load<F>(L.v + slot);
+  V3T<F> P, Du, Dv, C, Cu, Cv;
+  RotT<F> Rl, Rc;
+  I okl, okc;
+  if constexpr (kPair) {
+    const Patch& p = L.patches[grp.patch];
+    eval_limit(p, pose, u, v, P, Du, Dv);
+    okl = rotation_from_derivatives(Du, Dv, Rl);
+    eval_cage(pose.corners + 12 * static_cast<size_t>(p.ptex), u, v, C, Cu, Cv);
+  } else {
+    MixedLanes lanes;
+    if (mixed) lanes = mixed_lanes(L, pose, slot);
+    group_limit(L, pose, grp, lanes, u, v, P, Du, Dv);
+    okl = rotation_from_derivatives(Du, Dv, Rl);
+    if (mixed) okl &= ~lanes.irregular;  // Gregory lanes: the scalar path
+    group_cage(L, pose, grp, lanes, u, v, C, Cu, Cv);
+  }
+  okc = rotation_from_derivatives(Cu, Cv, Rc);
+  // Lanes [h kLanes, (h + 1) kLanes) of x into dst (h: which group of a pair).
+  const auto put = [](float* dst, const F& x, int h) {
+    std::memcpy(dst, reinterpret_cast<const float*>(&x) + static_cast<ptrdiff_t>(h) * kLanes,
+                kLanes * sizeof(float));
+  };
+  for (int h = 0; h < W / kLanes; ++h) {
+    GroupFrames& f = out[h];
+    const RotT<F>* rots[2] = {&Rl, &Rc};
+    float(*dsts[2])[kLanes] = {f.Rl, f.Rc};
+    for (int k = 0; k < 2; ++k) {
+      const V3T<F>* cols[3] = {&rots[k]->t, &rots[k]->b, &rots[k]->n};
+      for (int c = 0; c < 3; ++c) {
+        put(dsts[k][0 + c], cols[c]->x, h);
+        put(dsts[k][3 + c], cols[c]->y, h);
+        put(dsts[k][6 + c], cols[c]->z, h);
+      }
+    }
+    put(f.xl[0], P.x, h);
+    put(f.xl[1], P.y, h);
+    put(f.xl[2], P.z, h);
+    put(f.xc[0], C.x, h);
+    put(f.xc[1], C.y, h);
+    put(f.xc[2], C.z, h);
+    f.limit_ok = bits(okl) >> (h * kLanes) & ((1u << kLanes) - 1);
+    f.cage_ok = bits(okc) >> (h * kLanes) & ((1u << kLanes) - 1);
+  }
+}
+
 void frames(const Layout& L, const Pose& pose, size_t g0, size_t g1, GroupFrames* out) {
   for (size_t g = g0; g < g1; ++g) {
     const Group& grp = L.groups[g];
     const bool mixed = grp.patch < 0 && grp.stencil < 0;
     if (grp.stencil < 0 && !mixed && L.patches[grp.patch].regular < 0) continue;
-    const size_t slot = static_cast<size_t>(kLanes) * g;
-    const vf u = load<vf>(L.u + slot), v = load<vf>(L.v + slot);
-    V3 P, Du, Dv, C, Cu, Cv;
-    RotT<vf> Rl, Rc;
-    MixedLanes lanes;
-    if (mixed) lanes = mixed_lanes(L, pose, slot);
-    group_limit(L, pose, grp, lanes, u, v, P, Du, Dv);
-    vi okl = rotation_from_derivatives(Du, Dv, Rl);
-    if (mixed) okl &= ~lanes.irregular;  // Gregory lanes: the scalar path
-    group_cage(L, pose, grp, lanes, u, v, C, Cu, Cv);
-    const vi okc = rotation_from_derivatives(Cu, Cv, Rc);
-    GroupFrames& f = out[g - g0];
-    const auto put_rot = [](const RotT<vf>& R, float dst[9][kLanes]) {
-      const V3* cols[3] = {&R.t, &R.b, &R.n};
-      for (int c = 0; c < 3; ++c) {
-        store(dst[0 + c], cols[c]->x);
-        store(dst[3 + c], cols[c]->y);
-        store(dst[6 + c], cols[c]->z);
-      }
-    };
-    put_rot(Rl, f.Rl);
-    put_rot(Rc, f.Rc);
-    store(f.xl[0], P.x);
-    store(f.xl[1], P.y);
-    store(f.xl[2], P.z);
-    store(f.xc[0], C.x);
-    store(f.xc[1], C.y);
-    store(f.xc[2], C.z);
-    f.limit_ok = bits(okl);
-    f.cage_ok = bits(okc);
+#if defined(PTF_KERNEL_PAIRS)
+    if (pairs_with_next(L, g, g1)) {
+      group_frames<Lanes<2 * kLanes>::F>(L, pose, g, out + (g - g0));
+      ++g;
+      continue;
+    }
+#endif
+    group_frames<vf>(L, pose, g, out + (g - g0));
   }
 }
 

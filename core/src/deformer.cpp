@@ -48,27 +48,36 @@ std::optional<float> common_value(const std::vector<float>& w) {
   return w[0];
 }
 
-/// The cage's ptex sub-quads of a pose: #ptex*12 floats, per sub-quad its (0,0) corner and the
-/// offsets of the other three from it, taken in double (kernel::Pose::corners).
+/// The cage's ptex sub-quad p of a pose: 12 floats, its (0,0) corner and the offsets of the other
+/// three from it, taken in double (kernel::Pose::corners).
+void ptex_quad(const LimitSurface& surface, const float* cage_P, int p, float o[12]) {
+  double q[4][3];
+  surface.cage_quad_corners(cage_P, p, q);
+  for (int c = 0; c < 3; ++c) {
+    o[c] = float(q[0][c]);
+    for (int k = 1; k < 4; ++k) o[3 * k + c] = float(q[k][c] - q[0][c]);
+  }
+}
+
+/// Every sub-quad of a pose: #ptex*12 floats.
 void ptex_corners(const LimitSurface& surface, const float* cage_P, std::vector<float>& out) {
   const int n = surface.ptex_face_count();
   out.resize(static_cast<size_t>(n) * 12);
   tbb::parallel_for(tbb::blocked_range<int>(0, n, 1024), [&](const tbb::blocked_range<int>& r) {
-    double q[4][3];
-    for (int p = r.begin(); p < r.end(); ++p) {
-      surface.cage_quad_corners(cage_P, p, q);
-      float* o = out.data() + 12 * static_cast<size_t>(p);
-      for (int c = 0; c < 3; ++c) {
-        o[c] = float(q[0][c]);
-        for (int k = 1; k < 4; ++k) o[3 * k + c] = float(q[k][c] - q[0][c]);
-      }
-    }
+    for (int p = r.begin(); p < r.end(); ++p)
+      ptex_quad(surface, cage_P, p, out.data() + 12 * static_cast<size_t>(p));
   });
 }
 
 }  // namespace
 
-void DeformerState::prepare(const float* cage_P, CageState& st) const {
+const float* CageState::quad(const LimitSurface& surface, int ptex, float buf[12]) const {
+  if (has_corners) return corners.data() + 12 * static_cast<size_t>(ptex);
+  ptex_quad(surface, cage, ptex, buf);
+  return buf;
+}
+
+void DeformerState::prepare(const float* cage_P, CageState& st, bool corners) const {
   st.cage = cage_P;
   const int nused = static_cast<int>(pose_cvs.size());
   st.cp.resize(3 * points.size());
@@ -80,7 +89,8 @@ void DeformerState::prepare(const float* cage_P, CageState& st) const {
       for (int c = 0; c < 3; ++c) st.cp[3 * static_cast<size_t>(pose_cvs[k]) + c] = acc[c];
     }
   });
-  ptex_corners(*surface, cage_P, st.corners);
+  st.has_corners = corners;
+  if (corners) ptex_corners(*surface, cage_P, st.corners);
   st.local_cvs.resize(64 * static_cast<size_t>(regular_count));
   st.origins.resize(3 * static_cast<size_t>(regular_count));
   const int n = static_cast<int>(patches.size());
@@ -244,9 +254,12 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
     std::unique_ptr<CageState> st;
   } lent(m);
   CageState& st = *lent.st;
-  m.prepare(in.cage_positions.data, st);
-  const kernel::Pose pose{st.local_cvs.data(), st.origins.data(), st.corners.data(),
-                          in.cage_positions.data};
+  // A pose whose every vertex takes LIMIT reads no cage sub-quad in the kernel.
+  const bool limit_only = k.translation == nullptr && k.rotation == nullptr &&
+                          k.uniform_translation == 0.0f && k.uniform_rotation == 0.0f;
+  m.prepare(in.cage_positions.data, st, !limit_only);
+  const kernel::Pose pose{st.local_cvs.data(), st.origins.data(),
+                          st.has_corners ? st.corners.data() : nullptr, in.cage_positions.data};
   const kernel::Layout L = m.layout();
 
   constexpr size_t kChunk = 64;  // groups per kernel call: the deferred slots fit on the stack

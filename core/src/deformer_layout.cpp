@@ -54,6 +54,14 @@ void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vert
     }
   };
   std::vector<int32_t> in_stencils;  // by patch; sorted by ptex face below
+  // A patch's groups start at an even index, two by two (a kernel may run groups 2k and 2k + 1 of
+  // one patch as one pair: deform_kernel.h); a patch's odd group out follows all pairs.
+  struct OddGroup {
+    int patch;
+    size_t begin;
+    int count;
+  };
+  std::vector<OddGroup> odd_out, own;
   for (size_t p = 0; p < np; ++p) {
     size_t b = first[p];
     if (patch_in_stencils[p]) {
@@ -61,14 +69,21 @@ void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vert
                          sorted.begin() + static_cast<std::ptrdiff_t>(first[p + 1]));
       continue;
     }
+    own.clear();
     for (; b + kernel::kLanes <= first[p + 1]; b += kernel::kLanes)
-      add_group(static_cast<int>(p), &sorted[b], kernel::kLanes);
+      own.push_back({static_cast<int>(p), b, kernel::kLanes});
     if (first[p + 1] - b >= kMixedBelow)
-      add_group(static_cast<int>(p), &sorted[b], static_cast<int>(first[p + 1] - b));
+      own.push_back({static_cast<int>(p), b, static_cast<int>(first[p + 1] - b)});
     else
       rest_of_patches.insert(rest_of_patches.end(), sorted.begin() + static_cast<std::ptrdiff_t>(b),
                              sorted.begin() + static_cast<std::ptrdiff_t>(first[p + 1]));
+    if (own.size() % 2 != 0) {
+      odd_out.push_back(own.back());
+      own.pop_back();
+    }
+    for (const OddGroup& o : own) add_group(o.patch, &sorted[o.begin], o.count);
   }
+  for (const OddGroup& o : odd_out) add_group(o.patch, &sorted[o.begin], o.count);
   for (size_t b = 0; b < rest_of_patches.size(); b += kernel::kLanes)
     add_group(-1, &rest_of_patches[b],
               static_cast<int>(std::min<size_t>(kernel::kLanes, rest_of_patches.size() - b)));
@@ -248,12 +263,15 @@ void DeformerState::build_rest_frames(const float* rest_cage, const float* rest_
       });
   const kernel::Layout L = layout();
   constexpr size_t kChunk = 64;
+  // Split in pairs of groups, as deform() splits them (kernel::FramesFn).
+  const size_t ngroups = groups.size();
   tbb::parallel_for(
-      tbb::blocked_range<size_t>(0, groups.size(), kChunk),
+      tbb::blocked_range<size_t>(0, (ngroups + 1) / 2, kChunk / 2),
       [&](const tbb::blocked_range<size_t>& r) {
         std::vector<kernel::GroupFrames> frames(kChunk);
-        for (size_t g0 = r.begin(); g0 < r.end(); g0 += kChunk) {
-          const size_t g1 = std::min(r.end(), g0 + kChunk);
+        const size_t end = std::min(ngroups, 2 * r.end());
+        for (size_t g0 = 2 * r.begin(); g0 < end; g0 += kChunk) {
+          const size_t g1 = std::min(end, g0 + kChunk);
           kern->frames(L, pose, g0, g1, frames.data());
           for (size_t g = g0; g < g1; ++g) {
             const kernel::GroupFrames& f = frames[g - g0];

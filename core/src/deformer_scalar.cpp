@@ -189,12 +189,13 @@ bool choose_cage_newell(const DeformerState& m, const VertexSite& site, const Ca
 
 void vertex_frames(const DeformerState& m, const VertexSite& site, const CageState& st, int rule,
                    bool newell, VertexFrames& f) {
-  const float* corners = st.corners.data();
+  float buf[12];
+  const float* q = st.quad(*m.surface, site.ptex, buf);
   float Du[3], Dv[3], Cu[3], Cv[3];
   m.eval_limit(site, st, f.xl, Du, Dv);
-  eval_cage(corners + 12 * static_cast<size_t>(site.ptex), site.u, site.v, f.xc, Cu, Cv);
+  eval_cage(q, site.u, site.v, f.xc, Cu, Cv);
   const bool cage_ok = (!newell && rules::rotation_from_derivatives(Cu, Cv, f.Rc)) ||
-                       cage_rotation_fallback(corners + 12 * static_cast<size_t>(site.ptex), f.Rc);
+                       cage_rotation_fallback(q, f.Rc);
   bool limit_ok = false;
   for (int r = rule; r < kCageRotation && !limit_ok; ++r)
     limit_ok = limit_rotation_by(m, site, st, Du, Dv, r, kMinSin2, f.Rl);
@@ -217,7 +218,8 @@ namespace {
 /// defers to vertex_frames, so the result is always the one vertex_frames gives.
 inline void vertex_frames_for(const DeformerState& m, const VertexSite& site, const CageState& st,
                               int rule, bool newell, float t, float r, VertexFrames& f) {
-  const float* q = st.corners.data() + 12 * static_cast<size_t>(site.ptex);
+  float buf[12];
+  const float* q = st.quad(*m.surface, site.ptex, buf);
   if (r == 0.0f && rule == kDirect) {
     float Du[3], Dv[3];
     m.eval_limit(site, st, f.xl, Du, Dv);

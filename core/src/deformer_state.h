@@ -64,6 +64,12 @@ struct CageState {
                                 ///< those of pose_cvs are computed)
   std::vector<float>
       corners;  ///< #ptex*12 sub-quads: corner 0 and the offsets of corners 1-3 (kernel::Pose)
+  /// Whether `corners` holds this pose's sub-quads: a pose whose every vertex takes LIMIT reads
+  /// no cage in the kernel, and prepare skips them (quad() computes one when asked).
+  bool has_corners = false;
+  /// Sub-quad `ptex` of this pose as in `corners`: from there, or computed into `buf` (the same
+  /// arithmetic, so the same floats).
+  const float* quad(const LimitSurface& surface, int ptex, float buf[12]) const;
   /// Per regular patch in use: its 16 control points relative to the patch's first one, in float.
   /// Patches deep in an isolated region span 2^-8 of a face; relative coordinates keep their
   /// derivatives exact in float where absolute ones would not.
@@ -172,7 +178,9 @@ struct DeformerState {
             group_cage_newell.data()};
   }
 
-  void prepare(const float* cage_P, CageState& st) const;
+  /// The pose state of cage positions cage_P; corners: whether to compute every sub-quad (false
+  /// when no vertex reads the cage in the kernel: CageState::quad computes the few others need).
+  void prepare(const float* cage_P, CageState& st, bool corners = true) const;
 
   /// The last pose's state, lent to the next deform: its buffers are reused instead of
   /// allocated, faulted in and zeroed every frame (for a cage with many extraordinary vertices
