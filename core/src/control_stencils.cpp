@@ -113,6 +113,7 @@ const ControlStencils& LimitSurfaceImpl::all_stencils() const {
     std::vector<int> every(static_cast<size_t>(refined_vertices + local_points));
     for (size_t i = 0; i < every.size(); ++i) every[i] = static_cast<int>(i);
     every_point = factorize(every);
+    all_ready.store(true, std::memory_order_release);
   });
   return every_point;
 }

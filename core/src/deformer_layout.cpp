@@ -434,12 +434,16 @@ void DeformerState::number_points() {
       patch_cvs.push_back(compact);
     }
   }
-  // A skin that reads a quarter of the surface's points or more (dense skins on cages with many
-  // extraordinary vertices) shares the surface's full table, factorized once per affector;
-  // sparser ones factorize their own points.
+  // A skin that reads three quarters of the surface's points or more shares the surface's full
+  // table, factorized once per affector (as does any skin once the table exists); others
+  // factorize their own points and what those depend on. Measured on the body cage (36773
+  // points, Blender's skins, two threads): at 10k skin vertices (25 % of the points) the Deformer
+  // build takes 9 ms with its own points against 20 ms for the full table, at 40k (37 %) 19
+  // against 25 ms. The first bind of an affector is what a rigger waits for.
   const LimitSurfaceImpl& S = surface_impl(*surface);
-  if (4 * points.size() >=
-      static_cast<size_t>(S.refined_vertices) + static_cast<size_t>(S.local_points))
+  if (S.has_all_stencils() ||
+      4 * points.size() >=
+          3 * (static_cast<size_t>(S.refined_vertices) + static_cast<size_t>(S.local_points)))
     shared_stencils = &S.all_stencils();
   else
     own_stencils = S.factorize(points);

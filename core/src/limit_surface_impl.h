@@ -1,6 +1,8 @@
 // Internals of ptf::LimitSurface shared by the bind and deform code (not installed).
 #pragma once
 
+#include <atomic>
+
 #include <opensubdiv/far/patchMap.h>
 #include <opensubdiv/far/patchTable.h>
 #include <opensubdiv/far/topologyRefiner.h>
@@ -79,9 +81,13 @@ struct LimitSurfaceImpl final : LimitSurface {
   /// The stencils of every control point (indexed as in the patch table), factorized on first use
   /// and then kept: what deformers of dense skins share.
   const ControlStencils& all_stencils() const;
+  /// Whether all_stencils() has been built (by a deformer of a dense skin): later deformers of
+  /// the affector share it for free.
+  bool has_all_stencils() const { return all_ready.load(std::memory_order_acquire); }
 
   mutable std::once_flag all_once;
   mutable ControlStencils every_point;
+  mutable std::atomic<bool> all_ready{false};
 
   std::vector<int> face_offset;   ///< #F offset of each face in topology.face_vertices
   std::vector<int> ptex_first;    ///< #F first ptex id of each face
