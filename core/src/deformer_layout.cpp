@@ -441,9 +441,8 @@ void DeformerState::number_points() {
   // build takes 9 ms with its own points against 20 ms for the full table, at 40k (37 %) 19
   // against 25 ms. The first bind of an affector is what a rigger waits for.
   const LimitSurfaceImpl& S = surface_impl(*surface);
-  if (S.has_all_stencils() ||
-      4 * points.size() >=
-          3 * (static_cast<size_t>(S.refined_vertices) + static_cast<size_t>(S.local_points)))
+  if (S.has_all_stencils() || 4 * points.size() >= 3 * (static_cast<size_t>(S.refined_vertices) +
+                                                        static_cast<size_t>(S.local_points)))
     shared_stencils = &S.all_stencils();
   else
     own_stencils = S.factorize(points);
