@@ -1,13 +1,12 @@
 // Internals of ptf::LimitSurface shared by the bind and deform code (not installed).
 #pragma once
 
-#include <atomic>
-
 #include <opensubdiv/far/patchMap.h>
 #include <opensubdiv/far/patchTable.h>
 #include <opensubdiv/far/topologyRefiner.h>
 
 #include <array>
+#include <atomic>
 #include <memory>
 #include <mutex>
 #include <vector>
