@@ -149,6 +149,27 @@ PTF_INLINE Lanes<16>::F vsqrt(Lanes<16>::F x) {
 }
 #endif
 
+/// 1 / sqrt(x) per lane, x > 0. With AVX-512: VRSQRT14 (an estimate within 2^-14, the same on
+/// every AVX-512 CPU) and one Newton step, within about 1e-7 (float rounding); the divider
+/// (square root, then division) otherwise. Either way one function for both kernels' frames and
+/// rest frames, so the rest pose gives back its input.
+PTF_INLINE Lanes<8>::F inverse_sqrt(Lanes<8>::F x) {
+#if defined(PTF_KERNEL_PAIRS)
+  const Lanes<8>::F y =
+      reinterpret_cast<Lanes<8>::F>(_mm256_rsqrt14_ps(reinterpret_cast<__m256>(x)));
+  return y * (1.5f - 0.5f * x * y * y);
+#else
+  return 1.0f / vsqrt(x);
+#endif
+}
+#if defined(PTF_KERNEL_PAIRS)
+PTF_INLINE Lanes<16>::F inverse_sqrt(Lanes<16>::F x) {
+  const Lanes<16>::F y = reinterpret_cast<Lanes<16>::F>(
+      _mm512_maskz_rsqrt14_ps(static_cast<__mmask16>(0xffff), reinterpret_cast<__m512>(x)));
+  return y * (1.5f - 0.5f * x * y * y);
+}
+#endif
+
 template <class F>
 struct V3T {
   F x, y, z;
@@ -186,8 +207,8 @@ PTF_INLINE MaskOf<F> rotation_from_derivatives(const V3T<F>& Du, const V3T<F>& D
   const MaskOf<F> ok =
       (lu2 > rules::kMinLength2) & (lv2 > rules::kMinLength2) & (ln2 > rules::kMinSin2 * lu2 * lv2);
   // Degenerate lanes get harmless values (they are recomputed by the scalar path).
-  const F inv_n = 1.0f / vsqrt(select(ok, ln2, splat<F>(1.0f)));
-  const F inv_t = 1.0f / vsqrt(select(ok, lu2, splat<F>(1.0f)));
+  const F inv_n = inverse_sqrt(select(ok, ln2, splat<F>(1.0f)));
+  const F inv_t = inverse_sqrt(select(ok, lu2, splat<F>(1.0f)));
   R.n = scale(N, inv_n);
   R.t = scale(Du, inv_t);
   R.b = cross(R.n, R.t);
