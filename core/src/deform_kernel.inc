@@ -683,10 +683,12 @@ PTF_INLINE void deform_group(const Layout& L, const Pose& pose, const Inputs& in
   const size_t slot = static_cast<size_t>(kLanes) * g;
   const int32_t* vertex = L.vertex + slot;
   const bool mixed = !kPair && grp.patch < 0 && grp.stencil < 0;
-  I lanes_below;  // lane l is valid below this: the group's count, in a pair each half's own
+  // Lane l is valid below this: the group's count, in a pair each half's own (two broadcasts and
+  // a blend; written lane by lane, it was 6 % of a pair's time).
+  I lanes_below = I{} + grp.count;
+  if constexpr (kPair)
+    lanes_below = select(lane_index < kLanes, lanes_below, I{} + (kLanes + L.groups[g + 1].count));
   uint32_t nondirect_bits = L.group_nondirect[g], newell_bits = L.group_cage_newell[g];
-  for (int l = 0; l < W; ++l)
-    lanes_below[l] = l < kLanes ? grp.count : kLanes + L.groups[g + 1].count;
   if constexpr (kPair) {
     nondirect_bits |= static_cast<uint32_t>(L.group_nondirect[g + 1]) << kLanes;
     newell_bits |= static_cast<uint32_t>(L.group_cage_newell[g + 1]) << kLanes;
