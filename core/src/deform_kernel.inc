@@ -405,8 +405,13 @@ PTF_INLINE void eval_limit_stencil(const Layout& L, const Pose& pose, const Sten
   // Float sums over blocks of kBlock terms, the blocks' totals summed in double: a valence-N
   // support has 2N+8 terms, and one float accumulator over all of them lets rounding grow with
   // N (catmark_pole360: 8.8e-6 of the diagonal under a rigid motion, 1.5e-6 with this).
+  // A support of one block (most: 2N+8 terms up to valence 12) needs no double at all: its float
+  // sums are the result, bit for bit what the double totals of one block give.
   constexpr int kBlock = 32;
-  double acc[9][kLanes] = {};
+  typedef double vd __attribute__((vector_size(8 * kLanes)));
+  vf sum[9] = {};
+  vd acc[9];
+  bool wide = false;  // more than one block: the totals in acc
   for (int j0 = 1; j0 < sg.size; j0 += kBlock) {
     const int j1 = sg.size - j0 < kBlock ? sg.size : j0 + kBlock;
     V3 p{}, du{}, dv{};
@@ -426,12 +431,17 @@ PTF_INLINE void eval_limit_stencil(const Layout& L, const Pose& pose, const Sten
       dv.z += wv * dz;
     }
     const vf part[9] = {p.x, p.y, p.z, du.x, du.y, du.z, dv.x, dv.y, dv.z};
-    for (int k = 0; k < 9; ++k)
-      for (int l = 0; l < kLanes; ++l) acc[k][l] += part[k][l];
+    if (j0 == 1) {
+      for (int k = 0; k < 9; ++k) sum[k] = part[k];
+      continue;
+    }
+    if (!wide)
+      for (int k = 0; k < 9; ++k) acc[k] = __builtin_convertvector(sum[k], vd);
+    wide = true;
+    for (int k = 0; k < 9; ++k) acc[k] += __builtin_convertvector(part[k], vd);
   }
-  vf sum[9];
-  for (int k = 0; k < 9; ++k)
-    for (int l = 0; l < kLanes; ++l) sum[k][l] = static_cast<float>(acc[k][l]);
+  if (wide)
+    for (int k = 0; k < 9; ++k) sum[k] = __builtin_convertvector(acc[k], vf);
   P = {sum[0] + x0[0], sum[1] + x0[1], sum[2] + x0[2]};
   Du = {sum[3], sum[4], sum[5]};
   Dv = {sum[6], sum[7], sum[8]};
