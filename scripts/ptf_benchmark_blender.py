@@ -2,7 +2,7 @@
 
     build/blender/bin/blender -b --factory-startup --python scripts/ptf_benchmark_blender.py -- \\
         [--sizes 10000 40000 100000 1000000] [--cages body uvsphere suzanne regular irregular ...] \\
-        [--faces 1000 10000] [--frames 8] [--out build/benchmark] [--shared-affector N] \\
+        [--faces 1000 10000] [--frames 8] [--runs 1] [--out build/benchmark] [--shared-affector N] \\
         [--export-cages DIR]
 
 Builds the same scenes for every contender in one process — an affector cage and a skin near its
@@ -53,6 +53,9 @@ def parse_args():
     ap.add_argument("--cages", nargs="+", default=["body", "uvsphere", "suzanne", "regular", "irregular"])
     ap.add_argument("--faces", type=int, nargs="+", default=[1000, 10000])
     ap.add_argument("--frames", type=int, default=8)
+    ap.add_argument("--runs", type=int, default=1,
+                    help="repeat every case this many times: each contender's fastest bind and its median frame "
+                         "and rig times over the runs")
     ap.add_argument("--out", default=os.path.join(os.getcwd(), "build", "benchmark"))
     ap.add_argument("--shared-affector", type=int, default=0, metavar="N",
                     help="instead, per scene bind N meshes one after the other to one affector and time "
@@ -544,12 +547,40 @@ def main():
         with open(os.path.join(args.out, "benchmark_shared.md"), "w") as f:
             f.write("\n".join(lines) + "\n")
         return
-    results = []
-    for cage_kind in args.cages:
-        for faces in (args.faces if cage_kind in TORI else [0]):
-            for size in args.sizes:
-                results += run_case(cage_kind, faces, size, args.frames)
-    report(results, args.out)
+    runs = []
+    for run in range(max(1, args.runs)):
+        rows = []
+        for cage_kind in args.cages:
+            for faces in (args.faces if cage_kind in TORI else [0]):
+                for size in args.sizes:
+                    rows += run_case(cage_kind, faces, size, args.frames)
+        runs.append(rows)
+    report(over_runs(runs), args.out)
+
+
+def over_runs(runs):
+    """One row per contender and case from several runs: the fastest bind of those that bound (a
+    wall time: the host's noise only adds to it), the median frame and rig times of those that
+    worked (differences of two timings: noise goes either way), and the modifier's own timings
+    of the run whose frame time is that median."""
+    def median(values):
+        values = sorted(v for v in values if v is not None and not math.isnan(v))
+        return values[len(values) // 2] if values else float("nan")
+    merged = []
+    for rows in zip(*runs):
+        bound = [r for r in rows if r["bound"]]
+        m = dict(rows[0])
+        m["bound"] = bool(bound)
+        m["moved_skin"] = any(r["moved_skin"] for r in rows)
+        m["bind_s"] = min(r["bind_s"] for r in (bound or rows))
+        m["deform_s"] = median(r["deform_s"] for r in rows)
+        m["deform_rig_s"] = median(r["deform_rig_s"] for r in rows)
+        at_median = [r for r in rows if r["deform_s"] == m["deform_s"]]
+        if at_median:
+            m["modifier_s"], m["core_s"], m["error"] = (at_median[0]["modifier_s"], at_median[0]["core_s"],
+                                                        at_median[0]["error"])
+        merged.append(m)
+    return merged
 
 
 if __name__ == "__main__":
