@@ -124,6 +124,13 @@ using DeformFn = size_t (*)(const Layout&, const Pose&, const Inputs&, size_t g0
 /// g0, g1 as for DeformFn.
 using FramesFn = void (*)(const Layout&, const Pose&, size_t g0, size_t g1, GroupFrames* frames);
 
+/// The control points of regular patch slots [s0, s1) relative to each one's first point, in
+/// float (Pose::local_cvs and Pose::origins): points16 holds 16 control point indices into cp
+/// (#points by 3 doubles) per slot. The same arithmetic in every build (a double difference,
+/// then rounded), so the same floats; the vector builds do four coordinates at once.
+using LocalPointsFn = void (*)(const double* cp, const int32_t* points16, size_t s0, size_t s1,
+                               float* local_cvs, float* origins);
+
 /// Lane bit l set where Du, Dv of lane l define a plane by the kernel's own copy of the
 /// degenerate-derivative rule (frames built from them are used, not deferred). Only tests call it:
 /// they check it against rules::derivatives_define_plane at the thresholds.
@@ -133,6 +140,7 @@ struct Kernel {
   DeformFn deform;
   FramesFn frames;
   PlaneFn planes;
+  LocalPointsFn local_points;
   const char* isa;
 };
 

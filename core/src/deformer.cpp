@@ -59,13 +59,28 @@ void ptex_quad(const LimitSurface& surface, const float* cage_P, int p, float o[
   }
 }
 
-/// Every sub-quad of a pose: #ptex*12 floats.
-void ptex_corners(const LimitSurface& surface, const float* cage_P, std::vector<float>& out) {
+/// Every sub-quad of a pose: #ptex*12 floats. A quad face's from its corners directly (quad[p]:
+/// their cage vertices; the same arithmetic as ptex_quad, so the same floats), an n-gon's
+/// sub-quads by ptex_quad.
+void ptex_corners(const LimitSurface& surface, const std::vector<std::array<int32_t, 4>>& quad,
+                  const float* cage_P, std::vector<float>& out) {
   const int n = surface.ptex_face_count();
   out.resize(static_cast<size_t>(n) * 12);
-  tbb::parallel_for(tbb::blocked_range<int>(0, n, 1024), [&](const tbb::blocked_range<int>& r) {
-    for (int p = r.begin(); p < r.end(); ++p)
-      ptex_quad(surface, cage_P, p, out.data() + 12 * static_cast<size_t>(p));
+  tbb::parallel_for(tbb::blocked_range<int>(0, n, 512), [&](const tbb::blocked_range<int>& r) {
+    for (int p = r.begin(); p < r.end(); ++p) {
+      float* o = out.data() + 12 * static_cast<size_t>(p);
+      const std::array<int32_t, 4>& v = quad[static_cast<size_t>(p)];
+      if (v[0] < 0) {
+        ptex_quad(surface, cage_P, p, o);
+        continue;
+      }
+      const float* c0 = cage_P + 3 * static_cast<size_t>(v[0]);
+      for (int c = 0; c < 3; ++c) {
+        o[c] = c0[c];
+        for (int k = 1; k < 4; ++k)
+          o[3 * k + c] = float(double(cage_P[3 * static_cast<size_t>(v[k]) + c]) - double(c0[c]));
+      }
+    }
   });
 }
 
@@ -90,25 +105,14 @@ void DeformerState::prepare(const float* cage_P, CageState& st, bool corners) co
     }
   });
   st.has_corners = corners;
-  if (corners) ptex_corners(*surface, cage_P, st.corners);
+  if (corners) ptex_corners(*surface, quad_vertices, cage_P, st.corners);
   st.local_cvs.resize(64 * static_cast<size_t>(regular_count));
   st.origins.resize(3 * static_cast<size_t>(regular_count));
-  const int n = static_cast<int>(patches.size());
-  tbb::parallel_for(tbb::blocked_range<int>(0, n, 256), [&](const tbb::blocked_range<int>& r) {
-    for (int k = r.begin(); k < r.end(); ++k) {
-      const int slot = regular_slot[k];
-      if (slot < 0) continue;
-      const int* cvs = &patch_cvs[patches[k].compact_offset];
-      const double* o = &st.cp[3 * static_cast<size_t>(cvs[0])];
-      for (int c = 0; c < 3; ++c) st.origins[3 * static_cast<size_t>(slot) + c] = float(o[c]);
-      float* dst = &st.local_cvs[64 * static_cast<size_t>(slot)];
-      for (int j = 0; j < 16; ++j) {
-        for (int c = 0; c < 3; ++c)
-          dst[4 * j + c] = float(st.cp[3 * static_cast<size_t>(cvs[j]) + c] - o[c]);
-        dst[4 * j + 3] = 0.0f;
-      }
-    }
-  });
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, static_cast<size_t>(regular_count), 256),
+                    [&](const tbb::blocked_range<size_t>& r) {
+                      kern->local_points(st.cp.data(), slot_points.data(), r.begin(), r.end(),
+                                         st.local_cvs.data(), st.origins.data());
+                    });
 }
 
 Deformer::Deformer(std::shared_ptr<const BindTable> table,
@@ -145,17 +149,17 @@ DeformerStats Deformer::stats() const {
   s.pose_points = m.pose_cvs.size();
   s.pose_weights = m.stencil_vertex.size();
   auto bytes = [](const auto& v) { return v.size() * sizeof(v[0]); };
-  s.runtime_bytes =
-      bytes(m.patches) + bytes(m.regular_slot) + bytes(m.pose_cvs) + bytes(m.patch_cvs) +
-      (m.own_stencils.blocks.empty()
-           ? 0
-           : bytes(m.own_stencils.blocks[0].vertex) + bytes(m.own_stencils.blocks[0].weight)) +
-      bytes(m.own_stencils.size) * 3 + bytes(m.points) + bytes(m.stencil_begin) +
-      bytes(m.stencil_vertex) + bytes(m.stencil_weight) + bytes(m.stencil_groups) +
-      bytes(m.support_vertex) + bytes(m.stencil_weights) + bytes(m.kernel_patches) +
-      bytes(m.groups) + bytes(m.slot_vertex) + bytes(m.slot_patch) + bytes(m.slot_u) +
-      bytes(m.slot_v) + bytes(m.rest) + bytes(m.bind_offsets) + bytes(m.unbound) +
-      bytes(m.limit_rule) + bytes(m.group_nondirect) + bytes(m.group_cage_newell);
+  s.runtime_bytes = bytes(m.patches) + bytes(m.regular_slot) + bytes(m.slot_points) +
+                    bytes(m.quad_vertices) + bytes(m.pose_cvs) + bytes(m.patch_cvs) +
+                    (m.own_stencils.blocks.empty() ? 0
+                                                   : bytes(m.own_stencils.blocks[0].vertex) +
+                                                         bytes(m.own_stencils.blocks[0].weight)) +
+                    bytes(m.own_stencils.size) * 3 + bytes(m.points) + bytes(m.stencil_begin) +
+                    bytes(m.stencil_vertex) + bytes(m.stencil_weight) + bytes(m.stencil_groups) +
+                    bytes(m.support_vertex) + bytes(m.stencil_weights) + bytes(m.kernel_patches) +
+                    bytes(m.groups) + bytes(m.slot_vertex) + bytes(m.slot_patch) + bytes(m.slot_u) +
+                    bytes(m.slot_v) + bytes(m.rest) + bytes(m.bind_offsets) + bytes(m.unbound) +
+                    bytes(m.limit_rule) + bytes(m.group_nondirect) + bytes(m.group_cage_newell);
   return s;
 }
 

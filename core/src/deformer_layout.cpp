@@ -369,6 +369,16 @@ void DeformerState::build(const BindTable& t) {
   build_slots(t, vertex_patch, in_stencils);
   build_stencil_weights();
   build_pose_stencils(per_pose);
+  // Quad faces' sub-quads are their corners (CageState prepares them without the general
+  // n-gon rule: LimitSurface::cage_quad_corners).
+  const LimitSurfaceImpl& S = surface_impl(*surface);
+  quad_vertices.assign(S.ptex_to_face.size(), {-1, -1, -1, -1});
+  for (size_t p = 0; p < S.ptex_to_face.size(); ++p) {
+    const int f = S.ptex_to_face[p];
+    if (S.topology.face_sizes[static_cast<size_t>(f)] != 4) continue;
+    const int* fv = &S.topology.face_vertices[static_cast<size_t>(S.face_offset[f])];
+    quad_vertices[p] = {fv[0], fv[1], fv[2], fv[3]};
+  }
   build_rest_frames(t.rest_cage().positions.data(), t.rest_skin().data());
 }
 
@@ -459,6 +469,9 @@ std::vector<char> DeformerState::place_patches(const std::vector<char>& in_stenc
         per_pose[static_cast<size_t>(
             patch_cvs[static_cast<size_t>(pi.compact_offset) + static_cast<size_t>(k)])] = 1;
     regular_slot.push_back(pi.pose_points && pi.regular ? regular_count++ : -1);
+    if (regular_slot.back() >= 0)
+      slot_points.insert(slot_points.end(), &patch_cvs[static_cast<size_t>(pi.compact_offset)],
+                         &patch_cvs[static_cast<size_t>(pi.compact_offset)] + 16);
     kernel_patches.push_back({pi.u0, pi.v0, pi.scale, pi.boundary, regular_slot.back(), pi.ptex});
   }
   return per_pose;

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <cstdint>
 #include <memory>
 #include <mutex>
@@ -83,6 +84,10 @@ struct DeformerState {
   std::vector<PatchInfo> patches;
   std::vector<int> regular_slot;  ///< per PatchInfo: index of its block in CageState::local_cvs, -1
   int regular_count = 0;
+  std::vector<int32_t> slot_points;  ///< #regular_count*16 compact points of each regular slot
+  /// Per ptex face, the cage vertices of its sub-quad's corners when it is a quad face's (the
+  /// corners themselves), else -1 (an n-gon's sub-quad: midpoints and centroid).
+  std::vector<std::array<int32_t, 4>> quad_vertices;
   /// The control points of the patches that hold a bound vertex (isolating many extraordinary
   /// vertices to depth 8 creates far more than a skin ever touches), numbered compactly.
   std::vector<int> patch_cvs;  ///< per patch (PatchInfo::compact_offset), compact points
