@@ -4,8 +4,9 @@
 // the kernel hands back (fractional rotation weights, degenerate frames, irregular patches)
 // through the per-vertex path (deformer_scalar.cpp).
 //
-// The kernel is compiled twice from deform_kernel.inc: once for the baseline ISA and once for
-// x86-64-v3 (AVX2 + FMA); kernel_for_this_cpu picks one per process at first use. Every vertex is
+// The kernel is compiled three times from deform_kernel.inc: for the baseline ISA, for x86-64-v3
+// (AVX2 + FMA) and for x86-64-v4 (AVX-512, which also runs two groups of one patch as one
+// sixteen-lane pair); kernel_for_this_cpu picks one per process at first use. Every vertex is
 // computed by the same instructions whatever the thread count, so results are bit-identical across
 // thread counts on one machine (not across ISAs: FMA rounds differently).
 #pragma once

@@ -5,7 +5,8 @@
 // shared headers with inline code, only builtins and the intrinsics' static inline functions.
 //
 // Lanes are eight floats (GCC/Clang vector extensions); the compiler lowers them to one AVX
-// register or two SSE ones. The arithmetic per lane mirrors the per-vertex path in
+// register or two SSE ones; with PTF_KERNEL_PAIRS (the x86-64-v4 build) sixteen for a pair of
+// groups, one AVX-512 register. The arithmetic per lane mirrors the per-vertex path in
 // deformer_scalar.cpp.
 #include <cstring>
 
