@@ -131,24 +131,6 @@ PTF_INLINE Lanes<8>::F vsqrt(Lanes<8>::F x) {
   return r;
 #endif
 }
-#if defined(PTF_KERNEL_PAIRS)
-PTF_INLINE Lanes<16>::F vsqrt(Lanes<16>::F x) {
-#if defined(__AVX512F__)
-  // The zero-masked form: GCC 12's _mm512_sqrt_ps reads an undefined vector, which -Wall flags.
-  return reinterpret_cast<Lanes<16>::F>(
-      _mm512_maskz_sqrt_ps(static_cast<__mmask16>(0xffff), reinterpret_cast<__m512>(x)));
-#else
-  Lanes<8>::F lo, hi;
-  halves(x, lo, hi);
-  lo = vsqrt(lo);
-  hi = vsqrt(hi);
-  Lanes<16>::F r;
-  std::memcpy(&r, &lo, sizeof lo);
-  std::memcpy(reinterpret_cast<char*>(&r) + sizeof lo, &hi, sizeof hi);
-  return r;
-#endif
-}
-#endif
 
 /// 1 / sqrt(x) per lane, x > 0. With AVX-512: VRSQRT14 (an estimate within 2^-14, the same on
 /// every AVX-512 CPU) and one Newton step, within about 1e-7 (float rounding); the divider
@@ -639,9 +621,6 @@ PTF_INLINE void write_lanes(const Inputs& in, const int32_t* vertex, uint32_t wr
   write_lanes(in, vertex, write & kHalf, valid_lo, lo);
   write_lanes(in, vertex + kLanes, write >> kLanes & kHalf, valid_hi, hi);
 }
-constexpr bool kPairs = true;
-#else
-constexpr bool kPairs = false;
 #endif
 
 /// The frame type of a group whose lanes all have one pure pair of weights (t, r), or kNone. A
@@ -668,7 +647,7 @@ PTF_INLINE Uniform pure_type(F t, F r, uint32_t valid) {
   return Uniform::kNone;
 }
 
-/// Lane l's index l, and its bit 1 << l.
+/// Lane l's index l.
 template <class I>
 PTF_INLINE I lane_indices() {
   I r;
@@ -806,18 +785,32 @@ __attribute__((noinline)) void deform_pair(const Layout& L, const Pose& pose, co
   using F2 = Lanes<2 * kLanes>::F;  // the weights are the type's own: not read
   deform_group<kType, 2 * kLanes>(L, pose, in, g, F2{}, F2{}, deferred, n_deferred);
 }
-#endif
 
-/// Whether groups g and g + 1 run as one pair (kernels built with PTF_KERNEL_PAIRS): both on one
-/// regular patch, whose control points the 2 kLanes lanes then share. Only an even g starts a
-/// pair, and callers start at even groups, so the pairs (and the results) do not depend on how
-/// the groups are split between calls.
+/// Whether groups g and g + 1 run as one pair: both on one regular patch, whose control points
+/// the 2 kLanes lanes then share. Only an even g starts a pair, and callers start at even groups,
+/// so the pairs (and the results) do not depend on how the groups are split between calls.
 PTF_INLINE bool pairs_with_next(const Layout& L, size_t g, size_t g1) {
-  if (!kPairs || g % 2 != 0 || g + 1 >= g1) return false;
+  if (g % 2 != 0 || g + 1 >= g1) return false;
   const Group& a = L.groups[g];
   const Group& b = L.groups[g + 1];
   return a.stencil < 0 && b.stencil < 0 && a.patch >= 0 && a.patch == b.patch &&
          L.patches[a.patch].regular >= 0;
+}
+#endif
+
+/// Calls fn(TypeTag<k>{}): a frame type known at run time as one the templates can take.
+template <class Fn>
+PTF_INLINE void with_type(Uniform k, Fn&& fn) {
+  switch (k) {
+    case Uniform::kPoly:
+      return fn(TypeTag<Uniform::kPoly>{});
+    case Uniform::kLimit:
+      return fn(TypeTag<Uniform::kLimit>{});
+    case Uniform::kPolyTranslation:
+      return fn(TypeTag<Uniform::kPolyTranslation>{});
+    case Uniform::kNone:
+      return fn(TypeTag<Uniform::kNone>{});
+  }
 }
 
 size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, size_t g1,
@@ -841,14 +834,7 @@ size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, si
         deform_group<k>(L, pose, in, g, tv, rv, deferred, n);
       }
     };
-    if (t == 1.0f && r == 1.0f)
-      run(TypeTag<Uniform::kPoly>{});
-    else if (t == 0.0f && r == 0.0f)
-      run(TypeTag<Uniform::kLimit>{});
-    else if (t == 1.0f && r == 0.0f)
-      run(TypeTag<Uniform::kPolyTranslation>{});
-    else
-      run(TypeTag<Uniform::kNone>{});
+    with_type(pure_type(tv, rv, (1u << kLanes) - 1), run);
     return n;
   }
   const vi lane_index = lane_indices<vi>();
@@ -860,43 +846,28 @@ size_t deform(const Layout& L, const Pose& pose, const Inputs& in, size_t g0, si
   };
   for (size_t g = g0; g < g1; ++g) {
 #if defined(PTF_KERNEL_PAIRS)
-    {
-      if (pairs_with_next(L, g, g1)) {
-        using F2 = Lanes<2 * kLanes>::F;
-        F2 t, r;
-        weights_of(F2{}, g, t, r);
-        const uint32_t valid = bits(lane_index < L.groups[g].count) |
-                               bits(lane_index < L.groups[g + 1].count) << kLanes;
-        const Uniform k = pure_type(t, r, valid);
-        if (k != Uniform::kNone) {
-          if (k == Uniform::kPoly)
-            deform_pair<Uniform::kPoly>(L, pose, in, g, deferred, n);
-          else if (k == Uniform::kLimit)
-            deform_pair<Uniform::kLimit>(L, pose, in, g, deferred, n);
-          else
-            deform_pair<Uniform::kPolyTranslation>(L, pose, in, g, deferred, n);
-          ++g;
-          continue;
-        }
+    if (pairs_with_next(L, g, g1)) {
+      using F2 = Lanes<2 * kLanes>::F;
+      F2 t, r;
+      weights_of(F2{}, g, t, r);
+      const uint32_t valid =
+          bits(lane_index < L.groups[g].count) | bits(lane_index < L.groups[g + 1].count) << kLanes;
+      const Uniform k = pure_type(t, r, valid);
+      if (k != Uniform::kNone) {
+        with_type(k, [&](auto type) {
+          if constexpr (decltype(type)::value != Uniform::kNone)
+            deform_pair<decltype(type)::value>(L, pose, in, g, deferred, n);
+        });
+        ++g;
+        continue;
       }
     }
 #endif
     vf t, r;
     weights_of(vf{}, g, t, r);
-    switch (pure_type(t, r, bits(lane_index < L.groups[g].count))) {
-      case Uniform::kPoly:
-        deform_group<Uniform::kPoly>(L, pose, in, g, t, r, deferred, n);
-        break;
-      case Uniform::kLimit:
-        deform_group<Uniform::kLimit>(L, pose, in, g, t, r, deferred, n);
-        break;
-      case Uniform::kPolyTranslation:
-        deform_group<Uniform::kPolyTranslation>(L, pose, in, g, t, r, deferred, n);
-        break;
-      case Uniform::kNone:
-        deform_group<Uniform::kNone>(L, pose, in, g, t, r, deferred, n);
-        break;
-    }
+    with_type(pure_type(t, r, bits(lane_index < L.groups[g].count)), [&](auto type) {
+      deform_group<decltype(type)::value>(L, pose, in, g, t, r, deferred, n);
+    });
   }
   return n;
 }

@@ -56,12 +56,12 @@ void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vert
   std::vector<int32_t> in_stencils;  // by patch; sorted by ptex face below
   // A patch's groups start at an even index, two by two (a kernel may run groups 2k and 2k + 1 of
   // one patch as one pair: deform_kernel.h); a patch's odd group out follows all pairs.
-  struct OddGroup {
+  struct PatchGroup {
     int patch;
     size_t begin;
     int count;
   };
-  std::vector<OddGroup> odd_out, own;
+  std::vector<PatchGroup> odd_out, own;
   for (size_t p = 0; p < np; ++p) {
     size_t b = first[p];
     if (patch_in_stencils[p]) {
@@ -81,9 +81,9 @@ void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vert
       odd_out.push_back(own.back());
       own.pop_back();
     }
-    for (const OddGroup& o : own) add_group(o.patch, &sorted[o.begin], o.count);
+    for (const PatchGroup& o : own) add_group(o.patch, &sorted[o.begin], o.count);
   }
-  for (const OddGroup& o : odd_out) add_group(o.patch, &sorted[o.begin], o.count);
+  for (const PatchGroup& o : odd_out) add_group(o.patch, &sorted[o.begin], o.count);
   for (size_t b = 0; b < rest_of_patches.size(); b += kernel::kLanes)
     add_group(-1, &rest_of_patches[b],
               static_cast<int>(std::min<size_t>(kernel::kLanes, rest_of_patches.size() - b)));
