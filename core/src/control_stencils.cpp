@@ -118,7 +118,32 @@ const ControlStencils& LimitSurfaceImpl::all_stencils() const {
   return every_point;
 }
 
+int LimitSurfaceImpl::mask_size(int p) const {
+  int n = 0;
+  visit_mask(p, [&n](int, double) { ++n; });
+  return n;
+}
+
+ControlStencils ControlStencils::compact(const std::vector<int>& points) const {
+  ControlStencils out;
+  out.blocks.resize(1);
+  Block& b = out.blocks[0];
+  for (const int p : points) {
+    const Stencil s = (*this)[p];
+    out.block.push_back(0);
+    out.offset.push_back(static_cast<int>(b.vertex.size()));
+    out.size.push_back(s.size);
+    b.vertex.insert(b.vertex.end(), s.vertex, s.vertex + s.size);
+    b.weight.insert(b.weight.end(), s.weight, s.weight + s.size);
+  }
+  return out;
+}
+
 ControlStencils LimitSurfaceImpl::factorize(const std::vector<int>& points) const {
+  return factorize_closure(points).compact(points);
+}
+
+ControlStencils LimitSurfaceImpl::factorize_closure(const std::vector<int>& points) const {
   const size_t total = static_cast<size_t>(refined_vertices) + static_cast<size_t>(local_points);
   const Far::StencilTableReal<double>* local =
       local_points > 0 ? patches->GetLocalPointStencilTable<double>() : nullptr;
@@ -198,18 +223,7 @@ ControlStencils LimitSurfaceImpl::factorize(const std::vector<int>& points) cons
     factorize_points(local_needed, cage_vertices, mask_of, scratch, all);
   }
 
-  // The requested ones, compact and in request order.
-  ControlStencils out;
-  out.blocks.resize(1);
-  for (int p : points) {
-    const ControlStencils::Stencil s = all[p];
-    out.block.push_back(0);
-    out.offset.push_back(static_cast<int>(out.blocks[0].vertex.size()));
-    out.size.push_back(s.size);
-    out.blocks[0].vertex.insert(out.blocks[0].vertex.end(), s.vertex, s.vertex + s.size);
-    out.blocks[0].weight.insert(out.blocks[0].weight.end(), s.weight, s.weight + s.size);
-  }
-  return out;
+  return all;
 }
 
 }  // namespace ptf

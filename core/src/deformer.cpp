@@ -92,6 +92,39 @@ const float* CageState::quad(const LimitSurface& surface, int ptex, float buf[12
   return buf;
 }
 
+void DeformerState::refine(const float* cage_P, CageState& st) const {
+  const PoseRefinement& R = refinement;
+  const int V = surface_impl(*surface).cage_vertices;
+  st.refined.resize(3 * R.steps());
+  int first = 0;
+  for (const int last : R.wave_end) {
+    tbb::parallel_for(tbb::blocked_range<int>(first, last, 512),
+                      [&](const tbb::blocked_range<int>& r) {
+                        for (int k = r.begin(); k < r.end(); ++k) {
+                          double acc[3] = {0, 0, 0};
+                          for (int j = R.begin[static_cast<size_t>(k)];
+                               j < R.begin[static_cast<size_t>(k) + 1]; ++j) {
+                            const int q = R.source[static_cast<size_t>(j)];
+                            const double w = R.weight[static_cast<size_t>(j)];
+                            if (q < V) {
+                              for (int c = 0; c < 3; ++c)
+                                acc[c] += w * cage_P[3 * static_cast<size_t>(q) + c];
+                            } else {
+                              const double* x = &st.refined[3 * static_cast<size_t>(q - V)];
+                              for (int c = 0; c < 3; ++c) acc[c] += w * x[c];
+                            }
+                          }
+                          for (int c = 0; c < 3; ++c)
+                            st.refined[3 * static_cast<size_t>(k) + c] = acc[c];
+                        }
+                      });
+    first = last;
+  }
+  for (const auto& [point, step] : R.result)
+    for (int c = 0; c < 3; ++c)
+      st.cp[3 * static_cast<size_t>(point) + c] = st.refined[3 * static_cast<size_t>(step) + c];
+}
+
 void DeformerState::prepare(const float* cage_P, CageState& st, bool corners) const {
   st.cage = cage_P;
   const int nused = static_cast<int>(pose_cvs.size());
@@ -104,6 +137,7 @@ void DeformerState::prepare(const float* cage_P, CageState& st, bool corners) co
       for (int c = 0; c < 3; ++c) st.cp[3 * static_cast<size_t>(pose_cvs[k]) + c] = acc[c];
     }
   });
+  if (!refinement.result.empty()) refine(cage_P, st);
   st.has_corners = corners;
   if (corners) ptex_corners(*surface, quad_vertices, cage_P, st.corners);
   st.local_cvs.resize(64 * static_cast<size_t>(regular_count));
@@ -147,19 +181,23 @@ DeformerStats Deformer::stats() const {
     if (g.stencil >= 0) s.stencil_vertices += static_cast<size_t>(g.count);
   s.patches = m.patches.size();
   s.pose_points = m.pose_cvs.size();
-  s.pose_weights = m.stencil_vertex.size();
+  s.pose_weights = m.stencil_vertex.size() + m.refinement.source.size();
+  s.refined_points = m.refinement.result.size();
+  s.refinement_steps = m.refinement.steps();
   auto bytes = [](const auto& v) { return v.size() * sizeof(v[0]); };
-  s.runtime_bytes = bytes(m.patches) + bytes(m.regular_slot) + bytes(m.slot_points) +
-                    bytes(m.quad_vertices) + bytes(m.pose_cvs) + bytes(m.patch_cvs) +
-                    (m.own_stencils.blocks.empty() ? 0
-                                                   : bytes(m.own_stencils.blocks[0].vertex) +
-                                                         bytes(m.own_stencils.blocks[0].weight)) +
-                    bytes(m.own_stencils.size) * 3 + bytes(m.points) + bytes(m.stencil_begin) +
-                    bytes(m.stencil_vertex) + bytes(m.stencil_weight) + bytes(m.stencil_groups) +
-                    bytes(m.support_vertex) + bytes(m.stencil_weights) + bytes(m.kernel_patches) +
-                    bytes(m.groups) + bytes(m.slot_vertex) + bytes(m.slot_patch) + bytes(m.slot_u) +
-                    bytes(m.slot_v) + bytes(m.rest) + bytes(m.bind_offsets) + bytes(m.unbound) +
-                    bytes(m.limit_rule) + bytes(m.group_nondirect) + bytes(m.group_cage_newell);
+  s.runtime_bytes =
+      bytes(m.patches) + bytes(m.regular_slot) + bytes(m.slot_points) + bytes(m.quad_vertices) +
+      bytes(m.pose_cvs) + bytes(m.patch_cvs) +
+      (m.own_stencils.blocks.empty()
+           ? 0
+           : bytes(m.own_stencils.blocks[0].vertex) + bytes(m.own_stencils.blocks[0].weight)) +
+      bytes(m.own_stencils.size) * 3 + bytes(m.points) + bytes(m.stencil_begin) +
+      bytes(m.stencil_vertex) + bytes(m.stencil_weight) + bytes(m.refinement.begin) +
+      bytes(m.refinement.source) + bytes(m.refinement.weight) + bytes(m.refinement.result) +
+      bytes(m.stencil_groups) + bytes(m.support_vertex) + bytes(m.stencil_weights) +
+      bytes(m.kernel_patches) + bytes(m.groups) + bytes(m.slot_vertex) + bytes(m.slot_patch) +
+      bytes(m.slot_u) + bytes(m.slot_v) + bytes(m.rest) + bytes(m.bind_offsets) + bytes(m.unbound) +
+      bytes(m.limit_rule) + bytes(m.group_nondirect) + bytes(m.group_cage_newell);
   return s;
 }
 

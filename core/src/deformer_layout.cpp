@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <cstring>
+#include <functional>
 
 #include "deformer_state.h"
 #include "vec.h"
@@ -363,12 +364,12 @@ std::vector<char> choose_stencil_patches(const DeformerState& m,
 void DeformerState::build(const BindTable& t) {
   std::vector<int> vertex_patch, patch_vertices;
   find_patches(t, vertex_patch, patch_vertices);
-  number_points();
+  const ControlStencils closure = number_points();
   const std::vector<char> in_stencils = choose_stencil_patches(*this, patch_vertices);
   const std::vector<char> per_pose = place_patches(in_stencils);
   build_slots(t, vertex_patch, in_stencils);
   build_stencil_weights();
-  build_pose_stencils(per_pose);
+  build_pose_stencils(per_pose, closure);
   // Quad faces' sub-quads are their corners (CageState prepares them without the general
   // n-gon rule: LimitSurface::cage_quad_corners).
   const LimitSurfaceImpl& S = surface_impl(*surface);
@@ -428,7 +429,7 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
   }
 }
 
-void DeformerState::number_points() {
+ControlStencils DeformerState::number_points() {
   const Far::PatchTable& pt = *surface_impl(*surface).patches;
   std::vector<int> cv_slot(static_cast<size_t>(surface->control_point_count()), -1);
   // The patches' points, numbered compactly (shared between patches), and their stencils.
@@ -454,8 +455,10 @@ void DeformerState::number_points() {
   if (S.has_all_stencils() || 4 * points.size() >= 3 * (static_cast<size_t>(S.refined_vertices) +
                                                         static_cast<size_t>(S.local_points)))
     shared_stencils = &S.all_stencils();
-  else
-    own_stencils = S.factorize(points);
+  if (shared_stencils) return {};
+  ControlStencils closure = S.factorize_closure(points);
+  own_stencils = closure.compact(points);
+  return closure;
 }
 
 std::vector<char> DeformerState::place_patches(const std::vector<char>& in_stencils) {
@@ -477,16 +480,94 @@ std::vector<char> DeformerState::place_patches(const std::vector<char>& in_stenc
   return per_pose;
 }
 
-void DeformerState::build_pose_stencils(const std::vector<char>& per_pose) {
+void DeformerState::build_pose_stencils(const std::vector<char>& per_pose,
+                                        const ControlStencils& closure) {
+  const LimitSurfaceImpl& S = surface_impl(*surface);
+  const ControlStencils& flat = shared_stencils ? *shared_stencils : closure;  // by control point
+  // A point's stencil is replaced by its mask where it is longer than this and than the mask.
+  // Around valence 3 to 8 stencils stay shorter (2N + 8 weights at most on the cage's level), so
+  // only high-valence vertices (poles, n-gon centres) are refined per pose.
+  constexpr int kLongStencil = 32;
+  PoseRefinement& R = refinement;
+  std::vector<int> step_of(static_cast<size_t>(S.refined_vertices + S.local_points), -1);
+  std::vector<int> wave;  // per step
+  const int V = S.cage_vertices;
+  // The step computing control point p (made with those it reads first, so steps are in
+  // dependency order); the recursion is as deep as the isolation (a level reads the one above).
+  std::function<int(int)> step_for = [&](int p) -> int {
+    int& known = step_of[static_cast<size_t>(p)];
+    if (known >= 0) return known;
+    const ControlStencils::Stencil s = flat[p];
+    std::vector<std::pair<int, double>> entries;
+    int w = 0;
+    if (s.size > kLongStencil && S.mask_size(p) < s.size) {
+      std::vector<std::pair<int, double>> mask;
+      S.visit_mask(p, [&](int q, double weight) { mask.emplace_back(q, weight); });
+      for (const auto& [q, weight] : mask) {
+        if (q < V) {
+          entries.emplace_back(q, weight);
+          continue;
+        }
+        const int sq = step_for(q);
+        entries.emplace_back(V + sq, weight);
+        w = std::max(w, wave[static_cast<size_t>(sq)] + 1);
+      }
+    } else {
+      for (int e = 0; e < s.size; ++e) entries.emplace_back(s.vertex[e], s.weight[e]);
+    }
+    for (const auto& [q, weight] : entries) {
+      R.source.push_back(q);
+      R.weight.push_back(weight);
+    }
+    R.begin.push_back(static_cast<int>(R.source.size()));
+    wave.push_back(w);
+    const int step = static_cast<int>(wave.size()) - 1;
+    step_of[static_cast<size_t>(p)] = step;
+    return step;
+  };
+
   stencil_begin.push_back(0);
   for (size_t i = 0; i < points.size(); ++i) {
     if (!per_pose[i]) continue;
     pose_cvs.push_back(static_cast<int>(i));
     const ControlStencils::Stencil s = point_stencil(static_cast<int>(i));
-    stencil_vertex.insert(stencil_vertex.end(), s.vertex, s.vertex + s.size);
-    stencil_weight.insert(stencil_weight.end(), s.weight, s.weight + s.size);
+    if (s.size > kLongStencil && S.mask_size(points[i]) < s.size) {
+      R.result.emplace_back(static_cast<int>(i), step_for(points[i]));
+    } else {
+      stencil_vertex.insert(stencil_vertex.end(), s.vertex, s.vertex + s.size);
+      stencil_weight.insert(stencil_weight.end(), s.weight, s.weight + s.size);
+    }
     stencil_begin.push_back(static_cast<int>(stencil_vertex.size()));
   }
+  if (R.result.empty()) return;
+
+  // Steps renumbered wave by wave (stable: dependency order within a wave).
+  const size_t nsteps = R.steps();
+  const int nwaves = *std::max_element(wave.begin(), wave.end()) + 1;
+  std::vector<int> order(nsteps), renamed(nsteps);
+  for (size_t k = 0; k < nsteps; ++k) order[k] = static_cast<int>(k);
+  std::stable_sort(order.begin(), order.end(), [&](int a, int b) {
+    return wave[static_cast<size_t>(a)] < wave[static_cast<size_t>(b)];
+  });
+  for (size_t k = 0; k < nsteps; ++k) renamed[static_cast<size_t>(order[k])] = static_cast<int>(k);
+  PoseRefinement sorted;
+  for (const int old : order) {
+    for (int e = R.begin[static_cast<size_t>(old)]; e < R.begin[static_cast<size_t>(old) + 1];
+         ++e) {
+      const int q = R.source[static_cast<size_t>(e)];
+      sorted.source.push_back(q < V ? q : V + renamed[static_cast<size_t>(q - V)]);
+      sorted.weight.push_back(R.weight[static_cast<size_t>(e)]);
+    }
+    sorted.begin.push_back(static_cast<int>(sorted.source.size()));
+  }
+  for (int w = 0; w < nwaves; ++w)
+    sorted.wave_end.push_back(static_cast<int>(
+        std::upper_bound(order.begin(), order.end(), w,
+                         [&](int value, int step) { return value < wave[size_t(step)]; }) -
+        order.begin()));
+  for (const auto& [point, step] : R.result)
+    sorted.result.emplace_back(point, renamed[static_cast<size_t>(step)]);
+  R = std::move(sorted);
 }
 
 }  // namespace ptf

@@ -76,6 +76,7 @@ struct CageState {
   /// derivatives exact in float where absolute ones would not.
   std::vector<float> local_cvs;  ///< #regular*64: 16 points as (x, y, z, 0), one SIMD lane each
   std::vector<float> origins;    ///< #regular*3
+  std::vector<double> refined;   ///< #steps*3 values of DeformerState::refinement's steps
 };
 
 /// The runtime cache of a Deformer (its Impl).
@@ -107,6 +108,22 @@ struct DeformerState {
   std::vector<int> stencil_begin;   ///< #pose_cvs+1
   std::vector<int> stencil_vertex;  ///< cage vertex per weight
   std::vector<double> stencil_weight;
+  /// Pose points whose stencil over the cage is long (near a high-valence vertex: the points
+  /// around a valence-64 pole have 65 to 130 weights) and longer than their subdivision mask are
+  /// refined every pose instead, level by level through the masks (a few weights each), by a
+  /// program of steps (their stencils above are empty). Step s is the sum over entries [begin[s],
+  /// begin[s + 1]) of weight times source, a source below the cage's vertex count being a cage
+  /// vertex, above it an earlier step (source - cage vertices). The steps come in waves, each
+  /// reading only the cage and earlier waves: wave w is steps [wave_end[w - 1], wave_end[w]).
+  struct PoseRefinement {
+    std::vector<int> begin{0};  ///< #steps+1
+    std::vector<int> source;
+    std::vector<double> weight;
+    std::vector<int> wave_end;
+    /// (compact pose point, its step)
+    std::vector<std::pair<int, int>> result;
+    size_t steps() const { return begin.size() - 1; }
+  } refinement;
 
   /// Vertices of patches too sparsely used to pay for their control points every pose (deep
   /// patches around extraordinary vertices and along semi-sharp creases, Gregory patches) carry
@@ -186,6 +203,8 @@ struct DeformerState {
   /// The pose state of cage positions cage_P; corners: whether to compute every sub-quad (false
   /// when no vertex reads the cage in the kernel: CageState::quad computes the few others need).
   void prepare(const float* cage_P, CageState& st, bool corners = true) const;
+  /// prepare's refinement of the pose points with long stencils (PoseRefinement), wave by wave.
+  void refine(const float* cage_P, CageState& st) const;
 
   /// The last pose's state, lent to the next deform: its buffers are reused instead of
   /// allocated, faulted in and zeroed every frame (for a cage with many extraordinary vertices
@@ -211,13 +230,17 @@ struct DeformerState {
   /// vertex_patch[i] indexes patches (-1 unbound), patch_vertices counts the vertices per patch.
   void find_patches(const BindTable& t, std::vector<int>& vertex_patch,
                     std::vector<int>& patch_vertices);
-  /// The patches' points numbered compactly (shared between patches) and their stencils.
-  void number_points();
+  /// The patches' points numbered compactly (shared between patches) and their stencils; returns
+  /// the stencils of everything they depend on when they are its own (ControlStencils::factorize_
+  /// closure, by control point), for build_pose_stencils.
+  ControlStencils number_points();
   /// Sets which patches compute their points every pose (not in stencil groups) and their kernel
   /// patches; returns which compact points a pose computes.
   std::vector<char> place_patches(const std::vector<char>& in_stencils);
-  /// The stencils of the points a pose computes, copied contiguously in that order.
-  void build_pose_stencils(const std::vector<char>& per_pose);
+  /// The stencils of the points a pose computes, copied contiguously in that order, and the
+  /// refinement of those whose stencil is long. closure: number_points' (empty when the stencils
+  /// are shared).
+  void build_pose_stencils(const std::vector<char>& per_pose, const ControlStencils& closure);
   void build_slots(const BindTable& t, const std::vector<int>& vertex_patch,
                    const std::vector<char>& patch_in_stencils);
   void build_stencil_weights();

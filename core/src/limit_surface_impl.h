@@ -42,6 +42,8 @@ struct ControlStencils {
     return {b.vertex.data() + o, b.weight.data() + o, size[static_cast<size_t>(i)]};
   }
   int count() const { return static_cast<int>(size.size()); }
+  /// The stencils of `points` (indices into this table), in that order, in one block.
+  ControlStencils compact(const std::vector<int>& points) const;
 };
 
 /// One refinement level's subdivision masks as recorded from Far::PrimvarRefiner: child vertex c
@@ -77,6 +79,17 @@ struct LimitSurfaceImpl final : LimitSurface {
   /// stencil i of the result is that of points[i]. Only those points and what they depend on are
   /// factorized, so a deformer that reads a few patches pays for a few patches.
   ControlStencils factorize(const std::vector<int>& points) const;
+  /// The stencils over cage vertices of control points `points` and of every point they depend
+  /// on, indexed by control point (the entries of other points are meaningless): what factorize
+  /// compacts.
+  ControlStencils factorize_closure(const std::vector<int>& points) const;
+  /// Visits the mask of control point p past the cage as (source control point, weight): its
+  /// subdivision mask (a refined vertex) or its OpenSubdiv local-point stencil (over refined
+  /// vertices). Cage vertices have none.
+  template <class Visit>
+  void visit_mask(int p, const Visit& visit) const;
+  /// Entries of p's mask (0 for a cage vertex).
+  int mask_size(int p) const;
   /// The stencils of every control point (indexed as in the patch table), factorized on first use
   /// and then kept: what deformers of dense skins share.
   const ControlStencils& all_stencils() const;
@@ -105,6 +118,26 @@ struct LimitSurfaceImpl final : LimitSurface {
     return param.NonQuadRoot() ? 0.5 : 1.0;
   }
 };
+
+template <class Visit>
+void LimitSurfaceImpl::visit_mask(int p, const Visit& visit) const {
+  if (p < cage_vertices) return;
+  if (p >= refined_vertices) {
+    const Far::StencilTableReal<double>& local = *patches->GetLocalPointStencilTable<double>();
+    const int i = p - refined_vertices;
+    const size_t o = static_cast<size_t>(local.GetOffsets()[static_cast<size_t>(i)]);
+    for (int k = 0; k < local.GetSizes()[static_cast<size_t>(i)]; ++k)
+      visit(local.GetControlIndices()[o + static_cast<size_t>(k)],
+            local.GetWeights()[o + static_cast<size_t>(k)]);
+    return;
+  }
+  size_t l = 0;
+  while (l + 1 < levels.size() && p >= levels[l + 1].first) ++l;
+  const LevelMasks& L = levels[l];
+  const size_t c = static_cast<size_t>(p - L.first);
+  for (int e = L.begin[c]; e < L.end[c]; ++e)
+    visit(L.source[static_cast<size_t>(e)], L.weight[static_cast<size_t>(e)]);
+}
 
 /// OpenSubdiv's local points' stencils (over refined vertices) of a patch table, checked once
 /// (control_stencils.cpp): null when the table has no local points.

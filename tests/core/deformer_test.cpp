@@ -461,6 +461,51 @@ TEST_F(DeformerBadInput, TopologyChangeIsNamed) {
                ErrorCode::TopologyMismatch, "creases changed");
 }
 
+// Points near a high-valence pole are refined level by level every pose (their stencils over the
+// cage are longer than their masks): a skin dense around the poles of a 32-segment UV sphere puts
+// its deep patches' points there. LIMIT frames must still sit on the posed limit surface, within
+// 1e-5 of the bounding-box diagonal (float rounding), as everywhere else.
+TEST(Deformer, PointsRefinedPerPoseFollowThePosedLimitSurface) {
+  const Cage cage = test::uv_sphere(32, 6);
+  auto s = LimitSurface::create(cage.topology);
+  std::vector<double> cp(3 * static_cast<size_t>(s->control_point_count()));
+  s->compute_control_points(cage.positions.data(), cp.data());
+  std::vector<float> skin;
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> corner(0.0, 0.125), any(0.0, 1.0);
+  for (int f = 0; f < cage.topology.face_count(); ++f) {
+    const int first = s->first_ptex_of_face(f);
+    const bool triangle = cage.topology.face_sizes[static_cast<size_t>(f)] == 3;
+    for (int k = 0; k < 60; ++k) {
+      // A triangle's sub-quad 0 has the pole at (0, 0); quads get a few points anywhere.
+      if (!triangle && k >= 4) break;
+      const double u = triangle ? corner(rng) : any(rng), v = triangle ? corner(rng) : any(rng);
+      SurfaceSample x;
+      s->evaluate(cp.data(), {first, u, v}, x);
+      skin.insert(skin.end(), {float(x.P[0]), float(x.P[1]), float(x.P[2])});
+    }
+  }
+  BindOptions o;
+  o.default_weights = frame_type_weights(FrameType::Limit);
+  auto t = std::make_shared<BindTable>(test::bind_cage(cage, skin, {}, o));
+  const Deformer d(t, test::surface_of(*t));
+  ASSERT_GT(d.stats().refined_points, 0u) << "no point refined per pose: the test misses the path";
+  EXPECT_LT(test::max_distance(deform(d, cage.positions), skin), kRestTolerance * diag_of(cage));
+  std::vector<float> posed = cage.positions;
+  std::normal_distribution<float> g(0, 0.1f);
+  for (float& x : posed) x += g(rng);
+  const auto out = deform(d, posed);
+  s->compute_control_points(posed.data(), cp.data());
+  double worst = 0;
+  for (size_t i = 0; i < t->skin_vertex_count(); ++i) {
+    const BoundLocation& l = t->locations()[i];
+    SurfaceSample x;
+    s->evaluate(cp.data(), {l.ptex_face, l.u, l.v}, x);
+    for (int c = 0; c < 3; ++c) worst = std::max(worst, std::abs(x.P[c] - out[3 * i + c]));
+  }
+  EXPECT_LT(worst, 1e-5 * diag_of(cage));
+}
+
 }  // namespace
 }  // namespace ptf
 

@@ -70,7 +70,10 @@ struct DeformerStats {
                                 ///< patches: around extraordinary vertices, along creases)
   size_t patches = 0;           ///< surface patches holding bound vertices
   size_t pose_points = 0;       ///< patch control points computed per pose
-  size_t pose_weights = 0;      ///< stencil weights those points read per pose
+  size_t pose_weights = 0;      ///< stencil and mask weights those points read per pose
+  size_t refined_points = 0;    ///< of the pose points, those refined level by level through
+                                ///< their subdivision masks (near high-valence vertices)
+  size_t refinement_steps = 0;  ///< points a pose computes for them (they and what they read)
   size_t runtime_bytes = 0;     ///< the cache's own memory (layout, rest frames, stencils; the
                                 ///< shared limit surface and the table not included)
 };
