@@ -145,12 +145,9 @@ void DeformerState::build_stencil_weights() {
   // Per group: each lane's limit position and derivative weights over cage vertices (basis of its
   // patch times the stencils of the patch's points, in double), accumulated on the support the
   // lanes share; then the support sorted by cage vertex and the weights stored relative to its
-  // first vertex. Built in parallel, concatenated in group order.
-  struct Built {
-    std::vector<int32_t> support;
-    std::vector<float> weights;
-  };
-  std::vector<Built> built(stencil_groups.size());
+  // first vertex. Two passes in parallel: the supports' sizes, which place every group in the
+  // final arrays, then the weights written there (built per group and concatenated, they took
+  // their size in fresh memory twice, once in a serial copy).
   size_t first_group = 0;
   while (first_group < groups.size() && groups[first_group].stencil < 0) ++first_group;
   const LimitSurfaceImpl& S = surface_impl(*surface);
@@ -160,83 +157,98 @@ void DeformerState::build_stencil_weights() {
   // applied once for all lanes: kLanes * 3 weights per stencil entry in one vectorisable loop,
   // where applying it lane by lane repeated the lookups up to kLanes times.
   struct Scratch {
-    SupportScratch cage;    ///< the group's support (cage vertices)
-    SupportScratch points;  ///< the group's patch points (compact numbering)
+    SupportScratch cage;      ///< the group's support (cage vertices)
+    SupportScratch points;    ///< the group's patch points (compact numbering)
+    std::vector<double> acc;  ///< support index * kRow + component * kLanes + lane
+    std::vector<double> W;    ///< point index * kRow + component * kLanes + lane
+    std::vector<int> order;
   };
   constexpr size_t kRow = 3 * static_cast<size_t>(kernel::kLanes);  // P, Du, Dv per lane
+  constexpr size_t kL = kernel::kLanes;
   tbb::enumerable_thread_specific<Scratch> scratch;
+  // The group's support in sc.cage (and its lanes' weights in sc.acc when `weights`).
+  auto gather = [&](size_t sgi, Scratch& sc, bool weights) {
+    const size_t slot0 = kL * (first_group + sgi);
+    sc.cage.start(cage_vertices);
+    sc.points.start(points.size());
+    sc.acc.clear();
+    sc.W.clear();
+    for (int l = 0; l < kernel::kLanes; ++l) {
+      const VertexSite site = this->site(slot0 + static_cast<size_t>(l));
+      const PatchInfo& pi = patches[static_cast<size_t>(site.patch)];
+      const int* cvs = &patch_cvs[static_cast<size_t>(pi.compact_offset)];
+      if (!weights) {
+        for (int k = 0; k < pi.ncv; ++k) sc.points.index(cvs[k]);
+        continue;
+      }
+      double wP[20], wDu[20], wDv[20];
+      S.patches->EvaluateBasis(pi.handle, double(site.u), double(site.v), wP, wDu, wDv);
+      const double corr =
+          LimitSurfaceImpl::derivative_correction(S.patches->GetPatchParam(pi.handle));
+      for (int k = 0; k < pi.ncv; ++k) {
+        const size_t q = static_cast<size_t>(sc.points.index(cvs[k]));
+        if (sc.W.size() < (q + 1) * kRow) sc.W.resize((q + 1) * kRow, 0.0);
+        double* wq = &sc.W[q * kRow + static_cast<size_t>(l)];
+        wq[0] += wP[k];
+        wq[kL] += wDu[k] * corr;
+        wq[2 * kL] += wDv[k] * corr;
+      }
+    }
+    for (size_t q = 0; q < sc.points.vertices.size(); ++q) {
+      const ControlStencils::Stencil cs = point_stencil(sc.points.vertices[q]);
+      if (!weights) {
+        for (int e = 0; e < cs.size; ++e) sc.cage.index(cs.vertex[e]);
+        continue;
+      }
+      const double* wq = &sc.W[q * kRow];
+      for (int e = 0; e < cs.size; ++e) {
+        const size_t j = static_cast<size_t>(sc.cage.index(cs.vertex[e]));
+        if (sc.acc.size() < (j + 1) * kRow) sc.acc.resize((j + 1) * kRow, 0.0);
+        double* a = &sc.acc[j * kRow];
+        const double we = cs.weight[e];
+        for (size_t m = 0; m < kRow; ++m) a[m] += wq[m] * we;
+      }
+    }
+  };
+  const size_t ngroups = stencil_groups.size();
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, ngroups, 16),
+                    [&](const tbb::blocked_range<size_t>& r) {
+                      Scratch& sc = scratch.local();
+                      for (size_t sgi = r.begin(); sgi < r.end(); ++sgi) {
+                        gather(sgi, sc, false);
+                        stencil_groups[sgi].size = static_cast<int>(sc.cage.vertices.size());
+                      }
+                    });
+  size_t support_total = 0, weight_total = 0;
+  for (kernel::StencilGroup& sg : stencil_groups) {
+    sg.support_begin = static_cast<int>(support_total);
+    sg.weights = weight_total;
+    support_total += static_cast<size_t>(sg.size);
+    // support[0]'s weights are implied by the relative form (deform_kernel.h).
+    weight_total += (static_cast<size_t>(sg.size) - 1) * kRow;
+  }
+  support_vertex.resize(support_total);
+  stencil_weights.resize(weight_total);
   tbb::parallel_for(
-      tbb::blocked_range<size_t>(0, stencil_groups.size(), 16),
-      [&](const tbb::blocked_range<size_t>& r) {
+      tbb::blocked_range<size_t>(0, ngroups, 16), [&](const tbb::blocked_range<size_t>& r) {
         Scratch& sc = scratch.local();
-        std::vector<double> acc;  // support index * kRow + component * kLanes + lane
-        std::vector<double> W;    // point index * kRow + component * kLanes + lane
-        std::vector<int> order;
         for (size_t sgi = r.begin(); sgi < r.end(); ++sgi) {
-          const size_t slot0 = static_cast<size_t>(kernel::kLanes) * (first_group + sgi);
-          sc.cage.start(cage_vertices);
-          sc.points.start(points.size());
-          acc.clear();
-          W.clear();
-          for (int l = 0; l < kernel::kLanes; ++l) {
-            const VertexSite site = this->site(slot0 + static_cast<size_t>(l));
-            const PatchInfo& pi = patches[static_cast<size_t>(site.patch)];
-            double wP[20], wDu[20], wDv[20];
-            S.patches->EvaluateBasis(pi.handle, double(site.u), double(site.v), wP, wDu, wDv);
-            const double corr =
-                LimitSurfaceImpl::derivative_correction(S.patches->GetPatchParam(pi.handle));
-            const int* cvs = &patch_cvs[static_cast<size_t>(pi.compact_offset)];
-            for (int k = 0; k < pi.ncv; ++k) {
-              const size_t q = static_cast<size_t>(sc.points.index(cvs[k]));
-              if (W.size() < (q + 1) * kRow) W.resize((q + 1) * kRow, 0.0);
-              double* wq = &W[q * kRow + static_cast<size_t>(l)];
-              constexpr size_t kL = kernel::kLanes;
-              wq[0] += wP[k];
-              wq[kL] += wDu[k] * corr;
-              wq[2 * kL] += wDv[k] * corr;
-            }
-          }
-          for (size_t q = 0; q < sc.points.vertices.size(); ++q) {
-            const ControlStencils::Stencil cs = point_stencil(sc.points.vertices[q]);
-            const double* wq = &W[q * kRow];
-            for (int e = 0; e < cs.size; ++e) {
-              const size_t j = static_cast<size_t>(sc.cage.index(cs.vertex[e]));
-              if (acc.size() < (j + 1) * kRow) acc.resize((j + 1) * kRow, 0.0);
-              double* a = &acc[j * kRow];
-              const double we = cs.weight[e];
-              for (size_t m = 0; m < kRow; ++m) a[m] += wq[m] * we;
-            }
-          }
+          gather(sgi, sc, true);
           // Sorted by cage vertex: a group reads the cage in order.
           const std::vector<int>& support = sc.cage.vertices;
-          order.resize(support.size());
-          for (size_t j = 0; j < order.size(); ++j) order[j] = static_cast<int>(j);
-          std::sort(order.begin(), order.end(),
+          sc.order.resize(support.size());
+          for (size_t j = 0; j < sc.order.size(); ++j) sc.order[j] = static_cast<int>(j);
+          std::sort(sc.order.begin(), sc.order.end(),
                     [&](int a, int b) { return support[size_t(a)] < support[size_t(b)]; });
-          Built& b = built[sgi];
-          b.support.resize(order.size());
-          for (size_t j = 0; j < order.size(); ++j) b.support[j] = support[size_t(order[j])];
-          // support[0]'s weights are implied by the relative form (deform_kernel.h).
-          b.weights.resize((order.size() - 1) * kRow);
-          for (size_t j = 1; j < order.size(); ++j)
+          const kernel::StencilGroup& sg = stencil_groups[sgi];
+          int32_t* sv = &support_vertex[static_cast<size_t>(sg.support_begin)];
+          float* w = stencil_weights.data() + sg.weights;
+          for (size_t j = 0; j < sc.order.size(); ++j) sv[j] = support[size_t(sc.order[j])];
+          for (size_t j = 1; j < sc.order.size(); ++j)
             for (size_t k = 0; k < kRow; ++k)
-              b.weights[(j - 1) * kRow + k] = float(acc[static_cast<size_t>(order[j]) * kRow + k]);
+              w[(j - 1) * kRow + k] = float(sc.acc[static_cast<size_t>(sc.order[j]) * kRow + k]);
         }
       });
-  size_t support_total = 0, weight_total = 0;
-  for (const Built& b : built) support_total += b.support.size(), weight_total += b.weights.size();
-  support_vertex.reserve(support_total);
-  stencil_weights.reserve(weight_total);
-  for (size_t sgi = 0; sgi < stencil_groups.size(); ++sgi) {
-    kernel::StencilGroup& sg = stencil_groups[sgi];
-    sg.support_begin = static_cast<int>(support_vertex.size());
-    sg.size = static_cast<int>(built[sgi].support.size());
-    sg.weights = stencil_weights.size();
-    support_vertex.insert(support_vertex.end(), built[sgi].support.begin(),
-                          built[sgi].support.end());
-    stencil_weights.insert(stencil_weights.end(), built[sgi].weights.begin(),
-                           built[sgi].weights.end());
-  }
 }
 
 void DeformerState::build_rest_frames(const float* rest_cage, const float* rest_skin) {

@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <memory>
 #include <mutex>
+#include <utility>
 #include <vector>
 
 #include "deform_kernel.h"
@@ -22,6 +23,31 @@ typedef float v4sf __attribute__((vector_size(16)));
 /// The same, loadable from any float address (std::vector only guarantees 16-byte alignment by
 /// the allocator, which is not a language guarantee).
 typedef float v4sf_unaligned __attribute__((vector_size(16), aligned(4)));
+
+/// An allocator that leaves resized elements default-initialised (floats unset) instead of zeroed:
+/// for arrays the build fills completely in parallel. Zeroing them first wrote every page once in
+/// a serial loop, and a fresh page costs far more than its writes (on the VMs these figures come
+/// from, about 2.4 ms per MB: 11 of the 26 ms a Deformer took on a 40k skin).
+template <class T>
+struct UninitializedAllocator : std::allocator<T> {
+  template <class U>
+  struct rebind {
+    using other = UninitializedAllocator<U>;
+  };
+  UninitializedAllocator() = default;
+  template <class U>
+  UninitializedAllocator(const UninitializedAllocator<U>&) noexcept {}
+  template <class U>
+  void construct(U* p) noexcept {
+    ::new (static_cast<void*>(p)) U;
+  }
+  template <class U, class... A>
+  void construct(U* p, A&&... a) {
+    ::new (static_cast<void*>(p)) U(std::forward<A>(a)...);
+  }
+};
+template <class T>
+using UninitializedVector = std::vector<T, UninitializedAllocator<T>>;
 
 /// Per-patch data the kernel needs, flattened out of Far::PatchTable.
 struct PatchInfo {
@@ -130,8 +156,8 @@ struct DeformerState {
   /// their limit position and derivatives as weights over cage vertices instead, in groups of one
   /// ptex face (kernel::StencilGroup).
   std::vector<kernel::StencilGroup> stencil_groups;
-  std::vector<int32_t> support_vertex;
-  std::vector<float> stencil_weights;
+  UninitializedVector<int32_t> support_vertex;  ///< set for every group by build_stencil_weights
+  UninitializedVector<float> stencil_weights;
 
   /// Bound skin vertices in slots: sorted by patch, kernel::kLanes slots per group, padding slots
   /// copying a valid one of their group so that every lane computes finite values.
@@ -141,9 +167,10 @@ struct DeformerState {
   std::vector<int32_t> slot_vertex;   ///< #slots skin vertex
   std::vector<int32_t> slot_patch;    ///< #slots patch (index into patches)
   std::vector<float> slot_u, slot_v;  ///< #slots ptex parameters
-  std::vector<float> rest;            ///< kernel::kRestPlanes planes of #slots floats
-  std::vector<float> bind_offsets;    ///< kernel::kOffsetPlanes planes of #slots floats
-  std::vector<int32_t> unbound;       ///< skin vertices without a binding (passed through)
+  /// Set for every slot by build_rest_frames.
+  UninitializedVector<float> rest;          ///< kernel::kRestPlanes planes of #slots floats
+  UninitializedVector<float> bind_offsets;  ///< kernel::kOffsetPlanes planes of #slots floats
+  std::vector<int32_t> unbound;             ///< skin vertices without a binding (passed through)
   /// Per slot, where its limit rotation comes from (LimitRule), chosen at the rest pose.
   std::vector<uint8_t> limit_rule;
   /// Per group, the lanes whose limit rule is not kDirect (bit l: lane l): the kernel defers them.

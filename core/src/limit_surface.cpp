@@ -288,6 +288,10 @@ std::shared_ptr<const LimitSurface> build(const CageTopology& topology,
   popt.useSingleCreasePatch =
       false;  // creases are isolated instead: every patch is B-spline/Gregory
   popt.SetPatchPrecision<double>();
+  // Only vertex data is evaluated: no varying patches or local points (their tables and stencils
+  // are OpenSubdiv's defaults and a share of the serial build).
+  popt.generateVaryingTables = false;
+  popt.generateVaryingLocalPoints = false;
   Far::TopologyRefiner::AdaptiveOptions aopt = popt.GetRefineAdaptiveOptions();
   aopt.SetSecondaryLevel(has_dart(topology) ? sharp : options.smooth_level);
   refiner->RefineAdaptive(aopt);
