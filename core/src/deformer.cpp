@@ -185,6 +185,10 @@ DeformerStats Deformer::stats() const {
   s.refined_points = m.refinement.result.size();
   s.refinement_steps = m.refinement.steps();
   auto bytes = [](const auto& v) { return v.size() * sizeof(v[0]); };
+  // Offset planes count once computed (the others' pages are never touched).
+  size_t offset_bytes = 0;
+  for (const auto& done : m.offsets_done)
+    if (done.load(std::memory_order_acquire)) offset_bytes += bytes(m.bind_offsets) / 4;
   s.runtime_bytes =
       bytes(m.patches) + bytes(m.regular_slot) + bytes(m.slot_points) + bytes(m.quad_vertices) +
       bytes(m.pose_cvs) + bytes(m.patch_cvs) +
@@ -196,7 +200,7 @@ DeformerStats Deformer::stats() const {
       bytes(m.refinement.source) + bytes(m.refinement.weight) + bytes(m.refinement.result) +
       bytes(m.stencil_groups) + bytes(m.support_vertex) + bytes(m.stencil_weights) +
       bytes(m.kernel_patches) + bytes(m.groups) + bytes(m.slot_vertex) + bytes(m.slot_patch) +
-      bytes(m.slot_u) + bytes(m.slot_v) + bytes(m.rest) + bytes(m.bind_offsets) + bytes(m.unbound) +
+      bytes(m.slot_u) + bytes(m.slot_v) + bytes(m.rest) + offset_bytes + bytes(m.unbound) +
       bytes(m.limit_rule) + bytes(m.group_nondirect) + bytes(m.group_cage_newell);
   return s;
 }
@@ -285,6 +289,17 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
   k.influence = in.influence.empty() ? nullptr : in.influence.data;
   k.strength = in.strength;
   k.out = out.data;
+
+  // The offsets this deform reads: its pure frame type's, or all four.
+  if (k.offsets_from_bind) {
+    const bool arrays = k.translation != nullptr || k.rotation != nullptr;
+    const float tu = k.uniform_translation, ru = k.uniform_rotation;
+    if (!arrays && (tu == 0.0f || tu == 1.0f) && (ru == 0.0f || ru == 1.0f)) {
+      m.ensure_offsets(2 * static_cast<int>(ru) + static_cast<int>(tu));
+    } else {
+      for (int frame = 0; frame < 4; ++frame) m.ensure_offsets(frame);
+    }
+  }
 
   // Per-frame state proportional to the cage, not the skin, in reused buffers.
   struct Lent {

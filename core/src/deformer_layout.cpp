@@ -251,7 +251,45 @@ void DeformerState::build_stencil_weights() {
       });
 }
 
-void DeformerState::build_rest_frames(const float* rest_cage, const float* rest_skin) {
+namespace {
+
+/// The pure frame (ensure_offsets numbering) that weights (t, r) select, or -1 when they are not
+/// a pure type.
+int pure_frame(float t, float r) {
+  if ((t != 0.0f && t != 1.0f) || (r != 0.0f && r != 1.0f)) return -1;
+  return 2 * static_cast<int>(r) + static_cast<int>(t);
+}
+
+/// The bind-time skin's offsets of `slot` in its pure rest frame `frame`, into the planes.
+void write_offsets(const RestFrames& rf, const float* skin, int frame, size_t slot, size_t S,
+                   float* planes) {
+  const float* rotation = frame / 2 == 0 ? rf.ql : rf.qc;
+  const float* origin = frame % 2 == 0 ? rf.xl : rf.xc;
+  float d[3], off[3];
+  for (int c = 0; c < 3; ++c) d[c] = skin[c] - origin[c];
+  detail::rotate_by_inverse(rotation, d, off);
+  for (int c = 0; c < 3; ++c)
+    planes[static_cast<size_t>(kernel::kOffLL + 3 * frame + c) * S + slot] = off[c];
+}
+
+}  // namespace
+
+void DeformerState::ensure_offsets(int frame) const {
+  std::call_once(offsets_once[frame], [&] {
+    auto& self = const_cast<DeformerState&>(*this);  // the planes are a cache of rest data
+    const size_t S = slot_count();
+    tbb::parallel_for(
+        tbb::blocked_range<size_t>(0, S, 1024), [&](const tbb::blocked_range<size_t>& r) {
+          for (size_t slot = r.begin(); slot < r.end(); ++slot)
+            write_offsets(rest_frames(slot), rest_skin + 3 * static_cast<size_t>(slot_vertex[slot]),
+                          frame, slot, S, self.bind_offsets.data());
+        });
+    offsets_done[frame].store(true, std::memory_order_release);
+  });
+}
+
+void DeformerState::build_rest_frames(const float* rest_cage, const float* rest_skin,
+                                      unsigned offset_frames) {
   // Rest frames with the same kernels deform() uses, so the rest pose reproduces the input: the
   // vectorised frames where both are regular, the scalar rules (fallbacks included) elsewhere.
   CageState st;
@@ -313,24 +351,20 @@ void DeformerState::build_rest_frames(const float* rest_cage, const float* rest_
               std::memcpy(rf.xl, vf.xl, sizeof rf.xl);
               std::memcpy(rf.xc, vf.xc, sizeof rf.xc);
               set_rest_frames(slot, rf);
-              // The bind-time skin's offsets in the four pure rest frames (deform_kernel.h).
+              // The bind-time skin's offsets in the pure rest frames asked for (deform_kernel.h).
               const float* skin = rest_skin + 3 * static_cast<size_t>(slot_vertex[slot]);
-              const float* rotations[2] = {rf.ql, rf.qc};
-              const float* origins[2] = {rf.xl, rf.xc};
-              for (int r = 0; r < 2; ++r)
-                for (int o = 0; o < 2; ++o) {
-                  float d[3], off[3];
-                  for (int c = 0; c < 3; ++c) d[c] = skin[c] - origins[o][c];
-                  detail::rotate_by_inverse(rotations[r], d, off);
-                  for (int c = 0; c < 3; ++c)
-                    bind_offsets[static_cast<size_t>(kernel::kOffLL + 3 * (2 * r + o) + c) *
-                                     slot_count() +
-                                 slot] = off[c];
-                }
+              for (int frame = 0; frame < 4; ++frame)
+                if (offset_frames >> frame & 1u)
+                  write_offsets(rf, skin, frame, slot, slot_count(), bind_offsets.data());
             }
           }
         }
       });
+  for (int frame = 0; frame < 4; ++frame)
+    if (offset_frames >> frame & 1u) {
+      std::call_once(offsets_once[frame], [] {});
+      offsets_done[frame].store(true, std::memory_order_release);
+    }
 }
 
 namespace {
@@ -392,7 +426,15 @@ void DeformerState::build(const BindTable& t) {
     const int* fv = &S.topology.face_vertices[static_cast<size_t>(S.face_offset[f])];
     quad_vertices[p] = {fv[0], fv[1], fv[2], fv[3]};
   }
-  build_rest_frames(t.rest_cage().positions.data(), t.rest_skin().data());
+  // The binding's own pure frame type's offsets now (the modifier deforms with it next), the
+  // others when a deform reads them; all four when its vertices do not share one pure type.
+  const std::vector<float>& tw = t.translation_weights();
+  const std::vector<float>& rw = t.rotation_weights();
+  int own = tw.empty() ? -1 : pure_frame(tw[0], rw[0]);
+  for (size_t i = 1; i < tw.size() && own >= 0; ++i)
+    if (tw[i] != tw[0] || rw[i] != rw[0]) own = -1;
+  rest_skin = t.rest_skin().data();
+  build_rest_frames(t.rest_cage().positions.data(), rest_skin, own >= 0 ? 1u << own : 15u);
 }
 
 void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_patch,

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <cstdint>
 #include <memory>
 #include <mutex>
@@ -168,9 +169,21 @@ struct DeformerState {
   std::vector<int32_t> slot_patch;    ///< #slots patch (index into patches)
   std::vector<float> slot_u, slot_v;  ///< #slots ptex parameters
   /// Set for every slot by build_rest_frames.
-  UninitializedVector<float> rest;          ///< kernel::kRestPlanes planes of #slots floats
-  UninitializedVector<float> bind_offsets;  ///< kernel::kOffsetPlanes planes of #slots floats
-  std::vector<int32_t> unbound;             ///< skin vertices without a binding (passed through)
+  UninitializedVector<float> rest;  ///< kernel::kRestPlanes planes of #slots floats
+  /// kernel::kOffsetPlanes planes of #slots floats: the bind-time skin's offsets in the four pure
+  /// rest frames, three planes each (kOffLL, kOffLC, kOffCL, kOffCC). Only the binding's own
+  /// frame type's are computed at build (when all its vertices share one pure type, as the
+  /// modifier binds); another's on the first deform that reads it (ensure_offsets). Planes never
+  /// computed are never written, so their pages are never touched: 36 of a slot's 104 bytes of
+  /// rest data that a Blender bind no longer pays for.
+  UninitializedVector<float> bind_offsets;
+  const float* rest_skin = nullptr;  ///< the table's bind-time skin (#N*3), for ensure_offsets
+  mutable std::once_flag offsets_once[4];
+  mutable std::atomic<bool> offsets_done[4] = {};
+  /// Computes the offsets in pure rest frame `frame` (0 LL, 1 LC, 2 CL, 3 CC: kOffLL / 3 ...)
+  /// unless they are; thread-safe.
+  void ensure_offsets(int frame) const;
+  std::vector<int32_t> unbound;  ///< skin vertices without a binding (passed through)
   /// Per slot, where its limit rotation comes from (LimitRule), chosen at the rest pose.
   std::vector<uint8_t> limit_rule;
   /// Per group, the lanes whose limit rule is not kDirect (bit l: lane l): the kernel defers them.
@@ -271,7 +284,8 @@ struct DeformerState {
   void build_slots(const BindTable& t, const std::vector<int>& vertex_patch,
                    const std::vector<char>& patch_in_stencils);
   void build_stencil_weights();
-  void build_rest_frames(const float* rest_cage, const float* rest_skin);
+  /// offset_frames: bit k set computes pure frame k's offsets now (ensure_offsets numbering).
+  void build_rest_frames(const float* rest_cage, const float* rest_skin, unsigned offset_frames);
 
   /// Limit position and first derivatives at a site.
   /// exact: in double from the patch's points even on a regular patch (the fallback rules, where
