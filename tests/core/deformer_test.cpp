@@ -302,6 +302,47 @@ TEST(Deformer, ConcurrentDeformsOfOneDeformerMatchSerialOnes) {
   EXPECT_EQ(mismatches[1], 0);
 }
 
+// A binding computes only its own frame type's offsets; another type's are computed on the first
+// deform that reads them. They must be the very floats a binding of that type computes at build,
+// also when two threads ask for them first at once.
+TEST(Deformer, OffsetsOfOtherFrameTypesOnFirstUseEqualThoseOfTheirOwnBinding) {
+  const Cage cage = test::fan(7);
+  const std::vector<float> skin = test::random_points_around(cage, 5000, 0.1, 29);
+  std::vector<float> posed = cage.positions;
+  for (size_t k = 0; k < posed.size(); k += 3) posed[k + 2] += 0.3f * posed[k];
+  const FrameType types[3] = {FrameType::Poly, FrameType::Limit, FrameType::PolyTranslation};
+  DeformInputs from_bind;  // the precomputed offsets are those from the bind-time skin
+  from_bind.offsets = OffsetSource::Bind;
+  std::vector<float> own[3];  // each type deformed by a binding of that type
+  for (int k = 0; k < 3; ++k) {
+    BindOptions o;
+    o.default_weights = frame_type_weights(types[k]);
+    auto t = std::make_shared<BindTable>(test::bind_cage(cage, skin, {}, o));
+    own[k] = deform(Deformer(t, test::surface_of(*t)), posed, from_bind);
+  }
+  BindOptions o;
+  o.default_weights = frame_type_weights(FrameType::PolyTranslation);
+  auto t = std::make_shared<BindTable>(test::bind_cage(cage, skin, {}, o));
+  const Deformer d(t, test::surface_of(*t));
+  std::vector<float> got[2];
+  std::thread workers[2];
+  for (int w = 0; w < 2; ++w)
+    workers[w] = std::thread([&, w] {
+      DeformInputs in = from_bind;
+      const FrameWeights fw = frame_type_weights(types[w]);
+      in.uniform_translation_weight = fw.translation;
+      in.uniform_rotation_weight = fw.rotation;
+      got[w] = deform(d, posed, in);
+    });
+  for (std::thread& w : workers) w.join();
+  for (int w = 0; w < 2; ++w)
+    EXPECT_EQ(got[w], own[w]) << frame_type_name(types[w]) << " deformed by a "
+                              << "POLY_TRANSLATION binding differs from its own binding's";
+  EXPECT_EQ(deform(d, posed, from_bind), own[2]);
+  EXPECT_NE(own[0], own[1]);
+  EXPECT_GT(test::max_distance(own[0], own[1]), 1e-3);
+}
+
 TEST(Deformer, CollapsedCageGivesFiniteOutput) {
   const Cage cage = test::cube();
   const std::vector<float> skin = test::random_points_around(cage, 200, 0.1, 4);
