@@ -270,9 +270,9 @@ struct DeformerState {
   /// vertex_patch[i] indexes patches (-1 unbound), patch_vertices counts the vertices per patch.
   void find_patches(const BindTable& t, std::vector<int>& vertex_patch,
                     std::vector<int>& patch_vertices);
-  /// The patches' points numbered compactly (shared between patches) and their stencils; returns
-  /// the stencils of everything they depend on when they are its own (ControlStencils::factorize_
-  /// closure, by control point), for build_pose_stencils.
+  /// The patches' points numbered compactly (shared between patches) and their stencils; when
+  /// they are its own (not the surface's shared table), returns the stencils of everything they
+  /// depend on (LimitSurfaceImpl::factorize_closure, by control point) for build_pose_stencils.
   ControlStencils number_points();
   /// Sets which patches compute their points every pose (not in stencil groups) and their kernel
   /// patches; returns which compact points a pose computes.
