@@ -197,7 +197,10 @@ void bind_to_affector(SubdAffectorModifierData *smd_orig,
     };
     SubdAffectorRuntime *rt = runtime_ensure(smd);
     std::shared_ptr<const ptf::BindTable> table;
-    std::vector<uint8_t> blob;
+    /* The bind data, written straight into the memory the .blend keeps (freed if anything below
+     * throws). */
+    std::unique_ptr<void, void (*)(void *)> data(nullptr, [](void *p) { MEM_freeN(p); });
+    size_t data_size = 0;
     std::unique_ptr<ptf::Deformer> deformer;
     {
       CoreTimer timer(rt);
@@ -208,20 +211,27 @@ void bind_to_affector(SubdAffectorModifierData *smd_orig,
                     ptf::Span<const float>(&vertexCos[0][0], size_t(verts_num) * 3),
                     inputs,
                     options));
-      blob = ptf::serialize_bind_table(*table);
+      data_size = ptf::serialized_size(*table);
+      if (data_size > size_t(INT_MAX)) {
+        throw ptf::Error(ptf::ErrorCode::ResourceLimit,
+                         "the bind data would be over 2 GB, more than a modifier can store");
+      }
+      data.reset(MEM_mallocN(data_size, "SubdAffector bind data"));
+      if (data == nullptr) {
+        throw std::bad_alloc();
+      }
+      ptf::serialize_bind_table(*table, static_cast<uint8_t *>(data.get()));
       /* The deformer of the new binding, from the bind's own table and limit surface: the next
        * evaluation finds it in the runtime (keyed by the blob's checksum and size) instead of
        * parsing the blob and building the limit surface again. */
       deformer = std::make_unique<ptf::Deformer>(table, std::move(surface));
     }
 
-    void *data = MEM_mallocN(blob.size(), "SubdAffector bind data");
-    memcpy(data, blob.data(), blob.size());
     if (smd_orig->bind_data != nullptr) {
       MEM_freeN(smd_orig->bind_data);
     }
-    smd_orig->bind_data = data;
-    smd_orig->bind_data_size = int(blob.size());
+    smd_orig->bind_data = data.release();
+    smd_orig->bind_data_size = int(data_size);
     smd_orig->bind_id = new_bind_id();
     if (rt != nullptr) {
       rt->deformer = std::move(deformer);

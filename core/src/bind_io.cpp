@@ -26,10 +26,17 @@ constexpr uint64_t kMaxCount = uint64_t(1) << 31;
 
 class Writer {
  public:
-  // Little-endian whatever the host; four bytes at a time into a buffer reserved up front.
+  /// Writes into `out` (which has room for what is written), or only counts the bytes (null):
+  /// the same sequence of calls sizes a blob and then fills it.
+  explicit Writer(uint8_t* out = nullptr) : out_(out) {}
+  void bytes(const uint8_t* b, size_t n) {
+    if (out_) std::memcpy(out_ + size, b, n);
+    size += n;
+  }
+  // Little-endian whatever the host.
   void u32(uint32_t x) {
     const uint8_t b[4] = {uint8_t(x), uint8_t(x >> 8), uint8_t(x >> 16), uint8_t(x >> 24)};
-    buf.insert(buf.end(), b, b + 4);
+    bytes(b, 4);
   }
   void u64(uint64_t x) {
     u32(static_cast<uint32_t>(x));
@@ -42,8 +49,7 @@ class Writer {
   void words(const T* p, size_t n) {
     static_assert(sizeof(T) % 4 == 0, "4-byte words");
 #if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
-    const uint8_t* b = reinterpret_cast<const uint8_t*>(p);
-    buf.insert(buf.end(), b, b + n * sizeof(T));
+    bytes(reinterpret_cast<const uint8_t*>(p), n * sizeof(T));
 #else
     for (size_t i = 0; i < n * sizeof(T) / 4; ++i) {
       uint32_t x;
@@ -57,7 +63,10 @@ class Writer {
     std::memcpy(&b, &x, 4);
     u32(b);
   }
-  std::vector<uint8_t> buf;
+  size_t size = 0;  ///< bytes written (or counted) so far
+
+ private:
+  uint8_t* out_;
 };
 
 class Reader {
@@ -105,16 +114,11 @@ uint32_t crc_of(const uint8_t* p, size_t n) {
 
 }  // namespace
 
-std::vector<uint8_t> serialize_bind_table(const BindTable& t) {
+namespace {
+
+/// The payload's fields in order (the layout in bind_io.h).
+void write_payload(const BindTable& t, Writer& w) {
   const CageTopology& topo = t.rest_cage().topology;
-  Writer w;
-  const size_t n = t.skin_vertex_count();
-  w.buf.reserve(kHeaderSize +
-                4 * (8 + 2 * 3 + topo.face_sizes.size() + topo.face_vertices.size() +
-                     3 * topo.edge_sharpness.size() + 2 * topo.vertex_sharpness.size() +
-                     t.rest_cage().positions.size() + 8 * n + t.skin_face_sizes().size() +
-                     t.skin_face_vertices().size()));
-  w.buf.resize(kHeaderSize);  // filled in below, once the payload's checksum is known
   w.u32(static_cast<uint32_t>(topo.vertex_count));
   w.u32(static_cast<uint32_t>(topo.face_count()));
   w.u32(static_cast<uint32_t>(topo.face_vertices.size()));
@@ -153,18 +157,33 @@ std::vector<uint8_t> serialize_bind_table(const BindTable& t) {
   w.words(t.rotation_weights().data(), t.rotation_weights().size());
   w.words(t.skin_face_sizes().data(), t.skin_face_sizes().size());
   w.words(t.skin_face_vertices().data(), t.skin_face_vertices().size());
+}
 
-  const size_t payload = w.buf.size() - kHeaderSize;
-  Writer h;
-  h.buf.insert(h.buf.end(), kMagic, kMagic + 4);
+}  // namespace
+
+size_t serialized_size(const BindTable& table) {
+  Writer count;
+  write_payload(table, count);
+  return kHeaderSize + count.size;
+}
+
+void serialize_bind_table(const BindTable& table, uint8_t* out) {
+  Writer w(out + kHeaderSize);
+  write_payload(table, w);
+  Writer h(out);
+  h.bytes(reinterpret_cast<const uint8_t*>(kMagic), 4);
   h.u32(kBindFormatVersion);
   h.u32(kHeaderSize);
   h.u32(0);  // flags
-  h.u64(payload);
-  h.u32(crc_of(w.buf.data() + kHeaderSize, payload));
+  h.u64(w.size);
+  h.u32(crc_of(out + kHeaderSize, w.size));
   h.u32(0);  // reserved
-  std::memcpy(w.buf.data(), h.buf.data(), kHeaderSize);
-  return std::move(w.buf);
+}
+
+std::vector<uint8_t> serialize_bind_table(const BindTable& table) {
+  std::vector<uint8_t> blob(serialized_size(table));
+  serialize_bind_table(table, blob.data());
+  return blob;
 }
 
 BindTable deserialize_bind_table(const uint8_t* data, size_t size) {

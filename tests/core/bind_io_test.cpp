@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 #include <zlib.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
@@ -48,6 +49,18 @@ void put_u32(std::vector<uint8_t>& b, size_t at, uint32_t x) {
 /// Recomputes the checksum so a test can damage the content behind a valid checksum.
 void reseal(std::vector<uint8_t>& b) {
   put_u32(b, 24, static_cast<uint32_t>(crc32(0, b.data() + 32, static_cast<uInt>(b.size() - 32))));
+}
+
+// Hosts that keep bind data in their own memory get the very same bytes, no more, no fewer: the
+// buffer's guard bytes after the blob stay as they were.
+TEST(BindIo, SerializingIntoCallerMemoryWritesTheSameBlob) {
+  const BindTable t = sample_table();
+  const std::vector<uint8_t> blob = serialize_bind_table(t);
+  ASSERT_EQ(serialized_size(t), blob.size());
+  std::vector<uint8_t> mem(blob.size() + 16, 0xAB);
+  serialize_bind_table(t, mem.data());
+  EXPECT_TRUE(std::equal(blob.begin(), blob.end(), mem.begin()));
+  for (size_t i = blob.size(); i < mem.size(); ++i) EXPECT_EQ(mem[i], 0xAB) << "byte " << i;
 }
 
 TEST(BindIo, RoundTripIsExact) {

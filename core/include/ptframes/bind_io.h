@@ -23,6 +23,13 @@ constexpr uint32_t kBindFormatVersion = 2;
 
 std::vector<uint8_t> serialize_bind_table(const BindTable& table);
 
+/// The same blob written into memory the caller owns, for hosts that keep bind data in their own
+/// allocations (Blender's): one copy of the binding fewer than serializing and copying.
+///   out  serialized_size(table) bytes
+void serialize_bind_table(const BindTable& table, uint8_t* out);
+/// Bytes serialize_bind_table writes for `table`.
+size_t serialized_size(const BindTable& table);
+
 /// Parses and validates a blob. Throws ptf::Error: BindDataTruncated, BindDataCorrupt (magic,
 /// checksum, inconsistent sizes or values), BindDataVersion (written by a newer ptframes).
 ///   data, size  the blob
