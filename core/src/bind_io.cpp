@@ -30,7 +30,7 @@ class Writer {
   /// the same sequence of calls sizes a blob and then fills it.
   explicit Writer(uint8_t* out = nullptr) : out_(out) {}
   void bytes(const uint8_t* b, size_t n) {
-    if (out_) std::memcpy(out_ + size, b, n);
+    if (out_ && n > 0) std::memcpy(out_ + size, b, n);  // an empty array's data() may be null
     size += n;
   }
   // Little-endian whatever the host.
