@@ -155,29 +155,14 @@ ControlStencils LimitSurfaceImpl::factorize_closure(const std::vector<int>& poin
       throw make_error(ErrorCode::OutOfRange, "control point ", p, " does not exist");
     if (!needed[static_cast<size_t>(p)]) needed[static_cast<size_t>(p)] = 1, stack.push_back(p);
   }
-  auto level_of = [&](int p) {  // index into levels of a refined vertex past the cage
-    size_t l = 0;
-    while (l + 1 < levels.size() && p >= levels[l + 1].first) ++l;
-    return l;
-  };
   while (!stack.empty()) {
     const int p = stack.back();
     stack.pop_back();
-    auto need = [&](int q) {
+    if (p >= refined_vertices && local == nullptr)  // local points reported without stencils
+      throw make_error(ErrorCode::OutOfRange, "control point ", p, " has no stencil");
+    visit_mask(p, [&](int q, double) {
       if (!needed[static_cast<size_t>(q)]) needed[static_cast<size_t>(q)] = 1, stack.push_back(q);
-    };
-    if (p >= refined_vertices) {
-      if (local == nullptr)  // OpenSubdiv reported local points but no stencils for them
-        throw make_error(ErrorCode::OutOfRange, "control point ", p, " has no stencil");
-      const int i = p - refined_vertices;
-      const size_t o = static_cast<size_t>(local->GetOffsets()[static_cast<size_t>(i)]);
-      for (int k = 0; k < local->GetSizes()[static_cast<size_t>(i)]; ++k)
-        need(local->GetControlIndices()[o + static_cast<size_t>(k)]);
-    } else if (p >= cage_vertices) {
-      const LevelMasks& L = levels[level_of(p)];
-      const size_t c = static_cast<size_t>(p - L.first);
-      for (int e = L.begin[c]; e < L.end[c]; ++e) need(L.source[static_cast<size_t>(e)]);
-    }
+    });
   }
 
   // Stencils of the needed points, level by level (the parallel factorization of whole levels,

@@ -293,9 +293,9 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
   // The offsets this deform reads: its pure frame type's, or all four.
   if (k.offsets_from_bind) {
     const bool arrays = k.translation != nullptr || k.rotation != nullptr;
-    const float tu = k.uniform_translation, ru = k.uniform_rotation;
-    if (!arrays && (tu == 0.0f || tu == 1.0f) && (ru == 0.0f || ru == 1.0f)) {
-      m.ensure_offsets(2 * static_cast<int>(ru) + static_cast<int>(tu));
+    const int pure = arrays ? -1 : pure_frame(k.uniform_translation, k.uniform_rotation);
+    if (pure >= 0) {
+      m.ensure_offsets(pure);
     } else {
       for (int frame = 0; frame < 4; ++frame) m.ensure_offsets(frame);
     }

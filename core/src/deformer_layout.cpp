@@ -253,13 +253,6 @@ void DeformerState::build_stencil_weights() {
 
 namespace {
 
-/// The pure frame (ensure_offsets numbering) that weights (t, r) select, or -1 when they are not
-/// a pure type.
-int pure_frame(float t, float r) {
-  if ((t != 0.0f && t != 1.0f) || (r != 0.0f && r != 1.0f)) return -1;
-  return 2 * static_cast<int>(r) + static_cast<int>(t);
-}
-
 /// The bind-time skin's offsets of `slot` in its pure rest frame `frame`, into the planes.
 void write_offsets(const RestFrames& rf, const float* skin, int frame, size_t slot, size_t S,
                    float* planes) {
@@ -542,6 +535,9 @@ void DeformerState::build_pose_stencils(const std::vector<char>& per_pose,
   // Around valence 3 to 8 stencils stay shorter (2N + 8 weights at most on the cage's level), so
   // only high-valence vertices (poles, n-gon centres) are refined per pose.
   constexpr int kLongStencil = 32;
+  auto refined = [&](int p, const ControlStencils::Stencil& s) {
+    return s.size > kLongStencil && S.mask_size(p) < s.size;
+  };
   PoseRefinement& R = refinement;
   std::vector<int> step_of(static_cast<size_t>(S.refined_vertices + S.local_points), -1);
   std::vector<int> wave;  // per step
@@ -554,7 +550,7 @@ void DeformerState::build_pose_stencils(const std::vector<char>& per_pose,
     const ControlStencils::Stencil s = flat[p];
     std::vector<std::pair<int, double>> entries;
     int w = 0;
-    if (s.size > kLongStencil && S.mask_size(p) < s.size) {
+    if (refined(p, s)) {
       std::vector<std::pair<int, double>> mask;
       S.visit_mask(p, [&](int q, double weight) { mask.emplace_back(q, weight); });
       for (const auto& [q, weight] : mask) {
@@ -585,7 +581,7 @@ void DeformerState::build_pose_stencils(const std::vector<char>& per_pose,
     if (!per_pose[i]) continue;
     pose_cvs.push_back(static_cast<int>(i));
     const ControlStencils::Stencil s = point_stencil(static_cast<int>(i));
-    if (s.size > kLongStencil && S.mask_size(points[i]) < s.size) {
+    if (refined(points[i], s)) {
       R.result.emplace_back(static_cast<int>(i), step_for(points[i]));
     } else {
       stencil_vertex.insert(stencil_vertex.end(), s.vertex, s.vertex + s.size);

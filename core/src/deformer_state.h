@@ -50,6 +50,13 @@ struct UninitializedAllocator : std::allocator<T> {
 template <class T>
 using UninitializedVector = std::vector<T, UninitializedAllocator<T>>;
 
+/// The pure rest frame (DeformerState::ensure_offsets numbering: 0 LL, 1 LC, 2 CL, 3 CC) that
+/// frame weights (t, r) select, or -1 when they are not a pure type.
+inline int pure_frame(float t, float r) {
+  if ((t != 0.0f && t != 1.0f) || (r != 0.0f && r != 1.0f)) return -1;
+  return 2 * static_cast<int>(r) + static_cast<int>(t);
+}
+
 /// Per-patch data the kernel needs, flattened out of Far::PatchTable.
 struct PatchInfo {
   Far::PatchTable::PatchHandle handle;

@@ -43,6 +43,22 @@ std::vector<Scene> scenes() {
   return s;
 }
 
+/// Largest coordinate distance between deformed positions `out` and the limit surface of the
+/// posed cage at their bound locations (for skins on the limit surface with LIMIT frames).
+double off_posed_limit(const LimitSurface& s, const std::vector<float>& posed, const BindTable& t,
+                       const std::vector<float>& out) {
+  std::vector<double> cp(3 * static_cast<size_t>(s.control_point_count()));
+  s.compute_control_points(posed.data(), cp.data());
+  double worst = 0;
+  for (size_t i = 0; i < t.skin_vertex_count(); ++i) {
+    const BoundLocation& l = t.locations()[i];
+    SurfaceSample x;
+    s.evaluate(cp.data(), {l.ptex_face, l.u, l.v}, x);
+    for (int c = 0; c < 3; ++c) worst = std::max(worst, std::abs(x.P[c] - out[3 * i + c]));
+  }
+  return worst;
+}
+
 // Rest pose: v' == v_in within 1e-5 of the bounding-box diagonal (float rounding of the frames).
 constexpr double kRestTolerance = 1e-5;
 
@@ -536,15 +552,7 @@ TEST(Deformer, PointsRefinedPerPoseFollowThePosedLimitSurface) {
   std::normal_distribution<float> g(0, 0.1f);
   for (float& x : posed) x += g(rng);
   const auto out = deform(d, posed);
-  s->compute_control_points(posed.data(), cp.data());
-  double worst = 0;
-  for (size_t i = 0; i < t->skin_vertex_count(); ++i) {
-    const BoundLocation& l = t->locations()[i];
-    SurfaceSample x;
-    s->evaluate(cp.data(), {l.ptex_face, l.u, l.v}, x);
-    for (int c = 0; c < 3; ++c) worst = std::max(worst, std::abs(x.P[c] - out[3 * i + c]));
-  }
-  EXPECT_LT(worst, 1e-5 * diag_of(cage));
+  EXPECT_LT(off_posed_limit(*s, posed, *t, out), 1e-5 * diag_of(cage));
 }
 
 }  // namespace
@@ -580,15 +588,7 @@ TEST(Deformer, LimitFramesFollowThePosedLimitSurface) {
     std::normal_distribution<float> g(0, 0.15f);
     for (float& x : posed) x += g(rng);
     const auto out = deform(d, posed);
-    s->compute_control_points(posed.data(), cp.data());
-    double worst = 0;
-    for (size_t i = 0; i < t->skin_vertex_count(); ++i) {
-      const BoundLocation& l = t->locations()[i];
-      SurfaceSample x;
-      s->evaluate(cp.data(), {l.ptex_face, l.u, l.v}, x);
-      for (int c = 0; c < 3; ++c) worst = std::max(worst, std::abs(x.P[c] - out[3 * i + c]));
-    }
-    EXPECT_LT(worst, 1e-5 * diag_of(cage));
+    EXPECT_LT(off_posed_limit(*s, posed, *t, out), 1e-5 * diag_of(cage));
   }
 }
 
