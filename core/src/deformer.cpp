@@ -125,7 +125,15 @@ void DeformerState::refine(const float* cage_P, CageState& st) const {
       st.cp[3 * static_cast<size_t>(point) + c] = st.refined[3 * static_cast<size_t>(step) + c];
 }
 
-void DeformerState::prepare(const float* cage_P, CageState& st, bool corners) const {
+void DeformerState::local_points(CageState& st, int r0, int r1) const {
+  tbb::parallel_for(tbb::blocked_range<int>(r0, r1, 256), [&](const tbb::blocked_range<int>& r) {
+    kern->local_points(st.cp.data(), slot_points.data(), static_cast<size_t>(r.begin()),
+                       static_cast<size_t>(r.end()), st.local_cvs.data(), st.origins.data());
+  });
+}
+
+void DeformerState::prepare(const float* cage_P, CageState& st, bool corners,
+                            bool patch_points) const {
   st.cage = cage_P;
   const int nused = static_cast<int>(pose_cvs.size());
   st.cp.resize(3 * points.size());
@@ -142,11 +150,7 @@ void DeformerState::prepare(const float* cage_P, CageState& st, bool corners) co
   if (corners) ptex_corners(*surface, quad_vertices, cage_P, st.corners);
   st.local_cvs.resize(64 * static_cast<size_t>(regular_count));
   st.origins.resize(3 * static_cast<size_t>(regular_count));
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, static_cast<size_t>(regular_count), 256),
-                    [&](const tbb::blocked_range<size_t>& r) {
-                      kern->local_points(st.cp.data(), slot_points.data(), r.begin(), r.end(),
-                                         st.local_cvs.data(), st.origins.data());
-                    });
+  if (patch_points) local_points(st, 0, regular_count);
 }
 
 Deformer::Deformer(std::shared_ptr<const BindTable> table,
@@ -184,6 +188,7 @@ DeformerStats Deformer::stats() const {
   s.pose_weights = m.stencil_vertex.size() + m.refinement.source.size();
   s.refined_points = m.refinement.result.size();
   s.refinement_steps = m.refinement.steps();
+  s.skin_blocks = m.block_count();
   auto bytes = [](const auto& v) { return v.size() * sizeof(v[0]); };
   // Offset planes count once computed (the others' pages are never touched).
   size_t offset_bytes = 0;
@@ -201,7 +206,8 @@ DeformerStats Deformer::stats() const {
       bytes(m.stencil_groups) + bytes(m.support_vertex) + bytes(m.stencil_weights) +
       bytes(m.kernel_patches) + bytes(m.groups) + bytes(m.slot_vertex) + bytes(m.slot_patch) +
       bytes(m.slot_u) + bytes(m.slot_v) + bytes(m.rest) + offset_bytes + bytes(m.unbound) +
-      bytes(m.limit_rule) + bytes(m.group_nondirect) + bytes(m.group_cage_newell);
+      bytes(m.limit_rule) + bytes(m.group_nondirect) + bytes(m.group_cage_newell) +
+      bytes(m.block_patch_begin) + bytes(m.block_group_begin) + bytes(m.block_regular_begin);
   return s;
 }
 
@@ -314,25 +320,34 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
   // A pose whose every vertex takes LIMIT reads no cage sub-quad in the kernel.
   const bool limit_only = k.translation == nullptr && k.rotation == nullptr &&
                           k.uniform_translation == 0.0f && k.uniform_rotation == 0.0f;
-  m.prepare(in.cage_positions.data, st, !limit_only);
+  m.prepare(in.cage_positions.data, st, !limit_only, /*patch_points=*/false);
   const kernel::Pose pose{st.local_cvs.data(), st.origins.data(),
                           st.has_corners ? st.corners.data() : nullptr, in.cage_positions.data};
   const kernel::Layout L = m.layout();
 
   constexpr size_t kChunk = 64;  // groups per kernel call: the deferred slots fit on the stack
   // Split in pairs of groups, which a kernel may run together (kernel::DeformFn).
-  const size_t ngroups = m.groups.size();
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, (ngroups + 1) / 2, kChunk / 2),
-                    [&](const tbb::blocked_range<size_t>& r) {
-                      int32_t deferred[kChunk * kernel::kLanes];
-                      const size_t end = std::min(ngroups, 2 * r.end());
-                      for (size_t g0 = 2 * r.begin(); g0 < end; g0 += kChunk) {
-                        const size_t g1 = std::min(end, g0 + kChunk);
-                        const size_t nd = m.kern->deform(L, pose, k, g0, g1, deferred);
-                        for (size_t j = 0; j < nd; ++j)
-                          deform_slot(m, st, k, static_cast<size_t>(deferred[j]));
-                      }
-                    });
+  // Block by block (DeformerState::skin_block_vertices): its patch points, then its groups, in
+  // pairs of groups (a block's groups start at an even index).
+  tbb::parallel_for(
+      tbb::blocked_range<size_t>(0, m.block_count(), 1),
+      [&](const tbb::blocked_range<size_t>& blocks) {
+        for (size_t b = blocks.begin(); b < blocks.end(); ++b) {
+          m.local_points(st, m.block_regular_begin[b], m.block_regular_begin[b + 1]);
+          const size_t first = m.block_group_begin[b], group_end = m.block_group_begin[b + 1];
+          tbb::parallel_for(tbb::blocked_range<size_t>(first / 2, (group_end + 1) / 2, kChunk / 2),
+                            [&](const tbb::blocked_range<size_t>& r) {
+                              int32_t deferred[kChunk * kernel::kLanes];
+                              const size_t end = std::min(group_end, 2 * r.end());
+                              for (size_t g0 = 2 * r.begin(); g0 < end; g0 += kChunk) {
+                                const size_t g1 = std::min(end, g0 + kChunk);
+                                const size_t nd = m.kern->deform(L, pose, k, g0, g1, deferred);
+                                for (size_t j = 0; j < nd; ++j)
+                                  deform_slot(m, st, k, static_cast<size_t>(deferred[j]));
+                              }
+                            });
+        }
+      });
   if (out.data != skin)
     for (const int32_t i : m.unbound)
       std::memcpy(out.data + 3 * static_cast<size_t>(i), skin + 3 * static_cast<size_t>(i),

@@ -42,7 +42,6 @@ void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vert
   // about what a third of a one-patch group does (measured), so this keeps every group at least
   // that full.
   constexpr size_t kMixedBelow = 3;
-  std::vector<int32_t> rest_of_patches;
   auto add_group = [&](int patch, const int32_t* members, int count, int stencil = -1) {
     groups.push_back({patch, count, stencil});
     for (int l = 0; l < kernel::kLanes; ++l) {
@@ -54,7 +53,6 @@ void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vert
       slot_v.push_back(loc.v);
     }
   };
-  std::vector<int32_t> in_stencils;  // by patch; sorted by ptex face below
   // A patch's groups start at an even index, two by two (a kernel may run groups 2k and 2k + 1 of
   // one patch as one pair: deform_kernel.h); a patch's odd group out follows all pairs.
   struct PatchGroup {
@@ -63,49 +61,65 @@ void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vert
     int count;
   };
   std::vector<PatchGroup> odd_out, own;
-  for (size_t p = 0; p < np; ++p) {
-    size_t b = first[p];
-    if (patch_in_stencils[p]) {
-      in_stencils.insert(in_stencils.end(), sorted.begin() + static_cast<std::ptrdiff_t>(b),
-                         sorted.begin() + static_cast<std::ptrdiff_t>(first[p + 1]));
-      continue;
+  std::vector<int32_t> rest_of_patches;
+  std::vector<int32_t> in_stencils;  // by patch; sorted by ptex face below
+  block_group_begin.assign(1, 0);
+  for (size_t b = 0; b + 1 < block_patch_begin.size(); ++b) {
+    odd_out.clear();
+    rest_of_patches.clear();
+    in_stencils.clear();
+    for (size_t p = block_patch_begin[b]; p < block_patch_begin[b + 1]; ++p) {
+      size_t k = first[p];
+      if (patch_in_stencils[p]) {
+        in_stencils.insert(in_stencils.end(), sorted.begin() + static_cast<std::ptrdiff_t>(k),
+                           sorted.begin() + static_cast<std::ptrdiff_t>(first[p + 1]));
+        continue;
+      }
+      own.clear();
+      for (; k + kernel::kLanes <= first[p + 1]; k += kernel::kLanes)
+        own.push_back({static_cast<int>(p), k, kernel::kLanes});
+      if (first[p + 1] - k >= kMixedBelow)
+        own.push_back({static_cast<int>(p), k, static_cast<int>(first[p + 1] - k)});
+      else
+        rest_of_patches.insert(rest_of_patches.end(),
+                               sorted.begin() + static_cast<std::ptrdiff_t>(k),
+                               sorted.begin() + static_cast<std::ptrdiff_t>(first[p + 1]));
+      if (own.size() % 2 != 0) {
+        odd_out.push_back(own.back());
+        own.pop_back();
+      }
+      for (const PatchGroup& o : own) add_group(o.patch, &sorted[o.begin], o.count);
     }
-    own.clear();
-    for (; b + kernel::kLanes <= first[p + 1]; b += kernel::kLanes)
-      own.push_back({static_cast<int>(p), b, kernel::kLanes});
-    if (first[p + 1] - b >= kMixedBelow)
-      own.push_back({static_cast<int>(p), b, static_cast<int>(first[p + 1] - b)});
-    else
-      rest_of_patches.insert(rest_of_patches.end(), sorted.begin() + static_cast<std::ptrdiff_t>(b),
-                             sorted.begin() + static_cast<std::ptrdiff_t>(first[p + 1]));
-    if (own.size() % 2 != 0) {
-      odd_out.push_back(own.back());
-      own.pop_back();
+    for (const PatchGroup& o : odd_out) add_group(o.patch, &sorted[o.begin], o.count);
+    for (size_t k = 0; k < rest_of_patches.size(); k += kernel::kLanes)
+      add_group(-1, &rest_of_patches[k],
+                static_cast<int>(std::min<size_t>(kernel::kLanes, rest_of_patches.size() - k)));
+    // Stencil groups: one ptex face each (its cage sub-quad and most of the support are shared),
+    // skin order within a face.
+    std::stable_sort(in_stencils.begin(), in_stencils.end(), [&](int32_t a, int32_t c) {
+      return t.locations()[static_cast<size_t>(a)].ptex_face <
+             t.locations()[static_cast<size_t>(c)].ptex_face;
+    });
+    for (size_t k = 0; k < in_stencils.size();) {
+      const int ptex = t.locations()[static_cast<size_t>(in_stencils[k])].ptex_face;
+      size_t e = k;
+      while (e < in_stencils.size() && e - k < kernel::kLanes &&
+             t.locations()[static_cast<size_t>(in_stencils[e])].ptex_face == ptex)
+        ++e;
+      kernel::StencilGroup sg;
+      sg.ptex = ptex;
+      add_group(-1, &in_stencils[k], static_cast<int>(e - k),
+                static_cast<int>(stencil_groups.size()));
+      stencil_groups.push_back(sg);
+      k = e;
     }
-    for (const PatchGroup& o : own) add_group(o.patch, &sorted[o.begin], o.count);
-  }
-  for (const PatchGroup& o : odd_out) add_group(o.patch, &sorted[o.begin], o.count);
-  for (size_t b = 0; b < rest_of_patches.size(); b += kernel::kLanes)
-    add_group(-1, &rest_of_patches[b],
-              static_cast<int>(std::min<size_t>(kernel::kLanes, rest_of_patches.size() - b)));
-  // Stencil groups: one ptex face each (its cage sub-quad and most of the support are shared),
-  // skin order within a face.
-  std::stable_sort(in_stencils.begin(), in_stencils.end(), [&](int32_t a, int32_t b) {
-    return t.locations()[static_cast<size_t>(a)].ptex_face <
-           t.locations()[static_cast<size_t>(b)].ptex_face;
-  });
-  for (size_t b = 0; b < in_stencils.size();) {
-    const int ptex = t.locations()[static_cast<size_t>(in_stencils[b])].ptex_face;
-    size_t e = b;
-    while (e < in_stencils.size() && e - b < kernel::kLanes &&
-           t.locations()[static_cast<size_t>(in_stencils[e])].ptex_face == ptex)
-      ++e;
-    kernel::StencilGroup sg;
-    sg.ptex = ptex;
-    add_group(-1, &in_stencils[b], static_cast<int>(e - b),
-              static_cast<int>(stencil_groups.size()));
-    stencil_groups.push_back(sg);
-    b = e;
+    // The next block starts at an even group: an empty one (lanes copying a vertex of this
+    // block, none valid, nothing written) where this one's count is odd.
+    if (groups.size() % 2 != 0) {
+      const int32_t member = slot_vertex.back();
+      add_group(-1, &member, 0);
+    }
+    block_group_begin.push_back(groups.size());
   }
   const size_t nslots = slot_vertex.size();
   rest.resize(kernel::kRestPlanes * nslots);
@@ -148,8 +162,10 @@ void DeformerState::build_stencil_weights() {
   // first vertex. Two passes in parallel: the supports' sizes, which place every group in the
   // final arrays, then the weights written there (built per group and concatenated, they took
   // their size in fresh memory twice, once in a serial copy).
-  size_t first_group = 0;
-  while (first_group < groups.size() && groups[first_group].stencil < 0) ++first_group;
+  // The group of each stencil group (a block's stencil groups follow its other groups).
+  std::vector<size_t> group_of(stencil_groups.size());
+  for (size_t g = 0; g < groups.size(); ++g)
+    if (groups[g].stencil >= 0) group_of[static_cast<size_t>(groups[g].stencil)] = g;
   const LimitSurfaceImpl& S = surface_impl(*surface);
   const size_t cage_vertices = static_cast<size_t>(S.cage_vertices);
   // The lanes' basis weights are first summed per patch point (the group's lanes lie on one or a
@@ -168,7 +184,7 @@ void DeformerState::build_stencil_weights() {
   tbb::enumerable_thread_specific<Scratch> scratch;
   // The group's support in sc.cage (and its lanes' weights in sc.acc when `weights`).
   auto gather = [&](size_t sgi, Scratch& sc, bool weights) {
-    const size_t slot0 = kL * (first_group + sgi);
+    const size_t slot0 = kL * group_of[sgi];
     sc.cage.start(cage_vertices);
     sc.points.start(points.size());
     sc.acc.clear();
@@ -449,12 +465,27 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
                       }
                     });
   patch_vertices.clear();
+  // Blocks of skin_block_vertices consecutive vertices, a power of two of them and each at least
+  // kBlockVertices long (a 40k skin: two; the fewer, the fuller the groups), a multiple of 16
+  // vertices (192 bytes of output: three cache lines); the patches of each block numbered apart.
+  constexpr size_t kBlockVertices = 16384;
+  size_t nblocks = 1;
+  while (n / (2 * nblocks) >= kBlockVertices) nblocks *= 2;
+  skin_block_vertices = std::max<size_t>(16, ((n + nblocks - 1) / nblocks + 15) / 16 * 16);
+  block_patch_begin.assign(1, 0);
+  std::vector<int> numbered;  // patch indices numbered in the current block
   for (size_t i = 0; i < n; ++i) {
+    if (i > 0 && i % skin_block_vertices == 0) {
+      block_patch_begin.push_back(patches.size());
+      for (const int p : numbered) patch_slot[static_cast<size_t>(p)] = -1;
+      numbered.clear();
+    }
     const BoundLocation& l = t.locations()[i];
     if (l.ptex_face < 0) continue;
     const Far::PatchTable::PatchHandle& h = *handle[i];
     int& slot = patch_slot[h.patchIndex];
     if (slot < 0) {
+      numbered.push_back(h.patchIndex);
       PatchInfo pi;
       pi.handle = h;
       pi.cv_offset = h.vertIndex;
@@ -474,6 +505,7 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
     ++patch_vertices[static_cast<size_t>(slot)];
     vertex_patch[i] = slot;
   }
+  block_patch_begin.push_back(patches.size());
 }
 
 ControlStencils DeformerState::number_points() {
@@ -511,7 +543,10 @@ ControlStencils DeformerState::number_points() {
 std::vector<char> DeformerState::place_patches(const std::vector<char>& in_stencils) {
   // Points computed every pose: those of the patches evaluated from them.
   std::vector<char> per_pose(points.size(), 0);
+  block_regular_begin.assign(1, 0);
+  size_t block = 0;
   for (size_t p = 0; p < patches.size(); ++p) {
+    for (; block_patch_begin[block + 1] <= p; ++block) block_regular_begin.push_back(regular_count);
     PatchInfo& pi = patches[p];
     pi.pose_points = !in_stencils[p];
     if (pi.pose_points)
@@ -524,6 +559,8 @@ std::vector<char> DeformerState::place_patches(const std::vector<char>& in_stenc
                          &patch_cvs[static_cast<size_t>(pi.compact_offset)] + 16);
     kernel_patches.push_back({pi.u0, pi.v0, pi.scale, pi.boundary, regular_slot.back(), pi.ptex});
   }
+  while (block_regular_begin.size() < block_patch_begin.size())
+    block_regular_begin.push_back(regular_count);
   return per_pose;
 }
 

@@ -167,8 +167,21 @@ struct DeformerState {
   UninitializedVector<int32_t> support_vertex;  ///< set for every group by build_stencil_weights
   UninitializedVector<float> stencil_weights;
 
-  /// Bound skin vertices in slots: sorted by patch, kernel::kLanes slots per group, padding slots
-  /// copying a valid one of their group so that every lane computes finite values.
+  /// The skin in blocks of consecutive vertex indices (skin_block_vertices of them, the last one
+  /// shorter), each with patches, groups and patch points of its own: a deform runs block by
+  /// block, each block's patch points computed in the task that reads them, and every cache line
+  /// of the output (but the few at a block's ends) written by one thread. Groups that mix the
+  /// blocks' vertices made two threads write the same lines: on two cores each ran 1.6-1.8 times
+  /// slower than alone (two Deformers of half a 40k skin each ran a frame in 128 us, one of the
+  /// whole skin in 211, measured on the body cage).
+  size_t skin_block_vertices = 0;
+  std::vector<size_t> block_patch_begin;  ///< #blocks+1 into patches
+  std::vector<size_t> block_group_begin;  ///< #blocks+1 into groups, each even
+  std::vector<int> block_regular_begin;   ///< #blocks+1 into the regular slots (local_cvs)
+  size_t block_count() const { return block_group_begin.size() - 1; }
+
+  /// Bound skin vertices in slots: per block sorted by patch, kernel::kLanes slots per group,
+  /// padding slots copying a valid one of their group so that every lane computes finite values.
   const kernel::Kernel* kern = nullptr;
   std::vector<kernel::Patch> kernel_patches;  ///< per PatchInfo
   std::vector<kernel::Group> groups;
@@ -248,8 +261,14 @@ struct DeformerState {
   }
 
   /// The pose state of cage positions cage_P; corners: whether to compute every sub-quad (false
-  /// when no vertex reads the cage in the kernel: CageState::quad computes the few others need).
-  void prepare(const float* cage_P, CageState& st, bool corners = true) const;
+  /// when no vertex reads the cage in the kernel: CageState::quad computes the few others need);
+  /// patch_points: whether to compute every regular patch's local points (false: the caller
+  /// calls local_points per block).
+  void prepare(const float* cage_P, CageState& st, bool corners = true,
+               bool patch_points = true) const;
+  /// prepare's last step for the regular patches [r0, r1): their points relative to their first
+  /// (CageState::local_cvs, origins), from CageState::cp.
+  void local_points(CageState& st, int r0, int r1) const;
   /// prepare's refinement of the pose points with long stencils (PoseRefinement), wave by wave.
   void refine(const float* cage_P, CageState& st) const;
 

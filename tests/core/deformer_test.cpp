@@ -555,6 +555,44 @@ TEST(Deformer, PointsRefinedPerPoseFollowThePosedLimitSurface) {
   EXPECT_LT(off_posed_limit(*s, posed, *t, out), 1e-5 * diag_of(cage));
 }
 
+// A skin of several blocks (DeformerStats::skin_blocks: patches, groups and patch points per
+// block of consecutive vertices), in random order so that every block holds vertices of every
+// patch: LIMIT positions on the limit surface stay on the posed limit surface (1e-5 of the
+// diagonal against an independent evaluation), the rest pose gives back the input, and the output
+// is bit-identical on 1, 2 and 8 threads.
+TEST(Deformer, SkinInBlocksFollowsThePosedLimitSurfaceOnEveryThreadCount) {
+  const Cage cage = test::uv_sphere(24, 8);
+  auto s = LimitSurface::create(cage.topology);
+  std::vector<double> cp(3 * static_cast<size_t>(s->control_point_count()));
+  s->compute_control_points(cage.positions.data(), cp.data());
+  std::mt19937 rng(8);
+  std::uniform_int_distribution<int> face(0, s->ptex_face_count() - 1);
+  std::uniform_real_distribution<double> any(0.0, 1.0);
+  std::vector<float> skin;
+  for (int i = 0; i < 70000; ++i) {
+    SurfaceSample x;
+    s->evaluate(cp.data(), {face(rng), any(rng), any(rng)}, x);
+    skin.insert(skin.end(), {float(x.P[0]), float(x.P[1]), float(x.P[2])});
+  }
+  BindOptions o;
+  o.default_weights = frame_type_weights(FrameType::Limit);
+  auto t = std::make_shared<BindTable>(test::bind_cage(cage, skin, {}, o));
+  const Deformer d(t, test::surface_of(*t));
+  ASSERT_EQ(d.stats().skin_blocks, 4u) << "the test misses the blocks it is about";
+  EXPECT_LT(test::max_distance(deform(d, cage.positions), skin), kRestTolerance * diag_of(cage));
+  std::vector<float> posed = cage.positions;
+  std::normal_distribution<float> g(0, 0.1f);
+  for (float& x : posed) x += g(rng);
+  std::vector<std::vector<float>> results;
+  for (int threads : {1, 2, 8}) {
+    tbb::task_arena arena(threads);
+    arena.execute([&] { results.push_back(deform(d, posed)); });
+  }
+  EXPECT_LT(off_posed_limit(*s, posed, *t, results[0]), 1e-5 * diag_of(cage));
+  EXPECT_EQ(std::memcmp(results[0].data(), results[1].data(), results[0].size() * 4), 0);
+  EXPECT_EQ(std::memcmp(results[0].data(), results[2].data(), results[0].size() * 4), 0);
+}
+
 }  // namespace
 }  // namespace ptf
 

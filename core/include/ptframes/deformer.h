@@ -74,6 +74,9 @@ struct DeformerStats {
   size_t refined_points = 0;    ///< of the pose points, those refined level by level through
                                 ///< their subdivision masks (near high-valence vertices)
   size_t refinement_steps = 0;  ///< points a pose computes for them (they and what they read)
+  size_t skin_blocks = 0;       ///< blocks of consecutive skin vertices deformed apart (one
+                                ///< per 16k vertices or more, a power of two: each writes output
+                                ///< cache lines of its own)
   size_t runtime_bytes = 0;     ///< the cache's own memory (layout, rest frames, stencils; the
                                 ///< shared limit surface and the table not included)
 };
