@@ -120,9 +120,17 @@ void DeformerState::refine(const float* cage_P, CageState& st) const {
                       });
     first = last;
   }
-  for (const auto& [point, step] : R.result)
-    for (int c = 0; c < 3; ++c)
-      st.cp[3 * static_cast<size_t>(point) + c] = st.refined[3 * static_cast<size_t>(step) + c];
+}
+
+void DeformerState::pose_points(const float* cage_P, CageState& st, int k0, int k1) const {
+  tbb::parallel_for(tbb::blocked_range<int>(k0, k1, 1024), [&](const tbb::blocked_range<int>& r) {
+    for (int k = r.begin(); k < r.end(); ++k) {
+      double acc[3] = {0, 0, 0};
+      for (int j = stencil_begin[k]; j < stencil_begin[k + 1]; ++j)
+        for (int c = 0; c < 3; ++c) acc[c] += stencil_weight[j] * cage_P[3 * stencil_vertex[j] + c];
+      for (int c = 0; c < 3; ++c) st.cp[3 * static_cast<size_t>(pose_cvs[k]) + c] = acc[c];
+    }
+  });
 }
 
 void DeformerState::local_points(CageState& st, int r0, int r1) const {
@@ -132,25 +140,27 @@ void DeformerState::local_points(CageState& st, int r0, int r1) const {
   });
 }
 
+void DeformerState::prepare_block(const float* cage_P, CageState& st, size_t b) const {
+  pose_points(cage_P, st, block_pose_begin[b], block_pose_begin[b + 1]);
+  for (int k = block_result_begin[b]; k < block_result_begin[b + 1]; ++k) {
+    const auto& [point, step] = refinement.result[static_cast<size_t>(k)];
+    for (int c = 0; c < 3; ++c)
+      st.cp[3 * static_cast<size_t>(point) + c] = st.refined[3 * static_cast<size_t>(step) + c];
+  }
+  local_points(st, block_regular_begin[b], block_regular_begin[b + 1]);
+}
+
 void DeformerState::prepare(const float* cage_P, CageState& st, bool corners,
                             bool patch_points) const {
   st.cage = cage_P;
-  const int nused = static_cast<int>(pose_cvs.size());
   st.cp.resize(3 * points.size());
-  tbb::parallel_for(tbb::blocked_range<int>(0, nused, 1024), [&](const tbb::blocked_range<int>& r) {
-    for (int k = r.begin(); k < r.end(); ++k) {
-      double acc[3] = {0, 0, 0};
-      for (int j = stencil_begin[k]; j < stencil_begin[k + 1]; ++j)
-        for (int c = 0; c < 3; ++c) acc[c] += stencil_weight[j] * cage_P[3 * stencil_vertex[j] + c];
-      for (int c = 0; c < 3; ++c) st.cp[3 * static_cast<size_t>(pose_cvs[k]) + c] = acc[c];
-    }
-  });
   if (!refinement.result.empty()) refine(cage_P, st);
   st.has_corners = corners;
   if (corners) ptex_corners(*surface, quad_vertices, cage_P, st.corners);
   st.local_cvs.resize(64 * static_cast<size_t>(regular_count));
   st.origins.resize(3 * static_cast<size_t>(regular_count));
-  if (patch_points) local_points(st, 0, regular_count);
+  if (patch_points)
+    for (size_t b = 0; b < block_count(); ++b) prepare_block(cage_P, st, b);
 }
 
 Deformer::Deformer(std::shared_ptr<const BindTable> table,
@@ -207,7 +217,8 @@ DeformerStats Deformer::stats() const {
       bytes(m.kernel_patches) + bytes(m.groups) + bytes(m.slot_vertex) + bytes(m.slot_patch) +
       bytes(m.slot_u) + bytes(m.slot_v) + bytes(m.rest) + offset_bytes + bytes(m.unbound) +
       bytes(m.limit_rule) + bytes(m.group_nondirect) + bytes(m.group_cage_newell) +
-      bytes(m.block_patch_begin) + bytes(m.block_group_begin) + bytes(m.block_regular_begin);
+      bytes(m.block_patch_begin) + bytes(m.block_group_begin) + bytes(m.block_regular_begin) +
+      bytes(m.block_pose_begin) + bytes(m.block_result_begin);
   return s;
 }
 
@@ -333,7 +344,7 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
       tbb::blocked_range<size_t>(0, m.block_count(), 1),
       [&](const tbb::blocked_range<size_t>& blocks) {
         for (size_t b = blocks.begin(); b < blocks.end(); ++b) {
-          m.local_points(st, m.block_regular_begin[b], m.block_regular_begin[b + 1]);
+          m.prepare_block(in.cage_positions.data, st, b);
           const size_t first = m.block_group_begin[b], group_end = m.block_group_begin[b + 1];
           tbb::parallel_for(tbb::blocked_range<size_t>(first / 2, (group_end + 1) / 2, kChunk / 2),
                             [&](const tbb::blocked_range<size_t>& r) {

@@ -511,18 +511,26 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
 ControlStencils DeformerState::number_points() {
   const Far::PatchTable& pt = *surface_impl(*surface).patches;
   std::vector<int> cv_slot(static_cast<size_t>(surface->control_point_count()), -1);
-  // The patches' points, numbered compactly (shared between patches), and their stencils.
-  for (PatchInfo& pi : patches) {
-    pi.compact_offset = static_cast<int>(patch_cvs.size());
-    const Far::ConstIndexArray cvs = pt.GetPatchVertices(pi.handle);
-    for (int k = 0; k < pi.ncv; ++k) {
-      int& compact = cv_slot[cvs[k]];
-      if (compact < 0) {
-        compact = static_cast<int>(points.size());
-        points.push_back(cvs[k]);
+  // The patches' points, numbered compactly (shared between the patches of a block: each block
+  // computes its own, in the task that deforms it), and their stencils.
+  block_point_begin.assign(1, 0);
+  for (size_t b = 0; b + 1 < block_patch_begin.size(); ++b) {
+    const size_t block_first_point = points.size();
+    for (size_t p = block_patch_begin[b]; p < block_patch_begin[b + 1]; ++p) {
+      PatchInfo& pi = patches[p];
+      pi.compact_offset = static_cast<int>(patch_cvs.size());
+      const Far::ConstIndexArray cvs = pt.GetPatchVertices(pi.handle);
+      for (int k = 0; k < pi.ncv; ++k) {
+        int& compact = cv_slot[cvs[k]];
+        if (compact < 0) {
+          compact = static_cast<int>(points.size());
+          points.push_back(cvs[k]);
+        }
+        patch_cvs.push_back(compact);
       }
-      patch_cvs.push_back(compact);
     }
+    for (size_t i = block_first_point; i < points.size(); ++i) cv_slot[points[i]] = -1;
+    block_point_begin.push_back(points.size());
   }
   // A skin that reads three quarters of the surface's points or more shares the surface's full
   // table, factorized once per affector (as does any skin once the table exists); others
@@ -614,7 +622,20 @@ void DeformerState::build_pose_stencils(const std::vector<char>& per_pose,
   };
 
   stencil_begin.push_back(0);
+  // Compact points are numbered block by block (number_points): so are the pose points and the
+  // refined ones.
+  block_pose_begin.assign(1, 0);
+  block_result_begin.assign(1, 0);
+  size_t block = 0;
+  auto enter_block_of = [&](size_t i) {  // moves `block` to the block of compact point i
+    while (block + 2 < block_patch_begin.size() && block_point_begin[block + 1] <= i) {
+      block_pose_begin.push_back(static_cast<int>(pose_cvs.size()));
+      block_result_begin.push_back(static_cast<int>(R.result.size()));
+      ++block;
+    }
+  };
   for (size_t i = 0; i < points.size(); ++i) {
+    enter_block_of(i);
     if (!per_pose[i]) continue;
     pose_cvs.push_back(static_cast<int>(i));
     const ControlStencils::Stencil s = point_stencil(static_cast<int>(i));
@@ -625,6 +646,10 @@ void DeformerState::build_pose_stencils(const std::vector<char>& per_pose,
       stencil_weight.insert(stencil_weight.end(), s.weight, s.weight + s.size);
     }
     stencil_begin.push_back(static_cast<int>(stencil_vertex.size()));
+  }
+  while (block_pose_begin.size() < block_patch_begin.size()) {
+    block_pose_begin.push_back(static_cast<int>(pose_cvs.size()));
+    block_result_begin.push_back(static_cast<int>(R.result.size()));
   }
   if (R.result.empty()) return;
 

@@ -178,6 +178,9 @@ struct DeformerState {
   std::vector<size_t> block_patch_begin;  ///< #blocks+1 into patches
   std::vector<size_t> block_group_begin;  ///< #blocks+1 into groups, each even
   std::vector<int> block_regular_begin;   ///< #blocks+1 into the regular slots (local_cvs)
+  std::vector<size_t> block_point_begin;  ///< #blocks+1 into points (numbered per block)
+  std::vector<int> block_pose_begin;      ///< #blocks+1 into pose_cvs
+  std::vector<int> block_result_begin;    ///< #blocks+1 into refinement.result
   size_t block_count() const { return block_group_begin.size() - 1; }
 
   /// Bound skin vertices in slots: per block sorted by patch, kernel::kLanes slots per group,
@@ -262,13 +265,19 @@ struct DeformerState {
 
   /// The pose state of cage positions cage_P; corners: whether to compute every sub-quad (false
   /// when no vertex reads the cage in the kernel: CageState::quad computes the few others need);
-  /// patch_points: whether to compute every regular patch's local points (false: the caller
-  /// calls local_points per block).
+  /// patch_points: whether to compute every patch point and regular patch's local points (false:
+  /// the caller calls prepare_block per block).
   void prepare(const float* cage_P, CageState& st, bool corners = true,
                bool patch_points = true) const;
   /// prepare's last step for the regular patches [r0, r1): their points relative to their first
   /// (CageState::local_cvs, origins), from CageState::cp.
   void local_points(CageState& st, int r0, int r1) const;
+  /// Block b's pose state that prepare(..., patch_points = false) left out: its patch points
+  /// (CageState::cp: from their stencils, or the refined values of those refined) and its regular
+  /// patches' local points.
+  void prepare_block(const float* cage_P, CageState& st, size_t b) const;
+  /// Pose points [k0, k1) of pose_cvs from their stencils into CageState::cp.
+  void pose_points(const float* cage_P, CageState& st, int k0, int k1) const;
   /// prepare's refinement of the pose points with long stencils (PoseRefinement), wave by wave.
   void refine(const float* cage_P, CageState& st) const;
 
