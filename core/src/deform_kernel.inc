@@ -322,15 +322,16 @@ PTF_INLINE MixedLanes mixed_lanes(const Layout& L, const Pose& pose, size_t slot
 }
 
 /// bspline_basis with the boundary folds chosen per lane (same operations, same order).
-PTF_INLINE void bspline_basis_lanes(vf s, vi lo, vi hi, vf B[4], vf D[4]) {
+template <class F, class I = MaskOf<F>>
+PTF_INLINE void bspline_basis_lanes(F s, I lo, I hi, F B[4], F D[4]) {
   bspline_basis(s, false, false, B, D);
-  auto fold = [&](vf w[4]) {
+  auto fold = [&](F w[4]) {
     w[1] = select(lo, w[1] + 2.0f * w[0], w[1]);
     w[2] = select(lo, w[2] - w[0], w[2]);
-    w[0] = select(lo, splat<vf>(0.0f), w[0]);
+    w[0] = select(lo, splat<F>(0.0f), w[0]);
     w[2] = select(hi, w[2] + 2.0f * w[3], w[2]);
     w[1] = select(hi, w[1] - w[3], w[1]);
-    w[3] = select(hi, splat<vf>(0.0f), w[3]);
+    w[3] = select(hi, splat<F>(0.0f), w[3]);
   };
   fold(B);
   fold(D);
@@ -655,6 +656,99 @@ PTF_INLINE I lane_indices() {
   return r;
 }
 
+#if defined(PTF_KERNEL_PAIRS)
+using F2 = Lanes<2 * kLanes>::F;
+using I2 = Lanes<2 * kLanes>::I;
+
+/// a in the low kLanes lanes, b in the high ones.
+PTF_INLINE F2 halves_of(float a, float b) {
+  return reinterpret_cast<F2>(
+      _mm512_mask_broadcastss_ps(_mm512_set1_ps(a), static_cast<__mmask16>(0xff00), _mm_set_ss(b)));
+}
+/// The lanes of a pair's second group.
+PTF_INLINE I2 high_half() {
+  return lane_indices<I2>() >= kLanes;
+}
+
+/// eval_limit for a pair of groups on two regular patches a (low lanes) and b (high lanes): the
+/// same tensor product, each half with its own patch's parameters and control points (two
+/// broadcasts per point where one patch takes one).
+PTF_INLINE void eval_limit_two(const Patch& a, const Patch& b, const Pose& pose, F2 u, F2 v,
+                               V3T<F2>& P, V3T<F2>& Du, V3T<F2>& Dv) {
+  const F2 sc = halves_of(a.scale, b.scale);
+  const F2 s = vmin(vmax(u * sc - halves_of(a.u0, b.u0), splat<F2>(0.0f)), splat<F2>(1.0f));
+  const F2 t = vmin(vmax(v * sc - halves_of(a.v0, b.v0), splat<F2>(0.0f)), splat<F2>(1.0f));
+  F2 Bs[4], Ds[4], Bt[4], Dt[4];
+  if (a.boundary == b.boundary) {
+    bspline_basis(s, a.boundary & 8, a.boundary & 2, Bs, Ds);
+    bspline_basis(t, a.boundary & 1, a.boundary & 4, Bt, Dt);
+  } else {
+    const I2 high = high_half();
+    auto rows = [&](int bit) {
+      return select(high, I2{} + ((b.boundary & bit) ? -1 : 0),
+                    I2{} + ((a.boundary & bit) ? -1 : 0));
+    };
+    bspline_basis_lanes(s, rows(8), rows(2), Bs, Ds);
+    bspline_basis_lanes(t, rows(1), rows(4), Bt, Dt);
+  }
+  const float* xa = pose.local_cvs + 64 * static_cast<size_t>(a.regular);
+  const float* xb = pose.local_cvs + 64 * static_cast<size_t>(b.regular);
+  V3T<F2> acc_p{}, acc_du{}, acc_dv{};
+  for (int i = 0; i < 4; ++i, xa += 16, xb += 16) {
+    V3T<F2> rp, rd;
+    F2* rpc[3] = {&rp.x, &rp.y, &rp.z};
+    F2* rdc[3] = {&rd.x, &rd.y, &rd.z};
+    for (int c = 0; c < 3; ++c) {
+      const F2 x0 = halves_of(xa[c], xb[c]), x1 = halves_of(xa[4 + c], xb[4 + c]),
+               x2 = halves_of(xa[8 + c], xb[8 + c]), x3 = halves_of(xa[12 + c], xb[12 + c]);
+      *rpc[c] = Bs[0] * x0 + Bs[1] * x1 + Bs[2] * x2 + Bs[3] * x3;
+      *rdc[c] = Ds[0] * x0 + Ds[1] * x1 + Ds[2] * x2 + Ds[3] * x3;
+    }
+    acc_p.x += Bt[i] * rp.x;
+    acc_p.y += Bt[i] * rp.y;
+    acc_p.z += Bt[i] * rp.z;
+    acc_du.x += Bt[i] * rd.x;
+    acc_du.y += Bt[i] * rd.y;
+    acc_du.z += Bt[i] * rd.z;
+    acc_dv.x += Dt[i] * rp.x;
+    acc_dv.y += Dt[i] * rp.y;
+    acc_dv.z += Dt[i] * rp.z;
+  }
+  const float* oa = pose.origins + 3 * static_cast<size_t>(a.regular);
+  const float* ob = pose.origins + 3 * static_cast<size_t>(b.regular);
+  P = {acc_p.x + halves_of(oa[0], ob[0]), acc_p.y + halves_of(oa[1], ob[1]),
+       acc_p.z + halves_of(oa[2], ob[2])};
+  Du = scale(acc_du, sc);
+  Dv = scale(acc_dv, sc);
+}
+
+/// A pair's limit point and derivatives (groups g, g + 1: pairs_with_next): one regular patch's
+/// shared control points, or two patches' (a patch's odd group out with the next one's).
+PTF_INLINE void pair_limit(const Layout& L, const Pose& pose, size_t g, F2 u, F2 v, V3T<F2>& P,
+                           V3T<F2>& Du, V3T<F2>& Dv) {
+  const int pa = L.groups[g].patch, pb = L.groups[g + 1].patch;
+  if (pa == pb)
+    eval_limit(L.patches[pa], pose, u, v, P, Du, Dv);
+  else
+    eval_limit_two(L.patches[pa], L.patches[pb], pose, u, v, P, Du, Dv);
+}
+
+/// A pair's cage point and derivatives: its patch's sub-quad, or each group's own.
+PTF_INLINE void pair_cage(const Layout& L, const Pose& pose, size_t g, F2 u, F2 v, V3T<F2>& C,
+                          V3T<F2>& Cu, V3T<F2>& Cv) {
+  const int qa = L.patches[L.groups[g].patch].ptex, qb = L.patches[L.groups[g + 1].patch].ptex;
+  const float* a = pose.corners + 12 * static_cast<size_t>(qa);
+  if (qa == qb) {
+    eval_cage(a, u, v, C, Cu, Cv);
+    return;
+  }
+  const float* b = pose.corners + 12 * static_cast<size_t>(qb);
+  F2 q[12];
+  for (int k = 0; k < 12; ++k) q[k] = halves_of(a[k], b[k]);
+  bilinear(q, u, v, C, Cu, Cv);
+}
+#endif
+
 /// Deforms group g (W = kLanes), or the pair of groups g, g + 1 (W = 2 kLanes: both on one
 /// regular patch, one pure frame type, pairs_with_next), with weights t, r (read only for kNone),
 /// appending the slots it cannot finish.
@@ -722,7 +816,7 @@ PTF_INLINE void deform_group(const Layout& L, const Pose& pose, const Inputs& in
   if (need_limit) {
     V3T<F> Du, Dv;
     if constexpr (kPair)
-      eval_limit(L.patches[grp.patch], pose, u, v, xl, Du, Dv);
+      pair_limit(L, pose, g, u, v, xl, Du, Dv);
     else
       group_limit(L, pose, grp, lanes, u, v, xl, Du, Dv);
     const I ok = rotation_from_derivatives(Du, Dv, Rl);
@@ -730,8 +824,7 @@ PTF_INLINE void deform_group(const Layout& L, const Pose& pose, const Inputs& in
   }
   if (need_cage) {
     if constexpr (kPair)
-      eval_cage(pose.corners + 12 * static_cast<size_t>(L.patches[grp.patch].ptex), u, v, xc, Cu,
-                Cv);
+      pair_cage(L, pose, g, u, v, xc, Cu, Cv);
     else
       group_cage(L, pose, grp, lanes, u, v, xc, Cu, Cv);
   }
@@ -787,14 +880,16 @@ __attribute__((noinline)) void deform_pair(const Layout& L, const Pose& pose, co
 }
 
 /// Whether groups g and g + 1 run as one pair: both on one regular patch, whose control points
-/// the 2 kLanes lanes then share. Only an even g starts a pair, and callers start at even groups,
-/// so the pairs (and the results) do not depend on how the groups are split between calls.
+/// the 2 kLanes lanes then share, or each on a regular patch of its own (two patches' odd groups
+/// out, which the layout places side by side). Only an even g starts a pair, and callers start at
+/// even groups, so the pairs (and the results) do not depend on how the groups are split between
+/// calls.
 PTF_INLINE bool pairs_with_next(const Layout& L, size_t g, size_t g1) {
   if (g % 2 != 0 || g + 1 >= g1) return false;
   const Group& a = L.groups[g];
   const Group& b = L.groups[g + 1];
-  return a.stencil < 0 && b.stencil < 0 && a.patch >= 0 && a.patch == b.patch &&
-         L.patches[a.patch].regular >= 0;
+  return a.stencil < 0 && b.stencil < 0 && a.patch >= 0 && b.patch >= 0 &&
+         L.patches[a.patch].regular >= 0 && L.patches[b.patch].regular >= 0;
 }
 #endif
 
@@ -887,10 +982,9 @@ PTF_INLINE void group_frames(const Layout& L, const Pose& pose, size_t g, GroupF
   RotT<F> Rl, Rc;
   I okl, okc;
   if constexpr (kPair) {
-    const Patch& p = L.patches[grp.patch];
-    eval_limit(p, pose, u, v, P, Du, Dv);
+    pair_limit(L, pose, g, u, v, P, Du, Dv);
     okl = rotation_from_derivatives(Du, Dv, Rl);
-    eval_cage(pose.corners + 12 * static_cast<size_t>(p.ptex), u, v, C, Cu, Cv);
+    pair_cage(L, pose, g, u, v, C, Cu, Cv);
   } else {
     MixedLanes lanes;
     if (mixed) lanes = mixed_lanes(L, pose, slot);
