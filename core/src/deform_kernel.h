@@ -25,7 +25,7 @@ struct Patch {
   float scale = 1;       ///< patch parameter per ptex parameter
   int boundary = 0;      ///< PatchParam boundary mask (phantom rows folded into the basis)
   int regular = -1;      ///< block of the patch in Pose::local_cvs; -1: irregular (scalar path)
-  int ptex = -1;         ///< ptex face the patch lies in
+  int quad = -1;         ///< its ptex face's cage sub-quad: index into Pose::corners
 };
 
 /// Up to kLanes skin vertices occupying slots [kLanes*g, kLanes*g + count): all on one patch
@@ -44,7 +44,7 @@ struct Group {
 /// Du, Dv with their weights (which sum to zero). Relative coordinates keep the derivatives exact
 /// in float near extraordinary vertices, where patches are tiny.
 struct StencilGroup {
-  int ptex = -1;          ///< the ptex face of every lane (cage sub-quad shared)
+  int quad = -1;          ///< the cage sub-quad of every lane's ptex face (Pose::corners)
   int support_begin = 0;  ///< into Layout::support_vertex
   int size = 0;           ///< support vertices (>= 1)
   size_t weights = 0;     ///< into Layout::stencil_weights: (size - 1) * 3 * kLanes floats, per
@@ -88,7 +88,8 @@ struct Pose {
   const float* local_cvs =
       nullptr;  ///< #regular*64: 16 control points (x,y,z,0) relative to the origin
   const float* origins = nullptr;  ///< #regular*3
-  /// #ptex*12 cage sub-quads: corner 0, then the offsets of corners 1, 2, 3 from it
+  /// #quads*12 cage sub-quads of the ptex faces the skin reads, block by block
+  /// (DeformerState::quad_ptex): corner 0, then the offsets of corners 1, 2, 3 from it
   const float* corners = nullptr;
   const float* cage = nullptr;  ///< #V*3 cage positions (read by the stencil groups)
 };

@@ -316,7 +316,7 @@ PTF_INLINE MixedLanes mixed_lanes(const Layout& L, const Pose& pose, size_t slot
     m.irregular[l] = p.regular < 0 ? -1 : 0;
     m.cvs[l] = p.regular < 0 ? zeros : pose.local_cvs + 64 * static_cast<size_t>(p.regular);
     m.origin[l] = p.regular < 0 ? zeros : pose.origins + 3 * static_cast<size_t>(p.regular);
-    m.corners[l] = pose.corners + 12 * static_cast<size_t>(p.ptex);
+    m.corners[l] = pose.corners + 12 * static_cast<size_t>(p.quad);
   }
   return m;
 }
@@ -447,12 +447,12 @@ PTF_INLINE void group_limit(const Layout& L, const Pose& pose, const Group& grp,
 PTF_INLINE void group_cage(const Layout& L, const Pose& pose, const Group& grp,
                            const MixedLanes& lanes, vf u, vf v, V3& C, V3& Cu, V3& Cv) {
   if (grp.stencil >= 0)
-    eval_cage(pose.corners + 12 * static_cast<size_t>(L.stencil_groups[grp.stencil].ptex), u, v, C,
+    eval_cage(pose.corners + 12 * static_cast<size_t>(L.stencil_groups[grp.stencil].quad), u, v, C,
               Cu, Cv);
   else if (grp.patch < 0)
     eval_cage_mixed(lanes, u, v, C, Cu, Cv);
   else
-    eval_cage(pose.corners + 12 * static_cast<size_t>(L.patches[grp.patch].ptex), u, v, C, Cu, Cv);
+    eval_cage(pose.corners + 12 * static_cast<size_t>(L.patches[grp.patch].quad), u, v, C, Cu, Cv);
 }
 
 /// out = R(q)^T d for unit quaternions q = (w, x, y, z) per lane (rotate_by_inverse in vec.h).
@@ -736,7 +736,7 @@ PTF_INLINE void pair_limit(const Layout& L, const Pose& pose, size_t g, F2 u, F2
 /// A pair's cage point and derivatives: its patch's sub-quad, or each group's own.
 PTF_INLINE void pair_cage(const Layout& L, const Pose& pose, size_t g, F2 u, F2 v, V3T<F2>& C,
                           V3T<F2>& Cu, V3T<F2>& Cv) {
-  const int qa = L.patches[L.groups[g].patch].ptex, qb = L.patches[L.groups[g + 1].patch].ptex;
+  const int qa = L.patches[L.groups[g].patch].quad, qb = L.patches[L.groups[g + 1].patch].quad;
   const float* a = pose.corners + 12 * static_cast<size_t>(qa);
   if (qa == qb) {
     eval_cage(a, u, v, C, Cu, Cv);

@@ -59,16 +59,14 @@ void ptex_quad(const LimitSurface& surface, const float* cage_P, int p, float o[
   }
 }
 
-/// Every sub-quad of a pose: #ptex*12 floats. A quad face's from its corners directly (quad[p]:
-/// their cage vertices; the same arithmetic as ptex_quad, so the same floats), an n-gon's
-/// sub-quads by ptex_quad.
+/// The cage sub-quads [q0, q1) of `quads` (ptex faces) into out (12 floats each, as
+/// kernel::Pose::corners): a quad face's corners directly, an n-gon's sub-quad by the general rule.
 void ptex_corners(const LimitSurface& surface, const std::vector<std::array<int32_t, 4>>& quad,
-                  const float* cage_P, std::vector<float>& out) {
-  const int n = surface.ptex_face_count();
-  out.resize(static_cast<size_t>(n) * 12);
-  tbb::parallel_for(tbb::blocked_range<int>(0, n, 512), [&](const tbb::blocked_range<int>& r) {
-    for (int p = r.begin(); p < r.end(); ++p) {
-      float* o = out.data() + 12 * static_cast<size_t>(p);
+                  const std::vector<int>& quads, int q0, int q1, const float* cage_P, float* out) {
+  tbb::parallel_for(tbb::blocked_range<int>(q0, q1, 512), [&](const tbb::blocked_range<int>& r) {
+    for (int k = r.begin(); k < r.end(); ++k) {
+      const int p = quads[static_cast<size_t>(k)];
+      float* o = out + 12 * static_cast<size_t>(k);
       const std::array<int32_t, 4>& v = quad[static_cast<size_t>(p)];
       if (v[0] < 0) {
         ptex_quad(surface, cage_P, p, o);
@@ -77,8 +75,8 @@ void ptex_corners(const LimitSurface& surface, const std::vector<std::array<int3
       const float* c0 = cage_P + 3 * static_cast<size_t>(v[0]);
       for (int c = 0; c < 3; ++c) {
         o[c] = c0[c];
-        for (int k = 1; k < 4; ++k)
-          o[3 * k + c] = float(double(cage_P[3 * static_cast<size_t>(v[k]) + c]) - double(c0[c]));
+        for (int m = 1; m < 4; ++m)
+          o[3 * m + c] = float(double(cage_P[3 * static_cast<size_t>(v[m]) + c]) - double(c0[c]));
       }
     }
   });
@@ -86,9 +84,10 @@ void ptex_corners(const LimitSurface& surface, const std::vector<std::array<int3
 
 }  // namespace
 
-const float* CageState::quad(const LimitSurface& surface, int ptex, float buf[12]) const {
-  if (has_corners) return corners.data() + 12 * static_cast<size_t>(ptex);
-  ptex_quad(surface, cage, ptex, buf);
+const float* CageState::quad(const LimitSurface& surface, const VertexSite& site,
+                             float buf[12]) const {
+  if (has_corners) return corners.data() + 12 * static_cast<size_t>(site.quad);
+  ptex_quad(surface, cage, site.ptex, buf);
   return buf;
 }
 
@@ -148,6 +147,9 @@ void DeformerState::prepare_block(const float* cage_P, CageState& st, size_t b) 
       st.cp[3 * static_cast<size_t>(point) + c] = st.refined[3 * static_cast<size_t>(step) + c];
   }
   local_points(st, block_regular_begin[b], block_regular_begin[b + 1]);
+  if (st.has_corners)
+    ptex_corners(*surface, quad_vertices, quad_ptex, block_quad_begin[b], block_quad_begin[b + 1],
+                 cage_P, st.corners.data());
 }
 
 void DeformerState::prepare(const float* cage_P, CageState& st, bool corners,
@@ -156,7 +158,7 @@ void DeformerState::prepare(const float* cage_P, CageState& st, bool corners,
   st.cp.resize(3 * points.size());
   if (!refinement.result.empty()) refine(cage_P, st);
   st.has_corners = corners;
-  if (corners) ptex_corners(*surface, quad_vertices, cage_P, st.corners);
+  if (corners) st.corners.resize(12 * quad_ptex.size());
   st.local_cvs.resize(64 * static_cast<size_t>(regular_count));
   st.origins.resize(3 * static_cast<size_t>(regular_count));
   if (patch_points)
@@ -218,7 +220,8 @@ DeformerStats Deformer::stats() const {
       bytes(m.slot_u) + bytes(m.slot_v) + bytes(m.rest) + offset_bytes + bytes(m.unbound) +
       bytes(m.limit_rule) + bytes(m.group_nondirect) + bytes(m.group_cage_newell) +
       bytes(m.block_patch_begin) + bytes(m.block_group_begin) + bytes(m.block_regular_begin) +
-      bytes(m.block_pose_begin) + bytes(m.block_result_begin);
+      bytes(m.block_pose_begin) + bytes(m.block_result_begin) + bytes(m.quad_ptex) +
+      bytes(m.block_quad_begin);
   return s;
 }
 

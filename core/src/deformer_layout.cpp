@@ -107,7 +107,8 @@ void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vert
              t.locations()[static_cast<size_t>(in_stencils[e])].ptex_face == ptex)
         ++e;
       kernel::StencilGroup sg;
-      sg.ptex = ptex;
+      sg.quad =
+          patches[static_cast<size_t>(vertex_patch[static_cast<size_t>(in_stencils[k])])].quad;
       add_group(-1, &in_stencils[k], static_cast<int>(e - k),
                 static_cast<int>(stencil_groups.size()));
       stencil_groups.push_back(sg);
@@ -473,13 +474,20 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
   while (n / (2 * nblocks) >= kBlockVertices) nblocks *= 2;
   skin_block_vertices = std::max<size_t>(16, ((n + nblocks - 1) / nblocks + 15) / 16 * 16);
   block_patch_begin.assign(1, 0);
+  block_quad_begin.assign(1, 0);
   std::vector<int> numbered;  // patch indices numbered in the current block
+  // The block's cage sub-quad of each ptex face it reads.
+  std::vector<int> quad_of(static_cast<size_t>(surface->ptex_face_count()), -1);
+  auto close_block = [&] {
+    block_patch_begin.push_back(patches.size());
+    block_quad_begin.push_back(static_cast<int>(quad_ptex.size()));
+    for (const int p : numbered) patch_slot[static_cast<size_t>(p)] = -1;
+    for (int q = block_quad_begin[block_quad_begin.size() - 2]; q < block_quad_begin.back(); ++q)
+      quad_of[static_cast<size_t>(quad_ptex[static_cast<size_t>(q)])] = -1;
+    numbered.clear();
+  };
   for (size_t i = 0; i < n; ++i) {
-    if (i > 0 && i % skin_block_vertices == 0) {
-      block_patch_begin.push_back(patches.size());
-      for (const int p : numbered) patch_slot[static_cast<size_t>(p)] = -1;
-      numbered.clear();
-    }
+    if (i > 0 && i % skin_block_vertices == 0) close_block();
     const BoundLocation& l = t.locations()[i];
     if (l.ptex_face < 0) continue;
     const Far::PatchTable::PatchHandle& h = *handle[i];
@@ -497,6 +505,12 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
       pi.u0 = float(param.GetU());
       pi.v0 = float(param.GetV());
       pi.ptex = l.ptex_face;
+      int& quad = quad_of[static_cast<size_t>(l.ptex_face)];
+      if (quad < 0) {
+        quad = static_cast<int>(quad_ptex.size());
+        quad_ptex.push_back(l.ptex_face);
+      }
+      pi.quad = quad;
       pi.ncv = pt.GetPatchArrayDescriptor(h.arrayIndex).GetNumControlVertices();
       slot = static_cast<int>(patches.size());
       patches.push_back(pi);
@@ -505,7 +519,7 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
     ++patch_vertices[static_cast<size_t>(slot)];
     vertex_patch[i] = slot;
   }
-  block_patch_begin.push_back(patches.size());
+  close_block();
 }
 
 ControlStencils DeformerState::number_points() {
@@ -565,7 +579,7 @@ std::vector<char> DeformerState::place_patches(const std::vector<char>& in_stenc
     if (regular_slot.back() >= 0)
       slot_points.insert(slot_points.end(), &patch_cvs[static_cast<size_t>(pi.compact_offset)],
                          &patch_cvs[static_cast<size_t>(pi.compact_offset)] + 16);
-    kernel_patches.push_back({pi.u0, pi.v0, pi.scale, pi.boundary, regular_slot.back(), pi.ptex});
+    kernel_patches.push_back({pi.u0, pi.v0, pi.scale, pi.boundary, regular_slot.back(), pi.quad});
   }
   while (block_regular_begin.size() < block_patch_begin.size())
     block_regular_begin.push_back(regular_count);

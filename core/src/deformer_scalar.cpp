@@ -183,14 +183,14 @@ uint8_t choose_limit_rule(const DeformerState& m, const VertexSite& site, const 
 
 bool choose_cage_newell(const DeformerState& m, const VertexSite& site, const CageState& rest) {
   float C[3], Cu[3], Cv[3], R[3][3];
-  eval_cage(rest.corners.data() + 12 * static_cast<size_t>(site.ptex), site.u, site.v, C, Cu, Cv);
+  eval_cage(rest.corners.data() + 12 * static_cast<size_t>(site.quad), site.u, site.v, C, Cu, Cv);
   return !rules::rotation_from_derivatives(Cu, Cv, R, kRestMinSin2);
 }
 
 void vertex_frames(const DeformerState& m, const VertexSite& site, const CageState& st, int rule,
                    bool newell, VertexFrames& f) {
   float buf[12];
-  const float* q = st.quad(*m.surface, site.ptex, buf);
+  const float* q = st.quad(*m.surface, site, buf);
   float Du[3], Dv[3], Cu[3], Cv[3];
   m.eval_limit(site, st, f.xl, Du, Dv);
   eval_cage(q, site.u, site.v, f.xc, Cu, Cv);
@@ -219,7 +219,7 @@ namespace {
 inline void vertex_frames_for(const DeformerState& m, const VertexSite& site, const CageState& st,
                               int rule, bool newell, float t, float r, VertexFrames& f) {
   float buf[12];
-  const float* q = st.quad(*m.surface, site.ptex, buf);
+  const float* q = st.quad(*m.surface, site, buf);
   if (r == 0.0f && rule == kDirect) {
     float Du[3], Dv[3];
     m.eval_limit(site, st, f.xl, Du, Dv);

@@ -70,6 +70,7 @@ struct PatchInfo {
   float u0 = 0, v0 = 0;     ///< patch origin in ptex parameters
   float scale = 1;          ///< patch parameter per ptex parameter (2^(depth - nonquad))
   int ptex = -1;            ///< the ptex face the patch lies in
+  int quad = -1;            ///< that face's cage sub-quad in CageState::corners (per block)
 
   /// The patch's own parameters (s, t) in [0, 1] of ptex parameters (u, v).
   void patch_coords(float u, float v, float& s, float& t) const {
@@ -82,6 +83,7 @@ struct PatchInfo {
 struct VertexSite {
   int patch = -1;  ///< index into PatchInfo, -1 unbound
   int ptex = -1;
+  int quad = -1;  ///< the ptex face's cage sub-quad in CageState::corners
   float u = 0, v = 0;
 };
 
@@ -97,14 +99,15 @@ struct CageState {
   const float* cage = nullptr;  ///< #V*3 the pose's cage positions (the caller's, while in use)
   std::vector<double> cp;       ///< the patches' points (DeformerState::patch_cvs numbering; only
                                 ///< those of pose_cvs are computed)
-  std::vector<float>
-      corners;  ///< #ptex*12 sub-quads: corner 0 and the offsets of corners 1-3 (kernel::Pose)
+  /// #quads*12 the cage sub-quads of the ptex faces each block reads (DeformerState::quad_ptex):
+  /// corner 0 and the offsets of corners 1-3 (kernel::Pose)
+  std::vector<float> corners;
   /// Whether `corners` holds this pose's sub-quads: a pose whose every vertex takes LIMIT reads
   /// no cage in the kernel, and prepare skips them (quad() computes one when asked).
   bool has_corners = false;
-  /// Sub-quad `ptex` of this pose as in `corners`: from there, or computed into `buf` (the same
-  /// arithmetic, so the same floats).
-  const float* quad(const LimitSurface& surface, int ptex, float buf[12]) const;
+  /// The sub-quad of site's ptex face in this pose as in `corners`: from there, or computed into
+  /// `buf` (the same arithmetic, so the same floats).
+  const float* quad(const LimitSurface& surface, const VertexSite& site, float buf[12]) const;
   /// Per regular patch in use: its 16 control points relative to the patch's first one, in float.
   /// Patches deep in an isolated region span 2^-8 of a face; relative coordinates keep their
   /// derivatives exact in float where absolute ones would not.
@@ -181,6 +184,10 @@ struct DeformerState {
   std::vector<size_t> block_point_begin;  ///< #blocks+1 into points (numbered per block)
   std::vector<int> block_pose_begin;      ///< #blocks+1 into pose_cvs
   std::vector<int> block_result_begin;    ///< #blocks+1 into refinement.result
+  /// The ptex faces whose cage sub-quads each block reads (PatchInfo::quad, StencilGroup::quad
+  /// index this), blocks one after the other: a block computes its own every pose.
+  std::vector<int> quad_ptex;
+  std::vector<int> block_quad_begin;  ///< #blocks+1 into quad_ptex
   size_t block_count() const { return block_group_begin.size() - 1; }
 
   /// Bound skin vertices in slots: per block sorted by patch, kernel::kLanes slots per group,
@@ -220,7 +227,8 @@ struct DeformerState {
   size_t slot_count() const { return slot_vertex.size(); }
   VertexSite site(size_t slot) const {
     const int patch = slot_patch[slot];
-    return {patch, patches[static_cast<size_t>(patch)].ptex, slot_u[slot], slot_v[slot]};
+    const PatchInfo& pi = patches[static_cast<size_t>(patch)];
+    return {patch, pi.ptex, pi.quad, slot_u[slot], slot_v[slot]};
   }
   RestFrames rest_frames(size_t slot) const {
     RestFrames rf;
