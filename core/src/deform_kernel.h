@@ -128,8 +128,8 @@ using FramesFn = void (*)(const Layout&, const Pose&, size_t g0, size_t g1, Grou
 
 /// The control points of regular patch slots [s0, s1) relative to each one's first point, in
 /// float (Pose::local_cvs and Pose::origins): points16 holds 16 control point indices into cp
-/// (#points by 3 doubles) per slot. The same arithmetic in every build (a double difference,
-/// then rounded), so the same floats; the vector builds do four coordinates at once.
+/// (#points by 4 doubles: x, y, z, 0) per slot. The same arithmetic in every build (a double
+/// difference, then rounded), so the same floats; the vector builds do four coordinates at once.
 using LocalPointsFn = void (*)(const double* cp, const int32_t* points16, size_t s0, size_t s1,
                                float* local_cvs, float* origins);
 

@@ -1046,27 +1046,36 @@ uint32_t planes(const float Du[3][kLanes], const float Dv[3][kLanes]) {
   return bits(rotation_from_derivatives(du, dv, R));
 }
 
+#if defined(__AVX__)
+typedef double v4d __attribute__((vector_size(32)));
+typedef float v4f __attribute__((vector_size(16)));
+/// Four doubles at p.
+PTF_INLINE v4d load_v4d(const double* p) {
+  v4d v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+#endif
+
 void local_points(const double* cp, const int32_t* points16, size_t s0, size_t s1, float* local_cvs,
                   float* origins) {
   for (size_t s = s0; s < s1; ++s) {
     const int32_t* q = points16 + 16 * s;
-    const double* o = cp + 3 * static_cast<size_t>(q[0]);
+    const double* o = cp + 4 * static_cast<size_t>(q[0]);
     for (int c = 0; c < 3; ++c) origins[3 * s + static_cast<size_t>(c)] = static_cast<float>(o[c]);
     float* dst = local_cvs + 64 * s;
 #if defined(__AVX__)
-    // (x, y, z, 0) - origin as four doubles in one register, rounded to four floats at once (with
-    // SSE2 alone GCC 12 made this loop twice slower than the scalar one below).
-    typedef double v4d __attribute__((vector_size(32)));
-    typedef float v4f __attribute__((vector_size(16)));
-    const v4d origin = {o[0], o[1], o[2], 0.0};
+    // (x, y, z, 0) - origin as four doubles in one register, rounded to four floats at once (the
+    // zero lane stays zero).
+    const v4d origin = load_v4d(o);
     for (size_t j = 0; j < 16; ++j) {
-      const double* p = cp + 3 * static_cast<size_t>(q[j]);
-      const v4f local = __builtin_convertvector(v4d{p[0], p[1], p[2], 0.0} - origin, v4f);
+      const v4f local =
+          __builtin_convertvector(load_v4d(cp + 4 * static_cast<size_t>(q[j])) - origin, v4f);
       std::memcpy(dst + 4 * j, &local, sizeof local);
     }
 #else
     for (size_t j = 0; j < 16; ++j) {
-      const double* p = cp + 3 * static_cast<size_t>(q[j]);
+      const double* p = cp + 4 * static_cast<size_t>(q[j]);
       for (size_t c = 0; c < 3; ++c) dst[4 * j + c] = static_cast<float>(p[c] - o[c]);
       dst[4 * j + 3] = 0.0f;
     }

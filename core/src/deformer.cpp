@@ -127,7 +127,7 @@ void DeformerState::pose_points(const float* cage_P, CageState& st, int k0, int 
       double acc[3] = {0, 0, 0};
       for (int j = stencil_begin[k]; j < stencil_begin[k + 1]; ++j)
         for (int c = 0; c < 3; ++c) acc[c] += stencil_weight[j] * cage_P[3 * stencil_vertex[j] + c];
-      for (int c = 0; c < 3; ++c) st.cp[3 * static_cast<size_t>(pose_cvs[k]) + c] = acc[c];
+      for (int c = 0; c < 3; ++c) st.cp[4 * static_cast<size_t>(pose_cvs[k]) + c] = acc[c];
     }
   });
 }
@@ -144,7 +144,7 @@ void DeformerState::prepare_block(const float* cage_P, CageState& st, size_t b) 
   for (int k = block_result_begin[b]; k < block_result_begin[b + 1]; ++k) {
     const auto& [point, step] = refinement.result[static_cast<size_t>(k)];
     for (int c = 0; c < 3; ++c)
-      st.cp[3 * static_cast<size_t>(point) + c] = st.refined[3 * static_cast<size_t>(step) + c];
+      st.cp[4 * static_cast<size_t>(point) + c] = st.refined[3 * static_cast<size_t>(step) + c];
   }
   local_points(st, block_regular_begin[b], block_regular_begin[b + 1]);
   if (st.has_corners)
@@ -155,7 +155,7 @@ void DeformerState::prepare_block(const float* cage_P, CageState& st, size_t b) 
 void DeformerState::prepare(const float* cage_P, CageState& st, bool corners,
                             bool patch_points) const {
   st.cage = cage_P;
-  st.cp.resize(3 * points.size());
+  st.cp.resize(4 * points.size());  // (x, y, z, 0) each: the 0 from here on
   if (!refinement.result.empty()) refine(cage_P, st);
   st.has_corners = corners;
   if (corners) st.corners.resize(12 * quad_ptex.size());

@@ -154,7 +154,7 @@ void DeformerState::exact_basis(const VertexSite& site, const CageState& st, Exa
   for (int k = 0; k < b.count; ++k) {
     double* x = b.x + 3 * static_cast<size_t>(k);
     if (pi.pose_points) {
-      for (int c = 0; c < 3; ++c) x[c] = st.cp[3 * static_cast<size_t>(cvs[k]) + c];
+      for (int c = 0; c < 3; ++c) x[c] = st.cp[4 * static_cast<size_t>(cvs[k]) + c];
       continue;
     }
     // A patch of the stencil groups has no points in the pose state: this path only runs for its

@@ -97,8 +97,9 @@ struct RestFrames {
 /// cage, not the skin).
 struct CageState {
   const float* cage = nullptr;  ///< #V*3 the pose's cage positions (the caller's, while in use)
-  std::vector<double> cp;       ///< the patches' points (DeformerState::patch_cvs numbering; only
-                                ///< those of pose_cvs are computed)
+  /// #points*4 the patches' points as (x, y, z, 0) (DeformerState::patch_cvs numbering; only
+  /// those of pose_cvs are computed): one 32-byte load per point for the local points.
+  std::vector<double> cp;
   /// #quads*12 the cage sub-quads of the ptex faces each block reads (DeformerState::quad_ptex):
   /// corner 0 and the offsets of corners 1-3 (kernel::Pose)
   std::vector<float> corners;
