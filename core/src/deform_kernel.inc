@@ -227,24 +227,24 @@ PTF_INLINE void bspline_basis(F s, bool lo, bool hi, F B[4], F D[4]) {
   }
 }
 
-/// Limit point and derivatives on a regular patch; the control points are shared by all lanes.
-template <class F>
-PTF_INLINE void eval_limit(const Patch& p, const Pose& pose, F u, F v, V3T<F>& P, V3T<F>& Du,
-                           V3T<F>& Dv) {
-  const F s = vmin(vmax(u * p.scale - p.u0, splat<F>(0.0f)), splat<F>(1.0f));
-  const F t = vmin(vmax(v * p.scale - p.v0, splat<F>(0.0f)), splat<F>(1.0f));
-  F Bs[4], Ds[4], Bt[4], Dt[4];
-  bspline_basis(s, p.boundary & 8, p.boundary & 2, Bs, Ds);
-  bspline_basis(t, p.boundary & 1, p.boundary & 4, Bt, Dt);
-  const float* x = pose.local_cvs + 64 * static_cast<size_t>(p.regular);
-  V3T<F> acc_p{}, acc_du{}, acc_dv{};
-  for (int i = 0; i < 4; ++i, x += 16) {
+/// The bicubic tensor product of a patch's 16 control points with the basis weights along s (B,
+/// D) and t: acc_p = sum Bt Bs x, acc_du = sum Bt Ds x, acc_dv = sum Dt Bs x, relative to the
+/// first point. cv(k, c) is coordinate c of point k for every lane (a float where the lanes
+/// share a patch); one body for every kind of group, so a lane computes the same operations in
+/// the same order whichever group it is in.
+template <class F, class CV>
+PTF_INLINE void tensor_product(const F Bs[4], const F Ds[4], const F Bt[4], const F Dt[4],
+                               const CV& cv, V3T<F>& acc_p, V3T<F>& acc_du, V3T<F>& acc_dv) {
+  acc_p = acc_du = acc_dv = V3T<F>{};
+  for (int i = 0; i < 4; ++i) {
     V3T<F> rp, rd;
     F* rpc[3] = {&rp.x, &rp.y, &rp.z};
     F* rdc[3] = {&rd.x, &rd.y, &rd.z};
     for (int c = 0; c < 3; ++c) {
-      *rpc[c] = Bs[0] * x[c] + Bs[1] * x[4 + c] + Bs[2] * x[8 + c] + Bs[3] * x[12 + c];
-      *rdc[c] = Ds[0] * x[c] + Ds[1] * x[4 + c] + Ds[2] * x[8 + c] + Ds[3] * x[12 + c];
+      const auto x0 = cv(4 * i, c), x1 = cv(4 * i + 1, c), x2 = cv(4 * i + 2, c),
+                 x3 = cv(4 * i + 3, c);
+      *rpc[c] = Bs[0] * x0 + Bs[1] * x1 + Bs[2] * x2 + Bs[3] * x3;
+      *rdc[c] = Ds[0] * x0 + Ds[1] * x1 + Ds[2] * x2 + Ds[3] * x3;
     }
     acc_p.x += Bt[i] * rp.x;
     acc_p.y += Bt[i] * rp.y;
@@ -256,6 +256,27 @@ PTF_INLINE void eval_limit(const Patch& p, const Pose& pose, F u, F v, V3T<F>& P
     acc_dv.y += Dt[i] * rp.y;
     acc_dv.z += Dt[i] * rp.z;
   }
+}
+
+/// tensor_product's points of one patch shared by every lane: scalars, which the multiplies
+/// broadcast from memory (splatted into vectors first, a frame took 5 % longer).
+struct SharedPoints {
+  const float* x;
+  PTF_INLINE float operator()(int k, int c) const { return x[4 * k + c]; }
+};
+
+/// Limit point and derivatives on a regular patch; the control points are shared by all lanes.
+template <class F>
+PTF_INLINE void eval_limit(const Patch& p, const Pose& pose, F u, F v, V3T<F>& P, V3T<F>& Du,
+                           V3T<F>& Dv) {
+  const F s = vmin(vmax(u * p.scale - p.u0, splat<F>(0.0f)), splat<F>(1.0f));
+  const F t = vmin(vmax(v * p.scale - p.v0, splat<F>(0.0f)), splat<F>(1.0f));
+  F Bs[4], Ds[4], Bt[4], Dt[4];
+  bspline_basis(s, p.boundary & 8, p.boundary & 2, Bs, Ds);
+  bspline_basis(t, p.boundary & 1, p.boundary & 4, Bt, Dt);
+  const float* x = pose.local_cvs + 64 * static_cast<size_t>(p.regular);
+  V3T<F> acc_p, acc_du, acc_dv;
+  tensor_product(Bs, Ds, Bt, Dt, SharedPoints{x}, acc_p, acc_du, acc_dv);
   const float* o = pose.origins + 3 * static_cast<size_t>(p.regular);
   P = {acc_p.x + o[0], acc_p.y + o[1], acc_p.z + o[2]};
   Du = scale(acc_du, splat<F>(p.scale));
@@ -344,28 +365,10 @@ PTF_INLINE void eval_limit_mixed(const MixedLanes& m, vf u, vf v, V3& P, V3& Du,
   vf Bs[4], Ds[4], Bt[4], Dt[4];
   bspline_basis_lanes(s, m.lo_s, m.hi_s, Bs, Ds);
   bspline_basis_lanes(t, m.lo_t, m.hi_t, Bt, Dt);
-  auto cv = [&](int k, int c) { return lanes_at(m.cvs, 4 * k + c); };
-  V3 acc_p{}, acc_du{}, acc_dv{};
-  for (int i = 0; i < 4; ++i) {
-    V3 rp, rd;
-    vf* rpc[3] = {&rp.x, &rp.y, &rp.z};
-    vf* rdc[3] = {&rd.x, &rd.y, &rd.z};
-    for (int c = 0; c < 3; ++c) {
-      const vf x0 = cv(4 * i, c), x1 = cv(4 * i + 1, c), x2 = cv(4 * i + 2, c),
-               x3 = cv(4 * i + 3, c);
-      *rpc[c] = Bs[0] * x0 + Bs[1] * x1 + Bs[2] * x2 + Bs[3] * x3;
-      *rdc[c] = Ds[0] * x0 + Ds[1] * x1 + Ds[2] * x2 + Ds[3] * x3;
-    }
-    acc_p.x += Bt[i] * rp.x;
-    acc_p.y += Bt[i] * rp.y;
-    acc_p.z += Bt[i] * rp.z;
-    acc_du.x += Bt[i] * rd.x;
-    acc_du.y += Bt[i] * rd.y;
-    acc_du.z += Bt[i] * rd.z;
-    acc_dv.x += Dt[i] * rp.x;
-    acc_dv.y += Dt[i] * rp.y;
-    acc_dv.z += Dt[i] * rp.z;
-  }
+  V3 acc_p, acc_du, acc_dv;
+  tensor_product(
+      Bs, Ds, Bt, Dt, [&](int k, int c) { return lanes_at(m.cvs, 4 * k + c); }, acc_p, acc_du,
+      acc_dv);
   P = {acc_p.x + lanes_at(m.origin, 0), acc_p.y + lanes_at(m.origin, 1),
        acc_p.z + lanes_at(m.origin, 2)};
   Du = scale(acc_du, m.scale);
@@ -693,27 +696,10 @@ PTF_INLINE void eval_limit_two(const Patch& a, const Patch& b, const Pose& pose,
   }
   const float* xa = pose.local_cvs + 64 * static_cast<size_t>(a.regular);
   const float* xb = pose.local_cvs + 64 * static_cast<size_t>(b.regular);
-  V3T<F2> acc_p{}, acc_du{}, acc_dv{};
-  for (int i = 0; i < 4; ++i, xa += 16, xb += 16) {
-    V3T<F2> rp, rd;
-    F2* rpc[3] = {&rp.x, &rp.y, &rp.z};
-    F2* rdc[3] = {&rd.x, &rd.y, &rd.z};
-    for (int c = 0; c < 3; ++c) {
-      const F2 x0 = halves_of(xa[c], xb[c]), x1 = halves_of(xa[4 + c], xb[4 + c]),
-               x2 = halves_of(xa[8 + c], xb[8 + c]), x3 = halves_of(xa[12 + c], xb[12 + c]);
-      *rpc[c] = Bs[0] * x0 + Bs[1] * x1 + Bs[2] * x2 + Bs[3] * x3;
-      *rdc[c] = Ds[0] * x0 + Ds[1] * x1 + Ds[2] * x2 + Ds[3] * x3;
-    }
-    acc_p.x += Bt[i] * rp.x;
-    acc_p.y += Bt[i] * rp.y;
-    acc_p.z += Bt[i] * rp.z;
-    acc_du.x += Bt[i] * rd.x;
-    acc_du.y += Bt[i] * rd.y;
-    acc_du.z += Bt[i] * rd.z;
-    acc_dv.x += Dt[i] * rp.x;
-    acc_dv.y += Dt[i] * rp.y;
-    acc_dv.z += Dt[i] * rp.z;
-  }
+  V3T<F2> acc_p, acc_du, acc_dv;
+  tensor_product(
+      Bs, Ds, Bt, Dt, [&](int k, int c) { return halves_of(xa[4 * k + c], xb[4 * k + c]); }, acc_p,
+      acc_du, acc_dv);
   const float* oa = pose.origins + 3 * static_cast<size_t>(a.regular);
   const float* ob = pose.origins + 3 * static_cast<size_t>(b.regular);
   P = {acc_p.x + halves_of(oa[0], ob[0]), acc_p.y + halves_of(oa[1], ob[1]),

@@ -565,24 +565,21 @@ ControlStencils DeformerState::number_points() {
 std::vector<char> DeformerState::place_patches(const std::vector<char>& in_stencils) {
   // Points computed every pose: those of the patches evaluated from them.
   std::vector<char> per_pose(points.size(), 0);
-  block_regular_begin.assign(1, 0);
-  size_t block = 0;
-  for (size_t p = 0; p < patches.size(); ++p) {
-    for (; block_patch_begin[block + 1] <= p; ++block) block_regular_begin.push_back(regular_count);
-    PatchInfo& pi = patches[p];
-    pi.pose_points = !in_stencils[p];
-    if (pi.pose_points)
-      for (int k = 0; k < pi.ncv; ++k)
-        per_pose[static_cast<size_t>(
-            patch_cvs[static_cast<size_t>(pi.compact_offset) + static_cast<size_t>(k)])] = 1;
-    regular_slot.push_back(pi.pose_points && pi.regular ? regular_count++ : -1);
-    if (regular_slot.back() >= 0)
-      slot_points.insert(slot_points.end(), &patch_cvs[static_cast<size_t>(pi.compact_offset)],
-                         &patch_cvs[static_cast<size_t>(pi.compact_offset)] + 16);
-    kernel_patches.push_back({pi.u0, pi.v0, pi.scale, pi.boundary, regular_slot.back(), pi.quad});
-  }
-  while (block_regular_begin.size() < block_patch_begin.size())
+  block_regular_begin.clear();
+  for (size_t b = 0; b + 1 < block_patch_begin.size(); ++b) {
     block_regular_begin.push_back(regular_count);
+    for (size_t p = block_patch_begin[b]; p < block_patch_begin[b + 1]; ++p) {
+      PatchInfo& pi = patches[p];
+      pi.pose_points = !in_stencils[p];
+      const int* cvs = &patch_cvs[static_cast<size_t>(pi.compact_offset)];
+      if (pi.pose_points)
+        for (int k = 0; k < pi.ncv; ++k) per_pose[static_cast<size_t>(cvs[k])] = 1;
+      regular_slot.push_back(pi.pose_points && pi.regular ? regular_count++ : -1);
+      if (regular_slot.back() >= 0) slot_points.insert(slot_points.end(), cvs, cvs + 16);
+      kernel_patches.push_back({pi.u0, pi.v0, pi.scale, pi.boundary, regular_slot.back(), pi.quad});
+    }
+  }
+  block_regular_begin.push_back(regular_count);
   return per_pose;
 }
 
@@ -638,33 +635,26 @@ void DeformerState::build_pose_stencils(const std::vector<char>& per_pose,
   stencil_begin.push_back(0);
   // Compact points are numbered block by block (number_points): so are the pose points and the
   // refined ones.
-  block_pose_begin.assign(1, 0);
-  block_result_begin.assign(1, 0);
-  size_t block = 0;
-  auto enter_block_of = [&](size_t i) {  // moves `block` to the block of compact point i
-    while (block + 2 < block_patch_begin.size() && block_point_begin[block + 1] <= i) {
-      block_pose_begin.push_back(static_cast<int>(pose_cvs.size()));
-      block_result_begin.push_back(static_cast<int>(R.result.size()));
-      ++block;
-    }
-  };
-  for (size_t i = 0; i < points.size(); ++i) {
-    enter_block_of(i);
-    if (!per_pose[i]) continue;
-    pose_cvs.push_back(static_cast<int>(i));
-    const ControlStencils::Stencil s = point_stencil(static_cast<int>(i));
-    if (refined(points[i], s)) {
-      R.result.emplace_back(static_cast<int>(i), step_for(points[i]));
-    } else {
-      stencil_vertex.insert(stencil_vertex.end(), s.vertex, s.vertex + s.size);
-      stencil_weight.insert(stencil_weight.end(), s.weight, s.weight + s.size);
-    }
-    stencil_begin.push_back(static_cast<int>(stencil_vertex.size()));
-  }
-  while (block_pose_begin.size() < block_patch_begin.size()) {
+  block_pose_begin.clear();
+  block_result_begin.clear();
+  for (size_t b = 0; b + 1 < block_point_begin.size(); ++b) {
     block_pose_begin.push_back(static_cast<int>(pose_cvs.size()));
     block_result_begin.push_back(static_cast<int>(R.result.size()));
+    for (size_t i = block_point_begin[b]; i < block_point_begin[b + 1]; ++i) {
+      if (!per_pose[i]) continue;
+      pose_cvs.push_back(static_cast<int>(i));
+      const ControlStencils::Stencil s = point_stencil(static_cast<int>(i));
+      if (refined(points[i], s)) {
+        R.result.emplace_back(static_cast<int>(i), step_for(points[i]));
+      } else {
+        stencil_vertex.insert(stencil_vertex.end(), s.vertex, s.vertex + s.size);
+        stencil_weight.insert(stencil_weight.end(), s.weight, s.weight + s.size);
+      }
+      stencil_begin.push_back(static_cast<int>(stencil_vertex.size()));
+    }
   }
+  block_pose_begin.push_back(static_cast<int>(pose_cvs.size()));
+  block_result_begin.push_back(static_cast<int>(R.result.size()));
   if (R.result.empty()) return;
 
   // Steps renumbered wave by wave (stable: dependency order within a wave).

@@ -59,6 +59,30 @@ double off_posed_limit(const LimitSurface& s, const std::vector<float>& posed, c
   return worst;
 }
 
+/// Appends the limit position of surface `s` (control points cp) at `at` to skin.
+void append_limit_point(const LimitSurface& s, const std::vector<double>& cp,
+                        const SurfaceLocation& at, std::vector<float>& skin) {
+  SurfaceSample x;
+  s.evaluate(cp.data(), at, x);
+  skin.insert(skin.end(), {float(x.P[0]), float(x.P[1]), float(x.P[2])});
+}
+
+/// A binding of `skin` whose default weights are LIMIT frames: for a skin on the limit surface
+/// every offset is zero, so deformed positions are posed limit positions.
+std::shared_ptr<BindTable> bind_with_limit_frames(const Cage& cage,
+                                                  const std::vector<float>& skin) {
+  BindOptions o;
+  o.default_weights = frame_type_weights(FrameType::Limit);
+  return std::make_shared<BindTable>(test::bind_cage(cage, skin, {}, o));
+}
+
+/// Positions moved by normal noise of deviation sigma.
+std::vector<float> jittered(std::vector<float> x, std::mt19937& rng, float sigma) {
+  std::normal_distribution<float> g(0, sigma);
+  for (float& c : x) c += g(rng);
+  return x;
+}
+
 // Rest pose: v' == v_in within 1e-5 of the bounding-box diagonal (float rounding of the frames).
 constexpr double kRestTolerance = 1e-5;
 
@@ -537,20 +561,14 @@ TEST(Deformer, PointsRefinedPerPoseFollowThePosedLimitSurface) {
       // A triangle's sub-quad 0 has the pole at (0, 0); quads get a few points anywhere.
       if (!triangle && k >= 4) break;
       const double u = triangle ? corner(rng) : any(rng), v = triangle ? corner(rng) : any(rng);
-      SurfaceSample x;
-      s->evaluate(cp.data(), {first, u, v}, x);
-      skin.insert(skin.end(), {float(x.P[0]), float(x.P[1]), float(x.P[2])});
+      append_limit_point(*s, cp, {first, u, v}, skin);
     }
   }
-  BindOptions o;
-  o.default_weights = frame_type_weights(FrameType::Limit);
-  auto t = std::make_shared<BindTable>(test::bind_cage(cage, skin, {}, o));
+  auto t = bind_with_limit_frames(cage, skin);
   const Deformer d(t, test::surface_of(*t));
   ASSERT_GT(d.stats().refined_points, 0u) << "no point refined per pose: the test misses the path";
   EXPECT_LT(test::max_distance(deform(d, cage.positions), skin), kRestTolerance * diag_of(cage));
-  std::vector<float> posed = cage.positions;
-  std::normal_distribution<float> g(0, 0.1f);
-  for (float& x : posed) x += g(rng);
+  const std::vector<float> posed = jittered(cage.positions, rng, 0.1f);
   const auto out = deform(d, posed);
   EXPECT_LT(off_posed_limit(*s, posed, *t, out), 1e-5 * diag_of(cage));
 }
@@ -570,19 +588,13 @@ TEST(Deformer, SkinInBlocksFollowsThePosedLimitSurfaceOnEveryThreadCount) {
   std::uniform_real_distribution<double> any(0.0, 1.0);
   std::vector<float> skin;
   for (int i = 0; i < 70000; ++i) {
-    SurfaceSample x;
-    s->evaluate(cp.data(), {face(rng), any(rng), any(rng)}, x);
-    skin.insert(skin.end(), {float(x.P[0]), float(x.P[1]), float(x.P[2])});
+    append_limit_point(*s, cp, {face(rng), any(rng), any(rng)}, skin);
   }
-  BindOptions o;
-  o.default_weights = frame_type_weights(FrameType::Limit);
-  auto t = std::make_shared<BindTable>(test::bind_cage(cage, skin, {}, o));
+  auto t = bind_with_limit_frames(cage, skin);
   const Deformer d(t, test::surface_of(*t));
   ASSERT_EQ(d.stats().skin_blocks, 4u) << "the test misses the blocks it is about";
   EXPECT_LT(test::max_distance(deform(d, cage.positions), skin), kRestTolerance * diag_of(cage));
-  std::vector<float> posed = cage.positions;
-  std::normal_distribution<float> g(0, 0.1f);
-  for (float& x : posed) x += g(rng);
+  const std::vector<float> posed = jittered(cage.positions, rng, 0.1f);
   std::vector<std::vector<float>> results;
   for (int threads : {1, 2, 8}) {
     tbb::task_arena arena(threads);
@@ -613,18 +625,12 @@ TEST(Deformer, LimitFramesFollowThePosedLimitSurface) {
     for (int p = 0; p < s->ptex_face_count(); ++p)
       for (double u : {0.1, 0.5, 0.85})
         for (double v : {0.2, 0.6}) {
-          SurfaceSample x;
-          s->evaluate(cp.data(), {p, u, v}, x);
-          skin.insert(skin.end(), {float(x.P[0]), float(x.P[1]), float(x.P[2])});
+          append_limit_point(*s, cp, {p, u, v}, skin);
         }
-    BindOptions o;
-    o.default_weights = frame_type_weights(FrameType::Limit);
-    auto t = std::make_shared<BindTable>(test::bind_cage(cage, skin, {}, o));
+    auto t = bind_with_limit_frames(cage, skin);
     const Deformer d(t, test::surface_of(*t));
-    std::vector<float> posed = cage.positions;
     std::mt19937 rng(3);
-    std::normal_distribution<float> g(0, 0.15f);
-    for (float& x : posed) x += g(rng);
+    const std::vector<float> posed = jittered(cage.positions, rng, 0.15f);
     const auto out = deform(d, posed);
     EXPECT_LT(off_posed_limit(*s, posed, *t, out), 1e-5 * diag_of(cage));
   }
