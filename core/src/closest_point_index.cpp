@@ -8,6 +8,7 @@
 #include <cmath>
 
 #include "closest_point.h"
+#include "limit_surface_impl.h"
 #include "ptframes/error.h"
 #include "scalar_rules.h"
 #include "vec.h"
@@ -40,12 +41,14 @@ void ClosestPointIndex::tessellate(const LimitSurface& surface, const double* cp
     // odd ones the cell centres and edge midpoints that bound each cell's sagitta.
     const int fine = 2 * rate + 1;
     std::vector<double> half(3 * static_cast<size_t>(fine) * fine);
-    SurfaceSample s;
-    for (int j = 0; j < fine; ++j)
-      for (int i = 0; i < fine; ++i) {
-        surface.evaluate(cp, {p, double(i) / (2 * rate), double(j) / (2 * rate)}, s);
-        for (int c = 0; c < 3; ++c) half[3 * (static_cast<size_t>(j) * fine + i) + c] = s.P[c];
-      }
+    if (!surface_impl(surface).regular_grid(cp, p, fine, half.data())) {
+      SurfaceSample s;
+      for (int j = 0; j < fine; ++j)
+        for (int i = 0; i < fine; ++i) {
+          surface.evaluate(cp, {p, double(i) / (2 * rate), double(j) / (2 * rate)}, s);
+          for (int c = 0; c < 3; ++c) half[3 * (static_cast<size_t>(j) * fine + i) + c] = s.P[c];
+        }
+    }
     float* grid = &verts_[3 * static_cast<size_t>(p) * row * row];
     for (int j = 0; j < row; ++j)
       for (int i = 0; i < row; ++i)

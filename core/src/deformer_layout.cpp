@@ -304,6 +304,25 @@ void DeformerState::build_rest_frames(const float* rest_cage, const float* rest_
   // vectorised frames where both are regular, the scalar rules (fallbacks included) elsewhere.
   CageState st;
   prepare(rest_cage, st);
+  // The rest points of the stencil groups' patches as well: the rest verdicts read a vertex's
+  // patch points (exact_basis), which otherwise computes them from their stencils for each of
+  // the patch's vertices. The same sums in the same order, so the same values; the pose points
+  // keep those prepare gave them.
+  std::vector<char> is_pose(points.size(), 0);
+  for (const int k : pose_cvs) is_pose[static_cast<size_t>(k)] = 1;
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, points.size(), 1024),
+                    [&](const tbb::blocked_range<size_t>& r) {
+                      for (size_t i = r.begin(); i < r.end(); ++i) {
+                        if (is_pose[i]) continue;
+                        const ControlStencils::Stencil cs = point_stencil(static_cast<int>(i));
+                        double x[3] = {0, 0, 0};
+                        for (int e = 0; e < cs.size; ++e)
+                          for (int c = 0; c < 3; ++c)
+                            x[c] += cs.weight[e] * double(rest_cage[3 * cs.vertex[e] + c]);
+                        for (int c = 0; c < 3; ++c) st.cp[4 * i + static_cast<size_t>(c)] = x[c];
+                      }
+                    });
+  st.all_points = true;
   kernel::Pose pose{st.local_cvs.data(), st.origins.data(), st.corners.data(), rest_cage};
   // Each vertex's limit rule, from the rest pose (LimitRule); the kernel defers the lanes whose
   // rule is not kDirect.

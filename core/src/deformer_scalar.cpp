@@ -153,7 +153,7 @@ void DeformerState::exact_basis(const VertexSite& site, const CageState& st, Exa
   const int* cvs = &patch_cvs[static_cast<size_t>(pi.compact_offset)];
   for (int k = 0; k < b.count; ++k) {
     double* x = b.x + 3 * static_cast<size_t>(k);
-    if (pi.pose_points) {
+    if (pi.pose_points || st.all_points) {
       for (int c = 0; c < 3; ++c) x[c] = st.cp[4 * static_cast<size_t>(cvs[k]) + c];
       continue;
     }

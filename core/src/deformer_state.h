@@ -98,8 +98,12 @@ struct RestFrames {
 struct CageState {
   const float* cage = nullptr;  ///< #V*3 the pose's cage positions (the caller's, while in use)
   /// #points*4 the patches' points as (x, y, z, 0) (DeformerState::patch_cvs numbering; only
-  /// those of pose_cvs are computed): one 32-byte load per point for the local points.
+  /// those of pose_cvs are computed, unless all_points): one 32-byte load per point for the local
+  /// points.
   std::vector<double> cp;
+  /// Whether cp also holds the points of the stencil groups' patches (the rest pose, whose
+  /// verdicts read every bound vertex's patch points: DeformerState::rest_points).
+  bool all_points = false;
   /// #quads*12 the cage sub-quads of the ptex faces each block reads (DeformerState::quad_ptex):
   /// corner 0 and the offsets of corners 1-3 (kernel::Pose)
   std::vector<float> corners;

@@ -509,6 +509,46 @@ void evaluate_regular(const Far::PatchParam& param, Far::ConstIndexArray cvs, co
 
 }  // namespace
 
+bool LimitSurfaceImpl::regular_grid(const double* cp, int p, int n, double* out) const {
+  const Far::PatchTable::PatchHandle& h = find_patch(p, 0.5, 0.5);
+  if (patches->GetPatchArrayDescriptor(h.arrayIndex).GetType() != Far::PatchDescriptor::REGULAR)
+    return false;
+  const Far::PatchParam param = patches->GetPatchParam(h);
+  if (param.GetParamFraction() != 1.0 || param.GetU() != 0 || param.GetV() != 0) return false;
+  const Far::ConstIndexArray cvs = patches->GetPatchVertices(h);
+  const int boundary = param.GetBoundary();
+  // Per grid column the patch rows' sums along u, then per point their sum along v: the
+  // arithmetic of evaluate_regular, each row sum computed once per column instead of per point.
+  std::vector<double> rows(static_cast<size_t>(n) * 12);
+  std::vector<double> Bt(static_cast<size_t>(n) * 4);
+  for (int k = 0; k < n; ++k) {
+    const double s = std::clamp(double(k) / (n - 1), 0.0, 1.0);
+    double B[4], D[4], DD[4];
+    rules::bspline_basis(s, bool(boundary & 8), bool(boundary & 2), B, D, DD);
+    for (int i = 0; i < 4; ++i) {
+      double row[3] = {0, 0, 0};
+      for (int j = 0; j < 4; ++j) {
+        const double* x = cp + 3 * static_cast<size_t>(cvs[4 * i + j]);
+        for (int c = 0; c < 3; ++c) row[c] += B[j] * x[c];
+      }
+      double* r = &rows[12 * static_cast<size_t>(k) + 3 * static_cast<size_t>(i)];
+      for (int c = 0; c < 3; ++c) r[c] = row[c];
+    }
+    rules::bspline_basis(s, bool(boundary & 1), bool(boundary & 4), B, D, DD);
+    for (int i = 0; i < 4; ++i) Bt[4 * static_cast<size_t>(k) + i] = B[i];
+  }
+  for (int jv = 0; jv < n; ++jv)
+    for (int iu = 0; iu < n; ++iu) {
+      double P[3] = {0, 0, 0};
+      const double* bt = &Bt[4 * static_cast<size_t>(jv)];
+      const double* r = &rows[12 * static_cast<size_t>(iu)];
+      for (int i = 0; i < 4; ++i)
+        for (int c = 0; c < 3; ++c) P[c] += bt[i] * r[3 * i + c];
+      for (int c = 0; c < 3; ++c) out[3 * (static_cast<size_t>(jv) * n + iu) + c] = P[c];
+    }
+  return true;
+}
+
 void LimitSurface::evaluate(const double* cp, const SurfaceLocation& at, SurfaceSample& out,
                             bool second) const {
   const LimitSurfaceImpl& m = surface_impl(*this);

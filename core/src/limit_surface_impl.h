@@ -111,6 +111,13 @@ struct LimitSurfaceImpl final : LimitSurface {
 
   /// Patch containing (u,v) of ptex face p; never null for a validated cage.
   const Far::PatchTable::PatchHandle& find_patch(int p, double u, double v) const;
+  /// The limit positions of ptex face p on an n x n grid, (i, j) at u = i / (n - 1), v = j / (n -
+  /// 1), into out (#n*n by 3, row j after row j - 1) when one regular patch covers the face (the
+  /// same values LimitSurface::evaluate gives, without a patch lookup per point); false, with out
+  /// untouched, otherwise.
+  ///   cp  #control points by 3, LimitSurface::compute_control_points
+  ///   n   >= 2
+  bool regular_grid(const double* cp, int p, int n, double* out) const;
 
   /// Scale that corrects OpenSubdiv 3.5's derivative weights: EvaluateBasis scales by 2^depth, but
   /// the sub-quads of an n-gon start at depth 1 (their parameter spans 2^(depth-1) patches).

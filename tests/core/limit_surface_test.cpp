@@ -15,6 +15,7 @@
 
 #include "bfr_reference.h"
 #include "fixtures.h"
+#include "limit_surface_impl.h"
 #include "ptframes/error.h"
 
 namespace ptf {
@@ -160,6 +161,47 @@ TEST(LimitSurface, NgonSubQuadsFollowThePtexConvention) {
       to_prev += std::pow(s1.P[c] - 0.5 * (a[c] + prev[c]), 2);
     }
     EXPECT_LT(to_next, to_prev) << "sub-quad " << k;
+  }
+}
+
+// The closest-point index tessellates ptex faces with regular_grid where one regular patch
+// covers the face: its points must be evaluate()'s. Tolerance: 1e-13 of the diagonal (the same
+// sums, possibly contracted into different FMAs). Faces with an extraordinary vertex, a boundary
+// or a crease are refused there (evaluate serves them), the regular ones are not.
+TEST(LimitSurface, RegularGridIsTheLimitSurfaceOnRegularFaces) {
+  struct Case {
+    Cage cage;
+    bool all_regular;  // no extraordinary vertex, crease or boundary
+  };
+  for (const Case& k : {Case{test::torus(8, 6), true}, Case{test::uv_sphere(12, 6), false},
+                        Case{test::creased_cube(), false}, Case{test::grid(5, 4), false},
+                        Case{test::pentagon_pyramid(), false}}) {
+    const Cage& cage = k.cage;
+    const auto surface = LimitSurface::create(cage.topology);
+    std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
+    surface->compute_control_points(cage.positions.data(), cp.data());
+    const double diag = bounding_box_diagonal(cage.positions.data(), cage.positions.size() / 3);
+    int regular = 0;
+    for (int p = 0; p < surface->ptex_face_count(); ++p) {
+      constexpr int n = 5;
+      std::vector<double> grid(3 * n * n, -7.0);
+      if (!surface_impl(*surface).regular_grid(cp.data(), p, n, grid.data())) {
+        EXPECT_TRUE(std::all_of(grid.begin(), grid.end(), [](double x) { return x == -7.0; }));
+        continue;
+      }
+      ++regular;
+      for (int j = 0; j < n; ++j)
+        for (int i = 0; i < n; ++i) {
+          SurfaceSample s;
+          surface->evaluate(cp.data(), {p, double(i) / (n - 1), double(j) / (n - 1)}, s);
+          for (int c = 0; c < 3; ++c)
+            EXPECT_NEAR(grid[3 * (j * n + i) + c], s.P[c], 1e-13 * diag) << "ptex " << p;
+        }
+    }
+    if (k.all_regular)
+      EXPECT_EQ(regular, surface->ptex_face_count());
+    else
+      EXPECT_LT(regular, surface->ptex_face_count());
   }
 }
 
