@@ -44,7 +44,8 @@ struct Group {
 /// Du, Dv with their weights (which sum to zero). Relative coordinates keep the derivatives exact
 /// in float near extraordinary vertices, where patches are tiny.
 struct StencilGroup {
-  int quad = -1;          ///< the cage sub-quad of every lane's ptex face (Pose::corners)
+  int quad = -1;          ///< the cage sub-quad of every lane's ptex face (Pose::corners); -1:
+                          ///< lanes on several ptex faces, each lane's from its patch (Patch::quad)
   int support_begin = 0;  ///< into Layout::support_vertex
   int size = 0;           ///< support vertices (>= 1)
   size_t weights = 0;     ///< into Layout::stencil_weights: (size - 1) * 3 * kLanes floats, per

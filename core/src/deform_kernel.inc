@@ -446,13 +446,31 @@ PTF_INLINE void group_limit(const Layout& L, const Pose& pose, const Group& grp,
     eval_limit(L.patches[grp.patch], pose, u, v, P, Du, Dv);
 }
 
-/// A group's cage point and derivatives, likewise (a stencil group's lanes share a ptex face).
+/// eval_cage for a stencil group over several ptex faces: each lane's sub-quad, from its patch.
+PTF_INLINE void eval_cage_lanes(const Layout& L, const Pose& pose, size_t slot, vf u, vf v, V3& C,
+                                V3& Cu, V3& Cv) {
+  const float* corners[kLanes];
+  for (int l = 0; l < kLanes; ++l)
+    corners[l] =
+        pose.corners +
+        12 * static_cast<size_t>(L.patches[L.slot_patch[slot + static_cast<size_t>(l)]].quad);
+  vf q[12];
+  for (int k = 0; k < 12; ++k) q[k] = lanes_at(corners, k);
+  bilinear(q, u, v, C, Cu, Cv);
+}
+
+/// A group's cage point and derivatives, likewise (a stencil group's lanes share a ptex face, or
+/// each reads its own: StencilGroup::quad). `slot` is the group's first.
 PTF_INLINE void group_cage(const Layout& L, const Pose& pose, const Group& grp,
-                           const MixedLanes& lanes, vf u, vf v, V3& C, V3& Cu, V3& Cv) {
-  if (grp.stencil >= 0)
-    eval_cage(pose.corners + 12 * static_cast<size_t>(L.stencil_groups[grp.stencil].quad), u, v, C,
-              Cu, Cv);
-  else if (grp.patch < 0)
+                           const MixedLanes& lanes, size_t slot, vf u, vf v, V3& C, V3& Cu,
+                           V3& Cv) {
+  if (grp.stencil >= 0) {
+    const int quad = L.stencil_groups[grp.stencil].quad;
+    if (quad >= 0)
+      eval_cage(pose.corners + 12 * static_cast<size_t>(quad), u, v, C, Cu, Cv);
+    else
+      eval_cage_lanes(L, pose, slot, u, v, C, Cu, Cv);
+  } else if (grp.patch < 0)
     eval_cage_mixed(lanes, u, v, C, Cu, Cv);
   else
     eval_cage(pose.corners + 12 * static_cast<size_t>(L.patches[grp.patch].quad), u, v, C, Cu, Cv);
@@ -812,7 +830,7 @@ PTF_INLINE void deform_group(const Layout& L, const Pose& pose, const Inputs& in
     if constexpr (kPair)
       pair_cage(L, pose, g, u, v, xc, Cu, Cv);
     else
-      group_cage(L, pose, grp, lanes, u, v, xc, Cu, Cv);
+      group_cage(L, pose, grp, lanes, slot, u, v, xc, Cu, Cv);
   }
   if (need_cage_rotation) {
     const I ok = rotation_from_derivatives(Cu, Cv, Rc);
@@ -977,7 +995,7 @@ PTF_INLINE void group_frames(const Layout& L, const Pose& pose, size_t g, GroupF
     group_limit(L, pose, grp, lanes, u, v, P, Du, Dv);
     okl = rotation_from_derivatives(Du, Dv, Rl);
     if (mixed) okl &= ~lanes.irregular;  // Gregory lanes: the scalar path
-    group_cage(L, pose, grp, lanes, u, v, C, Cu, Cv);
+    group_cage(L, pose, grp, lanes, slot, u, v, C, Cu, Cv);
   }
   okc = rotation_from_derivatives(Cu, Cv, Rc);
   // Lanes [h kLanes, (h + 1) kLanes) of x into dst (h: which group of a pair).

@@ -195,6 +195,7 @@ DeformerStats Deformer::stats() const {
   s.bound_vertices = table_->skin_vertex_count() - m.unbound.size();
   for (const kernel::Group& g : m.groups)
     if (g.stencil >= 0) s.stencil_vertices += static_cast<size_t>(g.count);
+  s.stencil_groups = m.stencil_groups.size();
   s.patches = m.patches.size();
   s.pose_points = m.pose_cvs.size();
   s.pose_weights = m.stencil_vertex.size() + m.refinement.source.size();

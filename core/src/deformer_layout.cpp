@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <cstring>
 #include <functional>
+#include <iterator>
 
 #include "deformer_state.h"
 #include "vec.h"
@@ -16,6 +17,35 @@
 namespace ptf {
 
 using detail::quat_from_matrix;
+
+namespace {
+
+/// Local numbering of the items (cage vertices, patch points) one group touches (a stamp per item
+/// says whether it is numbered in the current group), so that nothing is cleared or sorted per
+/// vertex.
+struct SupportScratch {
+  std::vector<uint32_t> stamp;  ///< #items
+  std::vector<int> local;       ///< #items local index while stamped
+  std::vector<int> vertices;    ///< local index -> item
+  uint32_t current = 0;
+  void start(size_t items) {
+    if (stamp.size() != items) stamp.assign(items, 0), local.assign(items, 0);
+    if (++current == 0) std::fill(stamp.begin(), stamp.end(), 0), current = 1;
+    vertices.clear();
+  }
+  /// The local index of item v, numbering it if new.
+  int index(int v) {
+    const size_t i = static_cast<size_t>(v);
+    if (stamp[i] != current) {
+      stamp[i] = current;
+      local[i] = static_cast<int>(vertices.size());
+      vertices.push_back(v);
+    }
+    return local[i];
+  }
+};
+
+}  // namespace
 
 void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vertex_patch,
                                 const std::vector<char>& patch_in_stencils) {
@@ -63,6 +93,7 @@ void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vert
   std::vector<PatchGroup> odd_out, own;
   std::vector<int32_t> rest_of_patches;
   std::vector<int32_t> in_stencils;  // by patch; sorted by ptex face below
+  SupportScratch support;
   block_group_begin.assign(1, 0);
   for (size_t b = 0; b + 1 < block_patch_begin.size(); ++b) {
     odd_out.clear();
@@ -94,26 +125,79 @@ void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vert
     for (size_t k = 0; k < rest_of_patches.size(); k += kernel::kLanes)
       add_group(-1, &rest_of_patches[k],
                 static_cast<int>(std::min<size_t>(kernel::kLanes, rest_of_patches.size() - k)));
-    // Stencil groups: one ptex face each (its cage sub-quad and most of the support are shared),
-    // skin order within a face.
+    // Stencil groups: runs of one ptex face each (its cage sub-quad and most of the support are
+    // shared), skin order within a face; then each face's last, partial run joins the open group
+    // when the lanes fit and the supports share enough (the union at most kShared of the sum):
+    // around a pole a face holds a few vertices, and its neighbours' supports are the same ring,
+    // so merged groups read fewer weights (each group's rows cover all its lanes) and the cage
+    // sub-quads per lane instead (StencilGroup::quad = -1).
     std::stable_sort(in_stencils.begin(), in_stencils.end(), [&](int32_t a, int32_t c) {
       return t.locations()[static_cast<size_t>(a)].ptex_face <
              t.locations()[static_cast<size_t>(c)].ptex_face;
     });
+    constexpr double kShared = 0.75;
+    // The cage vertices the stencils of lanes `members` read, sorted.
+    auto support_of = [&](const int32_t* members, size_t count, std::vector<int>& out) {
+      support.start(static_cast<size_t>(surface_impl(*surface).cage_vertices));
+      for (size_t l = 0; l < count; ++l) {
+        const PatchInfo& pi =
+            patches[static_cast<size_t>(vertex_patch[static_cast<size_t>(members[l])])];
+        const int* cvs = &patch_cvs[static_cast<size_t>(pi.compact_offset)];
+        for (int k = 0; k < pi.ncv; ++k) {
+          const ControlStencils::Stencil cs = point_stencil(cvs[k]);
+          for (int e = 0; e < cs.size; ++e) support.index(cs.vertex[e]);
+        }
+      }
+      out.assign(support.vertices.begin(), support.vertices.end());
+      std::sort(out.begin(), out.end());
+    };
+    std::vector<int32_t> open;  // the open group's lanes
+    std::vector<int> open_support, run_support, merged;
+    bool open_one_face = true;
+    auto close_open = [&] {
+      if (open.empty()) return;
+      kernel::StencilGroup sg;
+      sg.quad = open_one_face
+                    ? patches[static_cast<size_t>(vertex_patch[static_cast<size_t>(open[0])])].quad
+                    : -1;
+      add_group(-1, open.data(), static_cast<int>(open.size()),
+                static_cast<int>(stencil_groups.size()));
+      stencil_groups.push_back(sg);
+      open.clear();
+    };
     for (size_t k = 0; k < in_stencils.size();) {
       const int ptex = t.locations()[static_cast<size_t>(in_stencils[k])].ptex_face;
       size_t e = k;
       while (e < in_stencils.size() && e - k < kernel::kLanes &&
              t.locations()[static_cast<size_t>(in_stencils[e])].ptex_face == ptex)
         ++e;
-      kernel::StencilGroup sg;
-      sg.quad =
-          patches[static_cast<size_t>(vertex_patch[static_cast<size_t>(in_stencils[k])])].quad;
-      add_group(-1, &in_stencils[k], static_cast<int>(e - k),
-                static_cast<int>(stencil_groups.size()));
-      stencil_groups.push_back(sg);
+      const bool last_of_face =
+          e == in_stencils.size() ||
+          t.locations()[static_cast<size_t>(in_stencils[e])].ptex_face != ptex;
+      const size_t count = e - k;
+      support_of(&in_stencils[k], count, run_support);
+      bool join = false;
+      if (!open.empty() && last_of_face && open.size() + count <= kernel::kLanes) {
+        merged.clear();
+        std::set_union(open_support.begin(), open_support.end(), run_support.begin(),
+                       run_support.end(), std::back_inserter(merged));
+        join = double(merged.size()) <= kShared * double(open_support.size() + run_support.size());
+      }
+      if (join) {
+        open_support.swap(merged);
+        open_one_face = false;
+      } else {
+        close_open();
+        open_support.swap(run_support);
+        open_one_face = true;
+      }
+      open.insert(open.end(), in_stencils.begin() + static_cast<std::ptrdiff_t>(k),
+                  in_stencils.begin() + static_cast<std::ptrdiff_t>(e));
+      // A full run stays alone: nothing can join it.
+      if (open.size() == kernel::kLanes) close_open();
       k = e;
     }
+    close_open();
     // The next block starts at an even group: an empty one (lanes copying a vertex of this
     // block, none valid, nothing written) where this one's count is odd.
     if (groups.size() % 2 != 0) {
@@ -126,35 +210,6 @@ void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vert
   rest.resize(kernel::kRestPlanes * nslots);
   bind_offsets.resize(kernel::kOffsetPlanes * nslots);
 }
-
-namespace {
-
-/// Local numbering of the items (cage vertices, patch points) one group touches (a stamp per item
-/// says whether it is numbered in the current group), so that nothing is cleared or sorted per
-/// vertex.
-struct SupportScratch {
-  std::vector<uint32_t> stamp;  ///< #items
-  std::vector<int> local;       ///< #items local index while stamped
-  std::vector<int> vertices;    ///< local index -> item
-  uint32_t current = 0;
-  void start(size_t items) {
-    if (stamp.size() != items) stamp.assign(items, 0), local.assign(items, 0);
-    if (++current == 0) std::fill(stamp.begin(), stamp.end(), 0), current = 1;
-    vertices.clear();
-  }
-  /// The local index of item v, numbering it if new.
-  int index(int v) {
-    const size_t i = static_cast<size_t>(v);
-    if (stamp[i] != current) {
-      stamp[i] = current;
-      local[i] = static_cast<int>(vertices.size());
-      vertices.push_back(v);
-    }
-    return local[i];
-  }
-};
-
-}  // namespace
 
 void DeformerState::build_stencil_weights() {
   // Per group: each lane's limit position and derivative weights over cage vertices (basis of its

@@ -271,6 +271,10 @@ TEST(DeformKernel, StencilGroupsMatchIndependentDoublePrecisionFormula) {
         if (count == 300)
           EXPECT_GT(st.stencil_vertices, 0u)
               << cage.positions.size() / 3 << " cage vertices, " << d.kernel_isa();
+        // Around the UV sphere's poles each ptex face holds a few stencil vertices: the faces
+        // share groups (one per face left them 3 lanes full of 8 on average, merged 6).
+        if (count == 5000 && cage.topology.face_count() == 32 * 12)
+          EXPECT_GE(st.stencil_vertices, 5 * st.stencil_groups) << d.kernel_isa();
         for (OffsetSource source : {OffsetSource::Bind, OffsetSource::Input}) {
           const double worst = worst_against_reference(
               cage, skin, table, d, mixed_weights(skin.size() / 3, 6), posed(cage, 9), source);

@@ -68,6 +68,8 @@ struct DeformerStats {
   size_t bound_vertices = 0;    ///< skin vertices with a binding
   size_t stencil_vertices = 0;  ///< of those, evaluated from per-vertex limit stencils (sparse
                                 ///< patches: around extraordinary vertices, along creases)
+  size_t stencil_groups = 0;    ///< kernel groups of those (up to 8 vertices each; the faces
+                                ///< around a pole, holding a few each, share groups)
   size_t patches = 0;           ///< surface patches holding bound vertices
   size_t pose_points = 0;       ///< patch control points computed per pose
   size_t pose_weights = 0;      ///< stencil and mask weights those points read per pose
