@@ -125,12 +125,12 @@ void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vert
     for (size_t k = 0; k < rest_of_patches.size(); k += kernel::kLanes)
       add_group(-1, &rest_of_patches[k],
                 static_cast<int>(std::min<size_t>(kernel::kLanes, rest_of_patches.size() - k)));
-    // Stencil groups: runs of one ptex face each (its cage sub-quad and most of the support are
-    // shared), skin order within a face; then each face's last, partial run joins the open group
-    // when the lanes fit and the supports share enough (the union at most kShared of the sum):
-    // around a pole a face holds a few vertices, and its neighbours' supports are the same ring,
-    // so merged groups read fewer weights (each group's rows cover all its lanes) and the cage
-    // sub-quads per lane instead (StencilGroup::quad = -1).
+    // Stencil groups: the vertices of each ptex face in skin order, in groups of their face (its
+    // cage sub-quad and most of the support are shared), except that a face's first vertices fill
+    // the group the previous face left open when their supports share enough (the union at most
+    // kShared of the sum): around a pole a face holds a few vertices, and its neighbours' supports
+    // are the same ring, so fuller groups read fewer weights (each group's rows cover all its
+    // lanes) and the cage sub-quads per lane instead (StencilGroup::quad = -1).
     std::stable_sort(in_stencils.begin(), in_stencils.end(), [&](int32_t a, int32_t c) {
       return t.locations()[static_cast<size_t>(a)].ptex_face <
              t.locations()[static_cast<size_t>(c)].ptex_face;
@@ -168,34 +168,38 @@ void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vert
     for (size_t k = 0; k < in_stencils.size();) {
       const int ptex = t.locations()[static_cast<size_t>(in_stencils[k])].ptex_face;
       size_t e = k;
-      while (e < in_stencils.size() && e - k < kernel::kLanes &&
+      while (e < in_stencils.size() &&
              t.locations()[static_cast<size_t>(in_stencils[e])].ptex_face == ptex)
         ++e;
-      const bool last_of_face =
-          e == in_stencils.size() ||
-          t.locations()[static_cast<size_t>(in_stencils[e])].ptex_face != ptex;
-      const size_t count = e - k;
-      support_of(&in_stencils[k], count, run_support);
-      bool join = false;
-      if (!open.empty() && last_of_face && open.size() + count <= kernel::kLanes) {
+      support_of(&in_stencils[k], e - k, run_support);
+      // The face's first vertices fill the open group when the supports overlap enough.
+      if (!open.empty()) {
         merged.clear();
         std::set_union(open_support.begin(), open_support.end(), run_support.begin(),
                        run_support.end(), std::back_inserter(merged));
-        join = double(merged.size()) <= kShared * double(open_support.size() + run_support.size());
+        if (double(merged.size()) <= kShared * double(open_support.size() + run_support.size())) {
+          const size_t take = std::min(e - k, kernel::kLanes - open.size());
+          open.insert(open.end(), in_stencils.begin() + static_cast<std::ptrdiff_t>(k),
+                      in_stencils.begin() + static_cast<std::ptrdiff_t>(k + take));
+          open_support.swap(merged);
+          open_one_face = false;
+          k += take;
+          if (open.size() == kernel::kLanes) close_open();
+        } else {
+          close_open();
+        }
       }
-      if (join) {
-        open_support.swap(merged);
-        open_one_face = false;
-      } else {
+      // The rest in groups of this face.
+      while (k < e) {
         close_open();
-        open_support.swap(run_support);
+        const size_t take = std::min(e - k, size_t{kernel::kLanes});
+        open.assign(in_stencils.begin() + static_cast<std::ptrdiff_t>(k),
+                    in_stencils.begin() + static_cast<std::ptrdiff_t>(k + take));
+        open_support = run_support;
         open_one_face = true;
+        k += take;
+        if (open.size() == kernel::kLanes) close_open();
       }
-      open.insert(open.end(), in_stencils.begin() + static_cast<std::ptrdiff_t>(k),
-                  in_stencils.begin() + static_cast<std::ptrdiff_t>(e));
-      // A full run stays alone: nothing can join it.
-      if (open.size() == kernel::kLanes) close_open();
-      k = e;
     }
     close_open();
     // The next block starts at an even group: an empty one (lanes copying a vertex of this
