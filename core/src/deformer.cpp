@@ -13,6 +13,7 @@
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
 
 #include <algorithm>
 #include <cmath>
@@ -62,8 +63,10 @@ void ptex_quad(const LimitSurface& surface, const float* cage_P, int p, float o[
 /// The cage sub-quads [q0, q1) of `quads` (ptex faces) into out (12 floats each, as
 /// kernel::Pose::corners): a quad face's corners directly, an n-gon's sub-quad by the general rule.
 void ptex_corners(const LimitSurface& surface, const std::vector<std::array<int32_t, 4>>& quad,
-                  const std::vector<int>& quads, int q0, int q1, const float* cage_P, float* out) {
-  tbb::parallel_for(tbb::blocked_range<int>(q0, q1, 512), [&](const tbb::blocked_range<int>& r) {
+                  const std::vector<int>& quads, int q0, int q1, const float* cage_P, float* out,
+                  bool nested) {
+  const int grain = nested ? 512 : std::max(1, q1 - q0);
+  tbb::parallel_for(tbb::blocked_range<int>(q0, q1, grain), [&](const tbb::blocked_range<int>& r) {
     for (int k = r.begin(); k < r.end(); ++k) {
       const int p = quads[static_cast<size_t>(k)];
       float* o = out + 12 * static_cast<size_t>(k);
@@ -121,8 +124,10 @@ void DeformerState::refine(const float* cage_P, CageState& st) const {
   }
 }
 
-void DeformerState::pose_points(const float* cage_P, CageState& st, int k0, int k1) const {
-  tbb::parallel_for(tbb::blocked_range<int>(k0, k1, 1024), [&](const tbb::blocked_range<int>& r) {
+void DeformerState::pose_points(const float* cage_P, CageState& st, int k0, int k1,
+                                bool nested) const {
+  const int grain = nested ? 1024 : std::max(1, k1 - k0);
+  tbb::parallel_for(tbb::blocked_range<int>(k0, k1, grain), [&](const tbb::blocked_range<int>& r) {
     for (int k = r.begin(); k < r.end(); ++k) {
       double acc[3] = {0, 0, 0};
       for (int j = stencil_begin[k]; j < stencil_begin[k + 1]; ++j)
@@ -132,24 +137,25 @@ void DeformerState::pose_points(const float* cage_P, CageState& st, int k0, int 
   });
 }
 
-void DeformerState::local_points(CageState& st, int r0, int r1) const {
-  tbb::parallel_for(tbb::blocked_range<int>(r0, r1, 256), [&](const tbb::blocked_range<int>& r) {
+void DeformerState::local_points(CageState& st, int r0, int r1, bool nested) const {
+  const int grain = nested ? 256 : std::max(1, r1 - r0);
+  tbb::parallel_for(tbb::blocked_range<int>(r0, r1, grain), [&](const tbb::blocked_range<int>& r) {
     kern->local_points(st.cp.data(), slot_points.data(), static_cast<size_t>(r.begin()),
                        static_cast<size_t>(r.end()), st.local_cvs.data(), st.origins.data());
   });
 }
 
-void DeformerState::prepare_block(const float* cage_P, CageState& st, size_t b) const {
-  pose_points(cage_P, st, block_pose_begin[b], block_pose_begin[b + 1]);
+void DeformerState::prepare_block(const float* cage_P, CageState& st, size_t b, bool nested) const {
+  pose_points(cage_P, st, block_pose_begin[b], block_pose_begin[b + 1], nested);
   for (int k = block_result_begin[b]; k < block_result_begin[b + 1]; ++k) {
     const auto& [point, step] = refinement.result[static_cast<size_t>(k)];
     for (int c = 0; c < 3; ++c)
       st.cp[4 * static_cast<size_t>(point) + c] = st.refined[3 * static_cast<size_t>(step) + c];
   }
-  local_points(st, block_regular_begin[b], block_regular_begin[b + 1]);
+  local_points(st, block_regular_begin[b], block_regular_begin[b + 1], nested);
   if (st.has_corners)
     ptex_corners(*surface, quad_vertices, quad_ptex, block_quad_begin[b], block_quad_begin[b + 1],
-                 cage_P, st.corners.data());
+                 cage_P, st.corners.data(), nested);
 }
 
 void DeformerState::prepare(const float* cage_P, CageState& st, bool corners,
@@ -342,25 +348,35 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
 
   constexpr size_t kChunk = 64;  // groups per kernel call: the deferred slots fit on the stack
   // Split in pairs of groups, which a kernel may run together (kernel::DeformFn).
-  // Block by block (DeformerState::skin_block_vertices): its patch points, then its groups, in
+  // Block by block (DeformerState::block_vertex_begin): its patch points, then its groups, in
   // pairs of groups (a block's groups start at an even index).
+  // With no more threads than blocks, each block runs on one thread alone: a thread done early
+  // that took groups of the other's block would read its patch points and write its output lines,
+  // which the owner then wins back from its cache in the next pose (on two threads, a block
+  // whose groups were taken computed its patch points up to 4 times slower: the UV sphere at 40k,
+  // 230 against 180 us per frame). The blocks' ends balance their work instead (find_patches).
+  // More threads than blocks share each block's groups.
+  const bool nested = tbb::this_task_arena::max_concurrency() > static_cast<int>(m.block_count());
   tbb::parallel_for(
       tbb::blocked_range<size_t>(0, m.block_count(), 1),
       [&](const tbb::blocked_range<size_t>& blocks) {
         for (size_t b = blocks.begin(); b < blocks.end(); ++b) {
-          m.prepare_block(in.cage_positions.data, st, b);
+          m.prepare_block(in.cage_positions.data, st, b, nested);
           const size_t first = m.block_group_begin[b], group_end = m.block_group_begin[b + 1];
-          tbb::parallel_for(tbb::blocked_range<size_t>(first / 2, (group_end + 1) / 2, kChunk / 2),
-                            [&](const tbb::blocked_range<size_t>& r) {
-                              int32_t deferred[kChunk * kernel::kLanes];
-                              const size_t end = std::min(group_end, 2 * r.end());
-                              for (size_t g0 = 2 * r.begin(); g0 < end; g0 += kChunk) {
-                                const size_t g1 = std::min(end, g0 + kChunk);
-                                const size_t nd = m.kern->deform(L, pose, k, g0, g1, deferred);
-                                for (size_t j = 0; j < nd; ++j)
-                                  deform_slot(m, st, k, static_cast<size_t>(deferred[j]));
-                              }
-                            });
+          const size_t pairs = (group_end + 1) / 2 - first / 2;
+          tbb::parallel_for(
+              tbb::blocked_range<size_t>(first / 2, (group_end + 1) / 2,
+                                         nested ? kChunk / 2 : std::max<size_t>(1, pairs)),
+              [&](const tbb::blocked_range<size_t>& r) {
+                int32_t deferred[kChunk * kernel::kLanes];
+                const size_t end = std::min(group_end, 2 * r.end());
+                for (size_t g0 = 2 * r.begin(); g0 < end; g0 += kChunk) {
+                  const size_t g1 = std::min(end, g0 + kChunk);
+                  const size_t nd = m.kern->deform(L, pose, k, g0, g1, deferred);
+                  for (size_t j = 0; j < nd; ++j)
+                    deform_slot(m, st, k, static_cast<size_t>(deferred[j]));
+                }
+              });
         }
       });
   if (out.data != skin)

@@ -544,13 +544,56 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
                       }
                     });
   patch_vertices.clear();
-  // Blocks of skin_block_vertices consecutive vertices, a power of two of them and each at least
-  // kBlockVertices long (a 40k skin: two; the fewer, the fuller the groups), a multiple of 16
-  // vertices (192 bytes of output: three cache lines); the patches of each block numbered apart.
+  // Blocks of consecutive vertices, a power of two of them, each at least kBlockVertices long on
+  // average (a 40k skin: two; the fewer, the fuller the groups); the patches of each block
+  // numbered apart. Their ends balance an estimate of the work rather than the vertex count, so
+  // that neither thread finishes early and takes the other's groups (whose cache lines the other
+  // then wins back in the next pose: on the UV sphere at 40k the block holding more of the
+  // poles' sparse patches took 190-225 us against 140-150 us on two threads, and its patch points
+  // took 4 times as long to compute as on one thread). A vertex costs its lane plus its share of
+  // its patch's fixed cost (the patch's points, its groups' empty lanes, or, a sparse patch near
+  // a valence-N vertex being evaluated from stencils, their 2N + 8 terms). Ends at multiples of
+  // 16 vertices (192 bytes of output: three cache lines).
   constexpr size_t kBlockVertices = 16384;
+  constexpr double kPatchCost = 4.0;  // lanes' worth of work a patch costs besides its lanes
   size_t nblocks = 1;
   while (n / (2 * nblocks) >= kBlockVertices) nblocks *= 2;
-  skin_block_vertices = std::max<size_t>(16, ((n + nblocks - 1) / nblocks + 15) / 16 * 16);
+  block_vertex_begin.assign(1, 0);
+  if (nblocks > 1) {
+    const LimitSurfaceImpl& S = surface_impl(*surface);
+    const CageTopology& topo = S.topology;
+    std::vector<int> valence(static_cast<size_t>(topo.vertex_count), 0);
+    for (const int v : topo.face_vertices) ++valence[static_cast<size_t>(v)];
+    // Per ptex face, (2N + 8) / 16 for the highest valence N at its face (an n-gon's centre has
+    // valence n): 1.5 on a regular face, 8.5 next to a valence-64 pole.
+    std::vector<double> ptex_weight(S.ptex_to_face.size());
+    for (size_t q = 0; q < ptex_weight.size(); ++q) {
+      const int f = S.ptex_to_face[q];
+      const int size = topo.face_sizes[static_cast<size_t>(f)];
+      int N = size == 4 ? 4 : size;
+      const int* fv = &topo.face_vertices[static_cast<size_t>(S.face_offset[f])];
+      for (int k = 0; k < size; ++k) N = std::max(N, valence[static_cast<size_t>(fv[k])]);
+      ptex_weight[q] = (2.0 * N + 8.0) / 16.0;
+    }
+    std::vector<int> on_patch(static_cast<size_t>(pt.GetNumPatchesTotal()), 0);
+    for (size_t i = 0; i < n; ++i)
+      if (handle[i]) ++on_patch[static_cast<size_t>(handle[i]->patchIndex)];
+    auto cost = [&](size_t i) {
+      if (!handle[i]) return 0.0;
+      return 1.0 + kPatchCost * ptex_weight[static_cast<size_t>(t.locations()[i].ptex_face)] /
+                       on_patch[static_cast<size_t>(handle[i]->patchIndex)];
+    };
+    double total = 0;
+    for (size_t i = 0; i < n; ++i) total += cost(i);
+    double acc = 0;
+    size_t i = 0;
+    for (size_t b = 1; b < nblocks; ++b) {
+      const double target = total * double(b) / double(nblocks);
+      while (i < n && (acc < target || i % 16 != 0)) acc += cost(i++);
+      block_vertex_begin.push_back(i);
+    }
+  }
+  block_vertex_begin.push_back(n);
   block_patch_begin.assign(1, 0);
   block_quad_begin.assign(1, 0);
   std::vector<int> numbered;  // patch indices numbered in the current block
@@ -564,8 +607,9 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
       quad_of[static_cast<size_t>(quad_ptex[static_cast<size_t>(q)])] = -1;
     numbered.clear();
   };
+  size_t next_block = 1;
   for (size_t i = 0; i < n; ++i) {
-    if (i > 0 && i % skin_block_vertices == 0) close_block();
+    while (i == block_vertex_begin[next_block]) close_block(), ++next_block;
     const BoundLocation& l = t.locations()[i];
     if (l.ptex_face < 0) continue;
     const Far::PatchTable::PatchHandle& h = *handle[i];
@@ -597,7 +641,7 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
     ++patch_vertices[static_cast<size_t>(slot)];
     vertex_patch[i] = slot;
   }
-  close_block();
+  while (next_block < block_vertex_begin.size()) close_block(), ++next_block;
 }
 
 ControlStencils DeformerState::number_points() {

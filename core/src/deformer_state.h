@@ -175,20 +175,20 @@ struct DeformerState {
   UninitializedVector<int32_t> support_vertex;  ///< set for every group by build_stencil_weights
   UninitializedVector<float> stencil_weights;
 
-  /// The skin in blocks of consecutive vertex indices (skin_block_vertices of them, the last one
-  /// shorter), each with patches, groups and patch points of its own: a deform runs block by
-  /// block, each block's patch points computed in the task that reads them, and every cache line
-  /// of the output (but the few at a block's ends) written by one thread. Groups that mix the
-  /// blocks' vertices made two threads write the same lines: on two cores each ran 1.6-1.8 times
-  /// slower than alone (two Deformers of half a 40k skin each ran a frame in 128 us, one of the
-  /// whole skin in 211, measured on the body cage).
-  size_t skin_block_vertices = 0;
-  std::vector<size_t> block_patch_begin;  ///< #blocks+1 into patches
-  std::vector<size_t> block_group_begin;  ///< #blocks+1 into groups, each even
-  std::vector<int> block_regular_begin;   ///< #blocks+1 into the regular slots (local_cvs)
-  std::vector<size_t> block_point_begin;  ///< #blocks+1 into points (numbered per block)
-  std::vector<int> block_pose_begin;      ///< #blocks+1 into pose_cvs
-  std::vector<int> block_result_begin;    ///< #blocks+1 into refinement.result
+  /// The skin in blocks of consecutive vertex indices (from block_vertex_begin, balanced by an
+  /// estimate of their work), each with patches, groups and patch points of its own: a deform runs
+  /// block by block, each block's patch points computed in the task that reads them, and every
+  /// cache line of the output (but the few at a block's ends) written by one thread. Groups that
+  /// mix the blocks' vertices made two threads write the same lines: on two cores each ran 1.6-1.8
+  /// times slower than alone (two Deformers of half a 40k skin each ran a frame in 128 us, one of
+  /// the whole skin in 211, measured on the body cage).
+  std::vector<size_t> block_vertex_begin;  ///< #blocks+1 into the skin's vertices
+  std::vector<size_t> block_patch_begin;   ///< #blocks+1 into patches
+  std::vector<size_t> block_group_begin;   ///< #blocks+1 into groups, each even
+  std::vector<int> block_regular_begin;    ///< #blocks+1 into the regular slots (local_cvs)
+  std::vector<size_t> block_point_begin;   ///< #blocks+1 into points (numbered per block)
+  std::vector<int> block_pose_begin;       ///< #blocks+1 into pose_cvs
+  std::vector<int> block_result_begin;     ///< #blocks+1 into refinement.result
   /// The ptex faces whose cage sub-quads each block reads (PatchInfo::quad, StencilGroup::quad
   /// index this), blocks one after the other: a block computes its own every pose.
   std::vector<int> quad_ptex;
@@ -283,14 +283,15 @@ struct DeformerState {
   void prepare(const float* cage_P, CageState& st, bool corners = true,
                bool patch_points = true) const;
   /// prepare's last step for the regular patches [r0, r1): their points relative to their first
-  /// (CageState::local_cvs, origins), from CageState::cp.
-  void local_points(CageState& st, int r0, int r1) const;
+  /// (CageState::local_cvs, origins), from CageState::cp. nested: in parallel (else on this
+  /// thread alone), likewise below.
+  void local_points(CageState& st, int r0, int r1, bool nested = true) const;
   /// Block b's pose state that prepare(..., patch_points = false) left out: its patch points
   /// (CageState::cp: from their stencils, or the refined values of those refined) and its regular
   /// patches' local points.
-  void prepare_block(const float* cage_P, CageState& st, size_t b) const;
+  void prepare_block(const float* cage_P, CageState& st, size_t b, bool nested = true) const;
   /// Pose points [k0, k1) of pose_cvs from their stencils into CageState::cp.
-  void pose_points(const float* cage_P, CageState& st, int k0, int k1) const;
+  void pose_points(const float* cage_P, CageState& st, int k0, int k1, bool nested = true) const;
   /// prepare's refinement of the pose points with long stencils (PoseRefinement), wave by wave.
   void refine(const float* cage_P, CageState& st) const;
 
