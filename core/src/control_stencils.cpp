@@ -128,6 +128,15 @@ ControlStencils ControlStencils::compact(const std::vector<int>& points) const {
   ControlStencils out;
   out.blocks.resize(1);
   Block& b = out.blocks[0];
+  // Sized first: grown insert by insert, the weights were copied into fresh pages a dozen times
+  // (8 % of a Deformer build on the UV sphere at 40k).
+  size_t total = 0;
+  for (const int p : points) total += static_cast<size_t>((*this)[p].size);
+  b.vertex.reserve(total);
+  b.weight.reserve(total);
+  out.block.reserve(points.size());
+  out.offset.reserve(points.size());
+  out.size.reserve(points.size());
   for (const int p : points) {
     const Stencil s = (*this)[p];
     out.block.push_back(0);
