@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 #include <tbb/task_arena.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <random>
@@ -603,6 +604,70 @@ TEST(Deformer, SkinInBlocksFollowsThePosedLimitSurfaceOnEveryThreadCount) {
   EXPECT_LT(off_posed_limit(*s, posed, *t, results[0]), 1e-5 * diag_of(cage));
   EXPECT_EQ(std::memcmp(results[0].data(), results[1].data(), results[0].size() * 4), 0);
   EXPECT_EQ(std::memcmp(results[0].data(), results[2].data(), results[0].size() * 4), 0);
+}
+
+// Block ends balance the work, not the vertex count (find_patches): a skin whose runs of vertices
+// alternate between the surface and out of reach (unbound vertices weigh nothing) still splits in
+// two blocks of bound vertices, with two threads each block runs on one (the other path, shared
+// groups, with eight): the same bits either way, bound vertices on the posed limit surface (1e-5 of
+// the diagonal), unbound ones passed through exactly. And a skin with no bound vertex at all.
+TEST(Deformer, BlocksOfASkinPartlyOutOfReachKeepEveryVertex) {
+  const Cage cage = test::uv_sphere(24, 8);
+  auto s = LimitSurface::create(cage.topology);
+  std::vector<double> cp(3 * static_cast<size_t>(s->control_point_count()));
+  s->compute_control_points(cage.positions.data(), cp.data());
+  std::mt19937 rng(5);
+  std::uniform_int_distribution<int> face(0, s->ptex_face_count() - 1);
+  std::uniform_real_distribution<double> any(0.0, 1.0);
+  std::vector<float> skin;
+  std::vector<char> far;
+  for (int i = 0; i < 40000; ++i) {
+    append_limit_point(*s, cp, {face(rng), any(rng), any(rng)}, skin);
+    far.push_back((i / 1000) % 3 == 0);
+    if (far.back())
+      for (size_t c = skin.size() - 3; c < skin.size(); ++c) skin[c] = skin[c] * 5.0f + 40.0f;
+  }
+  // Painted weights: fractional rotations take the scalar path (deferred slots) in both ways.
+  std::vector<float> tw(far.size()), rw(far.size());
+  for (size_t i = 0; i < far.size(); ++i) tw[i] = float(any(rng)), rw[i] = float(any(rng));
+  BindInputs painted;
+  painted.translation_weights = tw;
+  painted.rotation_weights = rw;
+  BindOptions o;
+  o.max_distance = 0.5 * diag_of(cage);
+  auto t = std::make_shared<BindTable>(test::bind_cage(cage, skin, painted, o));
+  const Deformer d(t, test::surface_of(*t));
+  ASSERT_EQ(d.stats().skin_blocks, 2u) << "the test misses the blocks it is about";
+  const size_t far_count = static_cast<size_t>(std::count(far.begin(), far.end(), 1));
+  EXPECT_EQ(d.stats().bound_vertices, skin.size() / 3 - far_count);
+  EXPECT_LT(test::max_distance(deform(d, cage.positions), skin), kRestTolerance * diag_of(cage));
+  const std::vector<float> posed = jittered(cage.positions, rng, 0.1f);
+  std::vector<std::vector<float>> results;
+  for (int threads : {1, 2, 8}) {
+    tbb::task_arena arena(threads);
+    arena.execute([&] { results.push_back(deform(d, posed)); });
+  }
+  EXPECT_EQ(std::memcmp(results[0].data(), results[1].data(), results[0].size() * 4), 0);
+  EXPECT_EQ(std::memcmp(results[0].data(), results[2].data(), results[0].size() * 4), 0);
+  size_t moved = 0;
+  for (size_t i = 0; i < far.size(); ++i) {
+    if (far[i]) {
+      for (int c = 0; c < 3; ++c) EXPECT_EQ(results[1][3 * i + c], skin[3 * i + c]) << i;
+    } else {
+      moved += results[1][3 * i] != skin[3 * i] || results[1][3 * i + 2] != skin[3 * i + 2];
+    }
+  }
+  EXPECT_GT(moved, (far.size() - far_count) / 2) << "the bound vertices follow the pose";
+
+  o.max_distance = 1e-9 * diag_of(cage);
+  for (size_t i = 0; i < skin.size(); ++i) skin[i] += 1.0f;  // all off the surface
+  auto none = std::make_shared<BindTable>(test::bind_cage(cage, skin, painted, o));
+  const Deformer nothing(none, test::surface_of(*none));
+  EXPECT_EQ(nothing.stats().bound_vertices, 0u);
+  tbb::task_arena two(2);
+  std::vector<float> out;
+  two.execute([&] { out = deform(nothing, posed); });
+  EXPECT_EQ(out, skin);
 }
 
 }  // namespace
