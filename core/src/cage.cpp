@@ -146,6 +146,21 @@ void validate_points(const float* P, size_t count, const char* what) {
   }
 }
 
+std::vector<int> pinched_vertices(const CageTopology& t) {
+  std::vector<int> out;
+  size_t offset = 0;
+  for (const int n : t.face_sizes) {
+    const int* fv = t.face_vertices.data() + offset;
+    for (int a = 0; a < n; ++a)
+      for (int b = a + 2; b < n; ++b)
+        if (fv[a] == fv[b] && !(a == 0 && b == n - 1)) out.push_back(fv[a]);
+    offset += static_cast<size_t>(n);
+  }
+  std::sort(out.begin(), out.end());
+  out.erase(std::unique(out.begin(), out.end()), out.end());
+  return out;
+}
+
 double bounding_box_diagonal(const float* P, size_t n) {
   if (n == 0) return 0.0;
   double lo[3] = {P[0], P[1], P[2]}, hi[3] = {P[0], P[1], P[2]};

@@ -62,6 +62,12 @@ std::unique_ptr<Far::TopologyRefiner> make_refiner(const CageTopology& t,
     corner_ids.push_back(c.vertex);
     corner_weights.push_back(c.sharpness);
   }
+  // Pinched vertices are infinitely sharp corners (cage.h): after the cage's own tags, since the
+  // last tag of a vertex is the one OpenSubdiv keeps.
+  for (const int v : pinched_vertices(t)) {
+    corner_ids.push_back(v);
+    corner_weights.push_back(Sdc::Crease::SHARPNESS_INFINITE);
+  }
   desc.numCreases = static_cast<int>(crease_weights.size());
   desc.creaseVertexIndexPairs = crease_pairs.data();
   desc.creaseWeights = crease_weights.data();

@@ -48,6 +48,10 @@ std::unique_ptr<Far::TopologyRefiner> reference_refiner(const CageTopology& t) {
     corners.push_back(v.vertex);
     corner_w.push_back(v.sharpness);
   }
+  for (const int v : pinched_vertices(t)) {  // the surface's rule for them (cage.h)
+    corners.push_back(v);
+    corner_w.push_back(10.0f);
+  }
   d.numCreases = static_cast<int>(pair_w.size());
   d.creaseVertexIndexPairs = pairs.data();
   d.creaseWeights = pair_w.data();

@@ -76,6 +76,20 @@ TEST(Cage, NonManifoldTopologyIsValid) {
     EXPECT_NO_THROW(validate_cage(c));
 }
 
+// A face that visits a vertex twice, not one after the other, is pinched there; repeats in a row
+// (zero-length edges, also across the face's last and first corner) are not.
+TEST(Cage, PinchedVerticesAreTheOnesAFaceVisitsTwiceApart) {
+  CageTopology t;
+  t.vertex_count = 12;
+  t.face_sizes = {6, 4, 6, 4};
+  t.face_vertices = {6, 5, 0, 4, 5, 7,  // 5 twice, apart
+                     1, 2, 6, 1,        // 1 twice, last and first: in a row
+                     6, 0, 2, 2, 2, 4,  // 2 three times: the first and third are apart
+                     9, 9, 8, 10};      // in a row
+  EXPECT_EQ(pinched_vertices(t), (std::vector<int>{2, 5}));
+  EXPECT_TRUE(pinched_vertices(test::grid(3, 3).topology).empty());
+}
+
 // Only OpenSubdiv's own limit on valence is refused (Vtr::VALENCE_LIMIT, 65535).
 TEST(Cage, FaceBeyondOpenSubdivsValenceLimitIsRejected) {
   CageTopology t;

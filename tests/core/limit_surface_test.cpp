@@ -16,6 +16,7 @@
 #include "bfr_reference.h"
 #include "fixtures.h"
 #include "limit_surface_impl.h"
+#include "ptframes/deformer.h"
 #include "ptframes/error.h"
 
 namespace ptf {
@@ -203,6 +204,44 @@ TEST(LimitSurface, RegularGridIsTheLimitSurfaceOnRegularFaces) {
     else
       EXPECT_LT(regular, surface->ptex_face_count());
   }
+}
+
+// fuzz_affector's crash (tests/fuzz/corpus/fuzz_affector/pinched_face): a face pinched at vertex
+// 5 between two faces that share its edges made OpenSubdiv 3.5's Gregory patches overflow the
+// stack. With pinched vertices sharp (cage.h) it has a surface at every depth, and a bind and a
+// deform of it stay finite.
+TEST(LimitSurface, FacePinchedBetweenItsNeighboursHasASurface) {
+  Cage cage;
+  cage.topology.vertex_count = 10;
+  cage.topology.face_sizes = {4, 6, 5};
+  cage.topology.face_vertices = {0, 1, 5, 4, 6, 5, 0, 4, 5, 7, 9, 8, 0, 5, 6};
+  cage.positions = {1.0f, -6.5f, -2.6f, 4.4f, -0.25f, 1.0f, 0.0f,  0.0f, 0.25f, 0.0f,
+                    0.0f, 0.5f,  0.75f, 0.7f, 0.4f,   1.6f, 0.75f, 0.7f, 0.0f,  0.0f,
+                    1.0f, 0.0f,  0.0f,  0.0f, 1.0f,   0.0f, 1.0f,  2.0f, 0.0f,  0.0f};
+  ASSERT_EQ(pinched_vertices(cage.topology), std::vector<int>{5});
+  for (int level : {2, 4, 8}) {
+    LimitSurfaceOptions o;
+    o.isolation_level = level;
+    o.smooth_level = level;
+    const auto surface = LimitSurface::create(cage.topology, o);
+    std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
+    surface->compute_control_points(cage.positions.data(), cp.data());
+    for (int p = 0; p < surface->ptex_face_count(); ++p) {
+      if (!surface->has_surface(p)) continue;
+      SurfaceSample s;
+      surface->evaluate(cp.data(), {p, 0.3, 0.6}, s);
+      for (double x : s.P) EXPECT_TRUE(std::isfinite(x)) << "ptex " << p << ", depth " << level;
+    }
+  }
+  const std::vector<float> skin = {0.5f, 0.2f, 0.6f, 1.0f, 0.5f, 0.3f, 0.2f, -1.0f, 0.0f};
+  auto table = std::make_shared<BindTable>(test::bind_cage(cage, skin));
+  const Deformer d(table, test::surface_of(*table));
+  std::vector<float> posed = cage.positions, out(skin.size());
+  for (size_t i = 0; i < posed.size(); ++i) posed[i] += 0.1f * float(i % 7);
+  DeformInputs in;
+  in.cage_positions = posed;
+  d.deform(in, out);
+  for (float x : out) EXPECT_TRUE(std::isfinite(x));
 }
 
 TEST(LimitSurface, PtexNeighboursAreMutual) {

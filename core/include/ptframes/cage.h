@@ -118,4 +118,12 @@ void validate_points(const float* P, size_t count, const char* what);
 /// Bounding-box diagonal of #V points (0 for none).
 double bounding_box_diagonal(const float* P, size_t vertex_count);
 
+/// The vertices some face visits twice, not one after the other (a face pinched at a vertex, as
+/// [6, 5, 0, 4, 5, 7] at 5), sorted. The limit surface makes them infinitely sharp corners: a
+/// non-manifold vertex OpenSubdiv 3.5 mistook for a crease there crashed its Gregory patches
+/// (found by fuzz_affector; later OpenSubdiv corrects that detection, which tags such vertices
+/// sharp). Faces that repeat a vertex in a row (a zero-length edge) are not pinched.
+///   topology  a topology whose faces index valid vertices (validate_topology)
+std::vector<int> pinched_vertices(const CageTopology& topology);
+
 }  // namespace ptf
