@@ -375,11 +375,17 @@ PTF_INLINE void eval_limit_mixed(const MixedLanes& m, vf u, vf v, V3& P, V3& Du,
   Dv = scale(acc_dv, m.scale);
 }
 
+/// eval_cage with each lane's own sub-quad corners.
+PTF_INLINE void eval_cage_per_lane(const float* const corners[kLanes], vf u, vf v, V3& C, V3& Cu,
+                                   V3& Cv) {
+  vf q[12];
+  for (int k = 0; k < 12; ++k) q[k] = lanes_at(corners, k);
+  bilinear(q, u, v, C, Cu, Cv);
+}
+
 /// eval_cage for a mixed group: per-lane sub-quad corners.
 PTF_INLINE void eval_cage_mixed(const MixedLanes& m, vf u, vf v, V3& C, V3& Cu, V3& Cv) {
-  vf q[12];
-  for (int k = 0; k < 12; ++k) q[k] = lanes_at(m.corners, k);
-  bilinear(q, u, v, C, Cu, Cv);
+  eval_cage_per_lane(m.corners, u, v, C, Cu, Cv);
 }
 
 /// Limit point and derivatives of a stencil group: weighted sums over its support, relative to
@@ -454,9 +460,7 @@ PTF_INLINE void eval_cage_lanes(const Layout& L, const Pose& pose, size_t slot, 
     corners[l] =
         pose.corners +
         12 * static_cast<size_t>(L.patches[L.slot_patch[slot + static_cast<size_t>(l)]].quad);
-  vf q[12];
-  for (int k = 0; k < 12; ++k) q[k] = lanes_at(corners, k);
-  bilinear(q, u, v, C, Cu, Cv);
+  eval_cage_per_lane(corners, u, v, C, Cu, Cv);
 }
 
 /// A group's cage point and derivatives, likewise (a stencil group's lanes share a ptex face, or

@@ -84,6 +84,30 @@ std::vector<float> jittered(std::vector<float> x, std::mt19937& rng, float sigma
   return x;
 }
 
+/// `count` points of limit surface s (control points cp) at uniformly random ptex locations.
+std::vector<float> random_limit_skin(const LimitSurface& s, const std::vector<double>& cp,
+                                     int count, std::mt19937& rng) {
+  std::uniform_int_distribution<int> face(0, s.ptex_face_count() - 1);
+  std::uniform_real_distribution<double> any(0.0, 1.0);
+  std::vector<float> skin;
+  for (int i = 0; i < count; ++i) append_limit_point(s, cp, {face(rng), any(rng), any(rng)}, skin);
+  return skin;
+}
+
+/// The deform of `posed` on 1, 2 and 8 threads, checked bit-identical; the one-thread result.
+std::vector<float> deform_on_every_thread_count(const Deformer& d, const std::vector<float>& posed,
+                                                const DeformInputs& in = {}) {
+  std::vector<std::vector<float>> results;
+  for (int threads : {1, 2, 8}) {
+    tbb::task_arena arena(threads);
+    arena.execute([&] { results.push_back(deform(d, posed, in)); });
+  }
+  for (size_t k = 1; k < results.size(); ++k)
+    EXPECT_EQ(std::memcmp(results[0].data(), results[k].data(), results[0].size() * 4), 0)
+        << "thread count " << (k == 1 ? 2 : 8);
+  return results[0];
+}
+
 // Rest pose: v' == v_in within 1e-5 of the bounding-box diagonal (float rounding of the frames).
 constexpr double kRestTolerance = 1e-5;
 
@@ -308,15 +332,7 @@ TEST(Deformer, OutputIsBitIdenticalAcrossThreadCounts) {
   DeformInputs in;
   in.translation_weights = tw;
   in.rotation_weights = rw;
-  std::vector<std::vector<float>> results;
-  for (int threads : {1, 2, 8}) {
-    tbb::task_arena arena(threads);
-    arena.execute([&] { results.push_back(deform(d, posed, in)); });
-  }
-  ASSERT_EQ(results.size(), 3u);
-  EXPECT_EQ(std::memcmp(results[0].data(), results[1].data(), results[0].size() * 4), 0);
-  EXPECT_EQ(std::memcmp(results[0].data(), results[2].data(), results[0].size() * 4), 0);
-  for (float x : results[0]) ASSERT_TRUE(std::isfinite(x));
+  for (float x : deform_on_every_thread_count(d, posed, in)) ASSERT_TRUE(std::isfinite(x));
 }
 
 TEST(Deformer, ConcurrentDeformsOfOneDeformerMatchSerialOnes) {
@@ -585,25 +601,14 @@ TEST(Deformer, SkinInBlocksFollowsThePosedLimitSurfaceOnEveryThreadCount) {
   std::vector<double> cp(3 * static_cast<size_t>(s->control_point_count()));
   s->compute_control_points(cage.positions.data(), cp.data());
   std::mt19937 rng(8);
-  std::uniform_int_distribution<int> face(0, s->ptex_face_count() - 1);
-  std::uniform_real_distribution<double> any(0.0, 1.0);
-  std::vector<float> skin;
-  for (int i = 0; i < 70000; ++i) {
-    append_limit_point(*s, cp, {face(rng), any(rng), any(rng)}, skin);
-  }
+  const std::vector<float> skin = random_limit_skin(*s, cp, 70000, rng);
   auto t = bind_with_limit_frames(cage, skin);
   const Deformer d(t, test::surface_of(*t));
   ASSERT_EQ(d.stats().skin_blocks, 4u) << "the test misses the blocks it is about";
   EXPECT_LT(test::max_distance(deform(d, cage.positions), skin), kRestTolerance * diag_of(cage));
   const std::vector<float> posed = jittered(cage.positions, rng, 0.1f);
-  std::vector<std::vector<float>> results;
-  for (int threads : {1, 2, 8}) {
-    tbb::task_arena arena(threads);
-    arena.execute([&] { results.push_back(deform(d, posed)); });
-  }
-  EXPECT_LT(off_posed_limit(*s, posed, *t, results[0]), 1e-5 * diag_of(cage));
-  EXPECT_EQ(std::memcmp(results[0].data(), results[1].data(), results[0].size() * 4), 0);
-  EXPECT_EQ(std::memcmp(results[0].data(), results[2].data(), results[0].size() * 4), 0);
+  EXPECT_LT(off_posed_limit(*s, posed, *t, deform_on_every_thread_count(d, posed)),
+            1e-5 * diag_of(cage));
 }
 
 // Block ends balance the work, not the vertex count (find_patches): a skin whose runs of vertices
@@ -617,16 +622,14 @@ TEST(Deformer, BlocksOfASkinPartlyOutOfReachKeepEveryVertex) {
   std::vector<double> cp(3 * static_cast<size_t>(s->control_point_count()));
   s->compute_control_points(cage.positions.data(), cp.data());
   std::mt19937 rng(5);
-  std::uniform_int_distribution<int> face(0, s->ptex_face_count() - 1);
-  std::uniform_real_distribution<double> any(0.0, 1.0);
-  std::vector<float> skin;
-  std::vector<char> far;
-  for (int i = 0; i < 40000; ++i) {
-    append_limit_point(*s, cp, {face(rng), any(rng), any(rng)}, skin);
-    far.push_back((i / 1000) % 3 == 0);
-    if (far.back())
-      for (size_t c = skin.size() - 3; c < skin.size(); ++c) skin[c] = skin[c] * 5.0f + 40.0f;
+  std::vector<float> skin = random_limit_skin(*s, cp, 40000, rng);
+  std::vector<char> far(skin.size() / 3);
+  for (size_t i = 0; i < far.size(); ++i) {
+    far[i] = (i / 1000) % 3 == 0;
+    if (far[i])
+      for (size_t c = 3 * i; c < 3 * i + 3; ++c) skin[c] = skin[c] * 5.0f + 40.0f;
   }
+  std::uniform_real_distribution<double> any(0.0, 1.0);
   // Painted weights: fractional rotations take the scalar path (deferred slots) in both ways.
   std::vector<float> tw(far.size()), rw(far.size());
   for (size_t i = 0; i < far.size(); ++i) tw[i] = float(any(rng)), rw[i] = float(any(rng));
@@ -642,19 +645,13 @@ TEST(Deformer, BlocksOfASkinPartlyOutOfReachKeepEveryVertex) {
   EXPECT_EQ(d.stats().bound_vertices, skin.size() / 3 - far_count);
   EXPECT_LT(test::max_distance(deform(d, cage.positions), skin), kRestTolerance * diag_of(cage));
   const std::vector<float> posed = jittered(cage.positions, rng, 0.1f);
-  std::vector<std::vector<float>> results;
-  for (int threads : {1, 2, 8}) {
-    tbb::task_arena arena(threads);
-    arena.execute([&] { results.push_back(deform(d, posed)); });
-  }
-  EXPECT_EQ(std::memcmp(results[0].data(), results[1].data(), results[0].size() * 4), 0);
-  EXPECT_EQ(std::memcmp(results[0].data(), results[2].data(), results[0].size() * 4), 0);
+  const std::vector<float> out1 = deform_on_every_thread_count(d, posed);
   size_t moved = 0;
   for (size_t i = 0; i < far.size(); ++i) {
     if (far[i]) {
-      for (int c = 0; c < 3; ++c) EXPECT_EQ(results[1][3 * i + c], skin[3 * i + c]) << i;
+      for (int c = 0; c < 3; ++c) EXPECT_EQ(out1[3 * i + c], skin[3 * i + c]) << i;
     } else {
-      moved += results[1][3 * i] != skin[3 * i] || results[1][3 * i + 2] != skin[3 * i + 2];
+      moved += out1[3 * i] != skin[3 * i] || out1[3 * i + 2] != skin[3 * i + 2];
     }
   }
   EXPECT_GT(moved, (far.size() - far_count) / 2) << "the bound vertices follow the pose";
