@@ -16,6 +16,7 @@ set(PTF_CORE_SOURCES
   ${PTF_CORE_DIR}/src/deformer_layout.cpp
   ${PTF_CORE_DIR}/src/deformer_scalar.cpp
   ${PTF_CORE_DIR}/src/error.cpp
+  ${PTF_CORE_DIR}/src/exact_patch.cpp
   ${PTF_CORE_DIR}/src/frame.cpp
   ${PTF_CORE_DIR}/src/limit_projection.cpp
   ${PTF_CORE_DIR}/src/limit_surface.cpp

@@ -257,17 +257,15 @@ void DeformerState::build_stencil_weights() {
         for (int k = 0; k < pi.ncv; ++k) sc.points.index(cvs[k]);
         continue;
       }
-      double wP[20], wDu[20], wDv[20];
-      S.patches->EvaluateBasis(pi.handle, double(site.u), double(site.v), wP, wDu, wDv);
-      const double corr =
-          LimitSurfaceImpl::derivative_correction(S.patches->GetPatchParam(pi.handle));
+      double wP[kMaxExactPoints], wDu[kMaxExactPoints], wDv[kMaxExactPoints];
+      S.basis(pi.handle, double(site.u), double(site.v), wP, wDu, wDv);
       for (int k = 0; k < pi.ncv; ++k) {
         const size_t q = static_cast<size_t>(sc.points.index(cvs[k]));
         if (sc.W.size() < (q + 1) * kRow) sc.W.resize((q + 1) * kRow, 0.0);
         double* wq = &sc.W[q * kRow + static_cast<size_t>(l)];
         wq[0] += wP[k];
-        wq[kL] += wDu[k] * corr;
-        wq[2 * kL] += wDv[k] * corr;
+        wq[kL] += wDu[k];
+        wq[2 * kL] += wDv[k];
       }
     }
     for (size_t q = 0; q < sc.points.vertices.size(); ++q) {
@@ -633,7 +631,7 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
         quad_ptex.push_back(l.ptex_face);
       }
       pi.quad = quad;
-      pi.ncv = pt.GetPatchArrayDescriptor(h.arrayIndex).GetNumControlVertices();
+      pi.ncv = surface_impl(*surface).patch_points(h).count;
       slot = static_cast<int>(patches.size());
       patches.push_back(pi);
       patch_vertices.push_back(0);
@@ -645,7 +643,6 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
 }
 
 ControlStencils DeformerState::number_points() {
-  const Far::PatchTable& pt = *surface_impl(*surface).patches;
   std::vector<int> cv_slot(static_cast<size_t>(surface->control_point_count()), -1);
   // The patches' points, numbered compactly (shared between the patches of a block: each block
   // computes its own, in the task that deforms it), and their stencils.
@@ -655,7 +652,7 @@ ControlStencils DeformerState::number_points() {
     for (size_t p = block_patch_begin[b]; p < block_patch_begin[b + 1]; ++p) {
       PatchInfo& pi = patches[p];
       pi.compact_offset = static_cast<int>(patch_cvs.size());
-      const Far::ConstIndexArray cvs = pt.GetPatchVertices(pi.handle);
+      const int* cvs = surface_impl(*surface).patch_points(pi.handle).index;
       for (int k = 0; k < pi.ncv; ++k) {
         int& compact = cv_slot[cvs[k]];
         if (compact < 0) {

@@ -117,7 +117,7 @@ inline void rest_rule_verdict(const DeformerState& m, const VertexSite& site, in
   plane = rules::rotation_from_derivatives(Du, Dv, R, kRestMinSin2);
   conditioned = false;
   if (!plane) return;
-  double wDu[20], wDv[20], x[20 * 3];
+  double wDu[kMaxExactPoints], wDv[kMaxExactPoints], x[kMaxExactPoints * 3];
   int count = 16;
   if (slot >= 0) {
     const PatchInfo& pi = m.patches[at.patch];
@@ -147,9 +147,7 @@ inline void rest_rule_verdict(const DeformerState& m, const VertexSite& site, in
 void DeformerState::exact_basis(const VertexSite& site, const CageState& st, ExactBasis& b) const {
   const PatchInfo& pi = patches[site.patch];
   const LimitSurfaceImpl& impl = surface_impl(*surface);
-  impl.patches->EvaluateBasis(pi.handle, double(site.u), double(site.v), b.wP, b.wDu, b.wDv);
-  b.count = impl.patches->GetPatchArrayDescriptor(pi.handle.arrayIndex).GetNumControlVertices();
-  b.corr = LimitSurfaceImpl::derivative_correction(impl.patches->GetPatchParam(pi.handle));
+  b.count = impl.basis(pi.handle, double(site.u), double(site.v), b.wP, b.wDu, b.wDv);
   const int* cvs = &patch_cvs[static_cast<size_t>(pi.compact_offset)];
   for (int k = 0; k < b.count; ++k) {
     double* x = b.x + 3 * static_cast<size_t>(k);

@@ -64,7 +64,8 @@ struct PatchInfo {
   int compact_offset = 0;   ///< into DeformerState::patch_cvs
   bool pose_points = true;  ///< its points are computed every pose (else its vertices are in
                             ///< stencil groups)
-  int ncv = 0;              ///< control vertices of the patch (16 regular, 20 Gregory)
+  int ncv = 0;              ///< control points of the patch (16 regular, 20 Gregory, 2N + 8
+                            ///< exact near a valence-N vertex)
   bool regular = false;     ///< bicubic B-spline (16 CVs): the specialised path
   uint8_t boundary = 0;     ///< PatchParam boundary mask (phantom rows folded into the basis)
   float u0 = 0, v0 = 0;     ///< patch origin in ptex parameters
@@ -376,13 +377,12 @@ struct DeformerState {
     b.evaluate(P, Du, Dv);
   }
 
-  /// A site's limit basis on its patch, in double: weights of the position and first derivatives
-  /// over the patch's points, the points on cage state `st`, and the ptex derivative correction.
+  /// A site's limit basis on its patch, in double: weights of the position and its ptex
+  /// derivatives over the patch's points (LimitSurfaceImpl::basis), the points on cage state `st`.
   struct ExactBasis {
-    double wP[20], wDu[20], wDv[20];
-    double x[20 * 3];  ///< #count by 3 patch points
+    double wP[kMaxExactPoints], wDu[kMaxExactPoints], wDv[kMaxExactPoints];
+    double x[kMaxExactPoints * 3];  ///< #count by 3 patch points
     int count = 0;
-    double corr = 1;  ///< Du = corr sum wDu x
 
     /// Position and first derivatives: summed in double, then rounded to float.
     void evaluate(float P[3], float Du[3], float Dv[3]) const {
@@ -395,8 +395,8 @@ struct DeformerState {
         }
       for (int c = 0; c < 3; ++c) {
         P[c] = float(p[c]);
-        Du[c] = float(du[c] * corr);
-        Dv[c] = float(dv[c] * corr);
+        Du[c] = float(du[c]);
+        Dv[c] = float(dv[c]);
       }
     }
   };

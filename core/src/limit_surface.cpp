@@ -273,6 +273,305 @@ int sharp_level(const CageTopology& t, const LimitSurfaceOptions& options) {
   return std::max(options.isolation_level, std::min(10, static_cast<int>(std::ceil(s))));
 }
 
+/// How deep smooth extraordinary vertices are isolated when all of them are evaluated exactly:
+/// level 2 separates every two of them (a triangle's centre from its corners), so that each
+/// Gregory end cap there has one extraordinary corner, which exact_patch.h evaluates.
+constexpr int kExactIsolation = 2;
+
+/// Whether every smooth irregular feature of a cage (what OpenSubdiv isolates only to the
+/// secondary level) is likely a smooth interior extraordinary vertex that exact_patch.h
+/// evaluates: no hole, no infinitely sharp tag or pinched vertex (inf-sharp irregular features),
+/// no irregular boundary vertex (on a boundary, only regular creases of two faces and, where the
+/// rule makes them sharp, corners of one; OpenSubdiv also stops isolating the smooth corners of
+/// the edge-only rule at the secondary level), no non-manifold edge, valences and face sizes at
+/// most kMaxExactValence. The build checks the Gregory patches themselves afterwards.
+bool smooth_features_exact(const CageTopology& t) {
+  if (!t.holes.empty() || !pinched_vertices(t).empty()) return false;
+  constexpr float kInfinitelySharp = 10.0f;  // Sdc::Crease::SHARPNESS_INFINITE
+  for (const EdgeSharpness& e : t.edge_sharpness)
+    if (e.sharpness >= kInfinitelySharp) return false;
+  for (const VertexSharpness& c : t.vertex_sharpness)
+    if (c.sharpness >= kInfinitelySharp) return false;
+  std::vector<uint64_t> edges;
+  edges.reserve(t.face_vertices.size());
+  std::vector<int> faces_at(static_cast<size_t>(t.vertex_count), 0);
+  size_t offset = 0;
+  for (const int n : t.face_sizes) {
+    if (n > kMaxExactValence) return false;
+    for (int k = 0; k < n; ++k) {
+      const uint64_t a = static_cast<uint32_t>(t.face_vertices[offset + static_cast<size_t>(k)]);
+      const uint64_t b =
+          static_cast<uint32_t>(t.face_vertices[offset + static_cast<size_t>((k + 1) % n)]);
+      edges.push_back(std::min(a, b) << 32 | std::max(a, b));
+      ++faces_at[static_cast<size_t>(a)];
+    }
+    offset += static_cast<size_t>(n);
+  }
+  std::sort(edges.begin(), edges.end());
+  std::vector<int> boundary_edges(static_cast<size_t>(t.vertex_count), 0);
+  for (size_t i = 0; i < edges.size();) {
+    size_t j = i;
+    while (j < edges.size() && edges[j] == edges[i]) ++j;
+    if (j - i > 2) return false;
+    if (j - i == 1) {
+      ++boundary_edges[static_cast<size_t>(edges[i] >> 32)];
+      ++boundary_edges[static_cast<size_t>(edges[i] & 0xffffffffu)];
+    }
+    i = j;
+  }
+  for (size_t v = 0; v < faces_at.size(); ++v) {
+    // On a boundary: a regular crease (two faces), or a corner where the rule makes it sharp.
+    const bool corner = faces_at[v] == 1 && t.boundary == BoundaryInterpolation::EdgeAndCorner;
+    if (boundary_edges[v] != 0 &&
+        (t.boundary == BoundaryInterpolation::None || (faces_at[v] != 2 && !corner)))
+      return false;
+    if (faces_at[v] > kMaxExactValence) return false;
+  }
+  return true;
+}
+
+/// Position of v in a face's vertices, or -1.
+int position_in(Far::ConstIndexArray fv, int v) {
+  for (int i = 0; i < fv.size(); ++i)
+    if (fv[i] == v) return i;
+  return -1;
+}
+
+/// The child face of `face` (level `level`) holding vertices a and b of level + 1, or -1.
+int child_face_with(const Far::TopologyRefiner& R, int level, int face, int a, int b) {
+  const Far::TopologyLevel& child = R.GetLevel(level + 1);
+  for (const Far::Index cf : R.GetLevel(level).GetFaceChildFaces(face)) {
+    if (cf < 0) continue;
+    const Far::ConstIndexArray fv = child.GetFaceVertices(cf);
+    if (position_in(fv, a) >= 0 && position_in(fv, b) >= 0) return cf;
+  }
+  return -1;
+}
+
+/// The face of the refined level a patch covers and its corners in the patch's order ((0,0),
+/// (1,0), (1,1), (0,1)), found by descending from the patch's ptex face through the quadrants its
+/// parameter names; false where a vertex on the way was not refined.
+bool patch_face(const Far::TopologyRefiner& R, const LimitSurfaceImpl& m,
+                const Far::PatchParam& param, int& level, int& face, int V[4]) {
+  const int ptex = param.GetFaceId();
+  const int f = m.ptex_to_face[static_cast<size_t>(ptex)];
+  const Far::TopologyLevel& L0 = R.GetLevel(0);
+  const Far::ConstIndexArray fv = L0.GetFaceVertices(f);
+  const int n = fv.size();
+  level = 0;
+  face = f;
+  if (n == 4) {
+    for (int k = 0; k < 4; ++k) V[k] = fv[k];
+  } else {
+    if (R.GetMaxLevel() < 1) return false;
+    const int k = m.ptex_sub[static_cast<size_t>(ptex)];
+    const int a = fv[k], b = fv[(k + 1) % n], p = fv[(k + n - 1) % n];
+    const Far::Index ab = L0.FindEdge(a, b), pa = L0.FindEdge(p, a);
+    if (ab < 0 || pa < 0) return false;
+    V[0] = L0.GetVertexChildVertex(a);
+    V[1] = L0.GetEdgeChildVertex(ab);
+    V[2] = L0.GetFaceChildVertex(f);
+    V[3] = L0.GetEdgeChildVertex(pa);
+    face = child_face_with(R, 0, f, V[0], V[2]);
+    level = 1;
+  }
+  const int below = param.GetDepth() - level;
+  for (int j = 1; j <= below; ++j) {
+    if (face < 0 || level + 1 > R.GetMaxLevel()) return false;
+    for (int g = 0; g < 4; ++g)
+      if (V[g] < 0) return false;
+    const int ub = (param.GetU() >> (below - j)) & 1, vb = (param.GetV() >> (below - j)) & 1;
+    const Far::TopologyLevel& L = R.GetLevel(level);
+    // The 3x3 lattice of the face's children: corners, edge midpoints, centre.
+    int lattice[3][3];  // [y][x]
+    const int corner_at[4][2] = {{0, 0}, {2, 0}, {2, 2}, {0, 2}};
+    for (int g = 0; g < 4; ++g) {
+      lattice[corner_at[g][1]][corner_at[g][0]] = L.GetVertexChildVertex(V[g]);
+      const Far::Index e = L.FindEdge(V[g], V[(g + 1) % 4]);
+      if (e < 0) return false;
+      const int mx = (corner_at[g][0] + corner_at[(g + 1) % 4][0]) / 2;
+      const int my = (corner_at[g][1] + corner_at[(g + 1) % 4][1]) / 2;
+      lattice[my][mx] = L.GetEdgeChildVertex(e);
+    }
+    lattice[1][1] = L.GetFaceChildVertex(face);
+    const int next[4] = {lattice[vb][ub], lattice[vb][ub + 1], lattice[vb + 1][ub + 1],
+                         lattice[vb + 1][ub]};
+    for (int g = 0; g < 4; ++g) V[g] = next[g];
+    if (V[0] < 0 || V[2] < 0) return false;
+    face = child_face_with(R, level, face, V[0], V[2]);
+    ++level;
+  }
+  return face >= 0 && V[0] >= 0 && V[1] >= 0 && V[2] >= 0 && V[3] >= 0;
+}
+
+/// The ring (exact_patch.h order, vertex indices of `level`) of a face with corners V (patch
+/// order) when exactly one corner is extraordinary, interior and smooth and nothing in the ring
+/// is creased, a boundary or a hole; false otherwise.
+bool gather_ring(const Far::TopologyLevel& L, int face, const int V[4], int& corner, int& valence,
+                 std::vector<int>& ring) {
+  auto regular = [&](int v) {
+    return !L.IsVertexBoundary(v) && !L.IsVertexNonManifold(v) && L.GetVertexFaces(v).size() == 4 &&
+           L.GetVertexEdges(v).size() == 4;
+  };
+  corner = -1;
+  for (int g = 0; g < 4; ++g)
+    if (!regular(V[g])) {
+      if (corner >= 0) return false;
+      corner = g;
+    }
+  if (corner < 0) return false;
+  const int c = V[corner];
+  if (L.IsVertexBoundary(c) || L.IsVertexNonManifold(c)) return false;
+  const int N = L.GetVertexFaces(c).size();
+  if (N < 3 || N > kMaxExactValence || L.GetVertexEdges(c).size() != N) return false;
+  // The face (c, e_i, f_i, e_{i+1}) that follows the one ending at e_i, in winding order.
+  auto cyclic = [&](int f, std::initializer_list<int> vs) {
+    const Far::ConstIndexArray fv = L.GetFaceVertices(f);
+    if (fv.size() != 4) return false;
+    const int p = position_in(fv, *vs.begin());
+    if (p < 0) return false;
+    int k = 0;
+    for (const int v : vs)
+      if (fv[(p + k++) % 4] != v) return false;
+    return true;
+  };
+  const Far::ConstIndexArray fv0 = L.GetFaceVertices(face);
+  if (fv0.size() != 4) return false;
+  const int p0 = position_in(fv0, c);
+  if (p0 < 0) return false;
+  std::vector<int> e(static_cast<size_t>(N) + 1), f(static_cast<size_t>(N)),
+      faces(static_cast<size_t>(N));
+  e[0] = fv0[(p0 + 1) % 4], f[0] = fv0[(p0 + 2) % 4], e[1] = fv0[(p0 + 3) % 4];
+  // The corners must be the face's in its winding order, the patch's (0,0)..(0,1) being that.
+  if (e[0] != V[(corner + 1) % 4] || f[0] != V[(corner + 2) % 4] || e[1] != V[(corner + 3) % 4])
+    return false;
+  faces[0] = face;
+  for (int i = 1; i < N; ++i) {
+    int found = -1;
+    for (const Far::Index g : L.GetVertexFaces(c)) {
+      const Far::ConstIndexArray fv = L.GetFaceVertices(g);
+      const int p = position_in(fv, c);
+      if (fv.size() == 4 && g != faces[static_cast<size_t>(i - 1)] && p >= 0 &&
+          fv[(p + 1) % 4] == e[static_cast<size_t>(i)]) {
+        found = g;
+        f[static_cast<size_t>(i)] = fv[(p + 2) % 4];
+        e[static_cast<size_t>(i) + 1] = fv[(p + 3) % 4];
+        break;
+      }
+    }
+    if (found < 0) return false;
+    faces[static_cast<size_t>(i)] = found;
+  }
+  if (e[static_cast<size_t>(N)] != e[0]) return false;
+  // The five faces completing the 3x3 block around the quad, and the points they add.
+  auto face_with = [&](int around, int a, int b, int not_face) {
+    for (const Far::Index g : L.GetVertexFaces(around)) {
+      const Far::ConstIndexArray fv = L.GetFaceVertices(g);
+      if (g != not_face && fv.size() == 4 && position_in(fv, a) >= 0 && position_in(fv, b) >= 0)
+        return static_cast<int>(g);
+    }
+    return -1;
+  };
+  auto opposite = [&](int g, int v) {
+    const Far::ConstIndexArray fv = L.GetFaceVertices(g);
+    return fv[(position_in(fv, v) + 2) % 4];
+  };
+  const int fl = f[static_cast<size_t>(N - 1)];
+  int o[7];
+  const int A = face_with(e[0], fl, e[0], faces[static_cast<size_t>(N - 1)]);
+  if (A < 0) return false;
+  o[0] = opposite(A, e[0]), o[1] = opposite(A, fl);
+  const int B = face_with(e[0], f[0], e[0], face);
+  if (B < 0) return false;
+  o[2] = opposite(B, e[0]);
+  const int C = face_with(f[0], o[2], f[0], B);
+  if (C < 0) return false;
+  o[3] = opposite(C, f[0]), o[4] = opposite(C, o[2]);
+  const int D = face_with(f[0], e[1], f[0], face);
+  if (D < 0) return false;
+  o[5] = opposite(D, f[0]);
+  const int E = face_with(e[1], f[1], e[1], faces[1]);
+  if (E < 0) return false;
+  o[6] = opposite(E, e[1]);
+  if (!cyclic(A, {fl, o[0], o[1], e[0]}) || !cyclic(B, {e[0], o[1], o[2], f[0]}) ||
+      !cyclic(C, {f[0], o[2], o[3], o[4]}) || !cyclic(D, {e[1], f[0], o[4], o[5]}) ||
+      !cyclic(E, {f[1], e[1], o[5], o[6]}))
+    return false;
+  // Smooth rules only: the vertices whose vertex points a step computes, the edges whose edge
+  // points it computes, no hole among the faces.
+  for (const int v : {c, e[0], f[0], e[1]})
+    if (L.GetVertexSharpness(v) != 0.0f || L.GetVertexRule(v) != Sdc::Crease::RULE_SMOOTH)
+      return false;
+  auto smooth_edge = [&](int a, int b) {
+    const Far::Index ed = L.FindEdge(a, b);
+    return ed >= 0 && L.GetEdgeSharpness(ed) == 0.0f && !L.IsEdgeBoundary(ed) &&
+           !L.IsEdgeNonManifold(ed);
+  };
+  for (int i = 0; i < N; ++i)
+    if (!smooth_edge(c, e[static_cast<size_t>(i)])) return false;
+  const int edges[][2] = {{fl, e[0]},   {e[0], f[0]}, {f[0], e[1]}, {e[1], f[1]}, {e[0], o[1]},
+                          {f[0], o[2]}, {f[0], o[4]}, {e[1], o[5]}, {e[0], fl},   {e[1], c}};
+  for (const auto& ed : edges)
+    if (!smooth_edge(ed[0], ed[1])) return false;
+  for (const int g : faces)
+    if (L.IsFaceHole(g)) return false;
+  for (const int g : {A, B, C, D, E})
+    if (L.IsFaceHole(g)) return false;
+  ring.clear();
+  ring.push_back(c);
+  ring.insert(ring.end(), e.begin(), e.end() - 1);
+  ring.insert(ring.end(), f.begin(), f.end());
+  ring.insert(ring.end(), o, o + 7);
+  std::vector<int> sorted = ring;
+  std::sort(sorted.begin(), sorted.end());
+  if (std::adjacent_find(sorted.begin(), sorted.end()) != sorted.end()) return false;
+  valence = N;
+  return true;
+}
+
+/// Marks the surface's Gregory patches that are evaluated exactly and gathers their rings.
+/// Returns whether every Gregory patch shallower than `min_depth` is one.
+bool find_exact_patches(LimitSurfaceImpl& m, const Far::TopologyRefiner& R, int min_depth) {
+  const Far::PatchTable& pt = *m.patches;
+  std::vector<int> level_first(static_cast<size_t>(R.GetNumLevels()), 0);
+  for (int l = 1; l < R.GetNumLevels(); ++l)
+    level_first[static_cast<size_t>(l)] =
+        level_first[static_cast<size_t>(l - 1)] + R.GetLevel(l - 1).GetNumVertices();
+  m.exact_of_patch.assign(static_cast<size_t>(pt.GetNumPatchesTotal()), -1);
+  m.exact_patches.clear();
+  m.exact_points.clear();
+  m.ring_steps.clear();
+  m.max_patch_points = 20;
+  bool all = true;
+  std::vector<int> ring;
+  int global = 0;
+  for (int a = 0; a < pt.GetNumPatchArrays(); ++a) {
+    const bool gregory =
+        pt.GetPatchArrayDescriptor(a).GetType() == Far::PatchDescriptor::GREGORY_BASIS;
+    for (int j = 0; j < pt.GetNumPatches(a); ++j, ++global) {
+      if (!gregory) continue;
+      const Far::PatchParam param = pt.GetPatchParam(a, j);
+      int level = 0, face = -1, V[4], corner = -1, N = 0;
+      if (!patch_face(R, m, param, level, face, V) ||
+          !gather_ring(R.GetLevel(level), face, V, corner, N, ring)) {
+        if (param.GetDepth() < min_depth) all = false;
+        continue;
+      }
+      if (m.ring_steps.size() <= static_cast<size_t>(N)) m.ring_steps.resize(size_t(N) + 1);
+      if (m.ring_steps[static_cast<size_t>(N)].valence == 0)
+        m.ring_steps[static_cast<size_t>(N)] = RingSubdivision::make(N);
+      m.exact_of_patch[static_cast<size_t>(global)] = static_cast<int>(m.exact_patches.size());
+      m.exact_patches.push_back({N, corner, static_cast<int>(m.exact_points.size())});
+      for (const int v : ring)
+        m.exact_points.push_back(level_first[static_cast<size_t>(level)] + v);
+      m.max_patch_points = std::max(m.max_patch_points, 2 * N + 8);
+    }
+  }
+  return all;
+}
+
+bool build_patches(LimitSurfaceImpl& m, int smooth_level);
+
 /// Builds the surface of a validated topology.
 std::shared_ptr<const LimitSurface> build(const CageTopology& topology,
                                           const LimitSurfaceOptions& options) {
@@ -281,7 +580,24 @@ std::shared_ptr<const LimitSurface> build(const CageTopology& topology,
   LimitSurfaceImpl& m = *surface;
   m.topology = topology;
   m.options = options;
+  // Smooth interior extraordinary vertices are evaluated exactly (exact_patch.h): a cage whose
+  // smooth irregular features are all such is isolated around them only as deep as separates
+  // them. Built again at the smooth level should one of its shallow end caps not qualify.
+  const bool shallow = options.smooth_level > kExactIsolation && !has_dart(topology) &&
+                       smooth_features_exact(topology);
+  if (!build_patches(m, shallow ? kExactIsolation : options.smooth_level) && shallow)
+    build_patches(m, options.smooth_level);
+  return surface;
+}
 
+/// The patches, masks and ptex tables of m's topology with smooth extraordinary vertices isolated
+/// to `smooth_level`, and the patches evaluated exactly; false when some Gregory patch shallower
+/// than m.options.smooth_level is not one of those (only then is the surface less accurate than
+/// the options ask).
+bool build_patches(LimitSurfaceImpl& m, int smooth_level) {
+  const CageTopology& topology = m.topology;
+  const LimitSurfaceOptions& options = m.options;
+  m.smooth_isolation = smooth_level;
   std::vector<int> crease_pairs, corner_ids;
   std::vector<float> crease_weights, corner_weights;
   std::unique_ptr<Far::TopologyRefiner> refiner =
@@ -299,7 +615,7 @@ std::shared_ptr<const LimitSurface> build(const CageTopology& topology,
   popt.generateVaryingTables = false;
   popt.generateVaryingLocalPoints = false;
   Far::TopologyRefiner::AdaptiveOptions aopt = popt.GetRefineAdaptiveOptions();
-  aopt.SetSecondaryLevel(has_dart(topology) ? sharp : options.smooth_level);
+  aopt.SetSecondaryLevel(has_dart(topology) ? sharp : smooth_level);
   refiner->RefineAdaptive(aopt);
   // The patch table and the subdivision masks only read the refiner: built side by side (the
   // factory is serial).
@@ -347,7 +663,7 @@ std::shared_ptr<const LimitSurface> build(const CageTopology& topology,
   for (size_t p = 0; p < m.ptex_to_face.size(); ++p)
     for (int& q : m.ptex_adjacent[p])
       if (q >= 0 && !m.ptex_surface[static_cast<size_t>(q)]) q = -1;
-  return surface;
+  return find_exact_patches(m, *refiner, options.smooth_level);
 }
 }  // namespace
 
@@ -555,6 +871,44 @@ bool LimitSurfaceImpl::regular_grid(const double* cp, int p, int n, double* out)
   return true;
 }
 
+namespace {
+/// The parameters of an exact patch's corner quad (exact_patch.h: s toward the next corner in
+/// winding order, t toward the previous one) at ptex location (u, v).
+void corner_params(int corner, const Far::PatchParam& param, double u, double v, double& s,
+                   double& t) {
+  param.Normalize(u, v);
+  u = std::clamp(u, 0.0, 1.0), v = std::clamp(v, 0.0, 1.0);
+  s = corner == 0 ? u : corner == 1 ? v : corner == 2 ? 1 - u : 1 - v;
+  t = corner == 0 ? v : corner == 1 ? 1 - u : corner == 2 ? 1 - v : u;
+}
+/// Derivatives in ptex parameters (value, then d/du, d/dv, d2/du2, d2/dudv, d2/dv2) from the
+/// corner quad's (value, d/ds, d/dt, d2/ds2, d2/dsdt, d2/dt2), k ptex parameter per patch one.
+void patch_derivatives(int corner, double k, const double d[6], bool second, double out[6]) {
+  out[0] = d[0];
+  switch (corner) {
+    case 0:
+      out[1] = d[1], out[2] = d[2];
+      break;
+    case 1:
+      out[1] = -d[2], out[2] = d[1];
+      break;
+    case 2:
+      out[1] = -d[1], out[2] = -d[2];
+      break;
+    default:
+      out[1] = d[2], out[2] = -d[1];
+      break;
+  }
+  out[1] *= k, out[2] *= k;
+  if (!second) return;
+  // s and t swap roles on corners 1 and 3 (the mixed derivative changes sign there).
+  const bool swapped = corner == 1 || corner == 3;
+  out[3] = (swapped ? d[5] : d[3]) * k * k;
+  out[5] = (swapped ? d[3] : d[5]) * k * k;
+  out[4] = (swapped ? -d[4] : d[4]) * k * k;
+}
+}  // namespace
+
 void LimitSurface::evaluate(const double* cp, const SurfaceLocation& at, SurfaceSample& out,
                             bool second) const {
   const LimitSurfaceImpl& m = surface_impl(*this);
@@ -569,15 +923,43 @@ void LimitSurface::evaluate(const double* cp, const SurfaceLocation& at, Surface
                               out);
     return;
   }
+  const int x = m.exact_of_patch[static_cast<size_t>(h.patchIndex)];
+  if (x >= 0) {
+    // Exact near a smooth extraordinary vertex: its ring subdivided forward (exact_patch.h).
+    const LimitSurfaceImpl::ExactPatch& e = m.exact_patches[static_cast<size_t>(x)];
+    const int n = 2 * e.valence + 8;
+    double R[3 * kMaxExactPoints];
+    const int* ring = &m.exact_points[static_cast<size_t>(e.ring)];
+    for (int i = 0; i < n; ++i)
+      for (int c = 0; c < 3; ++c)
+        R[3 * i + c] = cp[3 * static_cast<size_t>(ring[i]) + static_cast<size_t>(c)];
+    const Far::PatchParam param = m.patches->GetPatchParam(h);
+    double s, t, q[6][3];
+    corner_params(e.corner, param, u, v, s, t);
+    exact_corner_evaluate(m.ring_steps[static_cast<size_t>(e.valence)], s, t, R, q, second);
+    const double k = 1.0 / param.GetParamFraction();
+    for (int c = 0; c < 3; ++c) {
+      const double d[6] = {q[0][c],
+                           q[1][c],
+                           q[2][c],
+                           second ? q[3][c] : 0.0,
+                           second ? q[4][c] : 0.0,
+                           second ? q[5][c] : 0.0};
+      double p[6];
+      patch_derivatives(e.corner, k, d, second, p);
+      out.P[c] = p[0], out.Du[c] = p[1], out.Dv[c] = p[2];
+      if (second) out.Duu[c] = p[3], out.Duv[c] = p[4], out.Dvv[c] = p[5];
+    }
+    return;
+  }
   double wP[20], wDu[20], wDv[20], wDuu[20], wDuv[20], wDvv[20];
-  m.patches->EvaluateBasis(h, u, v, wP, wDu, wDv, second ? wDuu : nullptr, second ? wDuv : nullptr,
-                           second ? wDvv : nullptr);
-  const Far::ConstIndexArray cvs = m.patches->GetPatchVertices(h);
-  const double s1 = LimitSurfaceImpl::derivative_correction(m.patches->GetPatchParam(h));
+  const int n = m.basis(h, u, v, wP, wDu, wDv, second ? wDuu : nullptr, second ? wDuv : nullptr,
+                        second ? wDvv : nullptr);
+  const LimitSurfaceImpl::PatchPoints points = m.patch_points(h);
   for (int c = 0; c < 3; ++c) {
     double P = 0, Du = 0, Dv = 0, Duu = 0, Duv = 0, Dvv = 0;
-    for (int i = 0; i < cvs.size(); ++i) {
-      const double x = cp[3 * cvs[i] + c];
+    for (int i = 0; i < n; ++i) {
+      const double x = cp[3 * static_cast<size_t>(points.index[i]) + static_cast<size_t>(c)];
       P += wP[i] * x;
       Du += wDu[i] * x;
       Dv += wDv[i] * x;
@@ -588,14 +970,62 @@ void LimitSurface::evaluate(const double* cp, const SurfaceLocation& at, Surface
       }
     }
     out.P[c] = P;
-    out.Du[c] = Du * s1;
-    out.Dv[c] = Dv * s1;
+    out.Du[c] = Du;
+    out.Dv[c] = Dv;
     if (second) {
-      out.Duu[c] = Duu * s1 * s1;
-      out.Duv[c] = Duv * s1 * s1;
-      out.Dvv[c] = Dvv * s1 * s1;
+      out.Duu[c] = Duu;
+      out.Duv[c] = Duv;
+      out.Dvv[c] = Dvv;
     }
   }
+}
+
+LimitSurfaceImpl::PatchPoints LimitSurfaceImpl::patch_points(
+    const Far::PatchTable::PatchHandle& h) const {
+  const int x = exact_of_patch[static_cast<size_t>(h.patchIndex)];
+  if (x >= 0) {
+    const ExactPatch& e = exact_patches[static_cast<size_t>(x)];
+    return {&exact_points[static_cast<size_t>(e.ring)], 2 * e.valence + 8};
+  }
+  const Far::ConstIndexArray cvs = patches->GetPatchVertices(h);
+  return {&cvs[0], cvs.size()};
+}
+
+int LimitSurfaceImpl::basis(const Far::PatchTable::PatchHandle& h, double u, double v, double* wP,
+                            double* wDu, double* wDv, double* wDuu, double* wDuv,
+                            double* wDvv) const {
+  const Far::PatchParam param = patches->GetPatchParam(h);
+  const bool second = wDuu != nullptr && wDuv != nullptr && wDvv != nullptr;
+  const int x = exact_of_patch[static_cast<size_t>(h.patchIndex)];
+  if (x < 0) {
+    patches->EvaluateBasis(h, u, v, wP, wDu, wDv, second ? wDuu : nullptr, second ? wDuv : nullptr,
+                           second ? wDvv : nullptr);
+    const int n = patches->GetPatchArrayDescriptor(h.arrayIndex).GetNumControlVertices();
+    const double c = derivative_correction(param);
+    if (c != 1.0)
+      for (int i = 0; i < n; ++i) {
+        wDu[i] *= c, wDv[i] *= c;
+        if (second) wDuu[i] *= c * c, wDuv[i] *= c * c, wDvv[i] *= c * c;
+      }
+    return n;
+  }
+  const ExactPatch& e = exact_patches[static_cast<size_t>(x)];
+  const int n = 2 * e.valence + 8;
+  double s, t;
+  corner_params(e.corner, param, u, v, s, t);
+  double w[6][kMaxExactPoints];
+  exact_corner_basis(ring_steps[static_cast<size_t>(e.valence)], s, t, w[0], w[1], w[2],
+                     second ? w[3] : nullptr, second ? w[4] : nullptr, second ? w[5] : nullptr);
+  const double k = 1.0 / param.GetParamFraction();
+  for (int i = 0; i < n; ++i) {
+    wP[i] = w[0][i];
+    const double d[6] = {w[0][i], w[1][i], w[2][i], w[3][i], w[4][i], w[5][i]};
+    double p[6];
+    patch_derivatives(e.corner, k, d, second, p);
+    wDu[i] = p[1], wDv[i] = p[2];
+    if (second) wDuu[i] = p[3], wDuv[i] = p[4], wDvv[i] = p[5];
+  }
+  return n;
 }
 
 void LimitSurface::cage_quad_corners(const float* P, int p, double q[4][3]) const {

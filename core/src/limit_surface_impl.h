@@ -11,6 +11,7 @@
 #include <mutex>
 #include <vector>
 
+#include "exact_patch.h"
 #include "ptframes/limit_surface.h"
 
 namespace ptf {
@@ -108,6 +109,39 @@ struct LimitSurfaceImpl final : LimitSurface {
   std::vector<std::array<int, 4>> ptex_adjacent;  ///< #ptex neighbour across edges 0..3, -1: none
                                                   ///< (or no surface there)
   std::vector<char> ptex_surface;  ///< #ptex whether the ptex face has patches (not a hole)
+
+  /// Patches evaluated exactly (exact_patch.h) instead of OpenSubdiv's Gregory end cap: those of
+  /// a quad with one smooth interior extraordinary corner of valence at most kMaxExactValence
+  /// and no crease, boundary or hole in its ring.
+  struct ExactPatch {
+    int valence = 0;
+    int corner = 0;  ///< the extraordinary corner: 0..3 for the patch's (0,0), (1,0), (1,1), (0,1)
+    int ring = 0;    ///< offset of its 2N + 8 control points in exact_points (exact_patch.h order)
+  };
+  std::vector<int> exact_of_patch;  ///< #patches (PatchHandle::patchIndex): into exact_patches,
+                                    ///< -1 for OpenSubdiv's own patch
+  std::vector<ExactPatch> exact_patches;
+  std::vector<int> exact_points;
+  std::vector<RingSubdivision> ring_steps;  ///< by valence (valence 0 where no corner has it)
+  int max_patch_points = 20;                ///< the most points a patch has (20: Gregory)
+  /// The depth smooth extraordinary vertices were isolated to: options.smooth_level, or 2 when
+  /// all of them are evaluated exactly (limit_surface.cpp).
+  int smooth_isolation = 0;
+
+  /// The control points a patch is evaluated from: an exact patch's ring, else OpenSubdiv's
+  /// patch vertices.
+  struct PatchPoints {
+    const int* index;
+    int count;
+  };
+  PatchPoints patch_points(const Far::PatchTable::PatchHandle& h) const;
+  /// The basis of patch h at ptex location (u, v): weights over patch_points(h) of the position
+  /// and its derivatives in the ptex face's parameters (n-gon sub-quads corrected, see
+  /// derivative_correction), the second ones when their pointers are not null. Returns the number
+  /// of points (at most max_patch_points).
+  int basis(const Far::PatchTable::PatchHandle& h, double u, double v, double* wP, double* wDu,
+            double* wDv, double* wDuu = nullptr, double* wDuv = nullptr,
+            double* wDvv = nullptr) const;
 
   /// Patch containing (u,v) of ptex face p; never null for a validated cage.
   const Far::PatchTable::PatchHandle& find_patch(int p, double u, double v) const;

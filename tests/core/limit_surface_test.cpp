@@ -4,12 +4,14 @@
 
 #include <gtest/gtest.h>
 #include <opensubdiv/far/patchTableFactory.h>
+#include <opensubdiv/far/primvarRefiner.h>
 #include <opensubdiv/far/stencilTableFactory.h>
 #include <opensubdiv/far/topologyDescriptor.h>
 #include <tbb/global_control.h>
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <memory>
 #include <thread>
 
@@ -79,6 +81,116 @@ TEST(LimitSurface, ShallowSmoothIsolationStaysClose) {
   // The documented accuracy of smooth_level 4 (limit_surface.h): within 3e-3 of the diagonal.
   EXPECT_LT(max_deviation_from_bfr(test::fan(9), 8, {8, 4}), 3e-3);
   EXPECT_LT(max_deviation_from_bfr(test::grid(4, 3), 6, {8, 4}), 3e-3);
+}
+
+// Smooth interior extraordinary vertices are evaluated exactly (exact_patch.h), so the closed
+// cages below are isolated around them only to depth 2. On the level-6 lattice of every ptex
+// face's four corner quarters-of-quarters (the exact patches' domains, Gregory end caps at that
+// depth) the surface passes through the exact limit points of a uniform refinement (OpenSubdiv's
+// limit masks, an independent path): within 1e-12 of the diagonal, where depth-2 Gregory patches
+// miss them by up to 1e-3. Valences 3 (cube, triangle centres), 5 (pyramid apex, pentagon centre)
+// and 16 (the UV sphere's poles).
+TEST(LimitSurface, ExactAtSmoothExtraordinaryVertices) {
+  for (const Cage& cage : {test::cube(), test::pentagon_pyramid(), test::uv_sphere(16, 6)}) {
+    const auto surface = LimitSurface::create(cage.topology);
+    const LimitSurfaceImpl& impl = surface_impl(*surface);
+    EXPECT_EQ(impl.smooth_isolation, 2);
+    EXPECT_FALSE(impl.exact_patches.empty());
+    std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
+    surface->compute_control_points(cage.positions.data(), cp.data());
+
+    std::unique_ptr<Far::TopologyRefiner> refiner = test::reference_refiner(cage.topology);
+    constexpr int kLevel = 6;
+    Far::TopologyRefiner::UniformOptions uniform(kLevel);
+    uniform.fullTopologyInLastLevel = true;
+    refiner->RefineUniform(uniform);
+    struct Point3 {
+      double p[3];
+      void Clear() { p[0] = p[1] = p[2] = 0; }
+      void AddWithWeight(const Point3& o, double w) {
+        for (int c = 0; c < 3; ++c) p[c] += w * o.p[c];
+      }
+    };
+    std::vector<Point3> cur(static_cast<size_t>(cage.topology.vertex_count)), next;
+    for (size_t v = 0; v < cur.size(); ++v)
+      for (int c = 0; c < 3; ++c) cur[v].p[c] = cage.positions[3 * v + static_cast<size_t>(c)];
+    Far::PrimvarRefinerReal<double> primvar(*refiner);
+    for (int l = 1; l <= kLevel; ++l) {
+      next.resize(static_cast<size_t>(refiner->GetLevel(l).GetNumVertices()));
+      primvar.Interpolate(l, cur, next);
+      cur.swap(next);
+    }
+    std::vector<Point3> limit(cur.size());
+    primvar.Limit(cur, limit);
+    std::sort(limit.begin(), limit.end(),
+              [](const Point3& a, const Point3& b) { return a.p[0] < b.p[0]; });
+    const double diag = bounding_box_diagonal(cage.positions.data(), cage.positions.size() / 3);
+    const double window = 1e-9 * diag;
+    auto nearest = [&](const double x[3]) {
+      auto it = std::lower_bound(limit.begin(), limit.end(), x[0] - window,
+                                 [](const Point3& a, double v) { return a.p[0] < v; });
+      double best = std::numeric_limits<double>::infinity();
+      for (; it != limit.end() && it->p[0] <= x[0] + window; ++it)
+        best = std::min(best, std::hypot(it->p[0] - x[0], it->p[1] - x[1], it->p[2] - x[2]));
+      return best;
+    };
+    // Lattice points of level 6 in a ptex face: a quad's spacing 2^-6, an n-gon sub-face's 2^-5.
+    double worst = 0;
+    for (int p = 0; p < surface->ptex_face_count(); ++p) {
+      const int f = surface->face_of_ptex(p);
+      const int steps = cage.topology.face_sizes[static_cast<size_t>(f)] == 4 ? 64 : 32;
+      for (int corner = 0; corner < 4; ++corner)
+        for (int j = 0; j <= steps / 16; ++j)
+          for (int i = 0; i <= steps / 16; ++i) {
+            const double a = double(i) / steps, b = double(j) / steps;
+            const double u = corner == 1 || corner == 2 ? 1 - a : a;
+            const double v = corner >= 2 ? 1 - b : b;
+            SurfaceSample s;
+            surface->evaluate(cp.data(), {p, u, v}, s);
+            worst = std::max(worst, nearest(s.P) / diag);
+          }
+    }
+    EXPECT_LT(worst, 1e-12) << cage.topology.face_count() << " faces";
+  }
+}
+
+// Derivatives on the exact patches against central differences of positions, at points 2^-3 to
+// 2^-12 from an extraordinary vertex (one to ten ring steps), in all four corners of each ptex
+// face: tolerance 1e-5 relative to the derivative's size (central differences with h = 1e-4 of
+// the distance to the vertex).
+TEST(LimitSurface, ExactPatchDerivativesMatchFiniteDifferences) {
+  for (const Cage& cage : {test::cube(), test::pentagon_pyramid(), test::uv_sphere(16, 6)}) {
+    const auto surface = LimitSurface::create(cage.topology);
+    std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
+    surface->compute_control_points(cage.positions.data(), cp.data());
+    for (int p = 0; p < surface->ptex_face_count(); ++p)
+      for (int corner = 0; corner < 4; ++corner)
+        for (const double d : {0.13, 0.011, 3e-4}) {
+          const double a = d, b = 0.6 * d;
+          const double u = corner == 1 || corner == 2 ? 1 - a : a;
+          const double v = corner >= 2 ? 1 - b : b;
+          const double h = 1e-4 * d;
+          SurfaceSample s, up, um, vp, vm;
+          surface->evaluate(cp.data(), {p, u, v}, s, true);
+          surface->evaluate(cp.data(), {p, u + h, v}, up, true);
+          surface->evaluate(cp.data(), {p, u - h, v}, um, true);
+          surface->evaluate(cp.data(), {p, u, v + h}, vp, true);
+          surface->evaluate(cp.data(), {p, u, v - h}, vm, true);
+          const double size_u = std::hypot(s.Du[0], s.Du[1], s.Du[2]);
+          const double size_v = std::hypot(s.Dv[0], s.Dv[1], s.Dv[2]);
+          const double size_uu = std::hypot(s.Duu[0], s.Duu[1], s.Duu[2]) + size_u;
+          for (int c = 0; c < 3; ++c) {
+            EXPECT_NEAR((up.P[c] - um.P[c]) / (2 * h), s.Du[c], 1e-5 * size_u)
+                << "ptex " << p << " corner " << corner << " at " << d;
+            EXPECT_NEAR((vp.P[c] - vm.P[c]) / (2 * h), s.Dv[c], 1e-5 * size_v)
+                << "ptex " << p << " corner " << corner << " at " << d;
+            EXPECT_NEAR((up.Du[c] - um.Du[c]) / (2 * h), s.Duu[c], 1e-4 * size_uu / d)
+                << "ptex " << p << " corner " << corner << " at " << d;
+            EXPECT_NEAR((vp.Du[c] - vm.Du[c]) / (2 * h), s.Duv[c], 1e-4 * size_uu / d)
+                << "ptex " << p << " corner " << corner << " at " << d;
+          }
+        }
+  }
 }
 
 TEST(LimitSurface, DerivativesMatchFiniteDifferences) {
@@ -321,8 +433,10 @@ TEST(LimitSurface, ConcurrentCreatesOfOneTopologyShareOneSurface) {
 
 /// Control points from OpenSubdiv's own stencil pipeline (StencilTableFactory factorized over all
 /// levels, then AppendLocalPointStencilTable), which ptframes replaced with a faster one: the
-/// refiner and patch table are rebuilt here with the options limit_surface.cpp documents.
-std::vector<double> control_points_by_osd_stencils(const Cage& c, LimitSurfaceOptions o) {
+/// refiner and patch table are rebuilt here with the options limit_surface.cpp documents, smooth
+/// extraordinary vertices isolated to `smooth` (the surface's own depth for them).
+std::vector<double> control_points_by_osd_stencils(const Cage& c, LimitSurfaceOptions o,
+                                                   int smooth) {
   std::unique_ptr<Far::TopologyRefiner> refiner = test::reference_refiner(c.topology);
   // Semi-sharp features deeper than the option isolate to ceil(sharpness), at most 10.
   float sharpest = 0;
@@ -344,7 +458,7 @@ std::vector<double> control_points_by_osd_stencils(const Cage& c, LimitSurfaceOp
   popt.useSingleCreasePatch = false;
   popt.SetPatchPrecision<double>();
   Far::TopologyRefiner::AdaptiveOptions aopt = popt.GetRefineAdaptiveOptions();
-  aopt.SetSecondaryLevel(dart ? sharp : o.smooth_level);
+  aopt.SetSecondaryLevel(dart ? sharp : smooth);
   refiner->RefineAdaptive(aopt);
   std::unique_ptr<Far::PatchTable> patches(Far::PatchTableFactory::Create(*refiner, popt));
   Far::StencilTableFactoryReal<double>::Options sopt;
@@ -401,7 +515,8 @@ TEST(LimitSurface, ControlPointsMatchOpenSubdivStencilTables) {
     auto surface = LimitSurface::create(cage.topology, options);
     std::vector<double> ours(3 * static_cast<size_t>(surface->control_point_count()));
     surface->compute_control_points(cage.positions.data(), ours.data());
-    const std::vector<double> theirs = control_points_by_osd_stencils(cage, options);
+    const std::vector<double> theirs =
+        control_points_by_osd_stencils(cage, options, surface_impl(*surface).smooth_isolation);
     ASSERT_EQ(ours.size(), theirs.size());
     const double tol =
         1e-12 * bounding_box_diagonal(cage.positions.data(), cage.positions.size() / 3);

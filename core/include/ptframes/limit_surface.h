@@ -4,7 +4,8 @@
 // next vertex and v toward the previous one, (1,1) at the face centre.
 //
 // A LimitSurface is built once per cage topology (OpenSubdiv Far adaptive patches, creases honoured
-// up to their sharpness, Gregory end caps at extraordinary vertices) and is immutable; evaluation
+// up to their sharpness, exact evaluation around smooth interior extraordinary vertices and
+// Gregory end caps at the other ones) and is immutable; evaluation
 // is stateless over caller buffers of control points, so posed cages need no rebuild. It is the
 // input of everything downstream, as in OpenSubdiv: LimitSurface::create, then ptf::bind
 // (bind_table.h), then a Deformer of the table and the same surface (deformer.h).
@@ -24,15 +25,23 @@ struct LimitSurfaceOptions {
   /// ceil(s) (up to 10) whatever this says (OpenSubdiv's catmark_gregory_test7, creases of 9:
   /// 4.8e-5 of the diagonal off at 8).
   int isolation_level = 8;
-  /// Isolation depth of smooth extraordinary vertices (1..isolation_level), where Gregory patches
-  /// represent the limit surface. Against depth 10 (bounding-box diagonals, cube / valence-9 fan /
-  /// all-triangle torus): at 8, within 1e-6 farther than 0.01 of a face from an extraordinary
-  /// vertex and 1e-5 / 3e-4 / 1.4e-4 inside the last 2^-8 of it; at 4, 4.5e-4 / 3.5e-3 / 1.9e-3.
-  /// Lower depths make binding cages with many extraordinary vertices cheaper (time and memory
-  /// of OpenSubdiv's refinement and stencils grow about linearly with the depth). A cage with a
-  /// dart (a vertex ending a single infinitely sharp edge) is isolated to 10 everywhere:
-  /// OpenSubdiv isolates darts at this level, and their limit point needs the depth
-  /// (catmark_inf_crease1: 1.7e-5 of the diagonal off at 8, 6e-6 at 9).
+  /// Isolation depth of smooth extraordinary vertices (1..isolation_level) where Gregory patches
+  /// represent the limit surface. Since the surface is evaluated exactly around every smooth
+  /// interior extraordinary vertex of valence up to 64 whose ring has no crease, boundary or hole
+  /// (Stam's setting: subdividing its ring, src/exact_patch.h), this depth only matters for the
+  /// others: extraordinary vertices on a boundary, the edge-only rule's corners of one face,
+  /// infinitely sharp irregular features, valences above 64. A cage with none of those (closed
+  /// meshes such as Blender's UV sphere and Suzanne, OpenSubdiv's pawn) is isolated around its
+  /// extraordinary vertices only to depth 2, which separates them (a triangle's centre from its
+  /// corners), and the limit surface there is exact (1e-12 of the diagonal against OpenSubdiv's
+  /// limit masks). Gregory patches against Bfr at depth 10 (bounding-box diagonals, the boundary
+  /// extraordinary vertices of an open fan of triangles): at 8, within 1e-6 farther than 0.01 of
+  /// a face from such a vertex and 5e-4 inside the last 2^-8 of it; at 4, 3e-3.
+  /// Lower depths make binding cages with many such vertices cheaper (time and memory of
+  /// OpenSubdiv's refinement and stencils grow about linearly with the depth). A cage with a dart
+  /// (a vertex ending a single infinitely sharp edge) is isolated to 10 everywhere: OpenSubdiv
+  /// isolates darts at this level, and their limit point needs the depth (catmark_inf_crease1:
+  /// 1.7e-5 of the diagonal off at 8, 6e-6 at 9).
   int smooth_level = 8;
 
   /// Checks the settings: 1 <= smooth_level <= isolation_level <= 10; throws

@@ -1,0 +1,328 @@
+// Exact limit evaluation near a smooth interior extraordinary vertex (exact_patch.h).
+#include "exact_patch.h"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstddef>
+
+#include "make_error.h"
+#include "scalar_rules.h"
+
+namespace ptf {
+
+namespace {
+/// Steps after which a point is taken to be c itself (nearer than 2^-64: the surface then lies
+/// within 0.66^64 = 3e-12 of c's limit point, the slowest contraction being a valence-64 ring's).
+constexpr int kMaxSteps = 64;
+}  // namespace
+
+int ring_lattice_point(int N, int i, int j) {
+  // Row j of the lattice, column i (see exact_patch.h: c's child at (1,1), e_0's side along i).
+  const int rows[5][5] = {
+      {-1, N, 2 * N, 2 * N + 1, 2 * N + 8},
+      {3, 0, 1, 2 * N + 2, 2 * N + 9},
+      {N + 2, 2, N + 1, 2 * N + 3, 2 * N + 10},
+      {2 * N + 7, 2 * N + 6, 2 * N + 5, 2 * N + 4, 2 * N + 11},
+      {2 * N + 16, 2 * N + 15, 2 * N + 14, 2 * N + 13, 2 * N + 12},
+  };
+  return rows[j][i];
+}
+
+namespace {
+void fill_weights_at_c(RingSubdivision& S);
+}  // namespace
+
+RingSubdivision RingSubdivision::make(int N) {
+  if (N < 3 || N > kMaxExactValence)
+    throw make_error(ErrorCode::OutOfRange, "valence ", N, " has no exact ring subdivision");
+  const int D = 2 * N + 8;
+  using Row = std::vector<double>;
+  auto unit = [&](int i) {
+    Row r(static_cast<size_t>(D), 0.0);
+    r[static_cast<size_t>(i)] = 1.0;
+    return r;
+  };
+  auto add = [](Row& to, const Row& r, double w) {
+    for (size_t i = 0; i < to.size(); ++i) to[i] += w * r[i];
+  };
+  auto face_point = [&](int a, int b, int c, int d) {
+    Row r(static_cast<size_t>(D), 0.0);
+    for (int i : {a, b, c, d}) r[static_cast<size_t>(i)] += 0.25;
+    return r;
+  };
+  // Catmull-Clark's smooth rules: an edge point is the mean of its ends and its faces' points, a
+  // vertex of valence n moves to (n-2)/n of itself plus 1/n^2 of its neighbours and face points.
+  auto edge_point = [&](int a, int b, const Row& F1, const Row& F2) {
+    Row r = unit(a);
+    add(r, unit(b), 1.0);
+    add(r, F1, 1.0);
+    add(r, F2, 1.0);
+    for (double& x : r) x *= 0.25;
+    return r;
+  };
+  auto vertex_point = [&](int v, const std::vector<int>& neighbours,
+                          const std::vector<const Row*>& faces) {
+    const double n = static_cast<double>(neighbours.size());
+    Row r = unit(v);
+    for (double& x : r) x *= (n - 2) / n;
+    for (int u : neighbours) r[static_cast<size_t>(u)] += 1.0 / (n * n);
+    for (const Row* F : faces) add(r, *F, 1.0 / (n * n));
+    return r;
+  };
+  auto e = [&](int i) { return 1 + (i % N + N) % N; };
+  auto f = [&](int i) { return N + 1 + (i % N + N) % N; };
+  auto o = [&](int i) { return 2 * N + 1 + i; };
+  std::vector<Row> F(static_cast<size_t>(N));
+  for (int i = 0; i < N; ++i) F[static_cast<size_t>(i)] = face_point(0, e(i), f(i), e(i + 1));
+  const Row FA = face_point(f(N - 1), o(0), o(1), e(0));
+  const Row FB = face_point(e(0), o(1), o(2), f(0));
+  const Row FC = face_point(f(0), o(2), o(3), o(4));
+  const Row FD = face_point(e(1), f(0), o(4), o(5));
+  const Row FE = face_point(f(1), e(1), o(5), o(6));
+  const Row& F0 = F[0];
+  const Row& F1 = F[1];
+  const Row& Flast = F[static_cast<size_t>(N - 1)];
+
+  std::vector<Row> rows(static_cast<size_t>(2 * N + 17));
+  {
+    std::vector<int> nb;
+    std::vector<const Row*> faces;
+    for (int i = 0; i < N; ++i) nb.push_back(e(i)), faces.push_back(&F[static_cast<size_t>(i)]);
+    rows[0] = vertex_point(0, nb, faces);
+  }
+  for (int i = 0; i < N; ++i) {
+    rows[static_cast<size_t>(e(i))] =
+        edge_point(0, e(i), F[static_cast<size_t>((i + N - 1) % N)], F[static_cast<size_t>(i)]);
+    rows[static_cast<size_t>(f(i))] = F[static_cast<size_t>(i)];
+  }
+  rows[static_cast<size_t>(o(0))] = edge_point(f(N - 1), e(0), Flast, FA);
+  rows[static_cast<size_t>(o(1))] =
+      vertex_point(e(0), {0, f(N - 1), o(1), f(0)}, {&Flast, &F0, &FB, &FA});
+  rows[static_cast<size_t>(o(2))] = edge_point(e(0), f(0), F0, FB);
+  rows[static_cast<size_t>(o(3))] =
+      vertex_point(f(0), {e(0), o(2), o(4), e(1)}, {&F0, &FB, &FC, &FD});
+  rows[static_cast<size_t>(o(4))] = edge_point(f(0), e(1), F0, FD);
+  rows[static_cast<size_t>(o(5))] = vertex_point(e(1), {f(0), o(5), f(1), 0}, {&F0, &FD, &FE, &F1});
+  rows[static_cast<size_t>(o(6))] = edge_point(e(1), f(1), F1, FE);
+  // The lattice's last column and row, (4, 0) .. (4, 4) .. (0, 4).
+  const size_t extra = static_cast<size_t>(D);
+  rows[extra + 0] = FA;
+  rows[extra + 1] = edge_point(e(0), o(1), FA, FB);
+  rows[extra + 2] = FB;
+  rows[extra + 3] = edge_point(f(0), o(2), FB, FC);
+  rows[extra + 4] = FC;
+  rows[extra + 5] = edge_point(f(0), o(4), FC, FD);
+  rows[extra + 6] = FD;
+  rows[extra + 7] = edge_point(e(1), o(5), FD, FE);
+  rows[extra + 8] = FE;
+
+  RingSubdivision S;
+  S.valence = N;
+  S.begin.push_back(0);
+  for (const Row& r : rows) {
+    for (int i = 0; i < D; ++i)
+      if (r[static_cast<size_t>(i)] != 0.0) {
+        S.source.push_back(i);
+        S.weight.push_back(r[static_cast<size_t>(i)]);
+      }
+    S.begin.push_back(static_cast<int>(S.source.size()));
+  }
+  fill_weights_at_c(S);
+  return S;
+}
+
+namespace {
+
+/// Where a point (s, t) of the quad lies: after k steps, in the quarter whose 4x4 lattice starts
+/// at (i0, j0) of the next step, at that quarter's (a, b); at_c when it is c itself (nearer than
+/// 2^-kMaxSteps), then k = kMaxSteps.
+struct Descent {
+  int k = 0;
+  int i0 = 1, j0 = 1;
+  double a = 0, b = 0;
+  bool at_c = false;
+};
+
+Descent descend(double s, double t) {
+  Descent d;
+  s = std::clamp(s, 0.0, 1.0);
+  t = std::clamp(t, 0.0, 1.0);
+  while (std::max(s, t) < 0.5 && d.k < kMaxSteps) s *= 2, t *= 2, ++d.k;
+  if (s >= 0.5 && t < 0.5) {
+    d.i0 = 1, d.j0 = 0, d.a = 2 * s - 1, d.b = 2 * t;
+  } else if (s >= 0.5) {
+    d.i0 = 1, d.j0 = 1, d.a = 2 * s - 1, d.b = 2 * t - 1;
+  } else if (t >= 0.5) {
+    d.i0 = 0, d.j0 = 1, d.a = 2 * s, d.b = 2 * t - 1;
+  } else {
+    d.at_c = true;
+  }
+  return d;
+}
+
+/// Steps after which derivatives stay well conditioned. A step contracts the ring toward c by
+/// the subdominant eigenvalue lambda of Catmull-Clark's subdivision matrix, and the derivatives
+/// are differences of the contracted points: after k steps, rounding of 1e-16 of the ring's size
+/// becomes 1e-16 / lambda^k of theirs. k is kept to lambda^k >= 1e-6 (valence 3: 15 steps, 4:
+/// 19, 64: 32); nearer c, the derivatives are those at that depth (their plane converges to the
+/// tangent plane; their size has no limit at c).
+int derivative_steps(int N) {
+  const double a = 2 * M_PI / N;
+  const double lambda = (5 + std::cos(a) + std::cos(a / 2) * std::sqrt(2 * (9 + std::cos(a)))) / 16;
+  return static_cast<int>(std::floor(std::log(1e-6) / std::log(lambda)));
+}
+
+/// The 16 B-spline weights of the descent's quarter, per value: P, Ds, Dt, then Dss, Dst, Dtt.
+void quarter_weights(const Descent& d, double w[6][16]) {
+  double Bs[4], Ds[4], DDs[4], Bt[4], Dt[4], DDt[4];
+  rules::bspline_basis(d.a, false, false, Bs, Ds, DDs);
+  rules::bspline_basis(d.b, false, false, Bt, Dt, DDt);
+  for (int jj = 0; jj < 4; ++jj)
+    for (int ii = 0; ii < 4; ++ii) {
+      const int q = 4 * jj + ii;
+      w[0][q] = Bs[ii] * Bt[jj], w[1][q] = Ds[ii] * Bt[jj], w[2][q] = Bs[ii] * Dt[jj];
+      w[3][q] = DDs[ii] * Bt[jj], w[4][q] = Ds[ii] * Dt[jj], w[5][q] = Bs[ii] * DDt[jj];
+    }
+}
+
+/// Weights over the ring of values [first, last) of quarter_weights at a descent (derivatives
+/// scaled to the quad's parameters), into out[value][point].
+void carry_back(const RingSubdivision& S, const Descent& d, int first, int last,
+                double out[6][kMaxExactPoints]) {
+  const int N = S.valence, D = 2 * N + 8;
+  double w[6][16];
+  quarter_weights(d, w);
+  // Per point of the current level, 6 values: the quarter's weights, then carried back through
+  // the steps (each step's transpose applied to them).
+  std::array<double, size_t{6} * (kMaxExactPoints + 9)> buffer_a, buffer_b;
+  double* cur = buffer_a.data();
+  double* prev = buffer_b.data();
+  const size_t points = static_cast<size_t>(D);
+  std::fill(cur, cur + 6 * (points + 9), 0.0);
+  for (int q = 0; q < 16; ++q) {
+    double* r = &cur[6 * static_cast<size_t>(ring_lattice_point(N, d.i0 + q % 4, d.j0 + q / 4))];
+    for (int c = first; c < last; ++c) r[c] += w[c][q];
+  }
+  int rows = 2 * N + 17;
+  for (int step = 0; step <= d.k; ++step) {
+    std::fill(prev, prev + 6 * points, 0.0);
+    for (int row = 0; row < rows; ++row) {
+      const double* r = &cur[6 * static_cast<size_t>(row)];
+      bool any = false;
+      for (int c = first; c < last; ++c) any |= r[c] != 0.0;
+      if (!any) continue;
+      for (int e = S.begin[static_cast<size_t>(row)]; e < S.begin[static_cast<size_t>(row) + 1];
+           ++e) {
+        double* p = &prev[6 * static_cast<size_t>(S.source[static_cast<size_t>(e)])];
+        const double x = S.weight[static_cast<size_t>(e)];
+        for (int c = first; c < last; ++c) p[c] += x * r[c];
+      }
+    }
+    std::swap(cur, prev);
+    rows = D;
+  }
+  const double d1 = std::ldexp(1.0, d.k + 1);
+  const double scale[6] = {1, d1, d1, d1 * d1, d1 * d1, d1 * d1};
+  for (int i = 0; i < D; ++i)
+    for (int c = first; c < last; ++c) out[c][i] = cur[6 * static_cast<size_t>(i) + c] * scale[c];
+}
+
+/// Values [first, last) of quarter_weights at a descent applied to ring points R (#2N+8 by 3):
+/// the ring subdivided forward, then the quarter's 16 points.
+void carry_forward(const RingSubdivision& S, const Descent& d, const double* R, int first, int last,
+                   double out[6][3]) {
+  const int N = S.valence, D = 2 * N + 8;
+  std::array<double, size_t{3} * kMaxExactPoints> buffer_a, buffer_b;
+  double* cur = buffer_a.data();
+  double* next = buffer_b.data();
+  std::copy(R, R + 3 * static_cast<size_t>(D), cur);
+  auto row_point = [&](int row, double x[3]) {
+    x[0] = x[1] = x[2] = 0;
+    for (int e = S.begin[static_cast<size_t>(row)]; e < S.begin[static_cast<size_t>(row) + 1];
+         ++e) {
+      const double* p = &cur[3 * static_cast<size_t>(S.source[static_cast<size_t>(e)])];
+      const double w = S.weight[static_cast<size_t>(e)];
+      x[0] += w * p[0], x[1] += w * p[1], x[2] += w * p[2];
+    }
+  };
+  for (int step = 0; step < d.k; ++step) {
+    for (int row = 0; row < D; ++row) row_point(row, &next[3 * static_cast<size_t>(row)]);
+    std::swap(cur, next);
+  }
+  double w[6][16];
+  quarter_weights(d, w);
+  for (int c = first; c < last; ++c) out[c][0] = out[c][1] = out[c][2] = 0;
+  for (int q = 0; q < 16; ++q) {
+    double x[3];
+    row_point(ring_lattice_point(N, d.i0 + q % 4, d.j0 + q / 4), x);
+    for (int c = first; c < last; ++c)
+      for (int j = 0; j < 3; ++j) out[c][j] += w[c][q] * x[j];
+  }
+  const double d1 = std::ldexp(1.0, d.k + 1);
+  const double scale[6] = {1, d1, d1, d1 * d1, d1 * d1, d1 * d1};
+  for (int c = first; c < last; ++c)
+    for (int j = 0; j < 3; ++j) out[c][j] *= scale[c];
+}
+
+/// c's limit point's weight on ring point i: (N^2 c + 4 sum e_i + sum f_i) / (N (N + 5)).
+double limit_point_weight(int N, int i) {
+  return i == 0 ? double(N) / (N + 5) : i <= 2 * N ? (i <= N ? 4.0 : 1.0) / (N * (N + 5.0)) : 0.0;
+}
+
+/// RingSubdivision::at_c: c's limit point, and the derivatives at the conditioned depth.
+void fill_weights_at_c(RingSubdivision& S) {
+  const int N = S.valence, D = 2 * N + 8;
+  Descent conditioned;
+  conditioned.k = derivative_steps(N);
+  double out[6][kMaxExactPoints];
+  carry_back(S, conditioned, 1, 6, out);
+  for (int i = 0; i < D; ++i) out[0][i] = limit_point_weight(N, i);
+  S.at_c.resize(6 * static_cast<size_t>(D));
+  for (int c = 0; c < 6; ++c)
+    std::copy(out[c], out[c] + D, S.at_c.begin() + static_cast<ptrdiff_t>(c) * D);
+}
+
+}  // namespace
+
+void exact_corner_basis(const RingSubdivision& S, double s, double t, double* wP, double* wDs,
+                        double* wDt, double* wDss, double* wDst, double* wDtt) {
+  const int N = S.valence, D = 2 * N + 8;
+  const int values = wDss && wDst && wDtt ? 6 : 3;
+  double out[6][kMaxExactPoints];
+  const Descent d = descend(s, t);
+  const int steps = derivative_steps(N);
+  if (d.k <= steps) {
+    carry_back(S, d, 0, values, out);
+  } else {
+    // Near c: the position where it is, the derivatives where they are still conditioned.
+    for (int c = 0; c < values; ++c)
+      std::copy(&S.at_c[static_cast<size_t>(c) * static_cast<size_t>(D)],
+                &S.at_c[static_cast<size_t>(c + 1) * static_cast<size_t>(D)], out[c]);
+    if (!d.at_c) carry_back(S, d, 0, 1, out);
+  }
+  double* dst[6] = {wP, wDs, wDt, wDss, wDst, wDtt};
+  for (int c = 0; c < values; ++c) std::copy(out[c], out[c] + D, dst[c]);
+}
+
+void exact_corner_evaluate(const RingSubdivision& S, double s, double t, const double* R,
+                           double out[6][3], bool second) {
+  const int N = S.valence, D = 2 * N + 8;
+  const int values = second ? 6 : 3;
+  const Descent d = descend(s, t);
+  const int steps = derivative_steps(N);
+  if (d.k <= steps) {
+    carry_forward(S, d, R, 0, values, out);
+    return;
+  }
+  // Near c (as exact_corner_basis): the weights at c, then the position where it is.
+  for (int c = 0; c < values; ++c) {
+    out[c][0] = out[c][1] = out[c][2] = 0;
+    const double* w = &S.at_c[static_cast<size_t>(c) * static_cast<size_t>(D)];
+    for (int i = 0; i < D; ++i)
+      for (int j = 0; j < 3; ++j) out[c][j] += w[i] * R[3 * i + j];
+  }
+  if (!d.at_c) carry_forward(S, d, R, 0, 1, out);
+}
+
+}  // namespace ptf
