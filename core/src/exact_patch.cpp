@@ -21,7 +21,7 @@ int ring_lattice_point(int N, int i, int j) {
   // Row j of the lattice, column i (see exact_patch.h: c's child at (1,1), e_0's side along i).
   const int rows[5][5] = {
       {-1, N, 2 * N, 2 * N + 1, 2 * N + 8},
-      {3, 0, 1, 2 * N + 2, 2 * N + 9},
+      {1 + 2 % N, 0, 1, 2 * N + 2, 2 * N + 9},
       {N + 2, 2, N + 1, 2 * N + 3, 2 * N + 10},
       {2 * N + 7, 2 * N + 6, 2 * N + 5, 2 * N + 4, 2 * N + 11},
       {2 * N + 16, 2 * N + 15, 2 * N + 14, 2 * N + 13, 2 * N + 12},
@@ -34,7 +34,7 @@ void fill_weights_at_c(RingSubdivision& S);
 }  // namespace
 
 RingSubdivision RingSubdivision::make(int N) {
-  if (N < 3 || N > kMaxExactValence)
+  if (N < 2 || N > kMaxExactValence)
     throw make_error(ErrorCode::OutOfRange, "valence ", N, " has no exact ring subdivision");
   const int D = 2 * N + 8;
   using Row = std::vector<double>;
@@ -265,19 +265,18 @@ void carry_forward(const RingSubdivision& S, const Descent& d, const double* R, 
     for (int j = 0; j < 3; ++j) out[c][j] *= scale[c];
 }
 
-/// c's limit point's weight on ring point i: (N^2 c + 4 sum e_i + sum f_i) / (N (N + 5)).
-double limit_point_weight(int N, int i) {
-  return i == 0 ? double(N) / (N + 5) : i <= 2 * N ? (i <= N ? 4.0 : 1.0) / (N * (N + 5.0)) : 0.0;
-}
-
-/// RingSubdivision::at_c: c's limit point, and the derivatives at the conditioned depth.
+/// RingSubdivision::at_c: c's limit point (the position after kMaxSteps steps, which the closed
+/// form (N^2 c + 4 sum e_i + sum f_i) / (N (N + 5)) gives for N >= 3 to rounding, and which is
+/// also right for valence 2), and the derivatives at the conditioned depth.
 void fill_weights_at_c(RingSubdivision& S) {
-  const int N = S.valence, D = 2 * N + 8;
+  const int D = 2 * S.valence + 8;
   Descent conditioned;
-  conditioned.k = derivative_steps(N);
+  conditioned.k = derivative_steps(S.valence);
   double out[6][kMaxExactPoints];
   carry_back(S, conditioned, 1, 6, out);
-  for (int i = 0; i < D; ++i) out[0][i] = limit_point_weight(N, i);
+  Descent deepest;
+  deepest.k = kMaxSteps;
+  carry_back(S, deepest, 0, 1, out);
   S.at_c.resize(6 * static_cast<size_t>(D));
   for (int c = 0; c < 6; ++c)
     std::copy(out[c], out[c] + D, S.at_c.begin() + static_cast<ptrdiff_t>(c) * D);
@@ -323,6 +322,35 @@ void exact_corner_evaluate(const RingSubdivision& S, double s, double t, const d
       for (int j = 0; j < 3; ++j) out[c][j] += w[i] * R[3 * i + j];
   }
   if (!d.at_c) carry_forward(S, d, R, 0, 1, out);
+}
+
+void exact_corner_evaluate_stepped(const RingSubdivision& S, double s, double t, const double* L,
+                                   double out[6][3], bool second) {
+  const int values = second ? 6 : 3;
+  s = std::clamp(s, 0.0, 1.0);
+  t = std::clamp(t, 0.0, 1.0);
+  if (std::max(s, t) < 0.5) {
+    // The corner quarter: the stepped ring at twice the parameters, its derivatives per the
+    // quad's parameters.
+    exact_corner_evaluate(S, 2 * s, 2 * t, L, out, second);
+    const double scale[6] = {1, 2, 2, 4, 4, 4};
+    for (int c = 1; c < values; ++c)
+      for (int j = 0; j < 3; ++j) out[c][j] *= scale[c];
+    return;
+  }
+  const Descent d = descend(s, t);  // k = 0: one of the three regular quarters
+  double w[6][16];
+  quarter_weights(d, w);
+  for (int c = 0; c < values; ++c) out[c][0] = out[c][1] = out[c][2] = 0;
+  for (int q = 0; q < 16; ++q) {
+    const double* x =
+        &L[3 * static_cast<size_t>(ring_lattice_point(S.valence, d.i0 + q % 4, d.j0 + q / 4))];
+    for (int c = 0; c < values; ++c)
+      for (int j = 0; j < 3; ++j) out[c][j] += w[c][q] * x[j];
+  }
+  const double scale[6] = {1, 2, 2, 4, 4, 4};
+  for (int c = 1; c < values; ++c)
+    for (int j = 0; j < 3; ++j) out[c][j] *= scale[c];
 }
 
 }  // namespace ptf

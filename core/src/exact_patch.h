@@ -38,7 +38,8 @@ struct RingSubdivision {
   /// d2/dt2): c's limit point, and the derivatives exact_corner_basis takes there.
   std::vector<double> at_c;
 
-  /// The step for corners of valence N (3 <= N <= kMaxExactValence).
+  /// The step for corners of valence N (2 <= N <= kMaxExactValence; valence 2: a vertex in two
+  /// faces that share both its edges, as Suzanne has).
   static RingSubdivision make(int N);
   int ring_points() const { return 2 * valence + 8; }
 };
@@ -62,6 +63,13 @@ void exact_corner_basis(const RingSubdivision& S, double s, double t, double* wP
 ///   out  P, Ds, Dt, then (when `second`) Dss, Dst, Dtt
 void exact_corner_evaluate(const RingSubdivision& S, double s, double t, const double* R,
                            double out[6][3], bool second);
+
+/// The same from the ring's first step, precomputed (the 2N + 17 points after one step, in
+/// RingSubdivision's row order): a point in the quad's three regular quarters is one bicubic
+/// patch of those, nearer c the step's ring is subdivided on.
+///   L    #2N+17 by 3 points after the first step
+void exact_corner_evaluate_stepped(const RingSubdivision& S, double s, double t, const double* L,
+                                   double out[6][3], bool second);
 
 /// The lattice index of point (i, j) of the 5x5 lattice after a step (i, j in [0, 4], not (0, 0);
 /// c's child at (1, 1)): an index into the 2N + 17 points of RingSubdivision's rows.

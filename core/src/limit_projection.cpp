@@ -11,6 +11,9 @@ namespace {
 
 using detail::dot3;
 
+/// How near a ptex corner (in both parameters) an iterate tries the corner (newton_in_face).
+constexpr double kCornerSnap = 1e-3;
+
 /// Box-constrained Newton on one ptex face.
 LocalMin newton_in_face(const LimitSurface& surface, const double* cp, const double x[3],
                         SurfaceLocation at, int max_iterations) {
@@ -65,7 +68,10 @@ LocalMin newton_in_face(const LimitSurface& surface, const double* cp, const dou
     bool improved = false;
     SurfaceSample s2;
     SurfaceLocation next = at;
-    for (int ls = 0; ls < 30; ++ls, t *= 0.5) {
+    // Halved while the step moves the point by more than the stored float precision: a point
+    // nearer than that is the same stored location (and at an extraordinary vertex each halving
+    // is evaluated one ring step deeper).
+    for (int ls = 0; ls < 30 && t * (std::abs(su) + std::abs(sv)) >= 1e-7; ++ls, t *= 0.5) {
       next.u = std::clamp(at.u + t * su, 0.0, 1.0);
       next.v = std::clamp(at.v + t * sv, 0.0, 1.0);
       const double f2 = objective(next, s2, true);
@@ -76,6 +82,18 @@ LocalMin newton_in_face(const LimitSurface& surface, const double* cp, const dou
       }
     }
     if (!improved) break;
+    // At an extraordinary vertex the parametrization is singular (the derivatives tend to 0 or
+    // infinity toward it), so Newton only creeps linearly toward a minimum there, halving its
+    // distance in 20 to 40 steps, each evaluated ever deeper in the vertex's ring: near a ptex
+    // corner the corner itself is tried, and taken when it is no farther.
+    const double corner_u = next.u < 0.5 ? 0.0 : 1.0, corner_v = next.v < 0.5 ? 0.0 : 1.0;
+    if (std::abs(next.u - corner_u) < kCornerSnap && std::abs(next.v - corner_v) < kCornerSnap &&
+        (next.u != corner_u || next.v != corner_v)) {
+      const SurfaceLocation corner{next.ptex_face, corner_u, corner_v};
+      SurfaceSample sc;
+      const double fc = objective(corner, sc, true);
+      if (fc <= f) next = corner, s2 = sc, f = fc;
+    }
     const double moved = std::abs(next.u - at.u) + std::abs(next.v - at.v);
     at = next;
     s = s2;

@@ -423,7 +423,7 @@ bool gather_ring(const Far::TopologyLevel& L, int face, const int V[4], int& cor
   const int c = V[corner];
   if (L.IsVertexBoundary(c) || L.IsVertexNonManifold(c)) return false;
   const int N = L.GetVertexFaces(c).size();
-  if (N < 3 || N > kMaxExactValence || L.GetVertexEdges(c).size() != N) return false;
+  if (N < 2 || N > kMaxExactValence || L.GetVertexEdges(c).size() != N) return false;
   // The face (c, e_i, f_i, e_{i+1}) that follows the one ending at e_i, in winding order.
   auto cyclic = [&](int f, std::initializer_list<int> vs) {
     const Far::ConstIndexArray fv = L.GetFaceVertices(f);
@@ -540,6 +540,7 @@ bool find_exact_patches(LimitSurfaceImpl& m, const Far::TopologyRefiner& R, int 
   m.exact_of_patch.assign(static_cast<size_t>(pt.GetNumPatchesTotal()), -1);
   m.exact_patches.clear();
   m.exact_points.clear();
+  m.stepped_points = 0;
   m.ring_steps.clear();
   m.max_patch_points = 20;
   bool all = true;
@@ -561,7 +562,9 @@ bool find_exact_patches(LimitSurfaceImpl& m, const Far::TopologyRefiner& R, int 
       if (m.ring_steps[static_cast<size_t>(N)].valence == 0)
         m.ring_steps[static_cast<size_t>(N)] = RingSubdivision::make(N);
       m.exact_of_patch[static_cast<size_t>(global)] = static_cast<int>(m.exact_patches.size());
-      m.exact_patches.push_back({N, corner, static_cast<int>(m.exact_points.size())});
+      m.exact_patches.push_back({N, corner, static_cast<int>(m.exact_points.size()),
+                                 m.refined_vertices + m.local_points + m.stepped_points});
+      m.stepped_points += 2 * N + 17;
       for (const int v : ring)
         m.exact_points.push_back(level_first[static_cast<size_t>(level)] + v);
       m.max_patch_points = std::max(m.max_patch_points, 2 * N + 8);
@@ -696,7 +699,7 @@ int LimitSurface::face_of_ptex(int p) const {
 }
 int LimitSurface::control_point_count() const {
   const LimitSurfaceImpl& m = surface_impl(*this);
-  return m.refined_vertices + m.local_points;
+  return m.refined_vertices + m.local_points + m.stepped_points;
 }
 bool LimitSurface::has_surface(int p) const {
   const LimitSurfaceImpl& m = surface_impl(*this);
@@ -764,6 +767,28 @@ void refine_points(const LimitSurfaceImpl& m, const float* cage_P, Out* out) {
           }
         });
   }
+  // The exact patches' rings after one step (from the refined vertices, in double).
+  tbb::parallel_for(
+      tbb::blocked_range<size_t>(0, m.exact_patches.size(), 64),
+      [&](const tbb::blocked_range<size_t>& r) {
+        for (size_t e = r.begin(); e < r.end(); ++e) {
+          const LimitSurfaceImpl::ExactPatch& xp = m.exact_patches[e];
+          const RingSubdivision& S = m.ring_steps[static_cast<size_t>(xp.valence)];
+          const int* ring = &m.exact_points[static_cast<size_t>(xp.ring)];
+          for (int row = 0; row < 2 * xp.valence + 17; ++row) {
+            double acc[3] = {0, 0, 0};
+            for (int en = S.begin[static_cast<size_t>(row)];
+                 en < S.begin[static_cast<size_t>(row) + 1]; ++en) {
+              const double* src =
+                  &x[3 * static_cast<size_t>(ring[S.source[static_cast<size_t>(en)]])];
+              const double w = S.weight[static_cast<size_t>(en)];
+              for (int c = 0; c < 3; ++c) acc[c] += w * src[c];
+            }
+            Out* dst = out + 3 * (static_cast<size_t>(xp.stepped) + static_cast<size_t>(row));
+            for (int c = 0; c < 3; ++c) dst[c] = static_cast<Out>(acc[c]);
+          }
+        }
+      });
 }
 }  // namespace
 
@@ -925,18 +950,13 @@ void LimitSurface::evaluate(const double* cp, const SurfaceLocation& at, Surface
   }
   const int x = m.exact_of_patch[static_cast<size_t>(h.patchIndex)];
   if (x >= 0) {
-    // Exact near a smooth extraordinary vertex: its ring subdivided forward (exact_patch.h).
+    // Exact near a smooth extraordinary vertex: its ring after one step (exact_patch.h).
     const LimitSurfaceImpl::ExactPatch& e = m.exact_patches[static_cast<size_t>(x)];
-    const int n = 2 * e.valence + 8;
-    double R[3 * kMaxExactPoints];
-    const int* ring = &m.exact_points[static_cast<size_t>(e.ring)];
-    for (int i = 0; i < n; ++i)
-      for (int c = 0; c < 3; ++c)
-        R[3 * i + c] = cp[3 * static_cast<size_t>(ring[i]) + static_cast<size_t>(c)];
     const Far::PatchParam param = m.patches->GetPatchParam(h);
     double s, t, q[6][3];
     corner_params(e.corner, param, u, v, s, t);
-    exact_corner_evaluate(m.ring_steps[static_cast<size_t>(e.valence)], s, t, R, q, second);
+    exact_corner_evaluate_stepped(m.ring_steps[static_cast<size_t>(e.valence)], s, t,
+                                  cp + 3 * static_cast<size_t>(e.stepped), q, second);
     const double k = 1.0 / param.GetParamFraction();
     for (int c = 0; c < 3; ++c) {
       const double d[6] = {q[0][c],

@@ -75,6 +75,10 @@ struct LimitSurfaceImpl final : LimitSurface {
   int cage_vertices = 0;
   int refined_vertices = 0;  ///< cage vertices + every refined level
   int local_points = 0;
+  /// The exact patches' rings after one step (ExactPatch::stepped), control points after the
+  /// local points: LimitSurface::evaluate reads a point in a patch's three regular quarters as
+  /// one bicubic patch of them. Nothing else reads them (patches are evaluated from their rings).
+  int stepped_points = 0;
 
   /// The stencils over cage vertices of control points `points` (indices as in the patch table):
   /// stencil i of the result is that of points[i]. Only those points and what they depend on are
@@ -115,8 +119,9 @@ struct LimitSurfaceImpl final : LimitSurface {
   /// and no crease, boundary or hole in its ring.
   struct ExactPatch {
     int valence = 0;
-    int corner = 0;  ///< the extraordinary corner: 0..3 for the patch's (0,0), (1,0), (1,1), (0,1)
-    int ring = 0;    ///< offset of its 2N + 8 control points in exact_points (exact_patch.h order)
+    int corner = 0;   ///< the extraordinary corner: 0..3 for the patch's (0,0), (1,0), (1,1), (0,1)
+    int ring = 0;     ///< offset of its 2N + 8 control points in exact_points (exact_patch.h order)
+    int stepped = 0;  ///< control point index of the 2N + 17 points after its ring's first step
   };
   std::vector<int> exact_of_patch;  ///< #patches (PatchHandle::patchIndex): into exact_patches,
                                     ///< -1 for OpenSubdiv's own patch

@@ -88,10 +88,23 @@ TEST(LimitSurface, ShallowSmoothIsolationStaysClose) {
 // face's four corner quarters-of-quarters (the exact patches' domains, Gregory end caps at that
 // depth) the surface passes through the exact limit points of a uniform refinement (OpenSubdiv's
 // limit masks, an independent path): within 1e-12 of the diagonal, where depth-2 Gregory patches
-// miss them by up to 1e-3. Valences 3 (cube, triangle centres), 5 (pyramid apex, pentagon centre)
-// and 16 (the UV sphere's poles).
+// miss them by up to 1e-3. Valences 2 (a vertex in two quads that share both its edges, as in
+// Suzanne), 3 (cube, triangle centres), 5 (pyramid apex, pentagon centre) and 16 (the UV sphere's
+// poles).
+Cage cube_with_valence_two_vertex() {
+  // The cube's top face (4 5 6 7) split by a vertex x at its centre, joined to 4 and 6 only.
+  Cage c = test::cube();
+  c.positions.insert(c.positions.end(), {0.1f, -0.05f, 1.2f});
+  c.topology.vertex_count = 9;
+  c.topology.face_sizes = {4, 4, 4, 4, 4, 4, 4};
+  c.topology.face_vertices = {0, 3, 2, 1, 4, 5, 6, 8, 4, 8, 6, 7, 0, 1,
+                              5, 4, 1, 2, 6, 5, 2, 3, 7, 6, 3, 0, 4, 7};
+  return c;
+}
+
 TEST(LimitSurface, ExactAtSmoothExtraordinaryVertices) {
-  for (const Cage& cage : {test::cube(), test::pentagon_pyramid(), test::uv_sphere(16, 6)}) {
+  for (const Cage& cage : {cube_with_valence_two_vertex(), test::cube(), test::pentagon_pyramid(),
+                           test::uv_sphere(16, 6)}) {
     const auto surface = LimitSurface::create(cage.topology);
     const LimitSurfaceImpl& impl = surface_impl(*surface);
     EXPECT_EQ(impl.smooth_isolation, 2);
@@ -134,23 +147,50 @@ TEST(LimitSurface, ExactAtSmoothExtraordinaryVertices) {
         best = std::min(best, std::hypot(it->p[0] - x[0], it->p[1] - x[1], it->p[2] - x[2]));
       return best;
     };
+    // OpenSubdiv's limit mask at a vertex of valence 2 is not the limit of its own subdivision
+    // (Sdc's Catmark scheme gives valence 2 a mask of its own): there the surface is held to
+    // continuity instead, its point the limit of the ones approaching it.
+    std::vector<int> faces_at(static_cast<size_t>(cage.topology.vertex_count), 0);
+    for (const int v : cage.topology.face_vertices) ++faces_at[static_cast<size_t>(v)];
     // Lattice points of level 6 in a ptex face: a quad's spacing 2^-6, an n-gon sub-face's 2^-5.
-    double worst = 0;
-    for (int p = 0; p < surface->ptex_face_count(); ++p) {
-      const int f = surface->face_of_ptex(p);
-      const int steps = cage.topology.face_sizes[static_cast<size_t>(f)] == 4 ? 64 : 32;
-      for (int corner = 0; corner < 4; ++corner)
-        for (int j = 0; j <= steps / 16; ++j)
-          for (int i = 0; i <= steps / 16; ++i) {
-            const double a = double(i) / steps, b = double(j) / steps;
-            const double u = corner == 1 || corner == 2 ? 1 - a : a;
-            const double v = corner >= 2 ? 1 - b : b;
-            SurfaceSample s;
-            surface->evaluate(cp.data(), {p, u, v}, s);
-            worst = std::max(worst, nearest(s.P) / diag);
-          }
+    double worst = 0, worst_valence_two = 0;
+    size_t offset = 0;
+    for (int f = 0; f < cage.topology.face_count(); ++f) {
+      const int n = cage.topology.face_sizes[static_cast<size_t>(f)];
+      for (int sub = 0; sub < (n == 4 ? 1 : n); ++sub) {
+        const int p = surface->first_ptex_of_face(f) + sub;
+        const int steps = n == 4 ? 64 : 32;
+        for (int corner = 0; corner < 4; ++corner) {
+          // The cage vertex at this corner of the ptex face, or -1 (an n-gon's midpoints, centre).
+          const int vertex = n == 4        ? cage.topology.face_vertices[offset + size_t(corner)]
+                             : corner == 0 ? cage.topology.face_vertices[offset + size_t(sub)]
+                                           : -1;
+          const bool valence_two = vertex >= 0 && faces_at[static_cast<size_t>(vertex)] == 2;
+          for (int j = 0; j <= steps / 16; ++j)
+            for (int i = 0; i <= steps / 16; ++i) {
+              auto at = [&](double a, double b) {
+                SurfaceSample s;
+                surface->evaluate(
+                    cp.data(), {p, corner == 1 || corner == 2 ? 1 - a : a, corner >= 2 ? 1 - b : b},
+                    s);
+                return s;
+              };
+              const SurfaceSample s = at(double(i) / steps, double(j) / steps);
+              if (i == 0 && j == 0 && valence_two) {
+                const SurfaceSample near = at(1e-12, 1e-12);
+                worst_valence_two = std::max(
+                    worst_valence_two,
+                    std::hypot(s.P[0] - near.P[0], s.P[1] - near.P[1], s.P[2] - near.P[2]) / diag);
+                continue;
+              }
+              worst = std::max(worst, nearest(s.P) / diag);
+            }
+        }
+      }
+      offset += static_cast<size_t>(n);
     }
     EXPECT_LT(worst, 1e-12) << cage.topology.face_count() << " faces";
+    EXPECT_LT(worst_valence_two, 1e-10) << cage.topology.face_count() << " faces";
   }
 }
 
@@ -159,7 +199,8 @@ TEST(LimitSurface, ExactAtSmoothExtraordinaryVertices) {
 // face: tolerance 1e-5 relative to the derivative's size (central differences with h = 1e-4 of
 // the distance to the vertex).
 TEST(LimitSurface, ExactPatchDerivativesMatchFiniteDifferences) {
-  for (const Cage& cage : {test::cube(), test::pentagon_pyramid(), test::uv_sphere(16, 6)}) {
+  for (const Cage& cage : {cube_with_valence_two_vertex(), test::cube(), test::pentagon_pyramid(),
+                           test::uv_sphere(16, 6)}) {
     const auto surface = LimitSurface::create(cage.topology);
     std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
     surface->compute_control_points(cage.positions.data(), cp.data());
@@ -517,7 +558,10 @@ TEST(LimitSurface, ControlPointsMatchOpenSubdivStencilTables) {
     surface->compute_control_points(cage.positions.data(), ours.data());
     const std::vector<double> theirs =
         control_points_by_osd_stencils(cage, options, surface_impl(*surface).smooth_isolation);
-    ASSERT_EQ(ours.size(), theirs.size());
+    // Then come the exact patches' stepped rings (limit_surface_impl.h), which OpenSubdiv has not.
+    const LimitSurfaceImpl& impl = surface_impl(*surface);
+    ASSERT_EQ(ours.size(), theirs.size() + 3 * static_cast<size_t>(impl.stepped_points));
+    ours.resize(theirs.size());
     const double tol =
         1e-12 * bounding_box_diagonal(cage.positions.data(), cage.positions.size() / 3);
     double worst = 0;

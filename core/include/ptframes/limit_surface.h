@@ -100,7 +100,8 @@ class LimitSurface {
   ///      that takes a ptex face)
   int face_of_ptex(int p) const;
 
-  /// Number of control points: the cage vertices followed by OpenSubdiv's local points.
+  /// Number of control points: the cage vertices, the refined vertices, OpenSubdiv's local points,
+  /// then the points the exact evaluation near extraordinary vertices starts from.
   int control_point_count() const;
 
   /// Computes all control points from cage positions (the local points are linear combinations).
