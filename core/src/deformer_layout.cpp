@@ -619,7 +619,8 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
       pi.cv_offset = h.vertIndex;
       const Far::PatchParam& param = pt.GetPatchParam(h);
       pi.regular =
-          pt.GetPatchArrayDescriptor(h.arrayIndex).GetType() == Far::PatchDescriptor::REGULAR;
+          pt.GetPatchArrayDescriptor(h.arrayIndex).GetType() == Far::PatchDescriptor::REGULAR &&
+          surface_impl(*surface).exact_of_patch[static_cast<size_t>(h.patchIndex)] < 0;
       pi.boundary = static_cast<uint8_t>(param.GetBoundary());
       pi.scale = 1.0f / param.GetParamFraction();
       pi.u0 = float(param.GetU());

@@ -31,15 +31,23 @@ int ring_lattice_point(int N, int i, int j) {
 
 namespace {
 void fill_weights_at_c(RingSubdivision& S);
+int derivative_steps(int N);
+/// derivative_steps on a boundary: its curve contracts by 1/2 per step, the faces by no less
+/// than the interior's valence-3 rate (0.41); 18 steps keep 0.41^18 = 1e-7 of conditioning.
+constexpr int kBoundaryConditionedSteps = 18;
 }  // namespace
 
-RingSubdivision RingSubdivision::make(int N) {
+RingSubdivision RingSubdivision::make(int N, int missing) {
   if (N < 2 || N > kMaxExactValence)
     throw make_error(ErrorCode::OutOfRange, "valence ", N, " has no exact ring subdivision");
+  if (missing == 0 || missing >= N || missing < -1)
+    throw make_error(ErrorCode::OutOfRange, "face ", missing, " of a valence-", N,
+                     " ring cannot be the absent one");
   const int D = 2 * N + 8;
   using Row = std::vector<double>;
+  const Row zero(static_cast<size_t>(D), 0.0);
   auto unit = [&](int i) {
-    Row r(static_cast<size_t>(D), 0.0);
+    Row r = zero;
     r[static_cast<size_t>(i)] = 1.0;
     return r;
   };
@@ -47,7 +55,7 @@ RingSubdivision RingSubdivision::make(int N) {
     for (size_t i = 0; i < to.size(); ++i) to[i] += w * r[i];
   };
   auto face_point = [&](int a, int b, int c, int d) {
-    Row r(static_cast<size_t>(D), 0.0);
+    Row r = zero;
     for (int i : {a, b, c, d}) r[static_cast<size_t>(i)] += 0.25;
     return r;
   };
@@ -70,55 +78,84 @@ RingSubdivision RingSubdivision::make(int N) {
     for (const Row* F : faces) add(r, *F, 1.0 / (n * n));
     return r;
   };
+  // The crease rules along a boundary.
+  auto midpoint = [&](int a, int b) {
+    Row r = zero;
+    r[static_cast<size_t>(a)] += 0.5;
+    r[static_cast<size_t>(b)] += 0.5;
+    return r;
+  };
+  auto crease_vertex = [&](int v, int a, int b) {
+    Row r = zero;
+    r[static_cast<size_t>(v)] += 0.75;
+    r[static_cast<size_t>(a)] += 0.125;
+    r[static_cast<size_t>(b)] += 0.125;
+    return r;
+  };
   auto e = [&](int i) { return 1 + (i % N + N) % N; };
   auto f = [&](int i) { return N + 1 + (i % N + N) % N; };
   auto o = [&](int i) { return 2 * N + 1 + i; };
-  std::vector<Row> F(static_cast<size_t>(N));
-  for (int i = 0; i < N; ++i) F[static_cast<size_t>(i)] = face_point(0, e(i), f(i), e(i + 1));
-  const Row FA = face_point(f(N - 1), o(0), o(1), e(0));
+  auto has_face = [&](int i) { return (i % N + N) % N != missing; };
+  const bool side0 = missing == N - 1, side1 = missing == 1;
+  std::vector<Row> F(static_cast<size_t>(N), zero);
+  for (int i = 0; i < N; ++i)
+    if (has_face(i)) F[static_cast<size_t>(i)] = face_point(0, e(i), f(i), e(i + 1));
+  const Row FA = side0 ? zero : face_point(f(N - 1), o(0), o(1), e(0));
   const Row FB = face_point(e(0), o(1), o(2), f(0));
   const Row FC = face_point(f(0), o(2), o(3), o(4));
   const Row FD = face_point(e(1), f(0), o(4), o(5));
-  const Row FE = face_point(f(1), e(1), o(5), o(6));
+  const Row FE = side1 ? zero : face_point(f(1), e(1), o(5), o(6));
   const Row& F0 = F[0];
-  const Row& F1 = F[1];
+  const Row& F1 = F[1 % static_cast<size_t>(N)];
   const Row& Flast = F[static_cast<size_t>(N - 1)];
 
-  std::vector<Row> rows(static_cast<size_t>(2 * N + 17));
-  {
+  std::vector<Row> rows(static_cast<size_t>(2 * N + 17), zero);
+  if (missing < 0) {
     std::vector<int> nb;
     std::vector<const Row*> faces;
     for (int i = 0; i < N; ++i) nb.push_back(e(i)), faces.push_back(&F[static_cast<size_t>(i)]);
     rows[0] = vertex_point(0, nb, faces);
+  } else {
+    rows[0] = crease_vertex(0, e(missing), e(missing + 1));
   }
   for (int i = 0; i < N; ++i) {
+    const bool on_boundary = missing >= 0 && (i == missing || i == (missing + 1) % N);
     rows[static_cast<size_t>(e(i))] =
-        edge_point(0, e(i), F[static_cast<size_t>((i + N - 1) % N)], F[static_cast<size_t>(i)]);
+        on_boundary ? midpoint(0, e(i))
+                    : edge_point(0, e(i), F[static_cast<size_t>((i + N - 1) % N)],
+                                 F[static_cast<size_t>(i)]);
     rows[static_cast<size_t>(f(i))] = F[static_cast<size_t>(i)];
   }
-  rows[static_cast<size_t>(o(0))] = edge_point(f(N - 1), e(0), Flast, FA);
+  if (!side0) rows[static_cast<size_t>(o(0))] = edge_point(f(N - 1), e(0), Flast, FA);
   rows[static_cast<size_t>(o(1))] =
-      vertex_point(e(0), {0, f(N - 1), o(1), f(0)}, {&Flast, &F0, &FB, &FA});
+      side0 ? crease_vertex(e(0), 0, o(1))
+            : vertex_point(e(0), {0, f(N - 1), o(1), f(0)}, {&Flast, &F0, &FB, &FA});
   rows[static_cast<size_t>(o(2))] = edge_point(e(0), f(0), F0, FB);
   rows[static_cast<size_t>(o(3))] =
       vertex_point(f(0), {e(0), o(2), o(4), e(1)}, {&F0, &FB, &FC, &FD});
   rows[static_cast<size_t>(o(4))] = edge_point(f(0), e(1), F0, FD);
-  rows[static_cast<size_t>(o(5))] = vertex_point(e(1), {f(0), o(5), f(1), 0}, {&F0, &FD, &FE, &F1});
-  rows[static_cast<size_t>(o(6))] = edge_point(e(1), f(1), F1, FE);
+  rows[static_cast<size_t>(o(5))] =
+      side1 ? crease_vertex(e(1), 0, o(5))
+            : vertex_point(e(1), {f(0), o(5), f(1), 0}, {&F0, &FD, &FE, &F1});
+  if (!side1) rows[static_cast<size_t>(o(6))] = edge_point(e(1), f(1), F1, FE);
   // The lattice's last column and row, (4, 0) .. (4, 4) .. (0, 4).
   const size_t extra = static_cast<size_t>(D);
   rows[extra + 0] = FA;
-  rows[extra + 1] = edge_point(e(0), o(1), FA, FB);
+  rows[extra + 1] = side0 ? midpoint(e(0), o(1)) : edge_point(e(0), o(1), FA, FB);
   rows[extra + 2] = FB;
   rows[extra + 3] = edge_point(f(0), o(2), FB, FC);
   rows[extra + 4] = FC;
   rows[extra + 5] = edge_point(f(0), o(4), FC, FD);
   rows[extra + 6] = FD;
-  rows[extra + 7] = edge_point(e(1), o(5), FD, FE);
+  rows[extra + 7] = side1 ? midpoint(e(1), o(5)) : edge_point(e(1), o(5), FD, FE);
   rows[extra + 8] = FE;
 
   RingSubdivision S;
   S.valence = N;
+  S.missing = missing;
+  S.boundary_e0 = side0;
+  S.boundary_e1 = side1;
+  S.conditioned_steps = missing < 0 ? derivative_steps(N) : kBoundaryConditionedSteps;
   S.begin.push_back(0);
   for (const Row& r : rows) {
     for (int i = 0; i < D; ++i)
@@ -173,11 +210,14 @@ int derivative_steps(int N) {
   return static_cast<int>(std::floor(std::log(1e-6) / std::log(lambda)));
 }
 
-/// The 16 B-spline weights of the descent's quarter, per value: P, Ds, Dt, then Dss, Dst, Dtt.
-void quarter_weights(const Descent& d, double w[6][16]) {
+/// The 16 B-spline weights of the descent's quarter, per value: P, Ds, Dt, then Dss, Dst, Dtt. A
+/// quarter along a boundary side of the quad folds its phantom row in (weight 0 on that row).
+void quarter_weights(const RingSubdivision& S, const Descent& d, double w[6][16]) {
   double Bs[4], Ds[4], DDs[4], Bt[4], Dt[4], DDt[4];
-  rules::bspline_basis(d.a, false, false, Bs, Ds, DDs);
-  rules::bspline_basis(d.b, false, false, Bt, Dt, DDt);
+  const bool t_boundary = S.boundary_e0 && d.j0 == 0;  // the e_0 quarter, row 0 beyond c-e_0
+  const bool s_boundary = S.boundary_e1 && d.i0 == 0;  // the e_1 quarter, column 0 beyond c-e_1
+  rules::bspline_basis(d.a, s_boundary, false, Bs, Ds, DDs);
+  rules::bspline_basis(d.b, t_boundary, false, Bt, Dt, DDt);
   for (int jj = 0; jj < 4; ++jj)
     for (int ii = 0; ii < 4; ++ii) {
       const int q = 4 * jj + ii;
@@ -192,7 +232,7 @@ void carry_back(const RingSubdivision& S, const Descent& d, int first, int last,
                 double out[6][kMaxExactPoints]) {
   const int N = S.valence, D = 2 * N + 8;
   double w[6][16];
-  quarter_weights(d, w);
+  quarter_weights(S, d, w);
   // Per point of the current level, 6 values: the quarter's weights, then carried back through
   // the steps (each step's transpose applied to them).
   std::array<double, size_t{6} * (kMaxExactPoints + 9)> buffer_a, buffer_b;
@@ -251,7 +291,7 @@ void carry_forward(const RingSubdivision& S, const Descent& d, const double* R, 
     std::swap(cur, next);
   }
   double w[6][16];
-  quarter_weights(d, w);
+  quarter_weights(S, d, w);
   for (int c = first; c < last; ++c) out[c][0] = out[c][1] = out[c][2] = 0;
   for (int q = 0; q < 16; ++q) {
     double x[3];
@@ -271,7 +311,7 @@ void carry_forward(const RingSubdivision& S, const Descent& d, const double* R, 
 void fill_weights_at_c(RingSubdivision& S) {
   const int D = 2 * S.valence + 8;
   Descent conditioned;
-  conditioned.k = derivative_steps(S.valence);
+  conditioned.k = S.conditioned_steps;
   double out[6][kMaxExactPoints];
   carry_back(S, conditioned, 1, 6, out);
   Descent deepest;
@@ -290,7 +330,7 @@ void exact_corner_basis(const RingSubdivision& S, double s, double t, double* wP
   const int values = wDss && wDst && wDtt ? 6 : 3;
   double out[6][kMaxExactPoints];
   const Descent d = descend(s, t);
-  const int steps = derivative_steps(N);
+  const int steps = S.conditioned_steps;
   if (d.k <= steps) {
     carry_back(S, d, 0, values, out);
   } else {
@@ -309,7 +349,7 @@ void exact_corner_evaluate(const RingSubdivision& S, double s, double t, const d
   const int N = S.valence, D = 2 * N + 8;
   const int values = second ? 6 : 3;
   const Descent d = descend(s, t);
-  const int steps = derivative_steps(N);
+  const int steps = S.conditioned_steps;
   if (d.k <= steps) {
     carry_forward(S, d, R, 0, values, out);
     return;
@@ -340,7 +380,7 @@ void exact_corner_evaluate_stepped(const RingSubdivision& S, double s, double t,
   }
   const Descent d = descend(s, t);  // k = 0: one of the three regular quarters
   double w[6][16];
-  quarter_weights(d, w);
+  quarter_weights(S, d, w);
   for (int c = 0; c < values; ++c) out[c][0] = out[c][1] = out[c][2] = 0;
   for (int q = 0; q < 16; ++q) {
     const double* x =

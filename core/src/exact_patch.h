@@ -29,8 +29,19 @@ constexpr int kMaxExactPoints = 2 * kMaxExactValence + 8;
 
 /// The subdivision step of the ring of a valence-N corner: row r of the 2N + 17 points after the
 /// step is the weighted sum of entries [begin[r], begin[r + 1]) of the 2N + 8 points before it.
+///
+/// A corner on a boundary (the edge-only and edge-and-corner rules: boundary edges infinitely
+/// sharp) has N edges and N - 1 faces: face `missing` of the ring (between e_missing and
+/// e_missing+1, its two boundary neighbours) is absent, its f slot and the points beyond a boundary
+/// side of the quad unused (weight 0). The crease rules apply along the boundary (vertices
+/// 3/4 and 1/8 of their boundary neighbours, edges their midpoints), and the quarters beside it
+/// are regular boundary patches (OpenSubdiv's phantom rows, P_-1 = 2 P_0 - P_1).
 struct RingSubdivision {
   int valence = 0;
+  int missing = -1;           ///< the absent face on a boundary, -1 for an interior corner
+  bool boundary_e0 = false;   ///< the edge c-e_0 is a boundary (missing == N - 1)
+  bool boundary_e1 = false;   ///< the edge c-e_1 is a boundary (missing == 1)
+  int conditioned_steps = 0;  ///< steps within which derivatives stay well conditioned
   std::vector<int> begin;
   std::vector<int> source;
   std::vector<double> weight;
@@ -39,8 +50,9 @@ struct RingSubdivision {
   std::vector<double> at_c;
 
   /// The step for corners of valence N (2 <= N <= kMaxExactValence; valence 2: a vertex in two
-  /// faces that share both its edges, as Suzanne has).
-  static RingSubdivision make(int N);
+  /// faces that share both its edges, as Suzanne has, or a boundary corner of one face), interior
+  /// (missing = -1) or on a boundary (1 <= missing <= N - 1: face 0, the quad's, is present).
+  static RingSubdivision make(int N, int missing = -1);
   int ring_points() const { return 2 * valence + 8; }
 };
 

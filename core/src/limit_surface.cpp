@@ -14,6 +14,7 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <map>
 #include <mutex>
 #include <string>
 #include <vector>
@@ -279,12 +280,11 @@ int sharp_level(const CageTopology& t, const LimitSurfaceOptions& options) {
 constexpr int kExactIsolation = 2;
 
 /// Whether every smooth irregular feature of a cage (what OpenSubdiv isolates only to the
-/// secondary level) is likely a smooth interior extraordinary vertex that exact_patch.h
-/// evaluates: no hole, no infinitely sharp tag or pinched vertex (inf-sharp irregular features),
-/// no irregular boundary vertex (on a boundary, only regular creases of two faces and, where the
-/// rule makes them sharp, corners of one; OpenSubdiv also stops isolating the smooth corners of
-/// the edge-only rule at the secondary level), no non-manifold edge, valences and face sizes at
-/// most kMaxExactValence. The build checks the Gregory patches themselves afterwards.
+/// secondary level) is likely a smooth extraordinary vertex (inside or on a boundary) that
+/// exact_patch.h evaluates: no hole, no infinitely sharp tag or pinched vertex (inf-sharp
+/// irregular features), no boundary under the rule that turns boundary faces into holes, no
+/// non-manifold edge, valences and face sizes at most kMaxExactValence. The build checks the
+/// patches themselves afterwards (find_exact_patches).
 bool smooth_features_exact(const CageTopology& t) {
   if (!t.holes.empty() || !pinched_vertices(t).empty()) return false;
   constexpr float kInfinitelySharp = 10.0f;  // Sdc::Crease::SHARPNESS_INFINITE
@@ -320,11 +320,7 @@ bool smooth_features_exact(const CageTopology& t) {
     i = j;
   }
   for (size_t v = 0; v < faces_at.size(); ++v) {
-    // On a boundary: a regular crease (two faces), or a corner where the rule makes it sharp.
-    const bool corner = faces_at[v] == 1 && t.boundary == BoundaryInterpolation::EdgeAndCorner;
-    if (boundary_edges[v] != 0 &&
-        (t.boundary == BoundaryInterpolation::None || (faces_at[v] != 2 && !corner)))
-      return false;
+    if (boundary_edges[v] != 0 && t.boundary == BoundaryInterpolation::None) return false;
     if (faces_at[v] > kMaxExactValence) return false;
   }
   return true;
@@ -405,65 +401,106 @@ bool patch_face(const Far::TopologyRefiner& R, const LimitSurfaceImpl& m,
 }
 
 /// The ring (exact_patch.h order, vertex indices of `level`) of a face with corners V (patch
-/// order) when exactly one corner is extraordinary, interior and smooth and nothing in the ring
-/// is creased, a boundary or a hole; false otherwise.
+/// order) when exactly one corner is extraordinary and smooth (inside, or on a boundary under the
+/// crease rule) and nothing else in the ring is creased, a boundary or a hole; false otherwise.
+/// On a boundary, `missing` is the ring's absent face (RingSubdivision) and the ring's slots
+/// beyond the boundary hold the corner itself (their weight is 0); -1 inside.
 bool gather_ring(const Far::TopologyLevel& L, int face, const int V[4], int& corner, int& valence,
-                 std::vector<int>& ring) {
-  auto regular = [&](int v) {
-    return !L.IsVertexBoundary(v) && !L.IsVertexNonManifold(v) && L.GetVertexFaces(v).size() == 4 &&
-           L.GetVertexEdges(v).size() == 4;
+                 int& missing, std::vector<int>& ring) {
+  auto faces_of = [&](int v) { return L.GetVertexFaces(v).size(); };
+  auto edges_of = [&](int v) { return L.GetVertexEdges(v).size(); };
+  auto interior_regular = [&](int v) {
+    return !L.IsVertexBoundary(v) && !L.IsVertexNonManifold(v) && faces_of(v) == 4 &&
+           edges_of(v) == 4;
+  };
+  auto boundary_regular = [&](int v) {
+    return L.IsVertexBoundary(v) && !L.IsVertexNonManifold(v) && faces_of(v) == 2 &&
+           edges_of(v) == 3;
   };
   corner = -1;
   for (int g = 0; g < 4; ++g)
-    if (!regular(V[g])) {
+    if (!interior_regular(V[g]) && !boundary_regular(V[g])) {
       if (corner >= 0) return false;
       corner = g;
     }
   if (corner < 0) return false;
   const int c = V[corner];
-  if (L.IsVertexBoundary(c) || L.IsVertexNonManifold(c)) return false;
-  const int N = L.GetVertexFaces(c).size();
-  if (N < 2 || N > kMaxExactValence || L.GetVertexEdges(c).size() != N) return false;
-  // The face (c, e_i, f_i, e_{i+1}) that follows the one ending at e_i, in winding order.
+  if (L.IsVertexNonManifold(c)) return false;
+  const bool boundary = L.IsVertexBoundary(c);
+  const int k = faces_of(c);  // faces around c
+  const int N = edges_of(c);
+  if (N < 2 || N > kMaxExactValence || k != (boundary ? N - 1 : N)) return false;
   auto cyclic = [&](int f, std::initializer_list<int> vs) {
     const Far::ConstIndexArray fv = L.GetFaceVertices(f);
     if (fv.size() != 4) return false;
     const int p = position_in(fv, *vs.begin());
     if (p < 0) return false;
-    int k = 0;
+    int i = 0;
     for (const int v : vs)
-      if (fv[(p + k++) % 4] != v) return false;
+      if (fv[(p + i++) % 4] != v) return false;
     return true;
   };
   const Far::ConstIndexArray fv0 = L.GetFaceVertices(face);
   if (fv0.size() != 4) return false;
   const int p0 = position_in(fv0, c);
   if (p0 < 0) return false;
-  std::vector<int> e(static_cast<size_t>(N) + 1), f(static_cast<size_t>(N)),
-      faces(static_cast<size_t>(N));
-  e[0] = fv0[(p0 + 1) % 4], f[0] = fv0[(p0 + 2) % 4], e[1] = fv0[(p0 + 3) % 4];
+  // e, f and the faces by their index relative to the quad's (face 0), modulo N; slots beyond a
+  // boundary hold c.
+  std::vector<int> e(static_cast<size_t>(N), c), f(static_cast<size_t>(N), c),
+      faces(static_cast<size_t>(N), -1);
+  e[0] = fv0[(p0 + 1) % 4], f[0] = fv0[(p0 + 2) % 4];
+  const int quad_e1 = fv0[(p0 + 3) % 4];
+  e[static_cast<size_t>(1 % N)] = quad_e1;
   // The corners must be the face's in its winding order, the patch's (0,0)..(0,1) being that.
-  if (e[0] != V[(corner + 1) % 4] || f[0] != V[(corner + 2) % 4] || e[1] != V[(corner + 3) % 4])
+  if (e[0] != V[(corner + 1) % 4] || f[0] != V[(corner + 2) % 4] || quad_e1 != V[(corner + 3) % 4])
     return false;
   faces[0] = face;
-  for (int i = 1; i < N; ++i) {
-    int found = -1;
+  // The face around c other than not_face whose vertex after c (forward) or before c (backward)
+  // is v: the next face of the fan that way, its corner opposite c and its other edge's end.
+  auto next_face = [&](int v, int not_face, bool forward, int& g_out, int& f_out, int& e_out) {
     for (const Far::Index g : L.GetVertexFaces(c)) {
       const Far::ConstIndexArray fv = L.GetFaceVertices(g);
       const int p = position_in(fv, c);
-      if (fv.size() == 4 && g != faces[static_cast<size_t>(i - 1)] && p >= 0 &&
-          fv[(p + 1) % 4] == e[static_cast<size_t>(i)]) {
-        found = g;
-        f[static_cast<size_t>(i)] = fv[(p + 2) % 4];
-        e[static_cast<size_t>(i) + 1] = fv[(p + 3) % 4];
-        break;
-      }
+      if (fv.size() != 4 || g == not_face || p < 0) continue;
+      if (fv[(p + (forward ? 1 : 3)) % 4] != v) continue;
+      g_out = g, f_out = fv[(p + 2) % 4], e_out = fv[(p + (forward ? 3 : 1)) % 4];
+      return true;
     }
-    if (found < 0) return false;
-    faces[static_cast<size_t>(i)] = found;
+    return false;
+  };
+  // Forward from the quad: faces 1, 2, ... (all of them inside; up to the boundary on one).
+  int after = 0;
+  int edge = quad_e1;
+  while (after + 1 < k) {
+    int g = -1, fo = -1, en = -1;
+    if (!next_face(edge, faces[static_cast<size_t>(after)], true, g, fo, en)) break;
+    ++after;
+    faces[static_cast<size_t>(after)] = g, f[static_cast<size_t>(after)] = fo;
+    if (after + 1 < N) e[static_cast<size_t>(after) + 1] = en;
+    edge = en;
   }
-  if (e[static_cast<size_t>(N)] != e[0]) return false;
-  // The five faces completing the 3x3 block around the quad, and the points they add.
+  int before = 0;
+  if (boundary) {
+    // Backward from the quad: faces N-1, N-2, ...
+    edge = e[0];
+    int prev = face;
+    while (after + before + 1 < k) {
+      int g = -1, fo = -1, en = -1;
+      if (!next_face(edge, prev, false, g, fo, en)) break;
+      ++before;
+      const size_t r = static_cast<size_t>(N - before);
+      faces[r] = g, f[r] = fo, e[r] = en;
+      edge = en, prev = g;
+    }
+    missing = after + 1;
+  } else {
+    missing = -1;
+    if (edge != e[0]) return false;  // the walk closes around an interior corner
+  }
+  if (after + before + 1 != k) return false;
+  const bool side0 = boundary && before == 0, side1 = boundary && after == 0;
+  // The faces completing the 3x3 block around the quad (none beyond a boundary side), and the
+  // points they add.
   auto face_with = [&](int around, int a, int b, int not_face) {
     for (const Far::Index g : L.GetVertexFaces(around)) {
       const Far::ConstIndexArray fv = L.GetFaceVertices(g);
@@ -476,55 +513,82 @@ bool gather_ring(const Far::TopologyLevel& L, int face, const int V[4], int& cor
     const Far::ConstIndexArray fv = L.GetFaceVertices(g);
     return fv[(position_in(fv, v) + 2) % 4];
   };
-  const int fl = f[static_cast<size_t>(N - 1)];
-  int o[7];
-  const int A = face_with(e[0], fl, e[0], faces[static_cast<size_t>(N - 1)]);
-  if (A < 0) return false;
-  o[0] = opposite(A, e[0]), o[1] = opposite(A, fl);
+  const int e1 = quad_e1, f1 = f[static_cast<size_t>(1 % N)], fl = f[static_cast<size_t>(N - 1)];
+  int o[7] = {c, c, c, c, c, c, c};
+  std::vector<int> outer;
   const int B = face_with(e[0], f[0], e[0], face);
   if (B < 0) return false;
-  o[2] = opposite(B, e[0]);
+  o[1] = opposite(B, f[0]), o[2] = opposite(B, e[0]);
+  if (!side0) {
+    const int A = face_with(e[0], fl, e[0], faces[static_cast<size_t>(N - 1)]);
+    if (A < 0) return false;
+    o[0] = opposite(A, e[0]);
+    if (!cyclic(A, {fl, o[0], o[1], e[0]})) return false;
+    outer.push_back(A);
+  }
   const int C = face_with(f[0], o[2], f[0], B);
   if (C < 0) return false;
   o[3] = opposite(C, f[0]), o[4] = opposite(C, o[2]);
-  const int D = face_with(f[0], e[1], f[0], face);
+  const int D = face_with(f[0], e1, f[0], face);
   if (D < 0) return false;
   o[5] = opposite(D, f[0]);
-  const int E = face_with(e[1], f[1], e[1], faces[1]);
-  if (E < 0) return false;
-  o[6] = opposite(E, e[1]);
-  if (!cyclic(A, {fl, o[0], o[1], e[0]}) || !cyclic(B, {e[0], o[1], o[2], f[0]}) ||
-      !cyclic(C, {f[0], o[2], o[3], o[4]}) || !cyclic(D, {e[1], f[0], o[4], o[5]}) ||
-      !cyclic(E, {f[1], e[1], o[5], o[6]}))
+  if (!side1) {
+    const int E = face_with(e1, f1, e1, faces[static_cast<size_t>(1 % N)]);
+    if (E < 0) return false;
+    o[6] = opposite(E, e1);
+    if (!cyclic(E, {f1, e1, o[5], o[6]})) return false;
+    outer.push_back(E);
+  }
+  if (!cyclic(B, {e[0], o[1], o[2], f[0]}) || !cyclic(C, {f[0], o[2], o[3], o[4]}) ||
+      !cyclic(D, {e1, f[0], o[4], o[5]}))
     return false;
-  // Smooth rules only: the vertices whose vertex points a step computes, the edges whose edge
-  // points it computes, no hole among the faces.
-  for (const int v : {c, e[0], f[0], e[1]})
-    if (L.GetVertexSharpness(v) != 0.0f || L.GetVertexRule(v) != Sdc::Crease::RULE_SMOOTH)
-      return false;
-  auto smooth_edge = [&](int a, int b) {
+  outer.insert(outer.end(), {B, C, D});
+  // The quad's other corners: on the boundary exactly where its sides are.
+  if (!(side0 ? boundary_regular(e[0]) : interior_regular(e[0])) ||
+      !(side1 ? boundary_regular(e1) : interior_regular(e1)) || !interior_regular(f[0]))
+    return false;
+  // Smooth or crease rules only: the vertices whose vertex points a step computes, the edges
+  // whose edge points it computes (those along the boundary being the boundary), no hole.
+  auto vertex_ok = [&](int v, bool on_boundary) {
+    return L.GetVertexSharpness(v) == 0.0f &&
+           L.GetVertexRule(v) ==
+               (on_boundary ? Sdc::Crease::RULE_CREASE : Sdc::Crease::RULE_SMOOTH);
+  };
+  if (!vertex_ok(c, boundary) || !vertex_ok(e[0], side0) || !vertex_ok(e1, side1) ||
+      !vertex_ok(f[0], false))
+    return false;
+  auto edge_ok = [&](int a, int b, bool on_boundary) {
     const Far::Index ed = L.FindEdge(a, b);
-    return ed >= 0 && L.GetEdgeSharpness(ed) == 0.0f && !L.IsEdgeBoundary(ed) &&
-           !L.IsEdgeNonManifold(ed);
+    if (ed < 0 || L.IsEdgeNonManifold(ed)) return false;
+    return on_boundary ? L.IsEdgeBoundary(ed)
+                       : !L.IsEdgeBoundary(ed) && L.GetEdgeSharpness(ed) == 0.0f;
   };
   for (int i = 0; i < N; ++i)
-    if (!smooth_edge(c, e[static_cast<size_t>(i)])) return false;
-  const int edges[][2] = {{fl, e[0]},   {e[0], f[0]}, {f[0], e[1]}, {e[1], f[1]}, {e[0], o[1]},
-                          {f[0], o[2]}, {f[0], o[4]}, {e[1], o[5]}, {e[0], fl},   {e[1], c}};
-  for (const auto& ed : edges)
-    if (!smooth_edge(ed[0], ed[1])) return false;
+    if (!edge_ok(c, e[static_cast<size_t>(i)],
+                 boundary && (i == missing || i == (missing + 1) % N)))
+      return false;
+  if ((!side0 && !edge_ok(fl, e[0], false)) || (!side1 && !edge_ok(e1, f1, false)) ||
+      !edge_ok(e[0], f[0], false) || !edge_ok(f[0], e1, false) || !edge_ok(f[0], o[2], false) ||
+      !edge_ok(f[0], o[4], false) || !edge_ok(e[0], o[1], side0) || !edge_ok(e1, o[5], side1))
+    return false;
   for (const int g : faces)
-    if (L.IsFaceHole(g)) return false;
-  for (const int g : {A, B, C, D, E})
+    if (g >= 0 && L.IsFaceHole(g)) return false;
+  for (const int g : outer)
     if (L.IsFaceHole(g)) return false;
   ring.clear();
   ring.push_back(c);
-  ring.insert(ring.end(), e.begin(), e.end() - 1);
+  ring.insert(ring.end(), e.begin(), e.end());
   ring.insert(ring.end(), f.begin(), f.end());
   ring.insert(ring.end(), o, o + 7);
-  std::vector<int> sorted = ring;
-  std::sort(sorted.begin(), sorted.end());
-  if (std::adjacent_find(sorted.begin(), sorted.end()) != sorted.end()) return false;
+  // Distinct points, but for the unused slots beyond a boundary, which repeat c.
+  std::vector<int> used;
+  for (size_t i = 1; i < ring.size(); ++i)
+    if (ring[i] != c) used.push_back(ring[i]);
+  const size_t unused = (missing >= 0 ? 1 : 0) + (side0 ? 1 : 0) + (side1 ? 1 : 0);
+  std::sort(used.begin(), used.end());
+  if (used.size() + 1 + unused != ring.size() ||
+      std::adjacent_find(used.begin(), used.end()) != used.end())
+    return false;
   valence = N;
   return true;
 }
@@ -545,25 +609,44 @@ bool find_exact_patches(LimitSurfaceImpl& m, const Far::TopologyRefiner& R, int 
   m.max_patch_points = 20;
   bool all = true;
   std::vector<int> ring;
+  std::map<std::pair<int, int>, int> step_of;  // (valence, missing face) -> ring_steps
   int global = 0;
   for (int a = 0; a < pt.GetNumPatchArrays(); ++a) {
-    const bool gregory =
-        pt.GetPatchArrayDescriptor(a).GetType() == Far::PatchDescriptor::GREGORY_BASIS;
+    const Far::PatchDescriptor::Type type = pt.GetPatchArrayDescriptor(a).GetType();
+    const bool gregory = type == Far::PatchDescriptor::GREGORY_BASIS;
     for (int j = 0; j < pt.GetNumPatches(a); ++j, ++global) {
-      if (!gregory) continue;
       const Far::PatchParam param = pt.GetPatchParam(a, j);
-      int level = 0, face = -1, V[4], corner = -1, N = 0;
-      if (!patch_face(R, m, param, level, face, V) ||
-          !gather_ring(R.GetLevel(level), face, V, corner, N, ring)) {
+      // Besides Gregory end caps, OpenSubdiv approximates the corners of one face that the
+      // edge-only rule keeps smooth with regular corner patches (exact for sharp corners only):
+      // those with two neighbouring boundary sides are candidates too.
+      const int sides = param.GetBoundary();
+      const bool corner_patch =
+          type == Far::PatchDescriptor::REGULAR &&
+          ((sides & 3) == 3 || (sides & 6) == 6 || (sides & 12) == 12 || (sides & 9) == 9);
+      if (!gregory && !corner_patch) continue;
+      int level = 0, face = -1, V[4], corner = -1, N = 0, missing = -1;
+      const bool found = patch_face(R, m, param, level, face, V);
+      if (corner_patch) {
+        // Only a corner the crease rule keeps smooth: a sharp one is the regular patch's.
+        const int g = (sides & 9) == 9 ? 0 : (sides & 3) == 3 ? 1 : (sides & 6) == 6 ? 2 : 3;
+        if (!found || R.GetLevel(level).GetVertexFaces(V[g]).size() != 1 ||
+            R.GetLevel(level).GetVertexRule(V[g]) != Sdc::Crease::RULE_CREASE)
+          continue;
+      }
+      if (!found || !gather_ring(R.GetLevel(level), face, V, corner, N, missing, ring)) {
         if (param.GetDepth() < min_depth) all = false;
         continue;
       }
-      if (m.ring_steps.size() <= static_cast<size_t>(N)) m.ring_steps.resize(size_t(N) + 1);
-      if (m.ring_steps[static_cast<size_t>(N)].valence == 0)
-        m.ring_steps[static_cast<size_t>(N)] = RingSubdivision::make(N);
+      const auto key = std::make_pair(N, missing);
+      auto known = step_of.find(key);
+      if (known == step_of.end()) {
+        known = step_of.emplace(key, static_cast<int>(m.ring_steps.size())).first;
+        m.ring_steps.push_back(RingSubdivision::make(N, missing));
+      }
       m.exact_of_patch[static_cast<size_t>(global)] = static_cast<int>(m.exact_patches.size());
       m.exact_patches.push_back({N, corner, static_cast<int>(m.exact_points.size()),
-                                 m.refined_vertices + m.local_points + m.stepped_points});
+                                 m.refined_vertices + m.local_points + m.stepped_points,
+                                 known->second});
       m.stepped_points += 2 * N + 17;
       for (const int v : ring)
         m.exact_points.push_back(level_first[static_cast<size_t>(level)] + v);
@@ -773,7 +856,7 @@ void refine_points(const LimitSurfaceImpl& m, const float* cage_P, Out* out) {
       [&](const tbb::blocked_range<size_t>& r) {
         for (size_t e = r.begin(); e < r.end(); ++e) {
           const LimitSurfaceImpl::ExactPatch& xp = m.exact_patches[e];
-          const RingSubdivision& S = m.ring_steps[static_cast<size_t>(xp.valence)];
+          const RingSubdivision& S = m.ring_steps[static_cast<size_t>(xp.step)];
           const int* ring = &m.exact_points[static_cast<size_t>(xp.ring)];
           for (int row = 0; row < 2 * xp.valence + 17; ++row) {
             double acc[3] = {0, 0, 0};
@@ -858,7 +941,8 @@ void evaluate_regular(const Far::PatchParam& param, Far::ConstIndexArray cvs, co
 
 bool LimitSurfaceImpl::regular_grid(const double* cp, int p, int n, double* out) const {
   const Far::PatchTable::PatchHandle& h = find_patch(p, 0.5, 0.5);
-  if (patches->GetPatchArrayDescriptor(h.arrayIndex).GetType() != Far::PatchDescriptor::REGULAR)
+  if (patches->GetPatchArrayDescriptor(h.arrayIndex).GetType() != Far::PatchDescriptor::REGULAR ||
+      exact_of_patch[static_cast<size_t>(h.patchIndex)] >= 0)
     return false;
   const Far::PatchParam param = patches->GetPatchParam(h);
   if (param.GetParamFraction() != 1.0 || param.GetU() != 0 || param.GetV() != 0) return false;
@@ -939,7 +1023,8 @@ void LimitSurface::evaluate(const double* cp, const SurfaceLocation& at, Surface
   const LimitSurfaceImpl& m = surface_impl(*this);
   const double u = std::clamp(at.u, 0.0, 1.0), v = std::clamp(at.v, 0.0, 1.0);
   const Far::PatchTable::PatchHandle& h = m.find_patch(at.ptex_face, u, v);
-  if (m.patches->GetPatchArrayDescriptor(h.arrayIndex).GetType() == Far::PatchDescriptor::REGULAR) {
+  if (m.patches->GetPatchArrayDescriptor(h.arrayIndex).GetType() == Far::PatchDescriptor::REGULAR &&
+      m.exact_of_patch[static_cast<size_t>(h.patchIndex)] < 0) {
     if (second)
       evaluate_regular<true>(m.patches->GetPatchParam(h), m.patches->GetPatchVertices(h), cp, u, v,
                              out);
@@ -955,7 +1040,7 @@ void LimitSurface::evaluate(const double* cp, const SurfaceLocation& at, Surface
     const Far::PatchParam param = m.patches->GetPatchParam(h);
     double s, t, q[6][3];
     corner_params(e.corner, param, u, v, s, t);
-    exact_corner_evaluate_stepped(m.ring_steps[static_cast<size_t>(e.valence)], s, t,
+    exact_corner_evaluate_stepped(m.ring_steps[static_cast<size_t>(e.step)], s, t,
                                   cp + 3 * static_cast<size_t>(e.stepped), q, second);
     const double k = 1.0 / param.GetParamFraction();
     for (int c = 0; c < 3; ++c) {
@@ -1034,7 +1119,7 @@ int LimitSurfaceImpl::basis(const Far::PatchTable::PatchHandle& h, double u, dou
   double s, t;
   corner_params(e.corner, param, u, v, s, t);
   double w[6][kMaxExactPoints];
-  exact_corner_basis(ring_steps[static_cast<size_t>(e.valence)], s, t, w[0], w[1], w[2],
+  exact_corner_basis(ring_steps[static_cast<size_t>(e.step)], s, t, w[0], w[1], w[2],
                      second ? w[3] : nullptr, second ? w[4] : nullptr, second ? w[5] : nullptr);
   const double k = 1.0 / param.GetParamFraction();
   for (int i = 0; i < n; ++i) {

@@ -115,19 +115,20 @@ struct LimitSurfaceImpl final : LimitSurface {
   std::vector<char> ptex_surface;  ///< #ptex whether the ptex face has patches (not a hole)
 
   /// Patches evaluated exactly (exact_patch.h) instead of OpenSubdiv's Gregory end cap: those of
-  /// a quad with one smooth interior extraordinary corner of valence at most kMaxExactValence
-  /// and no crease, boundary or hole in its ring.
+  /// a quad with one smooth extraordinary corner of valence at most kMaxExactValence (inside, or on
+  /// a boundary under the crease rule) and no other crease, boundary or hole in its ring.
   struct ExactPatch {
     int valence = 0;
     int corner = 0;   ///< the extraordinary corner: 0..3 for the patch's (0,0), (1,0), (1,1), (0,1)
     int ring = 0;     ///< offset of its 2N + 8 control points in exact_points (exact_patch.h order)
     int stepped = 0;  ///< control point index of the 2N + 17 points after its ring's first step
+    int step = 0;     ///< its ring's subdivision step in ring_steps
   };
   std::vector<int> exact_of_patch;  ///< #patches (PatchHandle::patchIndex): into exact_patches,
                                     ///< -1 for OpenSubdiv's own patch
   std::vector<ExactPatch> exact_patches;
   std::vector<int> exact_points;
-  std::vector<RingSubdivision> ring_steps;  ///< by valence (valence 0 where no corner has it)
+  std::vector<RingSubdivision> ring_steps;  ///< one per valence and absent boundary face in use
   int max_patch_points = 20;                ///< the most points a patch has (20: Gregory)
   /// The depth smooth extraordinary vertices were isolated to: options.smooth_level, or 2 when
   /// all of them are evaluated exactly (limit_surface.cpp).

@@ -90,7 +90,7 @@ TEST(LimitSurface, ShallowSmoothIsolationStaysClose) {
 // limit masks, an independent path): within 1e-12 of the diagonal, where depth-2 Gregory patches
 // miss them by up to 1e-3. Valences 2 (a vertex in two quads that share both its edges, as in
 // Suzanne), 3 (cube, triangle centres), 5 (pyramid apex, pentagon centre) and 16 (the UV sphere's
-// poles).
+// poles), and on open boundaries: a vertex in 3 and in 5 faces, corners of one face.
 Cage cube_with_valence_two_vertex() {
   // The cube's top face (4 5 6 7) split by a vertex x at its centre, joined to 4 and 6 only.
   Cage c = test::cube();
@@ -102,9 +102,40 @@ Cage cube_with_valence_two_vertex() {
   return c;
 }
 
+/// An open fan of k quads around a boundary vertex (k sectors of a half disk), and a ring of 2k
+/// quads around it: the centre is a boundary extraordinary vertex in k faces (the body cage has
+/// them with 3), the inner ring's corners interior vertices of valence 3, the outer arc's ends
+/// corners of one face.
+Cage boundary_fan(int k) {
+  std::vector<float> P = {0.f, 0.f, 0.f};
+  auto at = [&](double r, double angle, double z) {
+    P.insert(P.end(), {float(r * std::cos(angle)), float(r * std::sin(angle)), float(z)});
+    return static_cast<int>(P.size() / 3) - 1;
+  };
+  std::vector<int> e, f, g, h;
+  for (int i = 0; i <= k; ++i) e.push_back(at(1.0, M_PI * i / k, 0.1 * std::sin(3.0 * i)));
+  for (int i = 0; i < k; ++i) f.push_back(at(1.3, M_PI * (i + 0.5) / k, 0.2));
+  for (int i = 0; i <= k; ++i) g.push_back(at(2.0, M_PI * i / k, -0.1 * i));
+  for (int i = 0; i < k; ++i) h.push_back(at(2.2, M_PI * (i + 0.5) / k, 0.3));
+  Cage c;
+  c.positions = P;
+  c.topology.vertex_count = static_cast<int>(P.size() / 3);
+  auto quad = [&](int a, int b, int cc, int d) {
+    c.topology.face_sizes.push_back(4);
+    c.topology.face_vertices.insert(c.topology.face_vertices.end(), {a, b, cc, d});
+  };
+  for (int i = 0; i < k; ++i) {
+    const size_t u = static_cast<size_t>(i);
+    quad(0, e[u], f[u], e[u + 1]);
+    quad(e[u], g[u], h[u], f[u]);
+    quad(f[u], h[u], g[u + 1], e[u + 1]);
+  }
+  return c;
+}
+
 TEST(LimitSurface, ExactAtSmoothExtraordinaryVertices) {
   for (const Cage& cage : {cube_with_valence_two_vertex(), test::cube(), test::pentagon_pyramid(),
-                           test::uv_sphere(16, 6)}) {
+                           test::uv_sphere(16, 6), boundary_fan(3), boundary_fan(5)}) {
     const auto surface = LimitSurface::create(cage.topology);
     const LimitSurfaceImpl& impl = surface_impl(*surface);
     EXPECT_EQ(impl.smooth_isolation, 2);
@@ -200,7 +231,7 @@ TEST(LimitSurface, ExactAtSmoothExtraordinaryVertices) {
 // the distance to the vertex).
 TEST(LimitSurface, ExactPatchDerivativesMatchFiniteDifferences) {
   for (const Cage& cage : {cube_with_valence_two_vertex(), test::cube(), test::pentagon_pyramid(),
-                           test::uv_sphere(16, 6)}) {
+                           test::uv_sphere(16, 6), boundary_fan(3), boundary_fan(1)}) {
     const auto surface = LimitSurface::create(cage.topology);
     std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
     surface->compute_control_points(cage.positions.data(), cp.data());
