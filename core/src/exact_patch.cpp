@@ -365,30 +365,35 @@ void exact_corner_evaluate(const RingSubdivision& S, double s, double t, const d
 }
 
 void exact_corner_evaluate_stepped(const RingSubdivision& S, double s, double t, const double* L,
-                                   double out[6][3], bool second) {
+                                   int levels, double out[6][3], bool second) {
   const int values = second ? 6 : 3;
+  const size_t stride = 3 * static_cast<size_t>(2 * S.valence + 17);
   s = std::clamp(s, 0.0, 1.0);
   t = std::clamp(t, 0.0, 1.0);
+  // Steps already taken: level l of L is the ring after l + 1 steps (its first 2N + 8 points)
+  // with the lattice of the quarters that step makes.
+  int k = 0;
+  while (std::max(s, t) < 0.5 && k + 1 < levels) s *= 2, t *= 2, ++k;
+  const double* lattice = L + stride * static_cast<size_t>(k);
+  const double d1 = std::ldexp(1.0, k + 1);
+  const double scale[6] = {1, d1, d1, d1 * d1, d1 * d1, d1 * d1};
   if (std::max(s, t) < 0.5) {
-    // The corner quarter: the stepped ring at twice the parameters, its derivatives per the
-    // quad's parameters.
-    exact_corner_evaluate(S, 2 * s, 2 * t, L, out, second);
-    const double scale[6] = {1, 2, 2, 4, 4, 4};
+    // Nearer c than the stored levels: the last level's ring at twice the parameters.
+    exact_corner_evaluate(S, 2 * s, 2 * t, lattice, out, second);
     for (int c = 1; c < values; ++c)
       for (int j = 0; j < 3; ++j) out[c][j] *= scale[c];
     return;
   }
-  const Descent d = descend(s, t);  // k = 0: one of the three regular quarters
+  const Descent d = descend(s, t);  // one of the three regular quarters of this level
   double w[6][16];
   quarter_weights(S, d, w);
   for (int c = 0; c < values; ++c) out[c][0] = out[c][1] = out[c][2] = 0;
   for (int q = 0; q < 16; ++q) {
-    const double* x =
-        &L[3 * static_cast<size_t>(ring_lattice_point(S.valence, d.i0 + q % 4, d.j0 + q / 4))];
+    const double* x = &lattice[3 * static_cast<size_t>(
+                                       ring_lattice_point(S.valence, d.i0 + q % 4, d.j0 + q / 4))];
     for (int c = 0; c < values; ++c)
       for (int j = 0; j < 3; ++j) out[c][j] += w[c][q] * x[j];
   }
-  const double scale[6] = {1, 2, 2, 4, 4, 4};
   for (int c = 1; c < values; ++c)
     for (int j = 0; j < 3; ++j) out[c][j] *= scale[c];
 }

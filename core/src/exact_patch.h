@@ -76,12 +76,14 @@ void exact_corner_basis(const RingSubdivision& S, double s, double t, double* wP
 void exact_corner_evaluate(const RingSubdivision& S, double s, double t, const double* R,
                            double out[6][3], bool second);
 
-/// The same from the ring's first step, precomputed (the 2N + 17 points after one step, in
-/// RingSubdivision's row order): a point in the quad's three regular quarters is one bicubic
-/// patch of those, nearer c the step's ring is subdivided on.
-///   L    #2N+17 by 3 points after the first step
+/// The same from the ring's first steps, precomputed: level l of L holds the 2N + 17 points after
+/// l + 1 steps (RingSubdivision's row order), the ring of each the next one steps from. A point
+/// in the three regular quarters of a level is one bicubic patch of that level's points (the
+/// levels cover all but 4^-levels of the quad); nearer c the last level's ring is subdivided on.
+///   L       #levels*(2N+17) by 3 points
+///   levels  >= 1
 void exact_corner_evaluate_stepped(const RingSubdivision& S, double s, double t, const double* L,
-                                   double out[6][3], bool second);
+                                   int levels, double out[6][3], bool second);
 
 /// The lattice index of point (i, j) of the 5x5 lattice after a step (i, j in [0, 4], not (0, 0);
 /// c's child at (1, 1)): an index into the 2N + 17 points of RingSubdivision's rows.

@@ -647,7 +647,7 @@ bool find_exact_patches(LimitSurfaceImpl& m, const Far::TopologyRefiner& R, int 
       m.exact_patches.push_back({N, corner, static_cast<int>(m.exact_points.size()),
                                  m.refined_vertices + m.local_points + m.stepped_points,
                                  known->second});
-      m.stepped_points += 2 * N + 17;
+      m.stepped_points += LimitSurfaceImpl::kSteppedLevels * (2 * N + 17);
       for (const int v : ring)
         m.exact_points.push_back(level_first[static_cast<size_t>(level)] + v);
       m.max_patch_points = std::max(m.max_patch_points, 2 * N + 8);
@@ -850,25 +850,37 @@ void refine_points(const LimitSurfaceImpl& m, const float* cage_P, Out* out) {
           }
         });
   }
-  // The exact patches' rings after one step (from the refined vertices, in double).
+  // The exact patches' rings after their first steps, level by level in double (the first from
+  // the refined vertices, each next one from the previous one's ring).
   tbb::parallel_for(
       tbb::blocked_range<size_t>(0, m.exact_patches.size(), 64),
       [&](const tbb::blocked_range<size_t>& r) {
+        std::vector<double> ring_points, level;
         for (size_t e = r.begin(); e < r.end(); ++e) {
           const LimitSurfaceImpl::ExactPatch& xp = m.exact_patches[e];
           const RingSubdivision& S = m.ring_steps[static_cast<size_t>(xp.step)];
+          const size_t D = static_cast<size_t>(2 * xp.valence + 8), rows = D + 9;
           const int* ring = &m.exact_points[static_cast<size_t>(xp.ring)];
-          for (int row = 0; row < 2 * xp.valence + 17; ++row) {
-            double acc[3] = {0, 0, 0};
-            for (int en = S.begin[static_cast<size_t>(row)];
-                 en < S.begin[static_cast<size_t>(row) + 1]; ++en) {
-              const double* src =
-                  &x[3 * static_cast<size_t>(ring[S.source[static_cast<size_t>(en)]])];
-              const double w = S.weight[static_cast<size_t>(en)];
-              for (int c = 0; c < 3; ++c) acc[c] += w * src[c];
+          ring_points.resize(3 * D);
+          for (size_t i = 0; i < D; ++i)
+            for (size_t c = 0; c < 3; ++c)
+              ring_points[3 * i + c] = x[3 * static_cast<size_t>(ring[i]) + c];
+          level.resize(3 * rows);
+          for (int l = 0; l < LimitSurfaceImpl::kSteppedLevels; ++l) {
+            for (size_t row = 0; row < rows; ++row) {
+              double acc[3] = {0, 0, 0};
+              for (int en = S.begin[row]; en < S.begin[row + 1]; ++en) {
+                const double* src =
+                    &ring_points[3 * static_cast<size_t>(S.source[static_cast<size_t>(en)])];
+                const double w = S.weight[static_cast<size_t>(en)];
+                for (int c = 0; c < 3; ++c) acc[c] += w * src[c];
+              }
+              for (int c = 0; c < 3; ++c) level[3 * row + static_cast<size_t>(c)] = acc[c];
             }
-            Out* dst = out + 3 * (static_cast<size_t>(xp.stepped) + static_cast<size_t>(row));
-            for (int c = 0; c < 3; ++c) dst[c] = static_cast<Out>(acc[c]);
+            Out* dst = out + 3 * (static_cast<size_t>(xp.stepped) + static_cast<size_t>(l) * rows);
+            for (size_t i = 0; i < 3 * rows; ++i) dst[i] = static_cast<Out>(level[i]);
+            std::copy(level.begin(), level.begin() + static_cast<ptrdiff_t>(3 * D),
+                      ring_points.begin());
           }
         }
       });
@@ -1041,7 +1053,8 @@ void LimitSurface::evaluate(const double* cp, const SurfaceLocation& at, Surface
     double s, t, q[6][3];
     corner_params(e.corner, param, u, v, s, t);
     exact_corner_evaluate_stepped(m.ring_steps[static_cast<size_t>(e.step)], s, t,
-                                  cp + 3 * static_cast<size_t>(e.stepped), q, second);
+                                  cp + 3 * static_cast<size_t>(e.stepped),
+                                  LimitSurfaceImpl::kSteppedLevels, q, second);
     const double k = 1.0 / param.GetParamFraction();
     for (int c = 0; c < 3; ++c) {
       const double d[6] = {q[0][c],

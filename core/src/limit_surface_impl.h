@@ -75,9 +75,11 @@ struct LimitSurfaceImpl final : LimitSurface {
   int cage_vertices = 0;
   int refined_vertices = 0;  ///< cage vertices + every refined level
   int local_points = 0;
-  /// The exact patches' rings after one step (ExactPatch::stepped), control points after the
-  /// local points: LimitSurface::evaluate reads a point in a patch's three regular quarters as
-  /// one bicubic patch of them. Nothing else reads them (patches are evaluated from their rings).
+  /// The exact patches' rings after their first kSteppedLevels steps (ExactPatch::stepped),
+  /// control points after the local points: LimitSurface::evaluate reads a point in the regular
+  /// quarters of those levels as one bicubic patch of them (all but 1/64 of a patch's domain).
+  /// Nothing else reads them (patches are evaluated from their rings).
+  static constexpr int kSteppedLevels = 3;
   int stepped_points = 0;
 
   /// The stencils over cage vertices of control points `points` (indices as in the patch table):
@@ -121,7 +123,7 @@ struct LimitSurfaceImpl final : LimitSurface {
     int valence = 0;
     int corner = 0;   ///< the extraordinary corner: 0..3 for the patch's (0,0), (1,0), (1,1), (0,1)
     int ring = 0;     ///< offset of its 2N + 8 control points in exact_points (exact_patch.h order)
-    int stepped = 0;  ///< control point index of the 2N + 17 points after its ring's first step
+    int stepped = 0;  ///< control point index of kSteppedLevels x (2N + 17) stepped points
     int step = 0;     ///< its ring's subdivision step in ring_steps
   };
   std::vector<int> exact_of_patch;  ///< #patches (PatchHandle::patchIndex): into exact_patches,
