@@ -859,7 +859,7 @@ void refine_points(const LimitSurfaceImpl& m, const float* cage_P, Out* out) {
         for (size_t e = r.begin(); e < r.end(); ++e) {
           const LimitSurfaceImpl::ExactPatch& xp = m.exact_patches[e];
           const RingSubdivision& S = m.ring_steps[static_cast<size_t>(xp.step)];
-          const size_t D = static_cast<size_t>(2 * xp.valence + 8), rows = D + 9;
+          const size_t D = 2 * static_cast<size_t>(xp.valence) + 8, rows = D + 9;
           const int* ring = &m.exact_points[static_cast<size_t>(xp.ring)];
           ring_points.resize(3 * D);
           for (size_t i = 0; i < D; ++i)
