@@ -279,11 +279,20 @@ int sharp_level(const CageTopology& t, const LimitSurfaceOptions& options) {
 /// Gregory end cap there has one extraordinary corner, which exact_patch.h evaluates.
 constexpr int kExactIsolation = 2;
 
+/// The highest valence a cage isolated only to kExactIsolation may have. A deformer evaluates the
+/// skin vertices on an exact patch from weights over the cage every pose, over a support that
+/// grows with the valence (about 2N + 8 vertices): in a patch as large as depth 2 leaves it, a
+/// skin near a valence-64 pole costs 4.3 times a regular one per frame (the UV sphere,
+/// BM_DeformPlacement), against 1.3 to 1.5 times near the valences 3 to 6 of the body, the car,
+/// the pawn. A cage with a higher valence is isolated to the smooth level instead, its exact
+/// patches that small.
+constexpr int kShallowValence = 16;
+
 /// Whether every smooth irregular feature of a cage (what OpenSubdiv isolates only to the
 /// secondary level) is likely a smooth extraordinary vertex (inside or on a boundary) that
 /// exact_patch.h evaluates: no hole, no infinitely sharp tag or pinched vertex (inf-sharp
 /// irregular features), no boundary under the rule that turns boundary faces into holes, no
-/// non-manifold edge, valences and face sizes at most kMaxExactValence. The build checks the
+/// non-manifold edge, valences and face sizes at most kShallowValence. The build checks the
 /// patches themselves afterwards (find_exact_patches).
 bool smooth_features_exact(const CageTopology& t) {
   if (!t.holes.empty() || !pinched_vertices(t).empty()) return false;
@@ -297,7 +306,7 @@ bool smooth_features_exact(const CageTopology& t) {
   std::vector<int> faces_at(static_cast<size_t>(t.vertex_count), 0);
   size_t offset = 0;
   for (const int n : t.face_sizes) {
-    if (n > kMaxExactValence) return false;
+    if (n > kShallowValence) return false;
     for (int k = 0; k < n; ++k) {
       const uint64_t a = static_cast<uint32_t>(t.face_vertices[offset + static_cast<size_t>(k)]);
       const uint64_t b =
@@ -321,7 +330,7 @@ bool smooth_features_exact(const CageTopology& t) {
   }
   for (size_t v = 0; v < faces_at.size(); ++v) {
     if (boundary_edges[v] != 0 && t.boundary == BoundaryInterpolation::None) return false;
-    if (faces_at[v] > kMaxExactValence) return false;
+    if (faces_at[v] > kShallowValence) return false;
   }
   return true;
 }
@@ -644,10 +653,12 @@ bool find_exact_patches(LimitSurfaceImpl& m, const Far::TopologyRefiner& R, int 
         m.ring_steps.push_back(RingSubdivision::make(N, missing));
       }
       m.exact_of_patch[static_cast<size_t>(global)] = static_cast<int>(m.exact_patches.size());
+      // Stepped levels only where the patch is large: one isolated deep covers 2^-depth of a face.
+      const int levels = param.GetDepth() <= kExactIsolation ? LimitSurfaceImpl::kSteppedLevels : 0;
       m.exact_patches.push_back({N, corner, static_cast<int>(m.exact_points.size()),
                                  m.refined_vertices + m.local_points + m.stepped_points,
-                                 known->second});
-      m.stepped_points += LimitSurfaceImpl::kSteppedLevels * (2 * N + 17);
+                                 known->second, levels});
+      m.stepped_points += levels * (2 * N + 17);
       for (const int v : ring)
         m.exact_points.push_back(level_first[static_cast<size_t>(level)] + v);
       m.max_patch_points = std::max(m.max_patch_points, 2 * N + 8);
@@ -866,7 +877,7 @@ void refine_points(const LimitSurfaceImpl& m, const float* cage_P, Out* out) {
             for (size_t c = 0; c < 3; ++c)
               ring_points[3 * i + c] = x[3 * static_cast<size_t>(ring[i]) + c];
           level.resize(3 * rows);
-          for (int l = 0; l < LimitSurfaceImpl::kSteppedLevels; ++l) {
+          for (int l = 0; l < xp.levels; ++l) {
             for (size_t row = 0; row < rows; ++row) {
               double acc[3] = {0, 0, 0};
               for (int en = S.begin[row]; en < S.begin[row + 1]; ++en) {
@@ -1047,14 +1058,23 @@ void LimitSurface::evaluate(const double* cp, const SurfaceLocation& at, Surface
   }
   const int x = m.exact_of_patch[static_cast<size_t>(h.patchIndex)];
   if (x >= 0) {
-    // Exact near a smooth extraordinary vertex: its ring after one step (exact_patch.h).
+    // Exact near a smooth extraordinary vertex: its stepped levels or its ring (exact_patch.h).
     const LimitSurfaceImpl::ExactPatch& e = m.exact_patches[static_cast<size_t>(x)];
     const Far::PatchParam param = m.patches->GetPatchParam(h);
     double s, t, q[6][3];
     corner_params(e.corner, param, u, v, s, t);
-    exact_corner_evaluate_stepped(m.ring_steps[static_cast<size_t>(e.step)], s, t,
-                                  cp + 3 * static_cast<size_t>(e.stepped),
-                                  LimitSurfaceImpl::kSteppedLevels, q, second);
+    const RingSubdivision& S = m.ring_steps[static_cast<size_t>(e.step)];
+    if (e.levels > 0) {
+      exact_corner_evaluate_stepped(S, s, t, cp + 3 * static_cast<size_t>(e.stepped), e.levels, q,
+                                    second);
+    } else {
+      double R[3 * kMaxExactPoints];
+      const int* ring = &m.exact_points[static_cast<size_t>(e.ring)];
+      for (int i = 0; i < 2 * e.valence + 8; ++i)
+        for (int c = 0; c < 3; ++c)
+          R[3 * i + c] = cp[3 * static_cast<size_t>(ring[i]) + static_cast<size_t>(c)];
+      exact_corner_evaluate(S, s, t, R, q, second);
+    }
     const double k = 1.0 / param.GetParamFraction();
     for (int c = 0; c < 3; ++c) {
       const double d[6] = {q[0][c],

@@ -123,8 +123,9 @@ struct LimitSurfaceImpl final : LimitSurface {
     int valence = 0;
     int corner = 0;   ///< the extraordinary corner: 0..3 for the patch's (0,0), (1,0), (1,1), (0,1)
     int ring = 0;     ///< offset of its 2N + 8 control points in exact_points (exact_patch.h order)
-    int stepped = 0;  ///< control point index of kSteppedLevels x (2N + 17) stepped points
+    int stepped = 0;  ///< control point index of its levels x (2N + 17) stepped points
     int step = 0;     ///< its ring's subdivision step in ring_steps
+    int levels = 0;   ///< stepped levels kept (kSteppedLevels on a patch of depth 2, else 0)
   };
   std::vector<int> exact_of_patch;  ///< #patches (PatchHandle::patchIndex): into exact_patches,
                                     ///< -1 for OpenSubdiv's own patch

@@ -90,7 +90,7 @@ TEST(LimitSurface, ShallowSmoothIsolationStaysClose) {
 // limit masks, an independent path): within 1e-12 of the diagonal, where depth-2 Gregory patches
 // miss them by up to 1e-3. Valences 2 (a vertex in two quads that share both its edges, as in
 // Suzanne), 3 (cube, triangle centres), 5 (pyramid apex, pentagon centre) and 16 (the UV sphere's
-// poles), and on open boundaries: a vertex in 3 and in 5 faces, corners of one face.
+// poles; 24 at depth 8), and on open boundaries: a vertex in 3 and in 5 faces, corners of one face.
 Cage cube_with_valence_two_vertex() {
   // The cube's top face (4 5 6 7) split by a vertex x at its centre, joined to 4 and 6 only.
   Cage c = test::cube();
@@ -134,11 +134,17 @@ Cage boundary_fan(int k) {
 }
 
 TEST(LimitSurface, ExactAtSmoothExtraordinaryVertices) {
-  for (const Cage& cage : {cube_with_valence_two_vertex(), test::cube(), test::pentagon_pyramid(),
-                           test::uv_sphere(16, 6), boundary_fan(3), boundary_fan(5)}) {
+  for (const Cage& cage :
+       {cube_with_valence_two_vertex(), test::cube(), test::pentagon_pyramid(),
+        test::uv_sphere(16, 6), boundary_fan(3), boundary_fan(5), test::uv_sphere(24, 6)}) {
     const auto surface = LimitSurface::create(cage.topology);
     const LimitSurfaceImpl& impl = surface_impl(*surface);
-    EXPECT_EQ(impl.smooth_isolation, 2);
+    // Valences above 16 keep the smooth level (limit_surface.cpp: their patches, exact, that
+    // small): the 24-segment sphere's exact patches are tested at depth 8.
+    std::vector<int> valence(static_cast<size_t>(cage.topology.vertex_count), 0);
+    for (const int v : cage.topology.face_vertices) ++valence[static_cast<size_t>(v)];
+    EXPECT_EQ(impl.smooth_isolation,
+              *std::max_element(valence.begin(), valence.end()) <= 16 ? 2 : 8);
     EXPECT_FALSE(impl.exact_patches.empty());
     std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
     surface->compute_control_points(cage.positions.data(), cp.data());
@@ -230,8 +236,9 @@ TEST(LimitSurface, ExactAtSmoothExtraordinaryVertices) {
 // face: tolerance 1e-5 relative to the derivative's size (central differences with h = 1e-4 of
 // the distance to the vertex).
 TEST(LimitSurface, ExactPatchDerivativesMatchFiniteDifferences) {
-  for (const Cage& cage : {cube_with_valence_two_vertex(), test::cube(), test::pentagon_pyramid(),
-                           test::uv_sphere(16, 6), boundary_fan(3), boundary_fan(1)}) {
+  for (const Cage& cage :
+       {cube_with_valence_two_vertex(), test::cube(), test::pentagon_pyramid(),
+        test::uv_sphere(16, 6), boundary_fan(3), boundary_fan(1), test::uv_sphere(24, 6)}) {
     const auto surface = LimitSurface::create(cage.topology);
     std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
     surface->compute_control_points(cage.positions.data(), cp.data());
