@@ -25,19 +25,20 @@ struct LimitSurfaceOptions {
   /// ceil(s) (up to 10) whatever this says (OpenSubdiv's catmark_gregory_test7, creases of 9:
   /// 4.8e-5 of the diagonal off at 8).
   int isolation_level = 8;
-  /// Isolation depth of smooth extraordinary vertices (1..isolation_level) where Gregory patches
-  /// represent the limit surface. Since the surface is evaluated exactly around every smooth
-  /// interior extraordinary vertex of valence up to 64 whose ring has no crease, boundary or hole
-  /// (Stam's setting: subdividing its ring, src/exact_patch.h), this depth only matters for the
-  /// others: extraordinary vertices on a boundary, the edge-only rule's corners of one face,
-  /// infinitely sharp irregular features, valences above 64. A cage with none of those (closed
-  /// meshes such as Blender's UV sphere and Suzanne, OpenSubdiv's pawn) is isolated around its
-  /// extraordinary vertices only to depth 2, which separates them (a triangle's centre from its
-  /// corners), and the limit surface there is exact (1e-12 of the diagonal against OpenSubdiv's
-  /// limit masks). Gregory patches against Bfr at depth 10 (bounding-box diagonals, the boundary
-  /// extraordinary vertices of an open fan of triangles): at 8, within 1e-6 farther than 0.01 of
-  /// a face from such a vertex and 5e-4 inside the last 2^-8 of it; at 4, 3e-3.
-  /// Lower depths make binding cages with many such vertices cheaper (time and memory of
+  /// Isolation depth of smooth extraordinary vertices (1..isolation_level). The surface is
+  /// evaluated exactly around every smooth extraordinary vertex of valence up to 64 whose ring
+  /// has no crease or hole (inside, or on an open boundary under the crease rule: Stam's setting,
+  /// by subdividing its ring, src/exact_patch.h), so this depth only decides how large those
+  /// patches are, and where Gregory patches approximate the surface: infinitely sharp irregular
+  /// features, valences above 64. A cage with neither and no valence above 16 (Blender's Suzanne,
+  /// the body benchmark cage with its open boundaries, OpenSubdiv's car and pawn) is isolated
+  /// around its extraordinary vertices only to depth 2, which separates them (a triangle's centre
+  /// from its corners), whatever this says; above valence 16 (the UV sphere's poles) a skin on such
+  /// a large exact patch would cost a deformer 4.3 times a regular vertex per frame, so the cage
+  /// keeps this depth. The exact surface is within 1e-12 of the diagonal of OpenSubdiv's exact
+  /// limit points (uniform refinement and limit masks); OpenSubdiv's own Gregory patches at depth
+  /// 10 (Bfr) are 2e-6 (cube) to 3e-4 (valence 16) of the diagonal off it within 2^-9 of such a
+  /// vertex. Lower depths make binding cages with many Gregory patches cheaper (time and memory of
   /// OpenSubdiv's refinement and stencils grow about linearly with the depth). A cage with a dart
   /// (a vertex ending a single infinitely sharp edge) is isolated to 10 everywhere: OpenSubdiv
   /// isolates darts at this level, and their limit point needs the depth (catmark_inf_crease1:
