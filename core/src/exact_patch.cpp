@@ -268,6 +268,27 @@ void carry_back(const RingSubdivision& S, const Descent& d, int first, int last,
     for (int c = first; c < last; ++c) out[c][i] = cur[6 * static_cast<size_t>(i) + c] * scale[c];
 }
 
+/// Values [first, last) of quarter_weights at a descent summed over the quarter's 16 lattice
+/// points (`point(i, j, x)` fills lattice point (i, j) of the descent's level), derivatives per
+/// the quad's parameters.
+template <class Point>
+void quarter_sum(const RingSubdivision& S, const Descent& d, int first, int last,
+                 const Point& point, double out[6][3]) {
+  double w[6][16];
+  quarter_weights(S, d, w);
+  for (int c = first; c < last; ++c) out[c][0] = out[c][1] = out[c][2] = 0;
+  for (int q = 0; q < 16; ++q) {
+    double x[3];
+    point(d.i0 + q % 4, d.j0 + q / 4, x);
+    for (int c = first; c < last; ++c)
+      for (int j = 0; j < 3; ++j) out[c][j] += w[c][q] * x[j];
+  }
+  const double d1 = std::ldexp(1.0, d.k + 1);
+  const double scale[6] = {1, d1, d1, d1 * d1, d1 * d1, d1 * d1};
+  for (int c = first; c < last; ++c)
+    for (int j = 0; j < 3; ++j) out[c][j] *= scale[c];
+}
+
 /// Values [first, last) of quarter_weights at a descent applied to ring points R (#2N+8 by 3):
 /// the ring subdivided forward, then the quarter's 16 points.
 void carry_forward(const RingSubdivision& S, const Descent& d, const double* R, int first, int last,
@@ -277,32 +298,13 @@ void carry_forward(const RingSubdivision& S, const Descent& d, const double* R, 
   double* cur = buffer_a.data();
   double* next = buffer_b.data();
   std::copy(R, R + 3 * static_cast<size_t>(D), cur);
-  auto row_point = [&](int row, double x[3]) {
-    x[0] = x[1] = x[2] = 0;
-    for (int e = S.begin[static_cast<size_t>(row)]; e < S.begin[static_cast<size_t>(row) + 1];
-         ++e) {
-      const double* p = &cur[3 * static_cast<size_t>(S.source[static_cast<size_t>(e)])];
-      const double w = S.weight[static_cast<size_t>(e)];
-      x[0] += w * p[0], x[1] += w * p[1], x[2] += w * p[2];
-    }
-  };
   for (int step = 0; step < d.k; ++step) {
-    for (int row = 0; row < D; ++row) row_point(row, &next[3 * static_cast<size_t>(row)]);
+    for (int row = 0; row < D; ++row) S.apply_row(row, cur, &next[3 * static_cast<size_t>(row)]);
     std::swap(cur, next);
   }
-  double w[6][16];
-  quarter_weights(S, d, w);
-  for (int c = first; c < last; ++c) out[c][0] = out[c][1] = out[c][2] = 0;
-  for (int q = 0; q < 16; ++q) {
-    double x[3];
-    row_point(ring_lattice_point(N, d.i0 + q % 4, d.j0 + q / 4), x);
-    for (int c = first; c < last; ++c)
-      for (int j = 0; j < 3; ++j) out[c][j] += w[c][q] * x[j];
-  }
-  const double d1 = std::ldexp(1.0, d.k + 1);
-  const double scale[6] = {1, d1, d1, d1 * d1, d1 * d1, d1 * d1};
-  for (int c = first; c < last; ++c)
-    for (int j = 0; j < 3; ++j) out[c][j] *= scale[c];
+  quarter_sum(
+      S, d, first, last,
+      [&](int i, int j, double x[3]) { S.apply_row(ring_lattice_point(N, i, j), cur, x); }, out);
 }
 
 /// RingSubdivision::at_c: c's limit point (the position after kMaxSteps steps, which the closed
@@ -384,18 +386,15 @@ void exact_corner_evaluate_stepped(const RingSubdivision& S, double s, double t,
       for (int j = 0; j < 3; ++j) out[c][j] *= scale[c];
     return;
   }
-  const Descent d = descend(s, t);  // one of the three regular quarters of this level
-  double w[6][16];
-  quarter_weights(S, d, w);
-  for (int c = 0; c < values; ++c) out[c][0] = out[c][1] = out[c][2] = 0;
-  for (int q = 0; q < 16; ++q) {
-    const double* x = &lattice[3 * static_cast<size_t>(
-                                       ring_lattice_point(S.valence, d.i0 + q % 4, d.j0 + q / 4))];
-    for (int c = 0; c < values; ++c)
-      for (int j = 0; j < 3; ++j) out[c][j] += w[c][q] * x[j];
-  }
-  for (int c = 1; c < values; ++c)
-    for (int j = 0; j < 3; ++j) out[c][j] *= scale[c];
+  Descent d = descend(s, t);  // one of the three regular quarters of this level
+  d.k = k;
+  quarter_sum(
+      S, d, 0, values,
+      [&](int i, int j, double x[3]) {
+        const double* p = &lattice[3 * static_cast<size_t>(ring_lattice_point(S.valence, i, j))];
+        x[0] = p[0], x[1] = p[1], x[2] = p[2];
+      },
+      out);
 }
 
 }  // namespace ptf

@@ -17,6 +17,7 @@
 // lies in one of those after k steps where 2^-(k+1) <= max(s, t) < 2^-k.
 #pragma once
 
+#include <cstddef>
 #include <vector>
 
 namespace ptf {
@@ -54,6 +55,15 @@ struct RingSubdivision {
   /// (missing = -1) or on a boundary (1 <= missing <= N - 1: face 0, the quad's, is present).
   static RingSubdivision make(int N, int missing = -1);
   int ring_points() const { return 2 * valence + 8; }
+  /// Point `row` of the 2N + 17 after the step, from ring points R (#2N+8 by 3), into x.
+  void apply_row(int row, const double* R, double x[3]) const {
+    x[0] = x[1] = x[2] = 0;
+    for (int e = begin[static_cast<size_t>(row)]; e < begin[static_cast<size_t>(row) + 1]; ++e) {
+      const double* p = &R[3 * static_cast<size_t>(source[static_cast<size_t>(e)])];
+      const double w = weight[static_cast<size_t>(e)];
+      x[0] += w * p[0], x[1] += w * p[1], x[2] += w * p[2];
+    }
+  }
 };
 
 /// Weights over the ring (2N + 8 points, order above) of the limit position and its derivatives

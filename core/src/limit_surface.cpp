@@ -878,16 +878,8 @@ void refine_points(const LimitSurfaceImpl& m, const float* cage_P, Out* out) {
               ring_points[3 * i + c] = x[3 * static_cast<size_t>(ring[i]) + c];
           level.resize(3 * rows);
           for (int l = 0; l < xp.levels; ++l) {
-            for (size_t row = 0; row < rows; ++row) {
-              double acc[3] = {0, 0, 0};
-              for (int en = S.begin[row]; en < S.begin[row + 1]; ++en) {
-                const double* src =
-                    &ring_points[3 * static_cast<size_t>(S.source[static_cast<size_t>(en)])];
-                const double w = S.weight[static_cast<size_t>(en)];
-                for (int c = 0; c < 3; ++c) acc[c] += w * src[c];
-              }
-              for (int c = 0; c < 3; ++c) level[3 * row + static_cast<size_t>(c)] = acc[c];
-            }
+            for (size_t row = 0; row < rows; ++row)
+              S.apply_row(static_cast<int>(row), ring_points.data(), &level[3 * row]);
             Out* dst = out + 3 * (static_cast<size_t>(xp.stepped) + static_cast<size_t>(l) * rows);
             for (size_t i = 0; i < 3 * rows; ++i) dst[i] = static_cast<Out>(level[i]);
             std::copy(level.begin(), level.begin() + static_cast<ptrdiff_t>(3 * D),

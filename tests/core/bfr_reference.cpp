@@ -108,14 +108,15 @@ struct Point3 {
 };
 }  // namespace
 
-ExactLimitPoints::ExactLimitPoints(const Cage& c) : refiner_(reference_refiner(c.topology)) {
+ExactLimitPoints::ExactLimitPoints(const Cage& c, int min_level)
+    : refiner_(reference_refiner(c.topology)) {
   if (!refiner_) throw std::runtime_error("OpenSubdiv refuses the reference topology");
   double s = 0;
   for (const auto& e : c.topology.edge_sharpness)
     if (e.sharpness < 10) s = std::max(s, double(e.sharpness));
   for (const auto& v : c.topology.vertex_sharpness)
     if (v.sharpness < 10) s = std::max(s, double(v.sharpness));
-  level_ = static_cast<int>(std::ceil(s)) + 1;
+  level_ = std::max(min_level, static_cast<int>(std::ceil(s)) + 1);
   Far::TopologyRefiner::UniformOptions uniform(level_);
   uniform.fullTopologyInLastLevel = true;  // the limit masks need the last level's neighbourhoods
   refiner_->RefineUniform(uniform);

@@ -54,8 +54,11 @@ class BfrReference {
 /// the midpoint of edge (k, k+1) at (1, 0), the centre at (1, 1).
 class ExactLimitPoints {
  public:
-  explicit ExactLimitPoints(const Cage& cage);
+  /// min_level: refine at least this deep (every last-level vertex's limit point is exact).
+  explicit ExactLimitPoints(const Cage& cage, int min_level = 0);
   int level() const { return level_; }
+  /// The limit points of every vertex of the last level (#vertices by 3).
+  const std::vector<double>& all() const { return limit_; }
   const double* vertex(int v) const { return &limit_[3 * static_cast<size_t>(vertex_[v])]; }
   const double* face_centre(int f) const { return &limit_[3 * static_cast<size_t>(face_[f])]; }
   /// The midpoint of the cage edge between vertices a and b (must exist).

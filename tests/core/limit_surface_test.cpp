@@ -4,12 +4,12 @@
 
 #include <gtest/gtest.h>
 #include <opensubdiv/far/patchTableFactory.h>
-#include <opensubdiv/far/primvarRefiner.h>
 #include <opensubdiv/far/stencilTableFactory.h>
 #include <opensubdiv/far/topologyDescriptor.h>
 #include <tbb/global_control.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <memory>
@@ -149,39 +149,21 @@ TEST(LimitSurface, ExactAtSmoothExtraordinaryVertices) {
     std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
     surface->compute_control_points(cage.positions.data(), cp.data());
 
-    std::unique_ptr<Far::TopologyRefiner> refiner = test::reference_refiner(cage.topology);
-    constexpr int kLevel = 6;
-    Far::TopologyRefiner::UniformOptions uniform(kLevel);
-    uniform.fullTopologyInLastLevel = true;
-    refiner->RefineUniform(uniform);
-    struct Point3 {
-      double p[3];
-      void Clear() { p[0] = p[1] = p[2] = 0; }
-      void AddWithWeight(const Point3& o, double w) {
-        for (int c = 0; c < 3; ++c) p[c] += w * o.p[c];
-      }
-    };
-    std::vector<Point3> cur(static_cast<size_t>(cage.topology.vertex_count)), next;
-    for (size_t v = 0; v < cur.size(); ++v)
-      for (int c = 0; c < 3; ++c) cur[v].p[c] = cage.positions[3 * v + static_cast<size_t>(c)];
-    Far::PrimvarRefinerReal<double> primvar(*refiner);
-    for (int l = 1; l <= kLevel; ++l) {
-      next.resize(static_cast<size_t>(refiner->GetLevel(l).GetNumVertices()));
-      primvar.Interpolate(l, cur, next);
-      cur.swap(next);
-    }
-    std::vector<Point3> limit(cur.size());
-    primvar.Limit(cur, limit);
+    using Point3 = std::array<double, 3>;
+    const test::ExactLimitPoints exact(cage, 6);
+    std::vector<Point3> limit(exact.all().size() / 3);
+    for (size_t i = 0; i < limit.size(); ++i)
+      limit[i] = {exact.all()[3 * i], exact.all()[3 * i + 1], exact.all()[3 * i + 2]};
     std::sort(limit.begin(), limit.end(),
-              [](const Point3& a, const Point3& b) { return a.p[0] < b.p[0]; });
+              [](const Point3& a, const Point3& b) { return a[0] < b[0]; });
     const double diag = bounding_box_diagonal(cage.positions.data(), cage.positions.size() / 3);
     const double window = 1e-9 * diag;
     auto nearest = [&](const double x[3]) {
       auto it = std::lower_bound(limit.begin(), limit.end(), x[0] - window,
-                                 [](const Point3& a, double v) { return a.p[0] < v; });
+                                 [](const Point3& a, double v) { return a[0] < v; });
       double best = std::numeric_limits<double>::infinity();
-      for (; it != limit.end() && it->p[0] <= x[0] + window; ++it)
-        best = std::min(best, std::hypot(it->p[0] - x[0], it->p[1] - x[1], it->p[2] - x[2]));
+      for (; it != limit.end() && (*it)[0] <= x[0] + window; ++it)
+        best = std::min(best, std::hypot((*it)[0] - x[0], (*it)[1] - x[1], (*it)[2] - x[2]));
       return best;
     };
     // OpenSubdiv's limit mask at a vertex of valence 2 is not the limit of its own subdivision
