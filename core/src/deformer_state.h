@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "deform_kernel.h"
+#include "large_array.h"
 #include "limit_surface_impl.h"
 #include "ptframes/bind_table.h"
 #include "scalar_rules.h"
@@ -25,30 +26,6 @@ typedef float v4sf __attribute__((vector_size(16)));
 /// the allocator, which is not a language guarantee).
 typedef float v4sf_unaligned __attribute__((vector_size(16), aligned(4)));
 
-/// An allocator that leaves resized elements default-initialised (floats unset) instead of zeroed:
-/// for arrays the build fills completely in parallel. Zeroing them first wrote every page once in
-/// a serial loop, and a fresh page costs far more than its writes (on the VMs these figures come
-/// from, about 2.4 ms per MB: 11 of the 26 ms a Deformer took on a 40k skin).
-template <class T>
-struct UninitializedAllocator : std::allocator<T> {
-  template <class U>
-  struct rebind {
-    using other = UninitializedAllocator<U>;
-  };
-  UninitializedAllocator() = default;
-  template <class U>
-  UninitializedAllocator(const UninitializedAllocator<U>&) noexcept {}
-  template <class U>
-  void construct(U* p) noexcept {
-    ::new (static_cast<void*>(p)) U;
-  }
-  template <class U, class... A>
-  void construct(U* p, A&&... a) {
-    ::new (static_cast<void*>(p)) U(std::forward<A>(a)...);
-  }
-};
-template <class T>
-using UninitializedVector = std::vector<T, UninitializedAllocator<T>>;
 
 /// The pure rest frame (DeformerState::ensure_offsets numbering: 0 LL, 1 LC, 2 CL, 3 CC) that
 /// frame weights (t, r) select, or -1 when they are not a pure type.
@@ -173,8 +150,8 @@ struct DeformerState {
   /// their limit position and derivatives as weights over cage vertices instead, in groups of one
   /// ptex face (kernel::StencilGroup).
   std::vector<kernel::StencilGroup> stencil_groups;
-  UninitializedVector<int32_t> support_vertex;  ///< set for every group by build_stencil_weights
-  UninitializedVector<float> stencil_weights;
+  LargeVector<int32_t> support_vertex;  ///< set for every group by build_stencil_weights
+  LargeVector<float> stencil_weights;
 
   /// The skin in blocks of consecutive vertex indices (from block_vertex_begin, balanced by an
   /// estimate of their work), each with patches, groups and patch points of its own: a deform runs
@@ -205,14 +182,14 @@ struct DeformerState {
   std::vector<int32_t> slot_patch;    ///< #slots patch (index into patches)
   std::vector<float> slot_u, slot_v;  ///< #slots ptex parameters
   /// Set for every slot by build_rest_frames.
-  UninitializedVector<float> rest;  ///< kernel::kRestPlanes planes of #slots floats
+  LargeVector<float> rest;  ///< kernel::kRestPlanes planes of #slots floats
   /// kernel::kOffsetPlanes planes of #slots floats: the bind-time skin's offsets in the four pure
   /// rest frames, three planes each (kOffLL, kOffLC, kOffCL, kOffCC). Only the binding's own
   /// frame type's are computed at build (when all its vertices share one pure type, as the
   /// modifier binds); another's on the first deform that reads it (ensure_offsets). Planes never
   /// computed are never written, so their pages are never touched: 36 of a slot's 104 bytes of
   /// rest data that a Blender bind no longer pays for.
-  UninitializedVector<float> bind_offsets;
+  LargeVector<float> bind_offsets;
   const float* rest_skin = nullptr;  ///< the table's bind-time skin (#N*3), for ensure_offsets
   mutable std::once_flag offsets_once[4];
   mutable std::atomic<bool> offsets_done[4] = {};
