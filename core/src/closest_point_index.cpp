@@ -132,13 +132,16 @@ Starts ClosestPointIndex::starts(const double x[3], const double* near,
   pq.z = float(x[2]);
   pq.time = 0.0f;
   // A candidate that can matter (distance - its sagitta <= best_upper) has its grown cell bounds
-  // within best_upper of x, so the query starts from the best_upper of the cell that holds the
-  // neighbour's closest point: near x for a skin in order, it spares the traversal most cells.
+  // within best_upper of x, so the query starts from the bound the neighbour's closest point and
+  // its cell give: near x for a skin in order, it spares the traversal most cells (and the cell,
+  // considered here, is skipped there).
   pq.radius = INFINITY;
   if (near) {
-    const unsigned cell = cell_at(near_at);
-    consider(q, 2 * cell);
-    consider(q, 2 * cell + 1);
+    // The neighbour's closest point is a surface point: its distance bounds the closest one's.
+    q.best_upper = std::sqrt(detail::distance_squared3(near, x));
+    q.seen_cell = cell_at(near_at);
+    consider(q, 2 * q.seen_cell);
+    consider(q, 2 * q.seen_cell + 1);
     pq.radius = radius_for(q.best_upper);
   }
   RTCPointQueryContext ctx;
@@ -154,9 +157,11 @@ Starts ClosestPointIndex::starts(const double x[3], const double* near,
       out.lower_bound[out.count] = q.cand[k].d - q.cand[k].sagitta;
       out.at[out.count++] = location_of(q.cand[k]);
     }
-  if (out.count == 0) {  // unreachable for finite input
+  if (out.count == 0) {
+    // Only where a sagitta underestimates how far the surface strays from its triangles (then
+    // none of them came within the neighbour's distance): start from the neighbour's point.
     out.lower_bound[0] = 0;
-    out.at[out.count++] = {first_surface_, 0.5, 0.5};
+    out.at[out.count++] = near ? near_at : SurfaceLocation{first_surface_, 0.5, 0.5};
   }
   return out;
 }
@@ -231,8 +236,10 @@ float ClosestPointIndex::radius_for(double best_upper) {
 /// Embree's callback for a cell: both its triangles, then the query shrinks to what can matter.
 bool ClosestPointIndex::visit(RTCPointQueryFunctionArguments* args) {
   Query& q = *static_cast<Query*>(args->userPtr);
-  consider(q, 2 * args->primID);
-  consider(q, 2 * args->primID + 1);
+  if (args->primID != q.seen_cell) {
+    consider(q, 2 * args->primID);
+    consider(q, 2 * args->primID + 1);
+  }
   const float radius = radius_for(q.best_upper);
   if (radius < args->query->radius) {
     args->query->radius = radius;
@@ -256,8 +263,13 @@ void ClosestPointIndex::consider(Query& q, unsigned prim) {
   detail::closest_point_on_triangle(q.x, a, b, c, cand.w);
   double cpt[3];
   for (int k = 0; k < 3; ++k) cpt[k] = cand.w[0] * a[k] + cand.w[1] * b[k] + cand.w[2] * c[k];
-  cand.d = std::sqrt(detail::distance_squared3(cpt, q.x));
+  const double d2 = detail::distance_squared3(cpt, q.x);
   cand.sagitta = self.sagitta_[prim / 2];
+  // Most triangles a query reaches cannot matter (distance - sagitta > best_upper): told apart
+  // by the squared distance, without the square root's latency.
+  const double reach = q.best_upper + cand.sagitta;
+  if (d2 > reach * reach) return;
+  cand.d = std::sqrt(d2);
   if (cand.d - cand.sagitta > q.best_upper) return;
   q.best_upper = std::min(q.best_upper, cand.d + cand.sagitta);
   // Keep the nearest triangle per ptex face, and the kMaxStarts nearest faces.

@@ -56,7 +56,8 @@ class ClosestPointIndex {
     const double* x = nullptr;
     Candidate cand[kMaxStarts];  // best triangle per ptex face
     int count = 0;
-    double best_upper = INFINITY;  // min over triangles of distance + sagitta
+    double best_upper = INFINITY;  // an upper bound of the distance to the surface
+    unsigned seen_cell = ~0u;      // the cell considered before the traversal (none: ~0u)
   };
   struct ReleaseDevice {
     void operator()(RTCDevice d) const { rtcReleaseDevice(d); }
