@@ -7,6 +7,7 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 #include <functional>
 #include <iterator>
@@ -380,6 +381,18 @@ void DeformerState::build_rest_frames(const float* rest_cage, const float* rest_
                       }
                     });
   st.all_points = true;
+  // The regular patches' local point lengths once per patch instead of once per vertex (16 square
+  // roots each: a third of the rest verdicts). The same values the verdict computed itself.
+  st.local_lengths.resize(16 * static_cast<size_t>(regular_count));
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, static_cast<size_t>(regular_count), 256),
+                    [&](const tbb::blocked_range<size_t>& r) {
+                      for (size_t slot = r.begin(); slot < r.end(); ++slot)
+                        for (size_t k = 0; k < 16; ++k) {
+                          const float* local = &st.local_cvs[64 * slot + 4 * k];
+                          const double d[3] = {local[0], local[1], local[2]};
+                          st.local_lengths[16 * slot + k] = std::sqrt(detail::dot3(d, d));
+                        }
+                    });
   kernel::Pose pose{st.local_cvs.data(), st.origins.data(), st.corners.data(), rest_cage};
   // Each vertex's limit rule, from the rest pose (LimitRule); the kernel defers the lanes whose
   // rule is not kDirect.

@@ -81,11 +81,13 @@ inline bool limit_rotation_by(const DeformerState& m, const VertexSite& site, co
 /// (gu / |Du| + gv / |Dv|) / sin(Du, Dv). Relative sizes and an angle only: a rotation, a
 /// translation or a scaling of the cage leaves the verdict unchanged, where absolute thresholds on
 /// |Du| would pass a derivative that is nothing but rounding (a fold of faces back to back).
-inline bool well_conditioned(const double* wDu, const double* wDv, const double* x, int count) {
+///   lengths  |x_k| for each k, or null (computed here)
+inline bool well_conditioned(const double* wDu, const double* wDv, const double* x, int count,
+                             const double* lengths = nullptr) {
   double du[3] = {0, 0, 0}, dv[3] = {0, 0, 0}, gu = 0, gv = 0;
   for (int k = 1; k < count; ++k) {
     const double* d = x + 3 * static_cast<size_t>(k);
-    const double len = std::sqrt(detail::dot3(d, d));
+    const double len = lengths ? lengths[k] : std::sqrt(detail::dot3(d, d));
     for (int c = 0; c < 3; ++c) du[c] += wDu[k] * d[c], dv[c] += wDv[k] * d[c];
     gu += std::abs(wDu[k]) * len;
     gv += std::abs(wDv[k]) * len;
@@ -119,7 +121,9 @@ inline void rest_rule_verdict(const DeformerState& m, const VertexSite& site, in
   if (!plane) return;
   double wDu[kMaxExactPoints], wDv[kMaxExactPoints], x[kMaxExactPoints * 3];
   int count = 16;
+  const double* lengths = nullptr;
   if (slot >= 0) {
+    if (!rest.local_lengths.empty()) lengths = &rest.local_lengths[16 * static_cast<size_t>(slot)];
     const PatchInfo& pi = m.patches[at.patch];
     float s, t;
     pi.patch_coords(at.u, at.v, s, t);
@@ -139,7 +143,7 @@ inline void rest_rule_verdict(const DeformerState& m, const VertexSite& site, in
       for (int c = 0; c < 3; ++c) x[3 * k + c] = b.x[3 * k + c] - b.x[c];
     }
   }
-  conditioned = well_conditioned(wDu, wDv, x, count);
+  conditioned = well_conditioned(wDu, wDv, x, count, lengths);
 }
 
 }  // namespace

@@ -97,6 +97,9 @@ struct CageState {
   std::vector<float> local_cvs;  ///< #regular*64: 16 points as (x, y, z, 0), one SIMD lane each
   std::vector<float> origins;    ///< #regular*3
   std::vector<double> refined;   ///< #steps*3 values of DeformerState::refinement's steps
+  /// The rest pose only (the rest verdicts): per regular slot, each local point's distance from
+  /// the slot's point 0 (#regular*16, from local_cvs), shared by all vertices of the patch.
+  std::vector<double> local_lengths;
 };
 
 /// The runtime cache of a Deformer (its Impl).
