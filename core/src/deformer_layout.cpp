@@ -138,11 +138,17 @@ void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vert
     });
     constexpr double kShared = 0.75;
     // The cage vertices the stencils of lanes `members` read, sorted.
+    std::vector<int> seen_patches;
     auto support_of = [&](const int32_t* members, size_t count, std::vector<int>& out) {
       support.start(static_cast<size_t>(surface_impl(*surface).cage_vertices));
+      // Each patch once: the vertices of a face run mostly share a few patches.
+      seen_patches.clear();
       for (size_t l = 0; l < count; ++l) {
-        const PatchInfo& pi =
-            patches[static_cast<size_t>(vertex_patch[static_cast<size_t>(members[l])])];
+        const int patch = vertex_patch[static_cast<size_t>(members[l])];
+        if (std::find(seen_patches.begin(), seen_patches.end(), patch) != seen_patches.end())
+          continue;
+        seen_patches.push_back(patch);
+        const PatchInfo& pi = patches[static_cast<size_t>(patch)];
         const int* cvs = &patch_cvs[static_cast<size_t>(pi.compact_offset)];
         for (int k = 0; k < pi.ncv; ++k) {
           const ControlStencils::Stencil cs = point_stencil(cvs[k]);
