@@ -73,17 +73,6 @@ void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vert
   // about what a third of a one-patch group does (measured), so this keeps every group at least
   // that full.
   constexpr size_t kMixedBelow = 3;
-  auto add_group = [&](int patch, const int32_t* members, int count, int stencil = -1) {
-    groups.push_back({patch, count, stencil});
-    for (int l = 0; l < kernel::kLanes; ++l) {
-      const int32_t i = members[l < count ? l : 0];
-      const BoundLocation& loc = t.locations()[static_cast<size_t>(i)];
-      slot_vertex.push_back(i);
-      slot_patch.push_back(vertex_patch[static_cast<size_t>(i)]);
-      slot_u.push_back(loc.u);
-      slot_v.push_back(loc.v);
-    }
-  };
   // A patch's groups start at an even index, two by two (a kernel may run groups 2k and 2k + 1 of
   // one patch as one pair: deform_kernel.h); a patch's odd group out follows all pairs.
   struct PatchGroup {
@@ -91,15 +80,33 @@ void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vert
     size_t begin;
     int count;
   };
-  std::vector<PatchGroup> odd_out, own;
-  std::vector<int32_t> rest_of_patches;
-  std::vector<int32_t> in_stencils;  // by patch; sorted by ptex face below
-  SupportScratch support;
-  block_group_begin.assign(1, 0);
-  for (size_t b = 0; b + 1 < block_patch_begin.size(); ++b) {
-    odd_out.clear();
-    rest_of_patches.clear();
-    in_stencils.clear();
+  // The blocks' groups are built in parallel, each into its own arrays (stencil group indices
+  // local to the block), then concatenated in block order: the same layout as one serial pass.
+  struct BlockSlots {
+    std::vector<kernel::Group> groups;
+    std::vector<int32_t> slot_vertex, slot_patch;
+    std::vector<float> slot_u, slot_v;
+    std::vector<kernel::StencilGroup> stencil_groups;
+  };
+  const size_t nblocks = block_patch_begin.size() - 1;
+  std::vector<BlockSlots> built(nblocks);
+  tbb::parallel_for(size_t{0}, nblocks, [&](size_t b) {
+    BlockSlots& out = built[b];
+    auto add_group = [&](int patch, const int32_t* members, int count, int stencil = -1) {
+      out.groups.push_back({patch, count, stencil});
+      for (int l = 0; l < kernel::kLanes; ++l) {
+        const int32_t i = members[l < count ? l : 0];
+        const BoundLocation& loc = t.locations()[static_cast<size_t>(i)];
+        out.slot_vertex.push_back(i);
+        out.slot_patch.push_back(vertex_patch[static_cast<size_t>(i)]);
+        out.slot_u.push_back(loc.u);
+        out.slot_v.push_back(loc.v);
+      }
+    };
+    std::vector<PatchGroup> odd_out, own;
+    std::vector<int32_t> rest_of_patches;
+    std::vector<int32_t> in_stencils;  // by patch; sorted by ptex face below
+    SupportScratch support;
     for (size_t p = block_patch_begin[b]; p < block_patch_begin[b + 1]; ++p) {
       size_t k = first[p];
       if (patch_in_stencils[p]) {
@@ -168,8 +175,8 @@ void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vert
                     ? patches[static_cast<size_t>(vertex_patch[static_cast<size_t>(open[0])])].quad
                     : -1;
       add_group(-1, open.data(), static_cast<int>(open.size()),
-                static_cast<int>(stencil_groups.size()));
-      stencil_groups.push_back(sg);
+                static_cast<int>(out.stencil_groups.size()));
+      out.stencil_groups.push_back(sg);
       open.clear();
     };
     for (size_t k = 0; k < in_stencils.size();) {
@@ -211,10 +218,23 @@ void DeformerState::build_slots(const BindTable& t, const std::vector<int>& vert
     close_open();
     // The next block starts at an even group: an empty one (lanes copying a vertex of this
     // block, none valid, nothing written) where this one's count is odd.
-    if (groups.size() % 2 != 0) {
-      const int32_t member = slot_vertex.back();
+    if (out.groups.size() % 2 != 0) {
+      const int32_t member = out.slot_vertex.back();
       add_group(-1, &member, 0);
     }
+  });
+  block_group_begin.assign(1, 0);
+  for (const BlockSlots& bs : built) {
+    const int stencil_base = static_cast<int>(stencil_groups.size());
+    for (kernel::Group g : bs.groups) {
+      if (g.stencil >= 0) g.stencil += stencil_base;
+      groups.push_back(g);
+    }
+    stencil_groups.insert(stencil_groups.end(), bs.stencil_groups.begin(), bs.stencil_groups.end());
+    slot_vertex.insert(slot_vertex.end(), bs.slot_vertex.begin(), bs.slot_vertex.end());
+    slot_patch.insert(slot_patch.end(), bs.slot_patch.begin(), bs.slot_patch.end());
+    slot_u.insert(slot_u.end(), bs.slot_u.begin(), bs.slot_u.end());
+    slot_v.insert(slot_v.end(), bs.slot_v.begin(), bs.slot_v.end());
     block_group_begin.push_back(groups.size());
   }
   const size_t nslots = slot_vertex.size();
