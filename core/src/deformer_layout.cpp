@@ -430,11 +430,15 @@ void DeformerState::build_rest_frames(const float* rest_cage, const float* rest_
         for (size_t g = r.begin(); g < r.end(); ++g)
           for (int l = 0; l < kernel::kLanes; ++l) {
             const size_t slot = kernel::kLanes * g + static_cast<size_t>(l);
-            limit_rule[slot] = choose_limit_rule(*this, site(slot), st);
+            // A padding lane holds a copy of lane 0's vertex: lane 0's verdicts.
+            const bool padding = l > 0 && l >= groups[g].count;
+            limit_rule[slot] = padding ? limit_rule[kernel::kLanes * g]
+                                       : choose_limit_rule(*this, site(slot), st);
+            const bool newell = padding ? (group_cage_newell[g] & 1u) != 0
+                                        : choose_cage_newell(*this, site(slot), st);
             if (limit_rule[slot] != kDirect)
               group_nondirect[g] = static_cast<uint8_t>(group_nondirect[g] | 1u << l);
-            if (choose_cage_newell(*this, site(slot), st))
-              group_cage_newell[g] = static_cast<uint8_t>(group_cage_newell[g] | 1u << l);
+            if (newell) group_cage_newell[g] = static_cast<uint8_t>(group_cage_newell[g] | 1u << l);
           }
       });
   const kernel::Layout L = layout();
