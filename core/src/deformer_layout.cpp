@@ -432,8 +432,8 @@ void DeformerState::build_rest_frames(const float* rest_cage, const float* rest_
             const size_t slot = kernel::kLanes * g + static_cast<size_t>(l);
             // A padding lane holds a copy of lane 0's vertex: lane 0's verdicts.
             const bool padding = l > 0 && l >= groups[g].count;
-            limit_rule[slot] = padding ? limit_rule[kernel::kLanes * g]
-                                       : choose_limit_rule(*this, site(slot), st);
+            limit_rule[slot] =
+                padding ? limit_rule[kernel::kLanes * g] : choose_limit_rule(*this, site(slot), st);
             const bool newell = padding ? (group_cage_newell[g] & 1u) != 0
                                         : choose_cage_newell(*this, site(slot), st);
             if (limit_rule[slot] != kDirect)

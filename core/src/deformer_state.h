@@ -26,7 +26,6 @@ typedef float v4sf __attribute__((vector_size(16)));
 /// the allocator, which is not a language guarantee).
 typedef float v4sf_unaligned __attribute__((vector_size(16), aligned(4)));
 
-
 /// The pure rest frame (DeformerState::ensure_offsets numbering: 0 LL, 1 LC, 2 CL, 3 CC) that
 /// frame weights (t, r) select, or -1 when they are not a pure type.
 inline int pure_frame(float t, float r) {
