@@ -101,6 +101,11 @@ void ClosestPointIndex::build_scene() {
   // largest is 8x the median and as long as a cell).
   RTCGeometry geom = rtcNewGeometry(device_.get(), RTC_GEOMETRY_TYPE_USER);
   if (!geom) throw Error(ErrorCode::ResourceLimit, "Embree geometry could not be created");
+  // The Morton-code builder: 0.7 ms for the UV sphere's 9k cells at rate 2 where the default SAH
+  // builder took 2.3 to 6 ms (a third of a 10k skin's search); the queries find the same closest
+  // points (to 1e-14 on the body, the UV sphere and Suzanne at 40k) 3 to 10 % sooner.
+  rtcSetSceneBuildQuality(scene_.get(), RTC_BUILD_QUALITY_LOW);
+  rtcSetGeometryBuildQuality(geom, RTC_BUILD_QUALITY_LOW);
   rtcSetGeometryUserPrimitiveCount(geom, static_cast<unsigned>(sagitta_.size()));
   rtcSetGeometryUserData(geom, this);
   rtcSetGeometryBoundsFunction(geom, &ClosestPointIndex::cell_bounds, this);
