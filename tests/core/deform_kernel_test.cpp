@@ -196,8 +196,8 @@ constexpr double kIllConditionedSin2 = 1e-3;
 /// pose); `ill` counts the others and `worst_ill` is their largest distance.
 double worst_against_reference(const Cage& cage, const std::vector<float>& skin,
                                const std::shared_ptr<BindTable>& table, const Deformer& d,
-                               const Weights& w, const std::vector<float>& now,
-                               OffsetSource source, size_t& ill, double& worst_ill) {
+                               const Weights& w, const std::vector<float>& now, OffsetSource source,
+                               size_t& ill, double& worst_ill) {
   std::vector<float> input = skin;  // an upstream change to the skin (used by Input)
   for (size_t k = 0; k < input.size(); k += 3) input[k] += 0.01f * std::sin(float(k));
   DeformInputs in;
@@ -225,8 +225,8 @@ double worst_against_reference(const Cage& cage, const std::vector<float>& skin,
     SurfaceSample at_rest, in_pose;
     s->evaluate(cp_rest.data(), {l.ptex_face, l.u, l.v}, at_rest);
     s->evaluate(cp_now.data(), {l.ptex_face, l.u, l.v}, in_pose);
-    const bool conditioned = std::min(sin2_of_derivatives(at_rest), sin2_of_derivatives(in_pose)) >=
-                             kIllConditionedSin2;
+    const bool conditioned =
+        std::min(sin2_of_derivatives(at_rest), sin2_of_derivatives(in_pose)) >= kIllConditionedSin2;
     ill += conditioned ? 0 : 1;
     const PureFrames rest_frames = pure_frames(*s, cage.positions, cp_rest, l);
     const MixedFrame rest = mix(rest_frames, rest_frames, w.t[i], w.r[i]);
@@ -277,10 +277,9 @@ TEST(DeformKernel, MatchesIndependentDoublePrecisionFormula) {
           double worst_ill = 0;
           const double worst = worst_against_reference(cage, skin, table, d, w, posed(cage, 8),
                                                        source, ill, worst_ill);
-          const std::string what = std::to_string(cage.positions.size() / 3) + " cage vertices, " +
-                                   name + " weights, " +
-                                   (source == OffsetSource::Bind ? "bind" : "input") + ", " +
-                                   d.kernel_isa();
+          const std::string what =
+              std::to_string(cage.positions.size() / 3) + " cage vertices, " + name + " weights, " +
+              (source == OffsetSource::Bind ? "bind" : "input") + ", " + d.kernel_isa();
           EXPECT_LT(worst, 1e-5 * diag_of(cage)) << what;
           EXPECT_LE(ill, n / 100) << what;
           EXPECT_LT(worst_ill, 1e-2 * diag_of(cage)) << what;
