@@ -66,7 +66,12 @@ void ClosestPointIndex::tessellate(const LimitSurface& surface, const double* cp
         *t++ = v00;
         *t++ = v11;
         *t++ = v01;
-        // Deviation at the cell centre and edge midpoints from the bilinear cell, with margin.
+        // The sagitta: twice the largest distance, at the cell's centre and edge midpoints,
+        // between the surface and the cell's two triangles (the centre against their shared
+        // diagonal). Half of it already misses closest points (Suzanne at 40k: 8 vertices); the
+        // bound before, 2 sqrt(3) times the largest coordinate deviation from the bilinear cell,
+        // was up to 1.7 times looser: Suzanne's 40k vertices ran 1.71 starts each against 1.59,
+        // and its search took 8 % longer.
         double q[4][3];
         const int corner[4] = {j * row + i, j * row + i + 1, (j + 1) * row + i + 1,
                                (j + 1) * row + i};
@@ -78,12 +83,15 @@ void ClosestPointIndex::tessellate(const LimitSurface& surface, const double* cp
           const int row_j = 2 * j + int(2 * m[1]);
           const double* P = &half[3 * (static_cast<size_t>(row_j) * fine +
                                        static_cast<size_t>(2 * i + int(2 * m[0])))];
-          double bil[3];
-          rules::bilinear(q[0], q[1], q[2], q[3], m[0], m[1], bil);
-          for (int c = 0; c < 3; ++c) dev = std::max(dev, std::abs(P[c] - bil[c]));
+          double on_triangles[3];  // on an edge the triangles are the bilinear cell
+          if (m[0] == 0.5 && m[1] == 0.5)
+            for (int c = 0; c < 3; ++c) on_triangles[c] = 0.5 * (q[0][c] + q[2][c]);
+          else
+            rules::bilinear(q[0], q[1], q[2], q[3], m[0], m[1], on_triangles);
+          dev = std::max(dev, std::sqrt(detail::distance_squared3(P, on_triangles)));
         }
         sagitta_[static_cast<size_t>(p) * rate * rate + static_cast<size_t>(j * rate + i)] =
-            float(2.0 * std::sqrt(3.0) * dev);
+            float(2.0 * dev);
       }
   });
 }
