@@ -407,8 +407,8 @@ void DeformerState::build_rest_frames(const float* rest_cage, const float* rest_
                       }
                     });
   st.all_points = true;
-  // The regular patches' local point lengths once per patch instead of once per vertex (16 square
-  // roots each: a third of the rest verdicts). The same values the verdict computed itself.
+  // The regular patches' local point lengths once per patch instead of 16 square roots per vertex
+  // in its rest verdict: the same values the verdict computed itself.
   st.local_lengths.resize(16 * static_cast<size_t>(regular_count));
   tbb::parallel_for(tbb::blocked_range<size_t>(0, static_cast<size_t>(regular_count), 256),
                     [&](const tbb::blocked_range<size_t>& r) {

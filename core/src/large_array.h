@@ -25,8 +25,10 @@ namespace ptf {
 /// The size of a transparent huge page on x86-64 and the arrays that get them.
 constexpr std::size_t kHugePageBytes = std::size_t(2) << 20;
 
-/// Memory for `bytes` (>= kHugePageBytes), 2 MiB aligned and rounded up to whole huge pages, the
-/// kernel asked to back it with huge pages (advice it may ignore: THP "never", other systems).
+/// Memory for `bytes` (>= kHugePageBytes), 2 MiB aligned, its whole 2 MiB pages advised to be
+/// huge pages (advice the kernel may ignore: THP "never", other systems); the part after the last
+/// whole one stays on small pages, so no array holds more than it uses (a huge page is backed in
+/// full at its first touch: a 2.1 MiB array on two of them would waste 1.9 MiB).
 /// Throws std::bad_alloc.
 inline void* allocate_huge(std::size_t bytes) {
   const std::size_t rounded = (bytes + kHugePageBytes - 1) / kHugePageBytes * kHugePageBytes;
@@ -34,7 +36,7 @@ inline void* allocate_huge(std::size_t bytes) {
   if (!p) throw std::bad_alloc();
 #if defined(__linux__) && defined(MADV_HUGEPAGE)
   // Before the first touch: pages already faulted in stay small. A failure only means small pages.
-  (void)madvise(p, rounded, MADV_HUGEPAGE);
+  (void)madvise(p, bytes / kHugePageBytes * kHugePageBytes, MADV_HUGEPAGE);
 #endif
   return p;
 }
