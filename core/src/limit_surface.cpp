@@ -250,15 +250,14 @@ namespace {
 /// as deep as that (catmark_inf_crease1: 1.7e-5 of the diagonal off at 8, 6e-6 at 9, against
 /// Bfr at 10): a cage with one is isolated to depth 10 everywhere.
 bool has_dart(const CageTopology& t) {
-  constexpr float kInfinitelySharp = 10.0f;  // Sdc::Crease::SHARPNESS_INFINITE
   std::vector<int> sharp_edges(static_cast<size_t>(t.vertex_count), 0);
   for (const EdgeSharpness& e : t.edge_sharpness)
-    if (e.sharpness >= kInfinitelySharp) {
+    if (Sdc::Crease::IsInfinite(e.sharpness)) {
       ++sharp_edges[static_cast<size_t>(e.v0)];
       ++sharp_edges[static_cast<size_t>(e.v1)];
     }
   for (const VertexSharpness& c : t.vertex_sharpness)
-    if (c.sharpness >= kInfinitelySharp) sharp_edges[static_cast<size_t>(c.vertex)] = 0;
+    if (Sdc::Crease::IsInfinite(c.sharpness)) sharp_edges[static_cast<size_t>(c.vertex)] = 0;
   return std::find(sharp_edges.begin(), sharp_edges.end(), 1) != sharp_edges.end();
 }
 
@@ -267,9 +266,9 @@ bool has_dart(const CageTopology& t) {
 int sharp_level(const CageTopology& t, const LimitSurfaceOptions& options) {
   float s = 0;
   for (const EdgeSharpness& e : t.edge_sharpness)
-    if (e.sharpness < 10.0f) s = std::max(s, e.sharpness);
+    if (!Sdc::Crease::IsInfinite(e.sharpness)) s = std::max(s, e.sharpness);
   for (const VertexSharpness& c : t.vertex_sharpness)
-    if (c.sharpness < 10.0f) s = std::max(s, c.sharpness);
+    if (!Sdc::Crease::IsInfinite(c.sharpness)) s = std::max(s, c.sharpness);
   if (has_dart(t)) return 10;
   return std::max(options.isolation_level, std::min(10, static_cast<int>(std::ceil(s))));
 }
@@ -296,11 +295,10 @@ constexpr int kShallowValence = 16;
 /// patches themselves afterwards (find_exact_patches).
 bool smooth_features_exact(const CageTopology& t) {
   if (!t.holes.empty() || !pinched_vertices(t).empty()) return false;
-  constexpr float kInfinitelySharp = 10.0f;  // Sdc::Crease::SHARPNESS_INFINITE
   for (const EdgeSharpness& e : t.edge_sharpness)
-    if (e.sharpness >= kInfinitelySharp) return false;
+    if (Sdc::Crease::IsInfinite(e.sharpness)) return false;
   for (const VertexSharpness& c : t.vertex_sharpness)
-    if (c.sharpness >= kInfinitelySharp) return false;
+    if (Sdc::Crease::IsInfinite(c.sharpness)) return false;
   std::vector<uint64_t> edges;
   edges.reserve(t.face_vertices.size());
   std::vector<int> faces_at(static_cast<size_t>(t.vertex_count), 0);

@@ -15,6 +15,7 @@
 #include "ptframes/error.h"
 #include "ptframes/frame.h"
 #include "ptframes/limit_surface.h"
+#include "vec.h"
 
 namespace ptf {
 namespace {
@@ -176,11 +177,9 @@ std::vector<float> posed(const Cage& c, unsigned seed) {
 
 /// sin^2 of the angle between a sample's derivatives.
 double sin2_of_derivatives(const SurfaceSample& x) {
-  const double n[3] = {x.Du[1] * x.Dv[2] - x.Du[2] * x.Dv[1], x.Du[2] * x.Dv[0] - x.Du[0] * x.Dv[2],
-                       x.Du[0] * x.Dv[1] - x.Du[1] * x.Dv[0]};
-  const double uu = x.Du[0] * x.Du[0] + x.Du[1] * x.Du[1] + x.Du[2] * x.Du[2];
-  const double vv = x.Dv[0] * x.Dv[0] + x.Dv[1] * x.Dv[1] + x.Dv[2] * x.Dv[2];
-  return (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]) / (uu * vv + 1e-300);
+  double n[3];
+  detail::cross3(x.Du, x.Dv, n);
+  return detail::dot3(n, n) / (detail::dot3(x.Du, x.Du) * detail::dot3(x.Dv, x.Dv) + 1e-300);
 }
 
 /// Where the reference's limit frame is ill-conditioned: the derivatives within about 2 degrees of
