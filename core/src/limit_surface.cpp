@@ -274,8 +274,8 @@ int sharp_level(const CageTopology& t, const LimitSurfaceOptions& options) {
 }
 
 /// How deep smooth extraordinary vertices are isolated when all of them are evaluated exactly:
-/// level 2 separates every two of them (a triangle's centre from its corners), so that each
-/// Gregory end cap there has one extraordinary corner, which exact_patch.h evaluates.
+/// level 2 separates every two of them (a triangle's centre from its corners), so that each end
+/// cap there has one extraordinary corner, which exact_patch.h evaluates.
 constexpr int kExactIsolation = 2;
 
 /// The highest valence a cage isolated only to kExactIsolation may have. A deformer evaluates the
@@ -291,9 +291,9 @@ constexpr int kShallowValence = 16;
 /// secondary level) is likely a smooth extraordinary vertex (inside or on a boundary) that
 /// exact_patch.h evaluates: no hole, no infinitely sharp tag or pinched vertex (inf-sharp
 /// irregular features), no boundary under the rule that turns boundary faces into holes, no
-/// non-manifold edge, valences and face sizes at most kShallowValence. The build checks the
+/// non-manifold edge, valences and face sizes at most `max_valence`. The build checks the
 /// patches themselves afterwards (find_exact_patches).
-bool smooth_features_exact(const CageTopology& t) {
+bool smooth_features_exact(const CageTopology& t, int max_valence) {
   if (!t.holes.empty() || !pinched_vertices(t).empty()) return false;
   for (const EdgeSharpness& e : t.edge_sharpness)
     if (Sdc::Crease::IsInfinite(e.sharpness)) return false;
@@ -304,7 +304,7 @@ bool smooth_features_exact(const CageTopology& t) {
   std::vector<int> faces_at(static_cast<size_t>(t.vertex_count), 0);
   size_t offset = 0;
   for (const int n : t.face_sizes) {
-    if (n > kShallowValence) return false;
+    if (n > max_valence) return false;
     for (int k = 0; k < n; ++k) {
       const uint64_t a = static_cast<uint32_t>(t.face_vertices[offset + static_cast<size_t>(k)]);
       const uint64_t b =
@@ -328,7 +328,7 @@ bool smooth_features_exact(const CageTopology& t) {
   }
   for (size_t v = 0; v < faces_at.size(); ++v) {
     if (boundary_edges[v] != 0 && t.boundary == BoundaryInterpolation::None) return false;
-    if (faces_at[v] > kShallowValence) return false;
+    if (faces_at[v] > max_valence) return false;
   }
   return true;
 }
@@ -600,8 +600,9 @@ bool gather_ring(const Far::TopologyLevel& L, int face, const int V[4], int& cor
   return true;
 }
 
-/// Marks the surface's Gregory patches that are evaluated exactly and gathers their rings.
-/// Returns whether every Gregory patch shallower than `min_depth` is one.
+/// Marks the surface's end caps (Gregory or bilinear) that are evaluated exactly and gathers their
+/// rings. Returns whether every bilinear end cap, and every Gregory one shallower than
+/// `min_depth`, is one (a bilinear end cap is no approximation of the surface at any depth).
 bool find_exact_patches(LimitSurfaceImpl& m, const Far::TopologyRefiner& R, int min_depth) {
   const Far::PatchTable& pt = *m.patches;
   std::vector<int> level_first(static_cast<size_t>(R.GetNumLevels()), 0);
@@ -620,7 +621,8 @@ bool find_exact_patches(LimitSurfaceImpl& m, const Far::TopologyRefiner& R, int 
   int global = 0;
   for (int a = 0; a < pt.GetNumPatchArrays(); ++a) {
     const Far::PatchDescriptor::Type type = pt.GetPatchArrayDescriptor(a).GetType();
-    const bool gregory = type == Far::PatchDescriptor::GREGORY_BASIS;
+    const bool bilinear_cap = type == Far::PatchDescriptor::QUADS;
+    const bool end_cap = type == Far::PatchDescriptor::GREGORY_BASIS || bilinear_cap;
     for (int j = 0; j < pt.GetNumPatches(a); ++j, ++global) {
       const Far::PatchParam param = pt.GetPatchParam(a, j);
       // Besides Gregory end caps, OpenSubdiv approximates the corners of one face that the
@@ -630,7 +632,7 @@ bool find_exact_patches(LimitSurfaceImpl& m, const Far::TopologyRefiner& R, int 
       const bool corner_patch =
           type == Far::PatchDescriptor::REGULAR &&
           ((sides & 3) == 3 || (sides & 6) == 6 || (sides & 12) == 12 || (sides & 9) == 9);
-      if (!gregory && !corner_patch) continue;
+      if (!end_cap && !corner_patch) continue;
       int level = 0, face = -1, V[4], corner = -1, N = 0, missing = -1;
       const bool found = patch_face(R, m, param, level, face, V);
       if (corner_patch) {
@@ -641,7 +643,7 @@ bool find_exact_patches(LimitSurfaceImpl& m, const Far::TopologyRefiner& R, int 
           continue;
       }
       if (!found || !gather_ring(R.GetLevel(level), face, V, corner, N, missing, ring)) {
-        if (param.GetDepth() < min_depth) all = false;
+        if (bilinear_cap || param.GetDepth() < min_depth) all = false;
         continue;
       }
       const auto key = std::make_pair(N, missing);
@@ -665,7 +667,7 @@ bool find_exact_patches(LimitSurfaceImpl& m, const Far::TopologyRefiner& R, int 
   return all;
 }
 
-bool build_patches(LimitSurfaceImpl& m, int smooth_level);
+bool build_patches(LimitSurfaceImpl& m, int smooth_level, bool exact_end_caps);
 
 /// Builds the surface of a validated topology.
 std::shared_ptr<const LimitSurface> build(const CageTopology& topology,
@@ -675,24 +677,33 @@ std::shared_ptr<const LimitSurface> build(const CageTopology& topology,
   LimitSurfaceImpl& m = *surface;
   m.topology = topology;
   m.options = options;
-  // Smooth interior extraordinary vertices are evaluated exactly (exact_patch.h): a cage whose
-  // smooth irregular features are all such is isolated around them only as deep as separates
-  // them. Built again at the smooth level should one of its shallow end caps not qualify.
-  const bool shallow = options.smooth_level > kExactIsolation && !has_dart(topology) &&
-                       smooth_features_exact(topology);
-  if (!build_patches(m, shallow ? kExactIsolation : options.smooth_level) && shallow)
-    build_patches(m, options.smooth_level);
+  // Smooth extraordinary vertices are evaluated exactly (exact_patch.h). A cage whose smooth
+  // irregular features all look like such gets OpenSubdiv's bilinear end caps, which only mark
+  // where the exact patches go: Gregory end caps would cost their 20 local points' stencils, most
+  // of the patch table's build (body 3.5 against 0.5 ms, UV sphere at depth 8 10.3 against 4.2),
+  // and go unused. If their valences allow, it is isolated around them only as deep as separates
+  // them. Should an end cap not qualify after all (a non-manifold vertex, which OpenSubdiv
+  // isolates as a sharp feature), it is built again with Gregory end caps at the same depth, and
+  // then at the smooth level should a shallow Gregory end cap not qualify either.
+  const bool exact_caps = !has_dart(topology) && smooth_features_exact(topology, kMaxExactValence);
+  const bool shallow = exact_caps && options.smooth_level > kExactIsolation &&
+                       smooth_features_exact(topology, kShallowValence);
+  const int level = shallow ? kExactIsolation : options.smooth_level;
+  if (exact_caps && build_patches(m, level, true)) return surface;
+  if (!build_patches(m, level, false) && shallow) build_patches(m, options.smooth_level, false);
   return surface;
 }
 
 /// The patches, masks and ptex tables of m's topology with smooth extraordinary vertices isolated
-/// to `smooth_level`, and the patches evaluated exactly; false when some Gregory patch shallower
-/// than m.options.smooth_level is not one of those (only then is the surface less accurate than
-/// the options ask).
-bool build_patches(LimitSurfaceImpl& m, int smooth_level) {
+/// to `smooth_level`, and the patches evaluated exactly; OpenSubdiv's end caps bilinear when
+/// `exact_end_caps` (every one must then be exact), else Gregory. False when some bilinear end
+/// cap, or Gregory one shallower than m.options.smooth_level, is not exact (only then is the
+/// surface less accurate than the options ask).
+bool build_patches(LimitSurfaceImpl& m, int smooth_level, bool exact_end_caps) {
   const CageTopology& topology = m.topology;
   const LimitSurfaceOptions& options = m.options;
   m.smooth_isolation = smooth_level;
+  m.bilinear_end_caps = exact_end_caps;
   std::vector<int> crease_pairs, corner_ids;
   std::vector<float> crease_weights, corner_weights;
   std::unique_ptr<Far::TopologyRefiner> refiner =
@@ -700,7 +711,8 @@ bool build_patches(LimitSurfaceImpl& m, int smooth_level) {
 
   const int sharp = sharp_level(topology, options);
   Far::PatchTableFactory::Options popt(static_cast<unsigned>(sharp));
-  popt.SetEndCapType(Far::PatchTableFactory::Options::ENDCAP_GREGORY_BASIS);
+  popt.SetEndCapType(exact_end_caps ? Far::PatchTableFactory::Options::ENDCAP_BILINEAR_BASIS
+                                    : Far::PatchTableFactory::Options::ENDCAP_GREGORY_BASIS);
   popt.useInfSharpPatch = true;
   popt.useSingleCreasePatch =
       false;  // creases are isolated instead: every patch is B-spline/Gregory

@@ -136,6 +136,9 @@ struct LimitSurfaceImpl final : LimitSurface {
   /// The depth smooth extraordinary vertices were isolated to: options.smooth_level, or 2 when
   /// all of them are evaluated exactly (limit_surface.cpp).
   int smooth_isolation = 0;
+  /// Whether OpenSubdiv built bilinear end caps (every one then an exact patch: their local
+  /// points, the corners' limit points, are read by nothing) rather than Gregory ones.
+  bool bilinear_end_caps = false;
 
   /// The control points a patch is evaluated from: an exact patch's ring, else OpenSubdiv's
   /// patch vertices.

@@ -497,7 +497,7 @@ TEST(LimitSurface, ConcurrentCreatesOfOneTopologyShareOneSurface) {
 /// refiner and patch table are rebuilt here with the options limit_surface.cpp documents, smooth
 /// extraordinary vertices isolated to `smooth` (the surface's own depth for them).
 std::vector<double> control_points_by_osd_stencils(const Cage& c, LimitSurfaceOptions o,
-                                                   int smooth) {
+                                                   int smooth, bool bilinear_end_caps) {
   std::unique_ptr<Far::TopologyRefiner> refiner = test::reference_refiner(c.topology);
   // Semi-sharp features deeper than the option isolate to ceil(sharpness), at most 10.
   float sharpest = 0;
@@ -514,7 +514,8 @@ std::vector<double> control_points_by_osd_stencils(const Cage& c, LimitSurfaceOp
   const bool dart = std::count(sharp_edges.begin(), sharp_edges.end(), 1) > 0;
   const int sharp = dart ? 10 : std::max(o.isolation_level, std::min(10, int(std::ceil(sharpest))));
   Far::PatchTableFactory::Options popt(static_cast<unsigned>(sharp));
-  popt.SetEndCapType(Far::PatchTableFactory::Options::ENDCAP_GREGORY_BASIS);
+  popt.SetEndCapType(bilinear_end_caps ? Far::PatchTableFactory::Options::ENDCAP_BILINEAR_BASIS
+                                       : Far::PatchTableFactory::Options::ENDCAP_GREGORY_BASIS);
   popt.useInfSharpPatch = true;
   popt.useSingleCreasePatch = false;
   popt.SetPatchPrecision<double>();
@@ -576,10 +577,10 @@ TEST(LimitSurface, ControlPointsMatchOpenSubdivStencilTables) {
     auto surface = LimitSurface::create(cage.topology, options);
     std::vector<double> ours(3 * static_cast<size_t>(surface->control_point_count()));
     surface->compute_control_points(cage.positions.data(), ours.data());
-    const std::vector<double> theirs =
-        control_points_by_osd_stencils(cage, options, surface_impl(*surface).smooth_isolation);
-    // Then come the exact patches' stepped rings (limit_surface_impl.h), which OpenSubdiv has not.
     const LimitSurfaceImpl& impl = surface_impl(*surface);
+    const std::vector<double> theirs = control_points_by_osd_stencils(
+        cage, options, impl.smooth_isolation, impl.bilinear_end_caps);
+    // Then come the exact patches' stepped rings (limit_surface_impl.h), which OpenSubdiv has not.
     ASSERT_EQ(ours.size(), theirs.size() + 3 * static_cast<size_t>(impl.stepped_points));
     ours.resize(theirs.size());
     const double tol =
