@@ -141,9 +141,11 @@ std::vector<LevelMasks> record_masks(const Far::TopologyRefiner& refiner) {
     masks.begin.assign(static_cast<size_t>(children), -1);
     masks.end.assign(static_cast<size_t>(children), -1);
     // About 5 weights per child on Catmark (face points 3-4, edge points 6, vertex points 2n+1):
-    // reserving skips most regrowth of the level's largest arrays.
-    masks.source.reserve(6 * static_cast<size_t>(children));
-    masks.weight.reserve(6 * static_cast<size_t>(children));
+    // reserving skips most regrowth of the level's largest arrays. The capacity is kept, not
+    // shrunk to fit (a copy of every mask, a quarter of the UV sphere's surface build with the
+    // page faults of the copy): pages of it never written are never backed by memory.
+    masks.source.reserve(8 * static_cast<size_t>(children));
+    masks.weight.reserve(8 * static_cast<size_t>(children));
     RecordingMasks rec{&masks};
     RecordedLevel parents{parents_first};
     RecordingLevel recorder{&rec, first};
@@ -176,8 +178,6 @@ std::vector<LevelMasks> record_masks(const Far::TopologyRefiner& refiner) {
                            " depends on an edge or vertex point of its own level");
       }
     masks.order.insert(masks.order.end(), from_level.begin(), from_level.end());
-    masks.source.shrink_to_fit();
-    masks.weight.shrink_to_fit();
     levels.push_back(std::move(masks));
     parents_first = first;
   }
