@@ -12,9 +12,13 @@ limit surface — and times, per contender:
     --frames frames (on and off alternating); for the SubD Affector also its own evaluation_time and
     core_time of that frame, whose difference is the modifier's glue over the core (affector mesh,
     vertex groups, checks);
-  - deform in a rig: the same with an Armature modifier first on the skin and the skin
-    re-evaluated every frame in both states (as in a rig whose armature moves), so that on minus
-    off is the modifier's cost alone (best of 2 × --frames).
+  - deform in a rig: the same with an Armature modifier first on the skin and its bone turned a
+    little every frame in both states (a rig playing back), so that the skin is evaluated in both
+    and on minus off is the modifier's cost alone (best of 2 × --frames). The bone is posed rather
+    than the skin tagged from Python: a tag from outside the depsgraph makes it copy the skin's
+    object every frame, modifiers and their bind data included (Surface Deform's: 40k small
+    allocations, 35 ms per frame at 40k skin vertices), and Surface Deform then read its binding
+    from that cold copy, 4 times slower than in playback.
 Cages, real-shaped first:
   - "body": a quad-dominant torso tube, 716 quads, 84 extraordinary vertices of valence 3 and 5,
     three open boundaries (scripts/ptframes_tools/cages.py);
@@ -269,14 +273,15 @@ def skin_displacement(skin):
 def frame_time(skin, cage, mod, frames, rigged=False):
     """Best per-frame depsgraph update with the modifier on, minus the same with it off; and for
     the SubD Affector, its own timings of that best frame (evaluation_time, core_time: seconds).
-    rigged: the skin has an Armature modifier first and is re-evaluated every frame in both states,
-    as in a rig whose armature moves, so the difference is the modifier's cost alone (otherwise,
+    rigged: the skin has an Armature modifier first whose bone turns a little every frame in both
+    states, as in a rig playing back, so the difference is the modifier's cost alone (otherwise,
     turning the modifier off also spares Blender's evaluation of the skin: coordinate copies,
     bounds, normals)."""
     arm = skin.modifiers.get("rig")
     if rigged and arm is None:
         arm = skin.modifiers.new("rig", 'ARMATURE')
         arm.object = armature()
+        arm.object.pose.bones["bone"].rotation_mode = 'XYZ'
         with bpy.context.temp_override(object=skin, active_object=skin):
             bpy.ops.object.modifier_move_to_index(modifier="rig", index=0)
     if arm is not None:
@@ -291,7 +296,9 @@ def frame_time(skin, cage, mod, frames, rigged=False):
             update()
             pose(cage, f)
             if rigged:
-                skin.update_tag(refresh={'DATA'})
+                # The armature's pose changes (the depsgraph re-evaluates the skin through its
+                # relation, as in playback; the skin needs no weights to the bone for that).
+                arm.object.pose.bones["bone"].rotation_euler[2] = 0.001 * (f % 7 + 1) * (1 if show else -1)
             t0 = time.perf_counter()
             dg = update()
             skin.evaluated_get(dg).data.vertices[0].co  # make sure the skin was evaluated
