@@ -496,8 +496,8 @@ TEST(LimitSurface, ConcurrentCreatesOfOneTopologyShareOneSurface) {
 /// levels, then AppendLocalPointStencilTable), which ptframes replaced with a faster one: the
 /// refiner and patch table are rebuilt here with the options limit_surface.cpp documents, smooth
 /// extraordinary vertices isolated to `smooth` (the surface's own depth for them).
-std::vector<double> control_points_by_osd_stencils(const Cage& c, LimitSurfaceOptions o,
-                                                   int smooth, bool bilinear_end_caps) {
+std::vector<double> control_points_by_osd_stencils(const Cage& c, LimitSurfaceOptions o, int smooth,
+                                                   bool bilinear_end_caps) {
   std::unique_ptr<Far::TopologyRefiner> refiner = test::reference_refiner(c.topology);
   // Semi-sharp features deeper than the option isolate to ceil(sharpness), at most 10.
   float sharpest = 0;
