@@ -142,8 +142,8 @@ std::vector<LevelMasks> record_masks(const Far::TopologyRefiner& refiner) {
     masks.end.assign(static_cast<size_t>(children), -1);
     // About 5 weights per child on Catmark (face points 3-4, edge points 6, vertex points 2n+1):
     // reserving skips most regrowth of the level's largest arrays. The capacity is kept, not
-    // shrunk to fit (a copy of every mask, a quarter of the UV sphere's surface build with the
-    // page faults of the copy): pages of it never written are never backed by memory.
+    // shrunk to fit (a copy of every mask and the page faults of the copy: the body's build 1.9
+    // against 1.5 ms): pages of it never written are never backed by memory.
     masks.source.reserve(8 * static_cast<size_t>(children));
     masks.weight.reserve(8 * static_cast<size_t>(children));
     RecordingMasks rec{&masks};

@@ -495,7 +495,8 @@ TEST(LimitSurface, ConcurrentCreatesOfOneTopologyShareOneSurface) {
 /// Control points from OpenSubdiv's own stencil pipeline (StencilTableFactory factorized over all
 /// levels, then AppendLocalPointStencilTable), which ptframes replaced with a faster one: the
 /// refiner and patch table are rebuilt here with the options limit_surface.cpp documents, smooth
-/// extraordinary vertices isolated to `smooth` (the surface's own depth for them).
+/// extraordinary vertices isolated to `smooth` (the surface's own depth for them), bilinear end
+/// caps when the surface has them.
 std::vector<double> control_points_by_osd_stencils(const Cage& c, LimitSurfaceOptions o, int smooth,
                                                    bool bilinear_end_caps) {
   std::unique_ptr<Far::TopologyRefiner> refiner = test::reference_refiner(c.topology);
@@ -589,6 +590,75 @@ TEST(LimitSurface, ControlPointsMatchOpenSubdivStencilTables) {
     for (size_t i = 0; i < ours.size(); ++i) worst = std::max(worst, std::abs(ours[i] - theirs[i]));
     EXPECT_LT(worst, tol) << cage.topology.face_count() << " faces, " << ours.size() / 3
                           << " control points";
+  }
+}
+
+/// The end caps OpenSubdiv built for a surface: how many, and how many of them are evaluated
+/// exactly (exact_patch.h) rather than by OpenSubdiv's own patch.
+struct EndCaps {
+  int count = 0, exact = 0, bilinear = 0, deepest_inexact = -1;
+};
+EndCaps end_caps(const LimitSurfaceImpl& m) {
+  EndCaps e;
+  const Far::PatchTable& pt = *m.patches;
+  int global = 0;
+  for (int a = 0; a < pt.GetNumPatchArrays(); ++a) {
+    const Far::PatchDescriptor::Type type = pt.GetPatchArrayDescriptor(a).GetType();
+    for (int j = 0; j < pt.GetNumPatches(a); ++j, ++global) {
+      if (type == Far::PatchDescriptor::REGULAR) continue;
+      ++e.count;
+      e.bilinear += type == Far::PatchDescriptor::QUADS;
+      if (m.exact_of_patch[static_cast<size_t>(global)] >= 0)
+        ++e.exact;
+      else
+        e.deepest_inexact = std::max(e.deepest_inexact, int(pt.GetPatchParam(a, j).GetDepth()));
+    }
+  }
+  return e;
+}
+
+TEST(LimitSurface, BilinearEndCapsOnlyWhereEveryEndCapIsExact) {
+  // OpenSubdiv's bilinear end caps only mark where the exact patches go: a surface keeps them only
+  // when every one is evaluated exactly, else it is built again with Gregory end caps at the same
+  // depth (a bilinear patch would approximate the surface at any depth).
+  const std::pair<const char*, Cage> exact[] = {{"cube", test::cube()},
+                                                {"fan(9)", test::fan(9)},
+                                                {"pentagon pyramid", test::pentagon_pyramid()},
+                                                {"UV sphere 16x8", test::uv_sphere(16, 8)},
+                                                {"UV sphere 64x32", test::uv_sphere(64, 32)},
+                                                {"back to back", test::back_to_back()}};
+  for (const auto& [name, cage] : exact) {
+    const auto surface = LimitSurface::create(cage.topology);
+    const LimitSurfaceImpl& m = surface_impl(*surface);
+    const EndCaps e = end_caps(m);
+    EXPECT_TRUE(m.bilinear_end_caps) << name;
+    EXPECT_GT(e.count, 0) << name;
+    EXPECT_EQ(e.exact, e.count) << name;
+    EXPECT_EQ(e.bilinear, e.count) << name;
+  }
+  // Valence 64 keeps the smooth level (per-frame cost beside the poles), valence 8 goes shallow.
+  const auto poles64 = LimitSurface::create(test::uv_sphere(64, 32).topology);
+  const auto poles16 = LimitSurface::create(test::uv_sphere(16, 8).topology);
+  EXPECT_EQ(surface_impl(*poles64).smooth_isolation, 8);
+  EXPECT_EQ(surface_impl(*poles16).smooth_isolation, 2);
+  // The bow tie's apex is non-manifold: OpenSubdiv isolates it to depth 8 as a sharp feature and
+  // no exact patch covers it, so the bilinear attempt is dropped for Gregory end caps at depth 2.
+  {
+    const auto surface = LimitSurface::create(test::bow_tie().topology);
+    const LimitSurfaceImpl& m = surface_impl(*surface);
+    const EndCaps e = end_caps(m);
+    EXPECT_FALSE(m.bilinear_end_caps);
+    EXPECT_EQ(m.smooth_isolation, 2);
+    EXPECT_EQ(e.bilinear, 0);
+    EXPECT_LT(e.exact, e.count);
+    EXPECT_GE(e.deepest_inexact, 8);
+  }
+  // Infinitely sharp creases: Gregory end caps from the start.
+  {
+    const auto surface = LimitSurface::create(test::creased_cube().topology);
+    const LimitSurfaceImpl& m = surface_impl(*surface);
+    EXPECT_FALSE(m.bilinear_end_caps);
+    EXPECT_EQ(end_caps(m).bilinear, 0);
   }
 }
 
