@@ -291,20 +291,22 @@ constexpr int kShallowValence = 16;
 /// secondary level) is likely a smooth extraordinary vertex (inside or on a boundary) that
 /// exact_patch.h evaluates: no hole, no infinitely sharp tag or pinched vertex (inf-sharp
 /// irregular features), no boundary under the rule that turns boundary faces into holes, no
-/// non-manifold edge, valences and face sizes at most `max_valence`. The build checks the
-/// patches themselves afterwards (find_exact_patches).
-bool smooth_features_exact(const CageTopology& t, int max_valence) {
-  if (!t.holes.empty() || !pinched_vertices(t).empty()) return false;
+/// non-manifold edge. Returns the cage's highest valence or face size (an n-gon's centre has
+/// valence n) when so, -1 otherwise. The build checks the patches themselves afterwards
+/// (find_exact_patches).
+int smooth_features_valence(const CageTopology& t) {
+  if (!t.holes.empty() || !pinched_vertices(t).empty()) return -1;
   for (const EdgeSharpness& e : t.edge_sharpness)
-    if (Sdc::Crease::IsInfinite(e.sharpness)) return false;
+    if (Sdc::Crease::IsInfinite(e.sharpness)) return -1;
   for (const VertexSharpness& c : t.vertex_sharpness)
-    if (Sdc::Crease::IsInfinite(c.sharpness)) return false;
+    if (Sdc::Crease::IsInfinite(c.sharpness)) return -1;
   std::vector<uint64_t> edges;
   edges.reserve(t.face_vertices.size());
   std::vector<int> faces_at(static_cast<size_t>(t.vertex_count), 0);
+  int valence = 0;
   size_t offset = 0;
   for (const int n : t.face_sizes) {
-    if (n > max_valence) return false;
+    valence = std::max(valence, n);
     for (int k = 0; k < n; ++k) {
       const uint64_t a = static_cast<uint32_t>(t.face_vertices[offset + static_cast<size_t>(k)]);
       const uint64_t b =
@@ -319,7 +321,7 @@ bool smooth_features_exact(const CageTopology& t, int max_valence) {
   for (size_t i = 0; i < edges.size();) {
     size_t j = i;
     while (j < edges.size() && edges[j] == edges[i]) ++j;
-    if (j - i > 2) return false;
+    if (j - i > 2) return -1;
     if (j - i == 1) {
       ++boundary_edges[static_cast<size_t>(edges[i] >> 32)];
       ++boundary_edges[static_cast<size_t>(edges[i] & 0xffffffffu)];
@@ -327,10 +329,10 @@ bool smooth_features_exact(const CageTopology& t, int max_valence) {
     i = j;
   }
   for (size_t v = 0; v < faces_at.size(); ++v) {
-    if (boundary_edges[v] != 0 && t.boundary == BoundaryInterpolation::None) return false;
-    if (faces_at[v] > max_valence) return false;
+    if (boundary_edges[v] != 0 && t.boundary == BoundaryInterpolation::None) return -1;
+    valence = std::max(valence, faces_at[v]);
   }
-  return true;
+  return valence;
 }
 
 /// Position of v in a face's vertices, or -1.
@@ -685,9 +687,10 @@ std::shared_ptr<const LimitSurface> build(const CageTopology& topology,
   // them. Should an end cap not qualify after all (a non-manifold vertex, which OpenSubdiv
   // isolates as a sharp feature), it is built again with Gregory end caps at the same depth, and
   // then at the smooth level should a shallow Gregory end cap not qualify either.
-  const bool exact_caps = !has_dart(topology) && smooth_features_exact(topology, kMaxExactValence);
-  const bool shallow = exact_caps && options.smooth_level > kExactIsolation &&
-                       smooth_features_exact(topology, kShallowValence);
+  const int valence = has_dart(topology) ? -1 : smooth_features_valence(topology);
+  const bool exact_caps = valence >= 0 && valence <= kMaxExactValence;
+  const bool shallow =
+      exact_caps && options.smooth_level > kExactIsolation && valence <= kShallowValence;
   const int level = shallow ? kExactIsolation : options.smooth_level;
   if (exact_caps && build_patches(m, level, true)) return surface;
   if (!build_patches(m, level, false) && shallow) build_patches(m, options.smooth_level, false);
