@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <functional>
 #include <iterator>
@@ -585,21 +586,33 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
                       }
                     });
   patch_vertices.clear();
-  // Blocks of consecutive vertices, a power of two of them, each at least kBlockVertices long on
+  // Blocks of skin vertices, a power of two of them, each at least kBlockVertices long on
   // average (a 40k skin: two; the fewer, the fuller the groups); the patches of each block
-  // numbered apart. Their ends balance an estimate of the work rather than the vertex count, so
-  // that neither thread finishes early and takes the other's groups (whose cache lines the other
-  // then wins back in the next pose: on the UV sphere at 40k the block holding more of the
-  // poles' sparse patches took 190-225 us against 140-150 us on two threads, and its patch points
-  // took 4 times as long to compute as on one thread). A vertex costs its lane plus its share of
-  // its patch's fixed cost (the patch's points, its groups' empty lanes, or, a sparse patch near
-  // a valence-N vertex being evaluated from stencils, their 2N + 8 terms). Ends at multiples of
-  // 16 vertices (192 bytes of output: three cache lines).
+  // numbered apart. A block is a set of units of kUnitVertices consecutive vertices (1536 bytes
+  // of output: every output cache line but those at a unit's ends is written by one thread), the
+  // units split between the blocks by bisection (below), so that each block covers a region of
+  // the surface and reads patches of its own. Blocks of consecutive vertex ranges shared most
+  // patches: skins come ordered by how they were made (an icosphere level by level, a
+  // Subdivision Surface's cage vertices, then its edges' and faces' points), and each half of
+  // such a skin covers the whole cage. On Blender's UV sphere at 40k both blocks read 5265
+  // patches where the skin touches 3830, and a LIMIT frame took 156 us against 132 with the
+  // units bisected (POLY_TRANSLATION 172 against 137; the body cage 112 against 105).
+  // The splits balance an estimate of the work rather than the vertex count, so that neither
+  // thread finishes early and takes the other's groups (whose cache lines the other then wins
+  // back in the next pose: on the UV sphere at 40k the block holding more of the poles' sparse
+  // patches took 190-225 us against 140-150 us on two threads, and its patch points took 4 times
+  // as long to compute as on one thread). A vertex costs its lane plus its share of its patch's
+  // fixed cost (the patch's points, its groups' empty lanes, or, a sparse patch near a valence-N
+  // vertex being evaluated from stencils, their 2N + 8 terms).
   constexpr size_t kBlockVertices = 16384;
+  constexpr size_t kUnitVertices = 128;
   constexpr double kPatchCost = 4.0;  // lanes' worth of work a patch costs besides its lanes
   size_t nblocks = 1;
   while (n / (2 * nblocks) >= kBlockVertices) nblocks *= 2;
-  block_vertex_begin.assign(1, 0);
+  const size_t nunits = (n + kUnitVertices - 1) / kUnitVertices;
+  block_units.resize(nunits);
+  for (size_t u = 0; u < nunits; ++u) block_units[u] = static_cast<uint32_t>(u);
+  block_unit_begin.assign(1, 0);
   if (nblocks > 1) {
     const LimitSurfaceImpl& S = surface_impl(*surface);
     const CageTopology& topo = S.topology;
@@ -624,17 +637,97 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
       return 1.0 + kPatchCost * ptex_weight[static_cast<size_t>(t.locations()[i].ptex_face)] /
                        on_patch[static_cast<size_t>(handle[i]->patchIndex)];
     };
-    double total = 0;
-    for (size_t i = 0; i < n; ++i) total += cost(i);
-    double acc = 0;
-    size_t i = 0;
-    for (size_t b = 1; b < nblocks; ++b) {
-      const double target = total * double(b) / double(nblocks);
-      while (i < n && (acc < target || i % 16 != 0)) acc += cost(i++);
-      block_vertex_begin.push_back(i);
+    // Per unit: its work, and four keys to order units by: its centre (of its bind-time
+    // vertices' box) along x, y and z, and the ptex face its middle vertex is bound to (cages are
+    // mostly modelled face by face: a range of faces is often a region).
+    std::vector<double> unit_cost(nunits, 0.0);
+    std::vector<std::array<float, 4>> key(nunits);
+    const float* rest = t.rest_skin().data();
+    for (size_t u = 0; u < nunits; ++u) {
+      const size_t i0 = u * kUnitVertices, i1 = std::min(n, i0 + kUnitVertices);
+      float lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+      for (size_t i = i0; i < i1; ++i) {
+        unit_cost[u] += cost(i);
+        for (size_t k = 0; k < 3; ++k) {
+          lo[k] = std::min(lo[k], rest[3 * i + k]);
+          hi[k] = std::max(hi[k], rest[3 * i + k]);
+        }
+      }
+      for (size_t k = 0; k < 3; ++k) key[u][k] = 0.5f * (lo[k] + hi[k]);
+      const size_t middle = i0 + (i1 - i0) / 2;
+      key[u][3] = static_cast<float>(t.locations()[middle].ptex_face);
     }
+    // Bisects units [u0, u1) into `parts` blocks (a power of two), where the work is halved, in
+    // the order of the key whose cut leaves the fewest patches read by both halves (each block
+    // computes its patches' points and fills its groups apart). Which key cuts well depends on
+    // how the skin was made: a unit is often a strip of the surface (an icosphere's vertices of
+    // one level come ring by ring), and a cut across a strip puts its patches in both halves.
+    // Ties go by unit index: the blocks depend on the binding alone.
+    std::vector<size_t> ends;  // each block's end in block_units, in block order
+    std::vector<uint8_t> side(static_cast<size_t>(pt.GetNumPatchesTotal()), 0);
+    std::vector<int> marked;
+    std::vector<uint32_t> order;
+    auto for_unit = [&](uint32_t u, auto&& fn) {
+      const size_t i0 = u * kUnitVertices, i1 = std::min(n, i0 + kUnitVertices);
+      for (size_t i = i0; i < i1; ++i)
+        if (handle[i]) fn(handle[i]->patchIndex);
+    };
+    auto bisect = [&](auto&& self, size_t u0, size_t u1, size_t parts) -> void {
+      if (parts == 1 || u1 - u0 < 2) {
+        ends.push_back(u1);
+        for (size_t p = 1; p < parts; ++p) ends.push_back(u1);  // empty blocks (a tiny skin)
+        return;
+      }
+      double total = 0;
+      for (size_t k = u0; k < u1; ++k) total += unit_cost[block_units[k]];
+      size_t best_shared = SIZE_MAX, best_mid = u0 + 1;
+      std::vector<uint32_t> best_order;
+      for (size_t c = 0; c < 4; ++c) {
+        order.assign(block_units.begin() + static_cast<std::ptrdiff_t>(u0),
+                     block_units.begin() + static_cast<std::ptrdiff_t>(u1));
+        std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) {
+          return key[a][c] < key[b][c] || (key[a][c] == key[b][c] && a < b);
+        });
+        double acc = 0;
+        size_t mid = 0;
+        while (mid + 1 < order.size() && acc + unit_cost[order[mid]] <= total / 2)
+          acc += unit_cost[order[mid++]];
+        if (mid == 0) ++mid;
+        size_t shared = 0;
+        for (size_t k = 0; k < order.size(); ++k) {
+          const uint8_t bit = k < mid ? 1 : 2;
+          for_unit(order[k], [&](int p) {
+            uint8_t& s = side[static_cast<size_t>(p)];
+            if (s == 0) marked.push_back(p);
+            if ((s | bit) == 3 && s != 3) ++shared;
+            s |= bit;
+          });
+        }
+        for (const int p : marked) side[static_cast<size_t>(p)] = 0;
+        marked.clear();
+        if (shared < best_shared) {
+          best_shared = shared;
+          best_mid = u0 + mid;
+          best_order = order;
+        }
+      }
+      std::copy(best_order.begin(), best_order.end(),
+                block_units.begin() + static_cast<std::ptrdiff_t>(u0));
+      self(self, u0, best_mid, parts / 2);
+      self(self, best_mid, u1, parts / 2);
+    };
+    bisect(bisect, 0, nunits, nblocks);
+    // Within a block, its units in skin order.
+    size_t begin = 0;
+    for (const size_t end : ends) {
+      std::sort(block_units.begin() + static_cast<std::ptrdiff_t>(begin),
+                block_units.begin() + static_cast<std::ptrdiff_t>(end));
+      block_unit_begin.push_back(end);
+      begin = end;
+    }
+  } else {
+    block_unit_begin.push_back(nunits);
   }
-  block_vertex_begin.push_back(n);
   block_patch_begin.assign(1, 0);
   block_quad_begin.assign(1, 0);
   std::vector<int> numbered;  // patch indices numbered in the current block
@@ -648,11 +741,10 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
       quad_of[static_cast<size_t>(quad_ptex[static_cast<size_t>(q)])] = -1;
     numbered.clear();
   };
-  size_t next_block = 1;
-  for (size_t i = 0; i < n; ++i) {
-    while (i == block_vertex_begin[next_block]) close_block(), ++next_block;
+  // A vertex in its block: its patch numbered in the block on its first vertex there.
+  auto number_vertex = [&](size_t i) {
     const BoundLocation& l = t.locations()[i];
-    if (l.ptex_face < 0) continue;
+    if (l.ptex_face < 0) return;
     const Far::PatchTable::PatchHandle& h = *handle[i];
     int& slot = patch_slot[h.patchIndex];
     if (slot < 0) {
@@ -682,8 +774,14 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
     }
     ++patch_vertices[static_cast<size_t>(slot)];
     vertex_patch[i] = slot;
+  };
+  for (size_t b = 0; b + 1 < block_unit_begin.size(); ++b) {
+    for (size_t k = block_unit_begin[b]; k < block_unit_begin[b + 1]; ++k) {
+      const size_t i0 = block_units[k] * kUnitVertices, i1 = std::min(n, i0 + kUnitVertices);
+      for (size_t i = i0; i < i1; ++i) number_vertex(i);
+    }
+    close_block();
   }
-  while (next_block < block_vertex_begin.size()) close_block(), ++next_block;
 }
 
 ControlStencils DeformerState::number_points() {

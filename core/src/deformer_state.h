@@ -155,20 +155,22 @@ struct DeformerState {
   LargeVector<int32_t> support_vertex;  ///< set for every group by build_stencil_weights
   LargeVector<float> stencil_weights;
 
-  /// The skin in blocks of consecutive vertex indices (from block_vertex_begin, balanced by an
-  /// estimate of their work), each with patches, groups and patch points of its own: a deform runs
-  /// block by block, each block's patch points computed in the task that reads them, and every
-  /// cache line of the output (but the few at a block's ends) written by one thread. Groups that
-  /// mix the blocks' vertices made two threads write the same lines: on two cores each ran 1.6-1.8
-  /// times slower than alone (two Deformers of half a 40k skin each ran a frame in 128 us, one of
-  /// the whole skin in 211, measured on the body cage).
-  std::vector<size_t> block_vertex_begin;  ///< #blocks+1 into the skin's vertices
-  std::vector<size_t> block_patch_begin;   ///< #blocks+1 into patches
-  std::vector<size_t> block_group_begin;   ///< #blocks+1 into groups, each even
-  std::vector<int> block_regular_begin;    ///< #blocks+1 into the regular slots (local_cvs)
-  std::vector<size_t> block_point_begin;   ///< #blocks+1 into points (numbered per block)
-  std::vector<int> block_pose_begin;       ///< #blocks+1 into pose_cvs
-  std::vector<int> block_result_begin;     ///< #blocks+1 into refinement.result
+  /// The skin in blocks, each a region of the surface (units of consecutive vertices bisected by
+  /// position, balanced by an estimate of their work: find_patches), each with patches, groups
+  /// and patch points of its own: a deform runs block by block, each block's patch points
+  /// computed in the task that reads them, and every cache line of the output (but the few at a
+  /// unit's ends) written by one thread. Groups that mix the blocks' vertices made two threads
+  /// write the same lines: on two cores each ran 1.6-1.8 times slower than alone (two Deformers
+  /// of half a 40k skin each ran a frame in 128 us, one of the whole skin in 211, measured on the
+  /// body cage).
+  std::vector<uint32_t> block_units;      ///< units (of 128 vertices from 128 u) block by block
+  std::vector<size_t> block_unit_begin;   ///< #blocks+1 into block_units
+  std::vector<size_t> block_patch_begin;  ///< #blocks+1 into patches
+  std::vector<size_t> block_group_begin;  ///< #blocks+1 into groups, each even
+  std::vector<int> block_regular_begin;   ///< #blocks+1 into the regular slots (local_cvs)
+  std::vector<size_t> block_point_begin;  ///< #blocks+1 into points (numbered per block)
+  std::vector<int> block_pose_begin;      ///< #blocks+1 into pose_cvs
+  std::vector<int> block_result_begin;    ///< #blocks+1 into refinement.result
   /// The ptex faces whose cage sub-quads each block reads (PatchInfo::quad, StencilGroup::quad
   /// index this), blocks one after the other: a block computes its own every pose.
   std::vector<int> quad_ptex;

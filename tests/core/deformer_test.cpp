@@ -591,10 +591,10 @@ TEST(Deformer, PointsRefinedPerPoseFollowThePosedLimitSurface) {
 }
 
 // A skin of several blocks (DeformerStats::skin_blocks: patches, groups and patch points per
-// block of consecutive vertices), in random order so that every block holds vertices of every
-// patch: LIMIT positions on the limit surface stay on the posed limit surface (1e-5 of the
-// diagonal against an independent evaluation), the rest pose gives back the input, and the output
-// is bit-identical on 1, 2 and 8 threads.
+// block), in random order so that every block holds vertices of every patch: LIMIT positions on the
+// limit surface stay on the posed limit surface (1e-5 of the diagonal against an independent
+// evaluation), the rest pose gives back the input, and the output is bit-identical on 1, 2 and 8
+// threads.
 TEST(Deformer, SkinInBlocksFollowsThePosedLimitSurfaceOnEveryThreadCount) {
   const Cage cage = test::uv_sphere(24, 8);
   auto s = LimitSurface::create(cage.topology);
@@ -609,6 +609,56 @@ TEST(Deformer, SkinInBlocksFollowsThePosedLimitSurfaceOnEveryThreadCount) {
   const std::vector<float> posed = jittered(cage.positions, rng, 0.1f);
   EXPECT_LT(off_posed_limit(*s, posed, *t, deform_on_every_thread_count(d, posed)),
             1e-5 * diag_of(cage));
+}
+
+// Blocks are regions of the surface, not ranges of vertex indices (find_patches): a skin made in
+// strips (as an icosphere's or a Subdivision Surface's vertices come, each half of the indices
+// spread over the whole surface) splits into blocks that read about the patches a skin in surface
+// order does, where halves of its index range read every patch twice. Its vertices deform as the
+// same vertices in surface order do (their own patches, the same kernel paths: 1e-6 of the
+// diagonal, float rounding), on the posed limit surface (1e-5), and bit-identically on 1, 2 and 8
+// threads.
+TEST(Deformer, BlocksOfASkinMadeInStripsAreRegionsOfTheSurface) {
+  const Cage cage = test::torus(32, 16);
+  auto s = LimitSurface::create(cage.topology);
+  std::vector<double> cp(3 * static_cast<size_t>(s->control_point_count()));
+  s->compute_control_points(cage.positions.data(), cp.data());
+  // An 8 x 8 grid of limit points per ptex face: in surface order (face by face), and in strips
+  // (row j of every face, then row j + 1): 128 consecutive vertices are a strip of 16 faces.
+  constexpr int kGrid = 8;
+  const int nptex = s->ptex_face_count();
+  std::vector<float> by_face, in_strips;
+  std::vector<size_t> strip_of;  // vertex of in_strips -> vertex of by_face
+  for (int p = 0; p < nptex; ++p)
+    for (int j = 0; j < kGrid; ++j)
+      for (int i = 0; i < kGrid; ++i)
+        append_limit_point(*s, cp, {p, (i + 0.5) / kGrid, (j + 0.5) / kGrid}, by_face);
+  for (int j = 0; j < kGrid; ++j)
+    for (int p = 0; p < nptex; ++p)
+      for (int i = 0; i < kGrid; ++i) {
+        const size_t v = (static_cast<size_t>(p) * kGrid + static_cast<size_t>(j)) * kGrid +
+                         static_cast<size_t>(i);
+        strip_of.push_back(v);
+        in_strips.insert(in_strips.end(), by_face.begin() + static_cast<std::ptrdiff_t>(3 * v),
+                         by_face.begin() + static_cast<std::ptrdiff_t>(3 * v + 3));
+      }
+  auto ta = bind_with_limit_frames(cage, by_face);
+  auto tb = bind_with_limit_frames(cage, in_strips);
+  const Deformer a(ta, test::surface_of(*ta)), b(tb, test::surface_of(*tb));
+  ASSERT_EQ(a.stats().skin_blocks, 2u) << "the test misses the blocks it is about";
+  ASSERT_EQ(b.stats().skin_blocks, 2u);
+  EXPECT_LE(double(b.stats().patches), 1.1 * double(a.stats().patches))
+      << "strips in surface order: " << a.stats().patches << " patches";
+  std::mt19937 rng(3);
+  const std::vector<float> posed = jittered(cage.positions, rng, 0.1f);
+  const std::vector<float> out_a = deform(a, posed);
+  const std::vector<float> out_b = deform_on_every_thread_count(b, posed);
+  double worst = 0;
+  for (size_t k = 0; k < strip_of.size(); ++k)
+    for (size_t c = 0; c < 3; ++c)
+      worst = std::max(worst, double(std::abs(out_b[3 * k + c] - out_a[3 * strip_of[k] + c])));
+  EXPECT_LT(worst, 1e-6 * diag_of(cage));
+  EXPECT_LT(off_posed_limit(*s, posed, *tb, out_b), 1e-5 * diag_of(cage));
 }
 
 // Block ends balance the work, not the vertex count (find_patches): a skin whose runs of vertices
