@@ -200,10 +200,10 @@ bool same_topology(const Mesh *mesh, const ptf::CageTopology &bound)
   for (int f = 0; f < faces_num; f++) {
     sizes_differ |= offsets[f + 1] - offsets[f] != bound.face_sizes[size_t(f)];
   }
-  if (sizes_differ || (!corner_verts.is_empty() &&
-                       std::memcmp(corner_verts.data(),
-                                   bound.face_vertices.data(),
-                                   size_t(corner_verts.size()) * sizeof(int)) != 0))
+  if (sizes_differ ||
+      (!corner_verts.is_empty() && std::memcmp(corner_verts.data(),
+                                               bound.face_vertices.data(),
+                                               size_t(corner_verts.size()) * sizeof(int)) != 0))
   {
     return false;
   }
