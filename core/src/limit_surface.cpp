@@ -1186,9 +1186,11 @@ void LimitSurface::cage_quad_corners(const float* P, int p, double q[4][3]) cons
   }
   const int k = m.ptex_sub[p];
   double a[3], b[3], prev[3], centre[3] = {0, 0, 0};
+  // Neighbours in the face without an integer division (this runs for every n-gon sub-quad of
+  // every pose a frame reads the cage in).
   load(fv[k], a);
-  load(fv[(k + 1) % n], b);
-  load(fv[(k + n - 1) % n], prev);
+  load(fv[k + 1 < n ? k + 1 : 0], b);
+  load(fv[k > 0 ? k - 1 : n - 1], prev);
   for (int i = 0; i < n; ++i)
     for (int c = 0; c < 3; ++c) centre[c] += P[3 * fv[i] + c];
   for (int c = 0; c < 3; ++c) {
