@@ -667,10 +667,23 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
     std::vector<uint8_t> side(static_cast<size_t>(pt.GetNumPatchesTotal()), 0);
     std::vector<int> marked;
     std::vector<uint32_t> order;
-    auto for_unit = [&](uint32_t u, auto&& fn) {
+    // Each unit's distinct patches, listed once: the cuts count these (a few per unit) instead of
+    // looking up every vertex again at every candidate cut.
+    std::vector<size_t> unit_patch_begin(nunits + 1, 0);
+    std::vector<int> unit_patches;
+    for (size_t u = 0; u < nunits; ++u) {
       const size_t i0 = u * kUnitVertices, i1 = std::min(n, i0 + kUnitVertices);
+      const size_t first = unit_patches.size();
       for (size_t i = i0; i < i1; ++i)
-        if (handle[i]) fn(handle[i]->patchIndex);
+        if (handle[i]) unit_patches.push_back(handle[i]->patchIndex);
+      std::sort(unit_patches.begin() + static_cast<std::ptrdiff_t>(first), unit_patches.end());
+      unit_patches.erase(std::unique(unit_patches.begin() + static_cast<std::ptrdiff_t>(first),
+                                     unit_patches.end()),
+                         unit_patches.end());
+      unit_patch_begin[u + 1] = unit_patches.size();
+    }
+    auto for_unit = [&](uint32_t u, auto&& fn) {
+      for (size_t k = unit_patch_begin[u]; k < unit_patch_begin[u + 1]; ++k) fn(unit_patches[k]);
     };
     auto bisect = [&](auto&& self, size_t u0, size_t u1, size_t parts) -> void {
       if (parts == 1 || u1 - u0 < 2) {
