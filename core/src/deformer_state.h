@@ -156,14 +156,15 @@ struct DeformerState {
   LargeVector<float> stencil_weights;
 
   /// The skin in blocks, each a region of the surface (units of consecutive vertices bisected by
-  /// position, balanced by an estimate of their work: find_patches), each with patches, groups
-  /// and patch points of its own: a deform runs block by block, each block's patch points
-  /// computed in the task that reads them, and every cache line of the output (but the few at a
-  /// unit's ends) written by one thread. Groups that mix the blocks' vertices made two threads
+  /// position or ptex face, balanced by an estimate of their work: find_patches), each with
+  /// patches, groups and patch points of its own: a deform runs block by block, each block's patch
+  /// points computed in the task that reads them, and every cache line of the output (but the few
+  /// at a unit's ends) written by one thread. Groups that mix the blocks' vertices made two threads
   /// write the same lines: on two cores each ran 1.6-1.8 times slower than alone (two Deformers
   /// of half a 40k skin each ran a frame in 128 us, one of the whole skin in 211, measured on the
-  /// body cage).
-  std::vector<uint32_t> block_units;      ///< units (of 128 vertices from 128 u) block by block
+  /// body cage). Here: the units (u: vertices 128 u to 128 u + 127) block by block, each block's
+  /// in skin order.
+  std::vector<uint32_t> block_units;
   std::vector<size_t> block_unit_begin;   ///< #blocks+1 into block_units
   std::vector<size_t> block_patch_begin;  ///< #blocks+1 into patches
   std::vector<size_t> block_group_begin;  ///< #blocks+1 into groups, each even
