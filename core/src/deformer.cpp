@@ -348,7 +348,7 @@ void Deformer::deform(const DeformInputs& in, Span<float> out) const {
 
   constexpr size_t kChunk = 64;  // groups per kernel call: the deferred slots fit on the stack
   // Split in pairs of groups, which a kernel may run together (kernel::DeformFn).
-  // Block by block (DeformerState::block_units): its patch points, then its groups, in
+  // Block by block (DeformerState::find_patches): its patch points, then its groups, in
   // pairs of groups (a block's groups start at an even index).
   // With no more threads than blocks, each block runs on one thread alone: a thread done early
   // that took groups of the other's block would read its patch points and write its output lines,

@@ -567,6 +567,93 @@ void DeformerState::build(const BindTable& t) {
   build_rest_frames(t.rest_cage().positions.data(), rest_skin, own >= 0 ? 1u << own : 15u);
 }
 
+namespace {
+
+/// Consecutive skin vertices the Deformer's blocks are made of (1536 bytes of output).
+constexpr size_t kUnitVertices = 128;
+
+/// Splits units into `nblocks` (a power of two) blocks by recursive bisection: each cut halves
+/// the work, in the order of the key whose cut leaves the fewest patches read on both sides
+/// (each block computes its patches' points and fills its groups apart). Which key cuts well
+/// depends on how the skin was made: a unit is often a strip of the surface (an icosphere's
+/// vertices of one level come ring by ring), and a cut across a strip puts its patches in both
+/// halves. Ties go by unit index: the blocks depend on the binding alone.
+///   unit_cost         #U work estimate of each unit
+///   key               #U by 4 keys to order units by (find_patches: centre x, y, z, ptex face)
+///   unit_patch_begin  #U+1 into unit_patches
+///   unit_patches      each unit's distinct patches, < npatches
+///   units, begin      out: the units block by block (each block's in unit order), #blocks+1
+///                     into units (a block may be empty when few units carry the work)
+void bisect_units(const std::vector<double>& unit_cost,
+                  const std::vector<std::array<float, 4>>& key,
+                  const std::vector<size_t>& unit_patch_begin, const std::vector<int>& unit_patches,
+                  size_t npatches, size_t nblocks, std::vector<uint32_t>& units,
+                  std::vector<size_t>& begin) {
+  const size_t nunits = unit_cost.size();
+  units.resize(nunits);
+  for (size_t u = 0; u < nunits; ++u) units[u] = static_cast<uint32_t>(u);
+  std::vector<size_t> ends;  // each block's end in units, in block order
+  std::vector<uint8_t> side(npatches, 0);
+  std::vector<int> marked;
+  std::vector<uint32_t> order, best_order;
+  auto for_unit = [&](uint32_t u, auto&& fn) {
+    for (size_t k = unit_patch_begin[u]; k < unit_patch_begin[u + 1]; ++k) fn(unit_patches[k]);
+  };
+  auto bisect = [&](auto&& self, size_t u0, size_t u1, size_t parts) -> void {
+    if (parts == 1 || u1 - u0 < 2) {
+      ends.push_back(u1);
+      for (size_t p = 1; p < parts; ++p) ends.push_back(u1);  // empty blocks (a tiny skin)
+      return;
+    }
+    double total = 0;
+    for (size_t k = u0; k < u1; ++k) total += unit_cost[units[k]];
+    size_t best_shared = SIZE_MAX, best_mid = u0 + 1;
+    for (size_t c = 0; c < 4; ++c) {
+      order.assign(units.begin() + static_cast<std::ptrdiff_t>(u0),
+                   units.begin() + static_cast<std::ptrdiff_t>(u1));
+      std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) {
+        return key[a][c] < key[b][c] || (key[a][c] == key[b][c] && a < b);
+      });
+      double acc = 0;
+      size_t mid = 0;
+      while (mid + 1 < order.size() && acc + unit_cost[order[mid]] <= total / 2)
+        acc += unit_cost[order[mid++]];
+      if (mid == 0) ++mid;
+      size_t shared = 0;
+      for (size_t k = 0; k < order.size(); ++k) {
+        const uint8_t bit = k < mid ? 1 : 2;
+        for_unit(order[k], [&](int p) {
+          uint8_t& s = side[static_cast<size_t>(p)];
+          if (s == 0) marked.push_back(p);
+          if ((s | bit) == 3 && s != 3) ++shared;
+          s |= bit;
+        });
+      }
+      for (const int p : marked) side[static_cast<size_t>(p)] = 0;
+      marked.clear();
+      if (shared < best_shared) {
+        best_shared = shared;
+        best_mid = u0 + mid;
+        best_order = order;
+      }
+    }
+    std::copy(best_order.begin(), best_order.end(),
+              units.begin() + static_cast<std::ptrdiff_t>(u0));
+    self(self, u0, best_mid, parts / 2);
+    self(self, best_mid, u1, parts / 2);
+  };
+  bisect(bisect, 0, nunits, nblocks);
+  // Within a block, its units in skin order.
+  begin.assign(1, 0);
+  for (const size_t end : ends) {
+    std::sort(units.begin() + static_cast<std::ptrdiff_t>(begin.back()),
+              units.begin() + static_cast<std::ptrdiff_t>(end));
+    begin.push_back(end);
+  }
+}
+
+}  // namespace
+
 void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_patch,
                                  std::vector<int>& patch_vertices) {
   const Far::PatchTable& pt = *surface_impl(*surface).patches;
@@ -590,7 +677,7 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
   // average (a 40k skin: two; the fewer, the fuller the groups); the patches of each block
   // numbered apart. A block is a set of units of kUnitVertices consecutive vertices (1536 bytes
   // of output: every output cache line but those at a unit's ends is written by one thread), the
-  // units split between the blocks by bisection (below), so that each block covers a region of
+  // units split between the blocks by bisect_units, so that each block covers a region of
   // the surface and reads patches of its own. Blocks of consecutive vertex ranges shared most
   // patches: skins come ordered by how they were made (an icosphere level by level, a
   // Subdivision Surface's cage vertices, then its edges' and faces' points), and each half of
@@ -605,14 +692,16 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
   // fixed cost (the patch's points, its groups' empty lanes, or, a sparse patch near a valence-N
   // vertex being evaluated from stencils, their 2N + 8 terms).
   constexpr size_t kBlockVertices = 16384;
-  constexpr size_t kUnitVertices = 128;
   constexpr double kPatchCost = 4.0;  // lanes' worth of work a patch costs besides its lanes
   size_t nblocks = 1;
   while (n / (2 * nblocks) >= kBlockVertices) nblocks *= 2;
   const size_t nunits = (n + kUnitVertices - 1) / kUnitVertices;
-  block_units.resize(nunits);
-  for (size_t u = 0; u < nunits; ++u) block_units[u] = static_cast<uint32_t>(u);
-  block_unit_begin.assign(1, 0);
+  auto unit_range = [n](size_t u) {
+    return std::pair<size_t, size_t>{u * kUnitVertices, std::min(n, (u + 1) * kUnitVertices)};
+  };
+  // The units (u: vertices kUnitVertices u on) block by block, each block's in skin order.
+  std::vector<uint32_t> block_units(nunits);
+  std::vector<size_t> block_unit_begin;  // #blocks+1 into block_units
   if (nblocks > 1) {
     const LimitSurfaceImpl& S = surface_impl(*surface);
     const CageTopology& topo = S.topology;
@@ -637,17 +726,22 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
       return 1.0 + kPatchCost * ptex_weight[static_cast<size_t>(t.locations()[i].ptex_face)] /
                        on_patch[static_cast<size_t>(handle[i]->patchIndex)];
     };
-    // Per unit: its work, and four keys to order units by: its centre (of its bind-time
-    // vertices' box) along x, y and z, and the ptex face its middle vertex is bound to (cages are
-    // mostly modelled face by face: a range of faces is often a region).
+    // Per unit: its work; four keys to order units by: its centre (of its bind-time vertices'
+    // box) along x, y and z, and the ptex face its middle vertex is bound to (cages are mostly
+    // modelled face by face: a range of faces is often a region); and its distinct patches,
+    // listed once, which the cuts count (a few per unit) instead of every vertex again.
     std::vector<double> unit_cost(nunits, 0.0);
     std::vector<std::array<float, 4>> key(nunits);
+    std::vector<size_t> unit_patch_begin(nunits + 1, 0);
+    std::vector<int> unit_patches;
     const float* rest = t.rest_skin().data();
     for (size_t u = 0; u < nunits; ++u) {
-      const size_t i0 = u * kUnitVertices, i1 = std::min(n, i0 + kUnitVertices);
+      const auto [i0, i1] = unit_range(u);
       float lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+      const size_t first = unit_patches.size();
       for (size_t i = i0; i < i1; ++i) {
         unit_cost[u] += cost(i);
+        if (handle[i]) unit_patches.push_back(handle[i]->patchIndex);
         for (size_t k = 0; k < 3; ++k) {
           lo[k] = std::min(lo[k], rest[3 * i + k]);
           hi[k] = std::max(hi[k], rest[3 * i + k]);
@@ -656,90 +750,18 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
       for (size_t k = 0; k < 3; ++k) key[u][k] = 0.5f * (lo[k] + hi[k]);
       const size_t middle = i0 + (i1 - i0) / 2;
       key[u][3] = static_cast<float>(t.locations()[middle].ptex_face);
-    }
-    // Bisects units [u0, u1) into `parts` blocks (a power of two), where the work is halved, in
-    // the order of the key whose cut leaves the fewest patches read by both halves (each block
-    // computes its patches' points and fills its groups apart). Which key cuts well depends on
-    // how the skin was made: a unit is often a strip of the surface (an icosphere's vertices of
-    // one level come ring by ring), and a cut across a strip puts its patches in both halves.
-    // Ties go by unit index: the blocks depend on the binding alone.
-    std::vector<size_t> ends;  // each block's end in block_units, in block order
-    std::vector<uint8_t> side(static_cast<size_t>(pt.GetNumPatchesTotal()), 0);
-    std::vector<int> marked;
-    std::vector<uint32_t> order;
-    // Each unit's distinct patches, listed once: the cuts count these (a few per unit) instead of
-    // looking up every vertex again at every candidate cut.
-    std::vector<size_t> unit_patch_begin(nunits + 1, 0);
-    std::vector<int> unit_patches;
-    for (size_t u = 0; u < nunits; ++u) {
-      const size_t i0 = u * kUnitVertices, i1 = std::min(n, i0 + kUnitVertices);
-      const size_t first = unit_patches.size();
-      for (size_t i = i0; i < i1; ++i)
-        if (handle[i]) unit_patches.push_back(handle[i]->patchIndex);
       std::sort(unit_patches.begin() + static_cast<std::ptrdiff_t>(first), unit_patches.end());
       unit_patches.erase(std::unique(unit_patches.begin() + static_cast<std::ptrdiff_t>(first),
                                      unit_patches.end()),
                          unit_patches.end());
       unit_patch_begin[u + 1] = unit_patches.size();
     }
-    auto for_unit = [&](uint32_t u, auto&& fn) {
-      for (size_t k = unit_patch_begin[u]; k < unit_patch_begin[u + 1]; ++k) fn(unit_patches[k]);
-    };
-    auto bisect = [&](auto&& self, size_t u0, size_t u1, size_t parts) -> void {
-      if (parts == 1 || u1 - u0 < 2) {
-        ends.push_back(u1);
-        for (size_t p = 1; p < parts; ++p) ends.push_back(u1);  // empty blocks (a tiny skin)
-        return;
-      }
-      double total = 0;
-      for (size_t k = u0; k < u1; ++k) total += unit_cost[block_units[k]];
-      size_t best_shared = SIZE_MAX, best_mid = u0 + 1;
-      std::vector<uint32_t> best_order;
-      for (size_t c = 0; c < 4; ++c) {
-        order.assign(block_units.begin() + static_cast<std::ptrdiff_t>(u0),
-                     block_units.begin() + static_cast<std::ptrdiff_t>(u1));
-        std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) {
-          return key[a][c] < key[b][c] || (key[a][c] == key[b][c] && a < b);
-        });
-        double acc = 0;
-        size_t mid = 0;
-        while (mid + 1 < order.size() && acc + unit_cost[order[mid]] <= total / 2)
-          acc += unit_cost[order[mid++]];
-        if (mid == 0) ++mid;
-        size_t shared = 0;
-        for (size_t k = 0; k < order.size(); ++k) {
-          const uint8_t bit = k < mid ? 1 : 2;
-          for_unit(order[k], [&](int p) {
-            uint8_t& s = side[static_cast<size_t>(p)];
-            if (s == 0) marked.push_back(p);
-            if ((s | bit) == 3 && s != 3) ++shared;
-            s |= bit;
-          });
-        }
-        for (const int p : marked) side[static_cast<size_t>(p)] = 0;
-        marked.clear();
-        if (shared < best_shared) {
-          best_shared = shared;
-          best_mid = u0 + mid;
-          best_order = order;
-        }
-      }
-      std::copy(best_order.begin(), best_order.end(),
-                block_units.begin() + static_cast<std::ptrdiff_t>(u0));
-      self(self, u0, best_mid, parts / 2);
-      self(self, best_mid, u1, parts / 2);
-    };
-    bisect(bisect, 0, nunits, nblocks);
-    // Within a block, its units in skin order.
-    size_t begin = 0;
-    for (const size_t end : ends) {
-      std::sort(block_units.begin() + static_cast<std::ptrdiff_t>(begin),
-                block_units.begin() + static_cast<std::ptrdiff_t>(end));
-      block_unit_begin.push_back(end);
-      begin = end;
-    }
+    bisect_units(unit_cost, key, unit_patch_begin, unit_patches,
+                 static_cast<size_t>(pt.GetNumPatchesTotal()), nblocks, block_units,
+                 block_unit_begin);
   } else {
-    block_unit_begin.push_back(nunits);
+    for (size_t u = 0; u < nunits; ++u) block_units[u] = static_cast<uint32_t>(u);
+    block_unit_begin = {0, nunits};
   }
   block_patch_begin.assign(1, 0);
   block_quad_begin.assign(1, 0);
@@ -790,7 +812,7 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
   };
   for (size_t b = 0; b + 1 < block_unit_begin.size(); ++b) {
     for (size_t k = block_unit_begin[b]; k < block_unit_begin[b + 1]; ++k) {
-      const size_t i0 = block_units[k] * kUnitVertices, i1 = std::min(n, i0 + kUnitVertices);
+      const auto [i0, i1] = unit_range(block_units[k]);
       for (size_t i = i0; i < i1; ++i) number_vertex(i);
     }
     close_block();

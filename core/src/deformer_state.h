@@ -162,10 +162,7 @@ struct DeformerState {
   /// at a unit's ends) written by one thread. Groups that mix the blocks' vertices made two threads
   /// write the same lines: on two cores each ran 1.6-1.8 times slower than alone (two Deformers
   /// of half a 40k skin each ran a frame in 128 us, one of the whole skin in 211, measured on the
-  /// body cage). Here: the units (u: vertices 128 u to 128 u + 127) block by block, each block's
-  /// in skin order.
-  std::vector<uint32_t> block_units;
-  std::vector<size_t> block_unit_begin;   ///< #blocks+1 into block_units
+  /// body cage).
   std::vector<size_t> block_patch_begin;  ///< #blocks+1 into patches
   std::vector<size_t> block_group_begin;  ///< #blocks+1 into groups, each even
   std::vector<int> block_regular_begin;   ///< #blocks+1 into the regular slots (local_cvs)
