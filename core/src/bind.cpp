@@ -46,7 +46,7 @@ int tessellation_rate(const BindOptions& opt, size_t n, int ptex_faces) {
 void check_memory_budget(const LimitSurface& surface, size_t n, int rate, const BindOptions& opt) {
   if (opt.memory_limit_bytes <= 0) return;
   const double nptex = surface.ptex_face_count();
-  const double index = nptex * ((rate + 1) * (rate + 1) * 12 + rate * rate * (2 * 12 + 4));
+  const double index = nptex * double(ClosestPointIndex::bytes_per_ptex(rate));
   const double total = index + double(surface.control_point_count()) * 24 + double(n) * 64;
   if (total > double(opt.memory_limit_bytes))
     throw make_error(ErrorCode::ResourceLimit, "binding needs about ", int64_t(total / 1e6),

@@ -1,6 +1,8 @@
 // Closest point on a triangle (Ericson, Real-Time Collision Detection, 5.1.5), used by the bind's
-// Embree point-query callback. Not installed.
+// Embree point-query callback: one triangle in double, and eight at once in float. Not installed.
 #pragma once
+
+#include <cstring>
 
 #include "vec.h"
 
@@ -108,6 +110,95 @@ inline void closest_point_on_triangle(const double p[3], const double a[3], cons
   w[0] = 1 - v - t;
   w[1] = v;
   w[2] = t;
+}
+
+/// Eight triangles (a, a + u, a + v) lane by lane, with their edges' dot products, for
+/// closest_points_on_triangles.
+struct TriangleLanes {
+  static constexpr int kLanes = 8;
+  float ax[kLanes], ay[kLanes], az[kLanes];  ///< corner a
+  float ux[kLanes], uy[kLanes], uz[kLanes];  ///< b - a
+  float vx[kLanes], vy[kLanes], vz[kLanes];  ///< c - a
+  float uu[kLanes], uv[kLanes], vv[kLanes];  ///< u.u, u.v, v.v
+  /// Sets lane l to triangle (a, b, c).
+  void set(int l, const float a[3], const float b[3], const float c[3]) {
+    ax[l] = a[0], ay[l] = a[1], az[l] = a[2];
+    ux[l] = b[0] - a[0], uy[l] = b[1] - a[1], uz[l] = b[2] - a[2];
+    vx[l] = c[0] - a[0], vy[l] = c[1] - a[1], vz[l] = c[2] - a[2];
+    uu[l] = ux[l] * ux[l] + uy[l] * uy[l] + uz[l] * uz[l];
+    uv[l] = ux[l] * vx[l] + uy[l] * vy[l] + uz[l] * vz[l];
+    vv[l] = vx[l] * vx[l] + vy[l] * vy[l] + vz[l] * vz[l];
+  }
+};
+
+/// The closest points of eight triangles to p in float, all lanes at once: Ericson's regions
+/// (closest_point_on_triangle's) chosen by masks instead of branches. Per lane, the squared
+/// distance and the barycentric weights of the closest point, exactly 0 off its region's corners
+/// as there. A lane whose triangle has (nearly) no area gives some point of the triangle or a
+/// non-finite distance: the caller sends such triangles to closest_point_on_triangle.
+///   p   query point
+///   d2  #8 squared distances
+///   wa, wb, wc  #8 weights of a, b and c
+inline void closest_points_on_triangles(const TriangleLanes& T, const float p[3], float d2[8],
+                                        float wa[8], float wb[8], float wc[8]) {
+  // Four lanes at a time: SSE registers, which every x86-64 has (eight-wide vectors without AVX
+  // spill to the stack).
+  typedef float v4sf __attribute__((vector_size(16)));
+  typedef float v4sf_unaligned __attribute__((vector_size(16), aligned(4)));
+  for (int h = 0; h < TriangleLanes::kLanes; h += 4) {
+    // By reference: a vector returned by value changes the ABI on some targets (-Wpsabi).
+    const auto load = [h](const float* x) -> const v4sf_unaligned& {
+      return *reinterpret_cast<const v4sf_unaligned*>(x + h);
+    };
+    const v4sf zero = {}, one = zero + 1.0f;
+    const v4sf ux = load(T.ux), uy = load(T.uy), uz = load(T.uz);
+    const v4sf vx = load(T.vx), vy = load(T.vy), vz = load(T.vz);
+    const v4sf px = p[0] - load(T.ax), py = p[1] - load(T.ay), pz = p[2] - load(T.az);  // p - a
+    const v4sf d1 = ux * px + uy * py + uz * pz;                                        // u.(p - a)
+    const v4sf d2_ = vx * px + vy * py + vz * pz;                                       // v.(p - a)
+    const v4sf uu = load(T.uu), uv = load(T.uv), vv = load(T.vv);
+    const v4sf d3 = d1 - uu, d4 = d2_ - uv;  // u.(p - b), v.(p - b)
+    const v4sf d5 = d1 - uv, d6 = d2_ - vv;  // u.(p - c), v.(p - c)
+    const v4sf va = d3 * d6 - d5 * d4, vb = d5 * d2_ - d1 * d6, vc = d1 * d4 - d3 * d2_;
+    // Inside, then the regions in reverse order of Ericson's tests, so that the first test that
+    // holds there decides here too.
+    const v4sf inv = one / (va + vb + vc);
+    v4sf s = vb * inv, t = vc * inv, r = one - s - t;
+    const v4sf e43 = d4 - d3, e56 = d5 - d6;
+    const v4sf on_bc = e43 / (e43 + e56);
+    auto m = (va <= zero) & (e43 >= zero) & (e56 >= zero);
+    r = m ? zero : r;
+    s = m ? one - on_bc : s;
+    t = m ? on_bc : t;
+    m = (vb <= zero) & (d2_ >= zero) & (d6 <= zero);
+    const v4sf on_ac = d2_ / (d2_ - d6);
+    r = m ? one - on_ac : r;
+    s = m ? zero : s;
+    t = m ? on_ac : t;
+    m = (d6 >= zero) & (d5 <= d6);
+    r = m ? zero : r;
+    s = m ? zero : s;
+    t = m ? one : t;
+    m = (vc <= zero) & (d1 >= zero) & (d3 <= zero);
+    const v4sf on_ab = d1 / (d1 - d3);
+    r = m ? one - on_ab : r;
+    s = m ? on_ab : s;
+    t = m ? zero : t;
+    m = (d3 >= zero) & (d4 <= d3);
+    r = m ? zero : r;
+    s = m ? one : s;
+    t = m ? zero : t;
+    m = (d1 <= zero) & (d2_ <= zero);
+    r = m ? one : r;
+    s = m ? zero : s;
+    t = m ? zero : t;
+    const v4sf qx = s * ux + t * vx - px, qy = s * uy + t * vy - py, qz = s * uz + t * vz - pz;
+    const v4sf dist2 = qx * qx + qy * qy + qz * qz;
+    std::memcpy(d2 + h, &dist2, sizeof dist2);
+    std::memcpy(wa + h, &r, sizeof r);
+    std::memcpy(wb + h, &s, sizeof s);
+    std::memcpy(wc + h, &t, sizeof t);
+  }
 }
 
 }  // namespace ptf::detail

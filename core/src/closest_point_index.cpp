@@ -16,9 +16,16 @@
 namespace ptf {
 
 ClosestPointIndex::ClosestPointIndex(const LimitSurface& surface, const double* cp, int rate)
-    : rate_(rate) {
+    : rate_(rate), tile_row_((rate + 1) / 2) {
   tessellate(surface, cp);
+  build_tiles();
   build_scene();
+}
+
+size_t ClosestPointIndex::bytes_per_ptex(int rate) {
+  const size_t r = static_cast<size_t>(rate), tiles = (r + 1) / 2;
+  return (r + 1) * (r + 1) * 3 * sizeof(float) + r * r * (6 * sizeof(unsigned) + sizeof(float)) +
+         tiles * tiles * sizeof(Tile);
 }
 
 void ClosestPointIndex::tessellate(const LimitSurface& surface, const double* cp) {
@@ -96,6 +103,64 @@ void ClosestPointIndex::tessellate(const LimitSurface& surface, const double* cp
   });
 }
 
+void ClosestPointIndex::build_tiles() {
+  const int nptex = static_cast<int>(surface_.size());
+  extent_ = 0;
+  for (const float x : verts_)
+    if (std::isfinite(x)) extent_ = std::max(extent_, std::abs(x));
+  tiles_.resize(static_cast<size_t>(nptex) * tile_row_ * tile_row_);
+  tbb::parallel_for(0, nptex, [&](int p) {
+    for (int tj = 0; tj < tile_row_; ++tj)
+      for (int ti = 0; ti < tile_row_; ++ti) {
+        Tile& T = tiles_[(static_cast<size_t>(p) * tile_row_ + tj) * tile_row_ + ti];
+        int lane = 0;
+        for (int j = 2 * tj; j < std::min(rate_, 2 * tj + 2); ++j)
+          for (int i = 2 * ti; i < std::min(rate_, 2 * ti + 2); ++i)
+            for (int k = 0; k < 2; ++k) {
+              const unsigned cell = static_cast<unsigned>((p * rate_ + j) * rate_ + i);
+              const unsigned prim = 2 * cell + static_cast<unsigned>(k);
+              const unsigned* t = &tris_[3 * static_cast<size_t>(prim)];
+              const float* a = &verts_[3 * static_cast<size_t>(t[0])];
+              const float* b = &verts_[3 * static_cast<size_t>(t[1])];
+              const float* c = &verts_[3 * static_cast<size_t>(t[2])];
+              T.lanes.set(lane, a, b, c);
+              T.prim[lane] = prim;
+              // The float test's rounding grows as 1 / sin^2 of the triangle's smallest angle
+              // (its barycentric weights divide by twice the area squared): where that passes
+              // 1000, or the corners are not finite, the lane is measured in double instead.
+              // Elsewhere the weights are off by at most about 1e-4 of the longest edge, which
+              // the lane's sagitta absorbs.
+              double e[3][3];
+              for (int m = 0; m < 3; ++m) {
+                e[0][m] = double(b[m]) - a[m];
+                e[1][m] = double(c[m]) - a[m];
+                e[2][m] = double(c[m]) - b[m];
+              }
+              double n[3];
+              detail::cross3(e[0], e[1], n);
+              const double l0 = detail::dot3(e[0], e[0]), l1 = detail::dot3(e[1], e[1]),
+                           l2 = detail::dot3(e[2], e[2]);
+              const double widest = std::max({l0 * l1, l0 * l2, l1 * l2});
+              const bool finite = std::isfinite(widest);
+              T.in_double[lane] = !finite || !(detail::dot3(n, n) > 1e-3 * widest);
+              const double longest = finite ? std::sqrt(std::max({l0, l1, l2})) : 0.0;
+              T.sagitta[lane] = float(double(sagitta_[cell]) + 1e-4 * longest);
+              ++lane;
+            }
+        // Padding: copies of the first triangle (the same candidate again changes nothing).
+        for (int l = lane; l < detail::TriangleLanes::kLanes; ++l) {
+          const unsigned* t = &tris_[3 * static_cast<size_t>(T.prim[0])];
+          T.lanes.set(l, &verts_[3 * static_cast<size_t>(t[0])],
+                      &verts_[3 * static_cast<size_t>(t[1])],
+                      &verts_[3 * static_cast<size_t>(t[2])]);
+          T.prim[l] = T.prim[0];
+          T.sagitta[l] = T.sagitta[0];
+          T.in_double[l] = T.in_double[0];
+        }
+      }
+  });
+}
+
 void ClosestPointIndex::build_scene() {
   // Owned from creation: a throw below releases what was made (the geometry is the scene's once
   // attached).
@@ -103,10 +168,14 @@ void ClosestPointIndex::build_scene() {
   if (!device_) throw Error(ErrorCode::ResourceLimit, "Embree device could not be created");
   scene_.reset(rtcNewScene(device_.get()));
   if (!scene_) throw Error(ErrorCode::ResourceLimit, "Embree scene could not be created");
-  // One user primitive per cell, bounded by its triangles grown by its own sagitta: a query
-  // then reaches exactly the cells that could hold a closer surface point, instead of every
+  // One user primitive per tile, bounded by its triangles grown by their own cells' sagittas: a
+  // query then reaches only tiles that could hold a closer surface point, instead of every
   // triangle within the largest sagitta of the whole cage (on a creased, irregular cage the
-  // largest is 8x the median and as long as a cell).
+  // largest is 8x the median and as long as a cell). Tiles rather than cells: a visit measures
+  // eight triangles in one pass, and a query visits fewer primitives. Per cell, the UV sphere's
+  // 40k skin visited 7.3 cells per query, and the 4 % of queries near its valence-64 poles 64 to
+  // 256 (the 64 faces there all meet at the pole point) at 25k cycles each, a quarter of the
+  // search: with tiles the bind's search took 20.3 instead of 25.2 ms (body 18.0 against 19.2).
   RTCGeometry geom = rtcNewGeometry(device_.get(), RTC_GEOMETRY_TYPE_USER);
   if (!geom) throw Error(ErrorCode::ResourceLimit, "Embree geometry could not be created");
   // The Morton-code builder: 0.7 ms for the UV sphere's 9k cells at rate 2 where the default SAH
@@ -114,9 +183,9 @@ void ClosestPointIndex::build_scene() {
   // points (to 1e-14 on the body, the UV sphere and Suzanne at 40k) 3 to 10 % sooner.
   rtcSetSceneBuildQuality(scene_.get(), RTC_BUILD_QUALITY_LOW);
   rtcSetGeometryBuildQuality(geom, RTC_BUILD_QUALITY_LOW);
-  rtcSetGeometryUserPrimitiveCount(geom, static_cast<unsigned>(sagitta_.size()));
+  rtcSetGeometryUserPrimitiveCount(geom, static_cast<unsigned>(tiles_.size()));
   rtcSetGeometryUserData(geom, this);
-  rtcSetGeometryBoundsFunction(geom, &ClosestPointIndex::cell_bounds, this);
+  rtcSetGeometryBoundsFunction(geom, &ClosestPointIndex::tile_bounds, this);
   rtcSetGeometryIntersectFunction(geom, [](const RTCIntersectFunctionNArguments*) {});
   rtcSetGeometryOccludedFunction(geom, [](const RTCOccludedFunctionNArguments*) {});
   rtcCommitGeometry(geom);
@@ -127,11 +196,11 @@ void ClosestPointIndex::build_scene() {
     throw Error(ErrorCode::ResourceLimit, "Embree could not build the closest-point index");
 }
 
-/// The grid cell holding a location.
-unsigned ClosestPointIndex::cell_at(const SurfaceLocation& at) const {
+/// The tile holding a location.
+unsigned ClosestPointIndex::tile_at(const SurfaceLocation& at) const {
   const int i = std::clamp(static_cast<int>(at.u * rate_), 0, rate_ - 1);
   const int j = std::clamp(static_cast<int>(at.v * rate_), 0, rate_ - 1);
-  return static_cast<unsigned>(at.ptex_face * rate_ * rate_ + j * rate_ + i);
+  return static_cast<unsigned>((at.ptex_face * tile_row_ + j / 2) * tile_row_ + i / 2);
 }
 
 Starts ClosestPointIndex::starts(const double x[3], const double* near,
@@ -139,6 +208,10 @@ Starts ClosestPointIndex::starts(const double x[3], const double* near,
   Query q;
   q.self = this;
   q.x = x;
+  for (int k = 0; k < 3; ++k) q.xf[k] = float(x[k]);
+  // x's rounding to float and the tiles' float arithmetic (closest_points_on_triangles): a few
+  // units in the last place of the coordinates involved.
+  q.slack = 4e-7 * (std::max({std::abs(x[0]), std::abs(x[1]), std::abs(x[2])}) + extent_);
   RTCPointQuery pq;
   pq.x = float(x[0]);
   pq.y = float(x[1]);
@@ -146,15 +219,14 @@ Starts ClosestPointIndex::starts(const double x[3], const double* near,
   pq.time = 0.0f;
   // A candidate that can matter (distance - its sagitta <= best_upper) has its grown cell bounds
   // within best_upper of x, so the query starts from the bound the neighbour's closest point and
-  // its cell give: near x for a skin in order, it spares the traversal most cells (and the cell,
-  // considered here, is skipped there).
+  // its tile give: near x for a skin in order, it spares the traversal most tiles (and the tile,
+  // visited here, is skipped there).
   pq.radius = INFINITY;
   if (near) {
     // The neighbour's closest point is a surface point: its distance bounds the closest one's.
     q.best_upper = std::sqrt(detail::distance_squared3(near, x));
-    q.seen_cell = cell_at(near_at);
-    consider(q, 2 * q.seen_cell);
-    consider(q, 2 * q.seen_cell + 1);
+    q.seen_tile = tile_at(near_at);
+    visit_tile(q, q.seen_tile);
     pq.radius = radius_for(q.best_upper);
   }
   RTCPointQueryContext ctx;
@@ -205,34 +277,43 @@ SurfaceLocation ClosestPointIndex::location_of(const Candidate& c) const {
   at.ptex_face = p;
   at.u = c.w[0] * uv[0][0] + c.w[1] * uv[1][0] + c.w[2] * uv[2][0];
   at.v = c.w[0] * uv[0][1] + c.w[1] * uv[1][1] + c.w[2] * uv[2][1];
+  // A start a rounding away from the ptex border is on it: Newton holds a parameter on its bound
+  // only once there, and from just inside it a step clamped to the bound can fail to descend.
+  const auto snap = [](double x) { return x < 1e-7 ? 0.0 : x > 1 - 1e-7 ? 1.0 : x; };
+  at.u = snap(at.u);
+  at.v = snap(at.v);
   return at;
 }
 
-/// Bounds of cell primID: its four grid corners grown by its sagitta (and a float's rounding).
-void ClosestPointIndex::cell_bounds(const RTCBoundsFunctionArguments* args) {
+/// Bounds of tile primID: its triangles grown by their sagittas (and a float's rounding).
+void ClosestPointIndex::tile_bounds(const RTCBoundsFunctionArguments* args) {
   const auto& self = *static_cast<const ClosestPointIndex*>(args->geometryUserPtr);
-  RTCBounds& out = *args->bounds_o;
-  if (!self.surface_[args->primID / static_cast<unsigned>(self.rate_ * self.rate_)]) {
+  RTCBounds& b = *args->bounds_o;
+  const unsigned per_ptex = static_cast<unsigned>(self.tile_row_ * self.tile_row_);
+  if (!self.surface_[args->primID / per_ptex]) {
     // Empty (lower > upper): Embree leaves the primitive out of the BVH.
-    out.lower_x = out.lower_y = out.lower_z = INFINITY;
-    out.upper_x = out.upper_y = out.upper_z = -INFINITY;
+    b.lower_x = b.lower_y = b.lower_z = INFINITY;
+    b.upper_x = b.upper_y = b.upper_z = -INFINITY;
     return;
   }
-  const unsigned* t = &self.tris_[6 * static_cast<size_t>(args->primID)];
+  const Tile& T = self.tiles_[args->primID];
   float lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
-  for (int k : {0, 1, 2, 5})  // the cell's two triangles share 0 and 2: corners 0, 1, 2, 5
-    for (int c = 0; c < 3; ++c) {
-      const float x = self.verts_[3 * static_cast<size_t>(t[k]) + c];
-      lo[c] = std::min(lo[c], x);
-      hi[c] = std::max(hi[c], x);
-    }
-  const float grow = self.sagitta_[args->primID];
+  for (int l = 0; l < detail::TriangleLanes::kLanes; ++l) {
+    const unsigned cell = T.prim[l] / 2;
+    const unsigned* t = &self.tris_[3 * static_cast<size_t>(T.prim[l])];
+    const float grow = self.sagitta_[cell];
+    for (int k = 0; k < 3; ++k)
+      for (int c = 0; c < 3; ++c) {
+        const float x = self.verts_[3 * static_cast<size_t>(t[k]) + c];
+        lo[c] = std::min(lo[c], x - grow);
+        hi[c] = std::max(hi[c], x + grow);
+      }
+  }
   for (int c = 0; c < 3; ++c) {
-    const float pad = grow + 1e-6f * (std::abs(lo[c]) + std::abs(hi[c])) + 1e-30f;
+    const float pad = 1e-6f * (std::abs(lo[c]) + std::abs(hi[c])) + 1e-30f;
     lo[c] -= pad;
     hi[c] += pad;
   }
-  RTCBounds& b = *args->bounds_o;
   b.lower_x = lo[0];
   b.lower_y = lo[1];
   b.lower_z = lo[2];
@@ -246,13 +327,10 @@ float ClosestPointIndex::radius_for(double best_upper) {
   return float(best_upper * (1 + 1e-6)) + 1e-30f;
 }
 
-/// Embree's callback for a cell: both its triangles, then the query shrinks to what can matter.
+/// Embree's callback for a tile: its triangles, then the query shrinks to what can matter.
 bool ClosestPointIndex::visit(RTCPointQueryFunctionArguments* args) {
   Query& q = *static_cast<Query*>(args->userPtr);
-  if (args->primID != q.seen_cell) {
-    consider(q, 2 * args->primID);
-    consider(q, 2 * args->primID + 1);
-  }
+  if (args->primID != q.seen_tile) visit_tile(q, args->primID);
   const float radius = radius_for(q.best_upper);
   if (radius < args->query->radius) {
     args->query->radius = radius;
@@ -261,7 +339,45 @@ bool ClosestPointIndex::visit(RTCPointQueryFunctionArguments* args) {
   return false;
 }
 
-/// Adds triangle `prim` to the query's candidates and bound.
+/// Adds the tile's triangles to the query's candidates and bound: measured together in float,
+/// their distances made conservative by the lane's sagitta (which covers the float weights'
+/// error) and the query's slack (the coordinates' rounding), so that a triangle is kept whenever
+/// the double test would keep it.
+void ClosestPointIndex::visit_tile(Query& q, unsigned tile) {
+  const Tile& T = q.self->tiles_[tile];
+  constexpr int kL = detail::TriangleLanes::kLanes;
+  float d2[kL], wa[kL], wb[kL], wc[kL];
+  detail::closest_points_on_triangles(T.lanes, q.xf, d2, wa, wb, wc);
+  for (int l = 0; l < detail::TriangleLanes::kLanes; ++l) {
+    if (l > 0 && T.prim[l] == T.prim[0]) break;  // padding
+    if (T.in_double[l] || !std::isfinite(d2[l])) {
+      consider(q, T.prim[l]);
+      continue;
+    }
+    // Told apart by the squared distance first, as in consider (1e-6: the distance's own
+    // rounding, relative).
+    const double sagitta = double(T.sagitta[l]) + q.slack;
+    const double reach = (q.best_upper + sagitta) * (1 + 1e-6);
+    if (double(d2[l]) > reach * reach) continue;
+    Candidate cand;
+    cand.prim = static_cast<int>(T.prim[l]);
+    // On an edge or corner the weights off it are exactly 0, as closest_point_on_triangle's,
+    // and those on it sum to 1 in double: a start on a ptex border lies on it (Newton, which
+    // holds a parameter on its bound, stalls a float's rounding inside it).
+    cand.w[0] = wa[l];
+    cand.w[1] = wb[l];
+    cand.w[2] = wc[l];
+    if (wa[l] == 0)
+      cand.w[1] = 1.0 - cand.w[2];
+    else
+      cand.w[0] = 1.0 - cand.w[1] - cand.w[2];
+    cand.d = std::sqrt(double(d2[l]));
+    cand.sagitta = float((sagitta + 1e-6 * cand.d) * (1 + 1e-6));  // rounded up
+    keep(q, cand);
+  }
+}
+
+/// Adds triangle `prim` to the query's candidates and bound, measured in double.
 void ClosestPointIndex::consider(Query& q, unsigned prim) {
   const ClosestPointIndex& self = *q.self;
   const unsigned* t = &self.tris_[3 * static_cast<size_t>(prim)];
@@ -283,6 +399,12 @@ void ClosestPointIndex::consider(Query& q, unsigned prim) {
   const double reach = q.best_upper + cand.sagitta;
   if (d2 > reach * reach) return;
   cand.d = std::sqrt(d2);
+  keep(q, cand);
+}
+
+/// Adds a measured triangle to the query's candidates and bound when it can matter.
+void ClosestPointIndex::keep(Query& q, const Candidate& cand) {
+  const ClosestPointIndex& self = *q.self;
   if (cand.d - cand.sagitta > q.best_upper) return;
   q.best_upper = std::min(q.best_upper, cand.d + cand.sagitta);
   // Keep the nearest triangle per ptex face, and the kMaxStarts nearest faces.

@@ -1,8 +1,10 @@
 // The closest-point index of a limit surface (internal, not installed): every ptex face
-// tessellated into a (rate+1)^2 grid whose cells sit in an Embree scene, each bounded by its two
-// triangles grown by how far the surface strays from them (the cell's sagitta). A point query
-// gives a skin vertex its start locations for the projection onto the surface
-// (limit_projection.h): one per ptex face whose triangles could hide the closest surface point.
+// tessellated into a (rate+1)^2 grid of cells, each with two triangles and how far the surface
+// strays from them (the cell's sagitta). Tiles of up to 2 x 2 cells of one ptex face sit in an
+// Embree scene, each bounded by its cells' triangles grown by their sagittas, and a visit measures
+// a tile's eight triangles at once (closest_points_on_triangles). A point query gives a skin
+// vertex its start locations for the projection onto the surface (limit_projection.h): one per
+// ptex face whose triangles could hide the closest surface point.
 #pragma once
 
 #include <embree3/rtcore.h>
@@ -11,6 +13,7 @@
 #include <memory>
 #include <vector>
 
+#include "closest_point.h"
 #include "ptframes/limit_surface.h"
 
 namespace ptf {
@@ -35,6 +38,9 @@ class ClosestPointIndex {
   /// Throws Error(ResourceLimit) when Embree cannot build it (nothing leaks).
   ClosestPointIndex(const LimitSurface& surface, const double* cp, int rate);
 
+  /// Bytes the index holds per ptex face at `rate` (bind's memory estimate).
+  static size_t bytes_per_ptex(int rate);
+
   /// Start locations for a query point x: in every ptex face whose triangles could hold the
   /// closest surface point (triangle distance - sagitta below the best triangle distance +
   /// sagitta), the nearest triangle point, nearest faces first; at least one.
@@ -54,10 +60,21 @@ class ClosestPointIndex {
   struct Query {
     const ClosestPointIndex* self = nullptr;
     const double* x = nullptr;
+    float xf[3] = {};            // x in float, as the tiles measure it
+    double slack = 0;            // bound on a float distance's rounding error (tile_candidates)
     Candidate cand[kMaxStarts];  // best triangle per ptex face
     int count = 0;
     double best_upper = INFINITY;  // an upper bound of the distance to the surface
-    unsigned seen_cell = ~0u;      // the cell considered before the traversal (none: ~0u)
+    unsigned seen_tile = ~0u;      // the tile visited before the traversal (none: ~0u)
+  };
+  /// A tile's triangles (padded with copies of its first) and what a visit needs of them.
+  struct Tile {
+    detail::TriangleLanes lanes;
+    float sagitta[detail::TriangleLanes::kLanes];  ///< of each triangle's cell
+    unsigned prim[detail::TriangleLanes::kLanes];  ///< triangle index (two per cell)
+    /// Per lane: measured in double (closest_point_on_triangle) instead, its triangle too thin
+    /// for the float test's rounding.
+    unsigned char in_double[detail::TriangleLanes::kLanes];
   };
   struct ReleaseDevice {
     void operator()(RTCDevice d) const { rtcReleaseDevice(d); }
@@ -67,18 +84,24 @@ class ClosestPointIndex {
   };
 
   void tessellate(const LimitSurface& surface, const double* cp);
+  void build_tiles();
   void build_scene();
-  unsigned cell_at(const SurfaceLocation& at) const;
+  unsigned tile_at(const SurfaceLocation& at) const;
   SurfaceLocation location_of(const Candidate& c) const;
-  static void cell_bounds(const RTCBoundsFunctionArguments* args);
+  static void tile_bounds(const RTCBoundsFunctionArguments* args);
   static float radius_for(double best_upper);
   static bool visit(RTCPointQueryFunctionArguments* args);
+  static void visit_tile(Query& q, unsigned tile);
   static void consider(Query& q, unsigned prim);
+  static void keep(Query& q, const Candidate& cand);
 
   int rate_;
+  int tile_row_;  ///< tiles per ptex face edge: ceil(rate / 2)
   std::vector<float> verts_;
   std::vector<unsigned> tris_;
   std::vector<float> sagitta_;  ///< per grid cell
+  std::vector<Tile> tiles_;     ///< tile_row_^2 per ptex face, row by row
+  float extent_ = 0;            ///< the largest coordinate magnitude of the tessellation
   std::vector<char> surface_;   ///< per ptex face: has a limit surface (not a hole)
   int first_surface_ = 0;       ///< first ptex face with a surface
   std::unique_ptr<RTCDeviceTy, ReleaseDevice> device_;

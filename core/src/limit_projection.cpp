@@ -125,13 +125,16 @@ LocalMin newton_in_face(const LimitSurface& surface, const double* cp, const dou
   return m;
 }
 
-/// Whether minimum a is preferred over b: nearer, and between distances equal to rounding (a
-/// point on a ptex border is a minimum of both faces) the lower ptex face, so that the face a
-/// border vertex is bound to does not depend on the order the search visited them in. (The
-/// face matters: frames take their tangent from its parametrization.)
+/// Whether minimum a is preferred over b: nearer, and between distances equal to what Newton
+/// resolves (a point on a ptex border is a minimum of both faces) the lower ptex face, so that
+/// the face a border vertex is bound to does not depend on the order the search visited them in.
+/// (The face matters: frames take their tangent from its parametrization.) Newton stops within
+/// 1e-7 of a face's parameter (the float location stored), where f is flat to second order: the
+/// same border point reached from two faces differs in f by up to a few 1e-12 of it
+/// (catmark_nonman_edges: 3.5e-12), hence 1e-9.
 bool preferred(const LocalMin& a, const LocalMin& b) {
   if (!(b.f < INFINITY)) return a.f < b.f;  // nothing found yet
-  const double tie = 1e-12 * b.f + 1e-300;
+  const double tie = 1e-9 * b.f + 1e-300;
   if (a.f < b.f - tie) return true;
   return a.f <= b.f + tie && a.at.ptex_face < b.at.ptex_face;
 }

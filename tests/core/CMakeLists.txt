@@ -4,6 +4,7 @@ add_executable(ptf_core_tests
   cage_test.cpp
   limit_surface_test.cpp
   bind_test.cpp
+  closest_point_test.cpp
   deformer_test.cpp
   deform_kernel_test.cpp
   frame_test.cpp
