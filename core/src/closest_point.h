@@ -144,21 +144,22 @@ inline void closest_points_on_triangles(const TriangleLanes& T, const float p[3]
   // Four lanes at a time: SSE registers, which every x86-64 has (eight-wide vectors without AVX
   // spill to the stack).
   typedef float v4sf __attribute__((vector_size(16)));
-  typedef float v4sf_unaligned __attribute__((vector_size(16), aligned(4)));
   for (int h = 0; h < TriangleLanes::kLanes; h += 4) {
-    // By reference: a vector returned by value changes the ABI on some targets (-Wpsabi).
-    const auto load = [h](const float* x) -> const v4sf_unaligned& {
-      return *reinterpret_cast<const v4sf_unaligned*>(x + h);
-    };
+    // Loaded by memcpy: the lanes have a float's alignment only (an alignment-reducing vector
+    // typedef is not honoured by every compiler: Clang emitted aligned loads from one), and a
+    // vector returned by value changes the ABI on some targets (-Wpsabi).
+    const auto load = [h](v4sf& r, const float* x) { std::memcpy(&r, x + h, sizeof r); };
     const v4sf zero = {}, one = zero + 1.0f;
-    const v4sf ux = load(T.ux), uy = load(T.uy), uz = load(T.uz);
-    const v4sf vx = load(T.vx), vy = load(T.vy), vz = load(T.vz);
-    const v4sf px = p[0] - load(T.ax), py = p[1] - load(T.ay), pz = p[2] - load(T.az);  // p - a
-    const v4sf d1 = ux * px + uy * py + uz * pz;                                        // u.(p - a)
-    const v4sf d2_ = vx * px + vy * py + vz * pz;                                       // v.(p - a)
-    const v4sf uu = load(T.uu), uv = load(T.uv), vv = load(T.vv);
-    const v4sf d3 = d1 - uu, d4 = d2_ - uv;  // u.(p - b), v.(p - b)
-    const v4sf d5 = d1 - uv, d6 = d2_ - vv;  // u.(p - c), v.(p - c)
+    v4sf ux, uy, uz, vx, vy, vz, ax, ay, az, uu, uv, vv;
+    load(ux, T.ux), load(uy, T.uy), load(uz, T.uz);
+    load(vx, T.vx), load(vy, T.vy), load(vz, T.vz);
+    load(ax, T.ax), load(ay, T.ay), load(az, T.az);
+    load(uu, T.uu), load(uv, T.uv), load(vv, T.vv);
+    const v4sf px = p[0] - ax, py = p[1] - ay, pz = p[2] - az;  // p - a
+    const v4sf d1 = ux * px + uy * py + uz * pz;                // u.(p - a)
+    const v4sf d2_ = vx * px + vy * py + vz * pz;               // v.(p - a)
+    const v4sf d3 = d1 - uu, d4 = d2_ - uv;                     // u.(p - b), v.(p - b)
+    const v4sf d5 = d1 - uv, d6 = d2_ - vv;                     // u.(p - c), v.(p - c)
     const v4sf va = d3 * d6 - d5 * d4, vb = d5 * d2_ - d1 * d6, vc = d1 * d4 - d3 * d2_;
     // Inside, then the regions in reverse order of Ericson's tests, so that the first test that
     // holds there decides here too.

@@ -203,6 +203,8 @@ DeformerStats Deformer::stats() const {
     if (g.stencil >= 0) s.stencil_vertices += static_cast<size_t>(g.count);
   s.stencil_groups = m.stencil_groups.size();
   s.patches = m.patches.size();
+  const LimitSurfaceImpl& S = surface_impl(*m.surface);
+  for (const PatchInfo& pi : m.patches) s.rooted_patches += S.is_rooted(pi.handle) ? 1 : 0;
   s.pose_points = m.pose_cvs.size();
   s.pose_weights = m.stencil_vertex.size() + m.refinement.source.size();
   s.refined_points = m.refinement.result.size();

@@ -656,22 +656,39 @@ void bisect_units(const std::vector<double>& unit_cost,
 
 void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_patch,
                                  std::vector<int>& patch_vertices) {
-  const Far::PatchTable& pt = *surface_impl(*surface).patches;
+  const LimitSurfaceImpl& S = surface_impl(*surface);
+  const size_t handles = static_cast<size_t>(S.handle_count());
 
   const size_t n = t.skin_vertex_count();
   vertex_patch.assign(n, -1);
   // Patches are looked up once; PatchInfo is shared by every vertex on the same patch.
-  std::vector<int> patch_slot(static_cast<size_t>(pt.GetNumPatchesTotal()), -1);
+  std::vector<int> patch_slot(handles, -1);
   // The patch lookups (a quadtree descent each) in parallel, the slot numbering in skin order.
   std::vector<const Far::PatchTable::PatchHandle*> handle(n, nullptr);
   tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096),
                     [&](const tbb::blocked_range<size_t>& r) {
                       for (size_t i = r.begin(); i < r.end(); ++i) {
                         const BoundLocation& l = t.locations()[i];
-                        if (l.ptex_face >= 0)
-                          handle[i] = &surface_impl(*surface).find_patch(l.ptex_face, l.u, l.v);
+                        if (l.ptex_face >= 0) handle[i] = &S.find_patch(l.ptex_face, l.u, l.v);
                       }
                     });
+  // Sparse deep patches from their roots (LimitSurfaceImpl::rooted): an exact end cap always
+  // (its vertices go in stencil groups whatever their number), a regular one holding fewer than
+  // kRootedBelow vertices (which would go there too: a deep patch's 16 points cost more per pose
+  // than so few vertices' weights). The deep points of the patches rooted are then never
+  // factorized.
+  if (!S.root_of_patch.empty()) {
+    constexpr int kRootedBelow = 8;
+    std::vector<int> on(handles / 2, 0);
+    for (size_t i = 0; i < n; ++i)
+      if (handle[i]) ++on[static_cast<size_t>(handle[i]->patchIndex)];
+    for (size_t i = 0; i < n; ++i)
+      if (handle[i])
+        if (const Far::PatchTable::PatchHandle* r = S.rooted(*handle[i]))
+          if (!S.is_regular(*handle[i]) ||
+              on[static_cast<size_t>(handle[i]->patchIndex)] < kRootedBelow)
+            handle[i] = r;
+  }
   patch_vertices.clear();
   // Blocks of skin vertices, a power of two of them, each at least kBlockVertices long on
   // average (a 40k skin: two; the fewer, the fuller the groups); the patches of each block
@@ -703,7 +720,6 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
   std::vector<uint32_t> block_units(nunits);
   std::vector<size_t> block_unit_begin;  // #blocks+1 into block_units
   if (nblocks > 1) {
-    const LimitSurfaceImpl& S = surface_impl(*surface);
     const CageTopology& topo = S.topology;
     std::vector<int> valence(static_cast<size_t>(topo.vertex_count), 0);
     for (const int v : topo.face_vertices) ++valence[static_cast<size_t>(v)];
@@ -718,7 +734,7 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
       for (int k = 0; k < size; ++k) N = std::max(N, valence[static_cast<size_t>(fv[k])]);
       ptex_weight[q] = (2.0 * N + 8.0) / 16.0;
     }
-    std::vector<int> on_patch(static_cast<size_t>(pt.GetNumPatchesTotal()), 0);
+    std::vector<int> on_patch(handles, 0);
     for (size_t i = 0; i < n; ++i)
       if (handle[i]) ++on_patch[static_cast<size_t>(handle[i]->patchIndex)];
     auto cost = [&](size_t i) {
@@ -756,8 +772,7 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
                          unit_patches.end());
       unit_patch_begin[u + 1] = unit_patches.size();
     }
-    bisect_units(unit_cost, key, unit_patch_begin, unit_patches,
-                 static_cast<size_t>(pt.GetNumPatchesTotal()), nblocks, block_units,
+    bisect_units(unit_cost, key, unit_patch_begin, unit_patches, handles, nblocks, block_units,
                  block_unit_begin);
   } else {
     for (size_t u = 0; u < nunits; ++u) block_units[u] = static_cast<uint32_t>(u);
@@ -787,10 +802,8 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
       PatchInfo pi;
       pi.handle = h;
       pi.cv_offset = h.vertIndex;
-      const Far::PatchParam& param = pt.GetPatchParam(h);
-      pi.regular =
-          pt.GetPatchArrayDescriptor(h.arrayIndex).GetType() == Far::PatchDescriptor::REGULAR &&
-          surface_impl(*surface).exact_of_patch[static_cast<size_t>(h.patchIndex)] < 0;
+      const Far::PatchParam param = S.patch_param(h);
+      pi.regular = S.is_regular(h);
       pi.boundary = static_cast<uint8_t>(param.GetBoundary());
       pi.scale = 1.0f / param.GetParamFraction();
       pi.u0 = float(param.GetU());
@@ -802,7 +815,7 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
         quad_ptex.push_back(l.ptex_face);
       }
       pi.quad = quad;
-      pi.ncv = surface_impl(*surface).patch_points(h).count;
+      pi.ncv = S.patch_points(h).count;
       slot = static_cast<int>(patches.size());
       patches.push_back(pi);
       patch_vertices.push_back(0);

@@ -17,6 +17,7 @@
 #include <map>
 #include <mutex>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include "limit_surface_impl.h"
@@ -669,6 +670,70 @@ bool find_exact_patches(LimitSurfaceImpl& m, const Far::TopologyRefiner& R, int 
   return all;
 }
 
+/// Roots every patch deeper than kExactIsolation in the exact patch of its depth-2 ancestor
+/// (LimitSurfaceImpl::root_of_patch) where that ancestor's face has one smooth extraordinary
+/// corner and nothing else irregular in its ring (gather_ring). Only for a surface whose end caps
+/// are all exact (its deep patches are then the exact surface too).
+void find_root_patches(LimitSurfaceImpl& m, const Far::TopologyRefiner& R) {
+  const Far::PatchTable& pt = *m.patches;
+  const int total = pt.GetNumPatchesTotal();
+  std::vector<int> level_first(static_cast<size_t>(R.GetNumLevels()), 0);
+  for (int l = 1; l < R.GetNumLevels(); ++l)
+    level_first[static_cast<size_t>(l)] =
+        level_first[static_cast<size_t>(l - 1)] + R.GetLevel(l - 1).GetNumVertices();
+  m.root_of_patch.assign(static_cast<size_t>(total), -1);
+  m.rooted_handles.assign(static_cast<size_t>(total), {});
+  m.root_patches.clear();
+  m.root_params.clear();
+  std::map<std::tuple<int, int, int>, int> root_at;  // (ptex, u, v) at depth 2 -> root or -1
+  std::vector<int> ring;
+  int global = 0, vert = 0;
+  for (int a = 0; a < pt.GetNumPatchArrays(); ++a) {
+    const int ncv = pt.GetPatchArrayDescriptor(a).GetNumControlVertices();
+    for (int j = 0; j < pt.GetNumPatches(a); ++j, ++global, vert += ncv) {
+      const Far::PatchParam param = pt.GetPatchParam(a, j);
+      const int shift = param.GetDepth() - kExactIsolation;
+      if (shift <= 0) continue;
+      const auto key =
+          std::make_tuple(param.GetFaceId(), param.GetU() >> shift, param.GetV() >> shift);
+      auto known = root_at.find(key);
+      if (known == root_at.end()) {
+        Far::PatchParam ancestor;
+        ancestor.Set(param.GetFaceId(), static_cast<short>(std::get<1>(key)),
+                     static_cast<short>(std::get<2>(key)), kExactIsolation, param.NonQuadRoot(), 0,
+                     0, false);
+        int level = 0, face = -1, V[4], corner = -1, N = 0, missing = -1;
+        int root = -1;
+        if (patch_face(R, m, ancestor, level, face, V) &&
+            gather_ring(R.GetLevel(level), face, V, corner, N, missing, ring)) {
+          int step = -1;
+          for (size_t k = 0; k < m.ring_steps.size(); ++k)
+            if (m.ring_steps[k].valence == N && m.ring_steps[k].missing == missing)
+              step = static_cast<int>(k);
+          if (step < 0) {
+            step = static_cast<int>(m.ring_steps.size());
+            m.ring_steps.push_back(RingSubdivision::make(N, missing));
+          }
+          root = static_cast<int>(m.root_patches.size());
+          m.root_patches.push_back(
+              {N, corner, static_cast<int>(m.exact_points.size()), 0, step, 0});
+          m.root_params.push_back(ancestor);
+          for (const int v : ring)
+            m.exact_points.push_back(level_first[static_cast<size_t>(level)] + v);
+          m.max_patch_points = std::max(m.max_patch_points, 2 * N + 8);
+        }
+        known = root_at.emplace(key, root).first;
+      }
+      if (known->second < 0) continue;
+      m.root_of_patch[static_cast<size_t>(global)] = known->second;
+      Far::PatchTable::PatchHandle& h = m.rooted_handles[static_cast<size_t>(global)];
+      h.arrayIndex = a;
+      h.patchIndex = global + total;
+      h.vertIndex = vert;
+    }
+  }
+}
+
 bool build_patches(LimitSurfaceImpl& m, int smooth_level, bool exact_end_caps);
 
 /// Builds the surface of a validated topology.
@@ -773,7 +838,13 @@ bool build_patches(LimitSurfaceImpl& m, int smooth_level, bool exact_end_caps) {
   for (size_t p = 0; p < m.ptex_to_face.size(); ++p)
     for (int& q : m.ptex_adjacent[p])
       if (q >= 0 && !m.ptex_surface[static_cast<size_t>(q)]) q = -1;
-  return find_exact_patches(m, *refiner, options.smooth_level);
+  m.root_of_patch.clear();
+  m.root_patches.clear();
+  m.root_params.clear();
+  m.rooted_handles.clear();
+  if (!find_exact_patches(m, *refiner, options.smooth_level)) return false;
+  if (exact_end_caps && smooth_level > kExactIsolation) find_root_patches(m, *refiner);
+  return true;
 }
 }  // namespace
 
@@ -1123,13 +1194,21 @@ void LimitSurface::evaluate(const double* cp, const SurfaceLocation& at, Surface
   }
 }
 
+const LimitSurfaceImpl::ExactPatch* LimitSurfaceImpl::exact_of(
+    const Far::PatchTable::PatchHandle& h) const {
+  if (is_rooted(h)) {
+    const int total = patches->GetNumPatchesTotal();
+    return &root_patches[static_cast<size_t>(
+        root_of_patch[static_cast<size_t>(h.patchIndex - total)])];
+  }
+  const int x = exact_of_patch[static_cast<size_t>(h.patchIndex)];
+  return x >= 0 ? &exact_patches[static_cast<size_t>(x)] : nullptr;
+}
+
 LimitSurfaceImpl::PatchPoints LimitSurfaceImpl::patch_points(
     const Far::PatchTable::PatchHandle& h) const {
-  const int x = exact_of_patch[static_cast<size_t>(h.patchIndex)];
-  if (x >= 0) {
-    const ExactPatch& e = exact_patches[static_cast<size_t>(x)];
-    return {&exact_points[static_cast<size_t>(e.ring)], 2 * e.valence + 8};
-  }
+  if (const ExactPatch* e = exact_of(h))
+    return {&exact_points[static_cast<size_t>(e->ring)], 2 * e->valence + 8};
   const Far::ConstIndexArray cvs = patches->GetPatchVertices(h);
   return {&cvs[0], cvs.size()};
 }
@@ -1137,10 +1216,10 @@ LimitSurfaceImpl::PatchPoints LimitSurfaceImpl::patch_points(
 int LimitSurfaceImpl::basis(const Far::PatchTable::PatchHandle& h, double u, double v, double* wP,
                             double* wDu, double* wDv, double* wDuu, double* wDuv,
                             double* wDvv) const {
-  const Far::PatchParam param = patches->GetPatchParam(h);
   const bool second = wDuu != nullptr && wDuv != nullptr && wDvv != nullptr;
-  const int x = exact_of_patch[static_cast<size_t>(h.patchIndex)];
-  if (x < 0) {
+  const ExactPatch* exact = exact_of(h);
+  if (!exact) {
+    const Far::PatchParam param = patches->GetPatchParam(h);
     patches->EvaluateBasis(h, u, v, wP, wDu, wDv, second ? wDuu : nullptr, second ? wDuv : nullptr,
                            second ? wDvv : nullptr);
     const int n = patches->GetPatchArrayDescriptor(h.arrayIndex).GetNumControlVertices();
@@ -1152,7 +1231,13 @@ int LimitSurfaceImpl::basis(const Far::PatchTable::PatchHandle& h, double u, dou
       }
     return n;
   }
-  const ExactPatch& e = exact_patches[static_cast<size_t>(x)];
+  const ExactPatch& e = *exact;
+  // A rooted handle is evaluated over its depth-2 ancestor's range.
+  const Far::PatchParam param =
+      is_rooted(h) ? root_params[static_cast<size_t>(
+                         root_of_patch[static_cast<size_t>(h.patchIndex) -
+                                       static_cast<size_t>(patches->GetNumPatchesTotal())])]
+                   : patches->GetPatchParam(h);
   const int n = 2 * e.valence + 8;
   double s, t;
   corner_params(e.corner, param, u, v, s, t);

@@ -133,6 +133,45 @@ struct LimitSurfaceImpl final : LimitSurface {
   std::vector<int> exact_points;
   std::vector<RingSubdivision> ring_steps;  ///< one per valence and absent boundary face in use
   int max_patch_points = 20;                ///< the most points a patch has (20: Gregory)
+  /// Deep patches evaluated from the exact patch of their depth-2 ancestor instead (rooted): the
+  /// same surface (every end cap of such a cage is exact, its other patches regular), from the
+  /// ancestor's ring of 2N + 8 level-2 points in place of 16 or 2N + 8 points refined up to 6
+  /// levels deeper. A deformer evaluates its sparse deep patches so (their vertices carry
+  /// weights over the cage either way): on the UV sphere, skin vertices at a pole or a triangle
+  /// centre otherwise made it factorize the stencils of every refined point there (number_points:
+  /// 9.4 of an 18.6 ms build at 40k). Empty where nothing is isolated deeper than 2.
+  std::vector<int> root_of_patch;  ///< #patches: into root_patches, -1 for none
+  std::vector<ExactPatch> root_patches;
+  std::vector<Far::PatchParam> root_params;  ///< per root patch: its depth-2 ptex region
+  /// #patches: patch p's rooted handle (patchIndex p + GetNumPatchesTotal()), set where it has
+  /// a root. patch_points and basis take it as they take OpenSubdiv's, patch_param gives the
+  /// deep patch's own parameter range.
+  std::vector<Far::PatchTable::PatchHandle> rooted_handles;
+  /// Patch indices a handle may carry: OpenSubdiv's, then their rooted ones.
+  int handle_count() const { return 2 * patches->GetNumPatchesTotal(); }
+  /// Patch h's rooted handle, or null when it has no root.
+  const Far::PatchTable::PatchHandle* rooted(const Far::PatchTable::PatchHandle& h) const {
+    if (root_of_patch.empty() || root_of_patch[static_cast<size_t>(h.patchIndex)] < 0)
+      return nullptr;
+    return &rooted_handles[static_cast<size_t>(h.patchIndex)];
+  }
+  bool is_rooted(const Far::PatchTable::PatchHandle& h) const {
+    return h.patchIndex >= patches->GetNumPatchesTotal();
+  }
+  /// The parameter range of h's patch (a rooted handle's: its deep patch's).
+  Far::PatchParam patch_param(const Far::PatchTable::PatchHandle& h) const {
+    Far::PatchTable::PatchHandle base = h;
+    if (is_rooted(h)) base.patchIndex -= patches->GetNumPatchesTotal();
+    return patches->GetPatchParam(base);
+  }
+  /// Whether h is evaluated as a regular bicubic patch (not exact, not Gregory, not rooted).
+  bool is_regular(const Far::PatchTable::PatchHandle& h) const {
+    return !is_rooted(h) &&
+           patches->GetPatchArrayDescriptor(h.arrayIndex).GetType() ==
+               Far::PatchDescriptor::REGULAR &&
+           exact_of_patch[static_cast<size_t>(h.patchIndex)] < 0;
+  }
+
   /// The depth smooth extraordinary vertices were isolated to: options.smooth_level, or 2 when
   /// all of them are evaluated exactly (limit_surface.cpp).
   int smooth_isolation = 0;
@@ -147,6 +186,8 @@ struct LimitSurfaceImpl final : LimitSurface {
     int count;
   };
   PatchPoints patch_points(const Far::PatchTable::PatchHandle& h) const;
+  /// The exact patch h is evaluated as (its root's for a rooted handle), or null.
+  const ExactPatch* exact_of(const Far::PatchTable::PatchHandle& h) const;
   /// The basis of patch h at ptex location (u, v): weights over patch_points(h) of the position
   /// and its derivatives in the ptex face's parameters (n-gon sub-quads corrected, see
   /// derivative_correction), the second ones when their pointers are not null. Returns the number

@@ -590,6 +590,50 @@ TEST(Deformer, PointsRefinedPerPoseFollowThePosedLimitSurface) {
   EXPECT_LT(off_posed_limit(*s, posed, *t, out), 1e-5 * diag_of(cage));
 }
 
+// A cage isolated deeper than 2 (a 32-segment UV sphere: valence-32 poles) evaluates its sparse
+// deep patches from the exact patch of their depth-2 ancestor (DeformerStats::rooted_patches):
+// skin vertices exactly at the poles and the triangles' centres, and a few each in deep patches
+// around them. They sit on the posed limit surface as LimitSurface::evaluate gives it from
+// OpenSubdiv's deep patches (1e-5 of the diagonal: float rounding), give back the rest pose, move
+// rigidly with the cage, and deform bit-identically on 1, 2 and 8 threads.
+TEST(Deformer, SparseDeepPatchesFromTheirRootsFollowThePosedLimitSurface) {
+  const Cage cage = test::uv_sphere(32, 6);
+  auto s = LimitSurface::create(cage.topology);
+  std::vector<double> cp(3 * static_cast<size_t>(s->control_point_count()));
+  s->compute_control_points(cage.positions.data(), cp.data());
+  std::vector<float> skin;
+  for (int f = 0; f < cage.topology.face_count(); ++f) {
+    const int first = s->first_ptex_of_face(f);
+    if (cage.topology.face_sizes[static_cast<size_t>(f)] != 3) {
+      append_limit_point(*s, cp, {first, 0.3, 0.6}, skin);
+      continue;
+    }
+    // Sub-quad 0 of a pole triangle has the pole at (0, 0); every sub-quad has the triangle's
+    // centre at (1, 1). Depths 3 to 8 around both.
+    for (int k = 0; k < 3; ++k) {
+      append_limit_point(*s, cp, {first + k, 1.0, 1.0}, skin);
+      append_limit_point(*s, cp, {first + k, 1.0 - 0.3 / (8 << k), 1.0 - 0.7 / (8 << k)}, skin);
+    }
+    append_limit_point(*s, cp, {first, 0.0, 0.0}, skin);
+    for (int d = 3; d <= 8; ++d)
+      append_limit_point(*s, cp, {first, 0.6 / (1 << d), 0.2 / (1 << d)}, skin);
+  }
+  auto t = bind_with_limit_frames(cage, skin);
+  const Deformer d(t, test::surface_of(*t));
+  ASSERT_GT(d.stats().rooted_patches, 100u) << "no patch rooted: the test misses the path";
+  EXPECT_LT(test::max_distance(deform(d, cage.positions), skin), kRestTolerance * diag_of(cage));
+  std::mt19937 rng(12);
+  const std::vector<float> posed = jittered(cage.positions, rng, 0.1f);
+  EXPECT_LT(off_posed_limit(*s, posed, *t, deform_on_every_thread_count(d, posed)),
+            1e-5 * diag_of(cage));
+  const double R[3][3] = {{0.36, 0.48, -0.8}, {-0.8, 0.6, 0}, {0.48, 0.64, 0.6}};
+  const double T[3] = {1.5, -0.5, 2.0};
+  std::vector<float> moved_cage = cage.positions, moved_skin = skin;
+  test::apply_rigid(moved_cage, R, T);
+  test::apply_rigid(moved_skin, R, T);
+  EXPECT_LT(test::max_distance(deform(d, moved_cage), moved_skin), 1e-5 * diag_of(cage));
+}
+
 // A skin of several blocks (DeformerStats::skin_blocks: patches, groups and patch points per
 // block), in random order so that every block holds vertices of every patch: LIMIT positions on the
 // limit surface stay on the posed limit surface (1e-5 of the diagonal against an independent

@@ -71,6 +71,8 @@ struct DeformerStats {
   size_t stencil_groups = 0;    ///< kernel groups of those (up to 8 vertices each; the faces
                                 ///< around a pole, holding a few each, share groups)
   size_t patches = 0;           ///< surface patches holding bound vertices
+  size_t rooted_patches = 0;    ///< of those, sparse deep patches evaluated from the exact patch
+                                ///< of their depth-2 ancestor (cages isolated deeper than 2)
   size_t pose_points = 0;       ///< patch control points computed per pose
   size_t pose_weights = 0;      ///< stencil and mask weights those points read per pose
   size_t refined_points = 0;    ///< of the pose points, those refined level by level through
