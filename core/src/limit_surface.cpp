@@ -288,6 +288,14 @@ constexpr int kExactIsolation = 2;
 /// patches that small.
 constexpr int kShallowValence = 16;
 
+/// How deep a cage above kShallowValence is isolated when all of its smooth irregular features are
+/// evaluated exactly (or the smooth level, if shallower): deep enough that a skin dense near a
+/// valence-64 pole reads small regular patches (BM_DeformPlacement, UV sphere, a vertex within
+/// 1/8 of a face of an extraordinary vertex against one on a regular patch: 1.30 times at depth 8,
+/// 1.28 at 6, 1.62 at 5, 4.6 at 4), where each level deeper added a sixth of the refined points
+/// (UV sphere: 30,672 control points at 6, 43,220 at 8; its surface built in 25 % less time).
+constexpr int kDeepIsolation = 6;
+
 /// Whether every smooth irregular feature of a cage (what OpenSubdiv isolates only to the
 /// secondary level) is likely a smooth extraordinary vertex (inside or on a boundary) that
 /// exact_patch.h evaluates: no hole, no infinitely sharp tag or pinched vertex (inf-sharp
@@ -749,15 +757,18 @@ std::shared_ptr<const LimitSurface> build(const CageTopology& topology,
   // where the exact patches go: Gregory end caps would cost their 20 local points' stencils, most
   // of the patch table's build (body 3.5 against 0.5 ms, UV sphere at depth 8 10.3 against 4.2),
   // and go unused. If their valences allow, it is isolated around them only as deep as separates
-  // them. Should an end cap not qualify after all (a non-manifold vertex, which OpenSubdiv
-  // isolates as a sharp feature), it is built again with Gregory end caps at the same depth, and
-  // then at the smooth level should a shallow Gregory end cap not qualify either.
+  // them, else to kDeepIsolation at most. Should an end cap not qualify after all (a non-manifold
+  // vertex, which OpenSubdiv isolates as a sharp feature), it is built again with Gregory end
+  // caps (at depth 2 if it was shallow, else at the smooth level), and then at the smooth level
+  // should a shallow Gregory end cap not qualify either.
   const int valence = has_dart(topology) ? -1 : smooth_features_valence(topology);
   const bool exact_caps = valence >= 0 && valence <= kMaxExactValence;
   const bool shallow =
       exact_caps && options.smooth_level > kExactIsolation && valence <= kShallowValence;
   const int level = shallow ? kExactIsolation : options.smooth_level;
-  if (exact_caps && build_patches(m, level, true)) return surface;
+  const int exact_level =
+      shallow ? kExactIsolation : std::min(options.smooth_level, kDeepIsolation);
+  if (exact_caps && build_patches(m, exact_level, true)) return surface;
   if (!build_patches(m, level, false) && shallow) build_patches(m, options.smooth_level, false);
   return surface;
 }

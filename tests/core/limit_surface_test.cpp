@@ -139,12 +139,12 @@ TEST(LimitSurface, ExactAtSmoothExtraordinaryVertices) {
         test::uv_sphere(16, 6), boundary_fan(3), boundary_fan(5), test::uv_sphere(24, 6)}) {
     const auto surface = LimitSurface::create(cage.topology);
     const LimitSurfaceImpl& impl = surface_impl(*surface);
-    // Valences above 16 keep the smooth level (limit_surface.cpp: their patches, exact, that
-    // small): the 24-segment sphere's exact patches are tested at depth 8.
+    // Valences above 16 go to depth 6 (limit_surface.cpp, kDeepIsolation: their patches, exact,
+    // that small): the 24-segment sphere's exact patches are tested at depth 6.
     std::vector<int> valence(static_cast<size_t>(cage.topology.vertex_count), 0);
     for (const int v : cage.topology.face_vertices) ++valence[static_cast<size_t>(v)];
     EXPECT_EQ(impl.smooth_isolation,
-              *std::max_element(valence.begin(), valence.end()) <= 16 ? 2 : 8);
+              *std::max_element(valence.begin(), valence.end()) <= 16 ? 2 : 6);
     EXPECT_FALSE(impl.exact_patches.empty());
     std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
     surface->compute_control_points(cage.positions.data(), cp.data());
@@ -636,10 +636,16 @@ TEST(LimitSurface, BilinearEndCapsOnlyWhereEveryEndCapIsExact) {
     EXPECT_EQ(e.exact, e.count) << name;
     EXPECT_EQ(e.bilinear, e.count) << name;
   }
-  // Valence 64 keeps the smooth level (per-frame cost beside the poles), valence 8 goes shallow.
+  // Valence 64 goes to depth 6 (per-frame cost beside the poles), or the smooth level when
+  // shallower; valence 8 goes shallow.
   const auto poles64 = LimitSurface::create(test::uv_sphere(64, 32).topology);
   const auto poles16 = LimitSurface::create(test::uv_sphere(16, 8).topology);
-  EXPECT_EQ(surface_impl(*poles64).smooth_isolation, 8);
+  EXPECT_EQ(surface_impl(*poles64).smooth_isolation, 6);
+  LimitSurfaceOptions shallower;
+  shallower.smooth_level = 4;
+  EXPECT_EQ(surface_impl(*LimitSurface::create(test::uv_sphere(64, 32).topology, shallower))
+                .smooth_isolation,
+            4);
   EXPECT_EQ(surface_impl(*poles16).smooth_isolation, 2);
   // The bow tie's apex is non-manifold: OpenSubdiv isolates it to depth 8 as a sharp feature and
   // no exact patch covers it, so the bilinear attempt is dropped for Gregory end caps at depth 2.

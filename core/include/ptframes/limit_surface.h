@@ -35,7 +35,8 @@ struct LimitSurfaceOptions {
   /// around its extraordinary vertices only to depth 2, which separates them (a triangle's centre
   /// from its corners), whatever this says; above valence 16 (the UV sphere's poles) a skin on such
   /// a large exact patch would cost a deformer 4.3 times a regular vertex per frame, so the cage
-  /// keeps this depth. The exact surface is within 1e-12 of the diagonal of OpenSubdiv's exact
+  /// is isolated to depth 6, or this depth when shallower (at 6 a vertex near a pole costs what it
+  /// does at 8). The exact surface is within 1e-12 of the diagonal of OpenSubdiv's exact
   /// limit points (uniform refinement and limit masks); OpenSubdiv's own Gregory patches at depth
   /// 10 (Bfr) are 2e-6 (cube) to 3e-4 (valence 16) of the diagonal off it within 2^-9 of such a
   /// vertex. Lower depths make binding cages with many Gregory patches cheaper (time and memory of
