@@ -473,15 +473,40 @@ bool gather_ring(const Far::TopologyLevel& L, int face, const int V[4], int& cor
   if (e[0] != V[(corner + 1) % 4] || f[0] != V[(corner + 2) % 4] || quad_e1 != V[(corner + 3) % 4])
     return false;
   faces[0] = face;
+  // The quads around c with their vertices after, opposite and before c, read once: the fan walk
+  // below looks each face up among them (around a valence-64 pole, reading every face's vertices
+  // at each step was most of the surface's end-cap search).
+  struct FanFace {
+    int face, after, opposite, before;
+  };
+  std::vector<FanFace> fan;
+  fan.reserve(static_cast<size_t>(k));
+  for (const Far::Index g : L.GetVertexFaces(c)) {
+    const Far::ConstIndexArray fv = L.GetFaceVertices(g);
+    const int p = position_in(fv, c);
+    if (fv.size() != 4 || p < 0) continue;
+    fan.push_back({g, fv[(p + 1) % 4], fv[(p + 2) % 4], fv[(p + 3) % 4]});
+  }
+  // The fan by the vertex after c and by the one before it, sorted, so that each step of the
+  // walk is a binary search (a linear one per step made the walk quadratic in the valence).
+  std::vector<std::pair<int, int>> by_after, by_before;  // (vertex, index into fan)
+  by_after.reserve(fan.size());
+  by_before.reserve(fan.size());
+  for (size_t i = 0; i < fan.size(); ++i) {
+    by_after.emplace_back(fan[i].after, static_cast<int>(i));
+    by_before.emplace_back(fan[i].before, static_cast<int>(i));
+  }
+  std::sort(by_after.begin(), by_after.end());
+  std::sort(by_before.begin(), by_before.end());
   // The face around c other than not_face whose vertex after c (forward) or before c (backward)
   // is v: the next face of the fan that way, its corner opposite c and its other edge's end.
   auto next_face = [&](int v, int not_face, bool forward, int& g_out, int& f_out, int& e_out) {
-    for (const Far::Index g : L.GetVertexFaces(c)) {
-      const Far::ConstIndexArray fv = L.GetFaceVertices(g);
-      const int p = position_in(fv, c);
-      if (fv.size() != 4 || g == not_face || p < 0) continue;
-      if (fv[(p + (forward ? 1 : 3)) % 4] != v) continue;
-      g_out = g, f_out = fv[(p + 2) % 4], e_out = fv[(p + (forward ? 3 : 1)) % 4];
+    const std::vector<std::pair<int, int>>& by = forward ? by_after : by_before;
+    for (auto it = std::lower_bound(by.begin(), by.end(), std::make_pair(v, -1));
+         it != by.end() && it->first == v; ++it) {
+      const FanFace& q = fan[static_cast<size_t>(it->second)];
+      if (q.face == not_face) continue;
+      g_out = q.face, f_out = q.opposite, e_out = forward ? q.before : q.after;
       return true;
     }
     return false;
@@ -581,10 +606,24 @@ bool gather_ring(const Far::TopologyLevel& L, int face, const int V[4], int& cor
     return on_boundary ? L.IsEdgeBoundary(ed)
                        : !L.IsEdgeBoundary(ed) && L.GetEdgeSharpness(ed) == 0.0f;
   };
-  for (int i = 0; i < N; ++i)
-    if (!edge_ok(c, e[static_cast<size_t>(i)],
-                 boundary && (i == missing || i == (missing + 1) % N)))
+  // c's own edges by their other end, sorted (FindEdge would scan c's N edges for each).
+  std::vector<std::pair<int, int>> edge_to;
+  edge_to.reserve(static_cast<size_t>(N));
+  for (const Far::Index g : L.GetVertexEdges(c)) {
+    const Far::ConstIndexArray ev = L.GetEdgeVertices(g);
+    edge_to.emplace_back(ev[0] == c ? ev[1] : ev[0], g);
+  }
+  std::sort(edge_to.begin(), edge_to.end());
+  for (int i = 0; i < N; ++i) {
+    const int other = e[static_cast<size_t>(i)];
+    const auto at = std::lower_bound(edge_to.begin(), edge_to.end(), std::make_pair(other, -1));
+    const Far::Index ed = at != edge_to.end() && at->first == other ? at->second : -1;
+    const bool on_boundary = boundary && (i == missing || i == (missing + 1) % N);
+    if (ed < 0 || L.IsEdgeNonManifold(ed) ||
+        (on_boundary ? !L.IsEdgeBoundary(ed)
+                     : L.IsEdgeBoundary(ed) || L.GetEdgeSharpness(ed) != 0.0f))
       return false;
+  }
   if ((!side0 && !edge_ok(fl, e[0], false)) || (!side1 && !edge_ok(e1, f1, false)) ||
       !edge_ok(e[0], f[0], false) || !edge_ok(f[0], e1, false) || !edge_ok(f[0], o[2], false) ||
       !edge_ok(f[0], o[4], false) || !edge_ok(e[0], o[1], side0) || !edge_ok(e1, o[5], side1))
