@@ -650,24 +650,70 @@ bool gather_ring(const Far::TopologyLevel& L, int face, const int V[4], int& cor
   return true;
 }
 
+/// The control point index of each refiner level's first vertex.
+std::vector<int> level_firsts(const Far::TopologyRefiner& R) {
+  std::vector<int> first(static_cast<size_t>(R.GetNumLevels()), 0);
+  for (int l = 1; l < R.GetNumLevels(); ++l)
+    first[static_cast<size_t>(l)] =
+        first[static_cast<size_t>(l - 1)] + R.GetLevel(l - 1).GetNumVertices();
+  return first;
+}
+
+/// The face a patch parameter names and its ring, as patch_face and gather_ring find them (vertex
+/// indices of `level`).
+struct FoundRing {
+  bool found = false;  ///< the face (patch_face), then its ring (gather_ring)
+  int level = 0, face = -1, corner = -1, valence = 0, missing = -1;
+  int V[4] = {-1, -1, -1, -1};  ///< the face's corners in the patch's order
+  std::vector<int> ring;
+  /// gather_ring over the face found.
+  void gather(const Far::TopologyRefiner& R) {
+    found = gather_ring(R.GetLevel(level), face, V, corner, valence, missing, ring);
+  }
+};
+
+/// The face of a patch parameter (FoundRing::found: whether there is one). It only reads the
+/// refiner and m's ptex tables, so patches are searched in parallel.
+FoundRing face_of(const Far::TopologyRefiner& R, const LimitSurfaceImpl& m,
+                  const Far::PatchParam& param) {
+  FoundRing r;
+  r.found = patch_face(R, m, param, r.level, r.face, r.V);
+  return r;
+}
+
+/// The index in m.ring_steps of the step of valence N with absent face `missing`, made if new.
+int ring_step(LimitSurfaceImpl& m, int N, int missing) {
+  for (size_t k = 0; k < m.ring_steps.size(); ++k)
+    if (m.ring_steps[k].valence == N && m.ring_steps[k].missing == missing)
+      return static_cast<int>(k);
+  m.ring_steps.push_back(RingSubdivision::make(N, missing));
+  return static_cast<int>(m.ring_steps.size()) - 1;
+}
+
 /// Marks the surface's end caps (Gregory or bilinear) that are evaluated exactly and gathers their
 /// rings. Returns whether every bilinear end cap, and every Gregory one shallower than
-/// `min_depth`, is one (a bilinear end cap is no approximation of the surface at any depth).
+/// `min_depth`, is one (a bilinear end cap is no approximation of the surface at any depth). The
+/// rings are searched in parallel (around the UV sphere's poles, a quarter of the surface's
+/// build when serial), then numbered in patch order.
 bool find_exact_patches(LimitSurfaceImpl& m, const Far::TopologyRefiner& R, int min_depth) {
   const Far::PatchTable& pt = *m.patches;
-  std::vector<int> level_first(static_cast<size_t>(R.GetNumLevels()), 0);
-  for (int l = 1; l < R.GetNumLevels(); ++l)
-    level_first[static_cast<size_t>(l)] =
-        level_first[static_cast<size_t>(l - 1)] + R.GetLevel(l - 1).GetNumVertices();
+  const std::vector<int> level_first = level_firsts(R);
   m.exact_of_patch.assign(static_cast<size_t>(pt.GetNumPatchesTotal()), -1);
   m.exact_patches.clear();
   m.exact_points.clear();
   m.stepped_points = 0;
   m.ring_steps.clear();
   m.max_patch_points = 20;
-  bool all = true;
-  std::vector<int> ring;
-  std::map<std::pair<int, int>, int> step_of;  // (valence, missing face) -> ring_steps
+  // The candidates: end caps, and the corners of one face that the edge-only rule keeps smooth,
+  // which OpenSubdiv approximates with regular corner patches (exact for sharp corners only):
+  // those with two neighbouring boundary sides.
+  struct Candidate {
+    int patch;  ///< global patch index
+    Far::PatchParam param;
+    bool bilinear_cap;
+    int smooth_corner;  ///< a corner patch's corner (0..3), -1 for an end cap
+  };
+  std::vector<Candidate> candidates;
   int global = 0;
   for (int a = 0; a < pt.GetNumPatchArrays(); ++a) {
     const Far::PatchDescriptor::Type type = pt.GetPatchArrayDescriptor(a).GetType();
@@ -675,44 +721,56 @@ bool find_exact_patches(LimitSurfaceImpl& m, const Far::TopologyRefiner& R, int 
     const bool end_cap = type == Far::PatchDescriptor::GREGORY_BASIS || bilinear_cap;
     for (int j = 0; j < pt.GetNumPatches(a); ++j, ++global) {
       const Far::PatchParam param = pt.GetPatchParam(a, j);
-      // Besides Gregory end caps, OpenSubdiv approximates the corners of one face that the
-      // edge-only rule keeps smooth with regular corner patches (exact for sharp corners only):
-      // those with two neighbouring boundary sides are candidates too.
       const int sides = param.GetBoundary();
       const bool corner_patch =
           type == Far::PatchDescriptor::REGULAR &&
           ((sides & 3) == 3 || (sides & 6) == 6 || (sides & 12) == 12 || (sides & 9) == 9);
       if (!end_cap && !corner_patch) continue;
-      int level = 0, face = -1, V[4], corner = -1, N = 0, missing = -1;
-      const bool found = patch_face(R, m, param, level, face, V);
-      if (corner_patch) {
-        // Only a corner the crease rule keeps smooth: a sharp one is the regular patch's.
-        const int g = (sides & 9) == 9 ? 0 : (sides & 3) == 3 ? 1 : (sides & 6) == 6 ? 2 : 3;
-        if (!found || R.GetLevel(level).GetVertexFaces(V[g]).size() != 1 ||
-            R.GetLevel(level).GetVertexRule(V[g]) != Sdc::Crease::RULE_CREASE)
-          continue;
-      }
-      if (!found || !gather_ring(R.GetLevel(level), face, V, corner, N, missing, ring)) {
-        if (bilinear_cap || param.GetDepth() < min_depth) all = false;
-        continue;
-      }
-      const auto key = std::make_pair(N, missing);
-      auto known = step_of.find(key);
-      if (known == step_of.end()) {
-        known = step_of.emplace(key, static_cast<int>(m.ring_steps.size())).first;
-        m.ring_steps.push_back(RingSubdivision::make(N, missing));
-      }
-      m.exact_of_patch[static_cast<size_t>(global)] = static_cast<int>(m.exact_patches.size());
-      // Stepped levels only where the patch is large: one isolated deep covers 2^-depth of a face.
-      const int levels = param.GetDepth() <= kExactIsolation ? LimitSurfaceImpl::kSteppedLevels : 0;
-      m.exact_patches.push_back({N, corner, static_cast<int>(m.exact_points.size()),
-                                 m.refined_vertices + m.local_points + m.stepped_points,
-                                 known->second, levels});
-      m.stepped_points += levels * (2 * N + 17);
-      for (const int v : ring)
-        m.exact_points.push_back(level_first[static_cast<size_t>(level)] + v);
-      m.max_patch_points = std::max(m.max_patch_points, 2 * N + 8);
+      const int g = !corner_patch      ? -1
+                    : (sides & 9) == 9 ? 0
+                    : (sides & 3) == 3 ? 1
+                    : (sides & 6) == 6 ? 2
+                                       : 3;
+      candidates.push_back({global, param, bilinear_cap, g});
     }
+  }
+  std::vector<FoundRing> rings(candidates.size());
+  tbb::parallel_for(size_t(0), candidates.size(), [&](size_t i) {
+    const Candidate& c = candidates[i];
+    FoundRing r = face_of(R, m, c.param);
+    if (c.smooth_corner >= 0) {
+      // Only a corner the crease rule keeps smooth: a sharp one is the regular patch's.
+      const int v = r.V[c.smooth_corner];
+      if (!r.found || R.GetLevel(r.level).GetVertexFaces(v).size() != 1 ||
+          R.GetLevel(r.level).GetVertexRule(v) != Sdc::Crease::RULE_CREASE) {
+        rings[i].level = -1;  // not a candidate after all
+        return;
+      }
+    }
+    if (r.found) r.gather(R);
+    rings[i] = std::move(r);
+  });
+  bool all = true;
+  for (size_t i = 0; i < candidates.size(); ++i) {
+    const Candidate& c = candidates[i];
+    const FoundRing& r = rings[i];
+    if (r.level < 0) continue;
+    if (!r.found) {
+      if (c.bilinear_cap || c.param.GetDepth() < min_depth) all = false;
+      continue;
+    }
+    const int N = r.valence;
+    const int step = ring_step(m, N, r.missing);
+    m.exact_of_patch[static_cast<size_t>(c.patch)] = static_cast<int>(m.exact_patches.size());
+    // Stepped levels only where the patch is large: one isolated deep covers 2^-depth of a face.
+    const int levels = c.param.GetDepth() <= kExactIsolation ? LimitSurfaceImpl::kSteppedLevels : 0;
+    m.exact_patches.push_back({N, r.corner, static_cast<int>(m.exact_points.size()),
+                               m.refined_vertices + m.local_points + m.stepped_points, step,
+                               levels});
+    m.stepped_points += levels * (2 * N + 17);
+    for (const int v : r.ring)
+      m.exact_points.push_back(level_first[static_cast<size_t>(r.level)] + v);
+    m.max_patch_points = std::max(m.max_patch_points, 2 * N + 8);
   }
   return all;
 }
@@ -720,59 +778,65 @@ bool find_exact_patches(LimitSurfaceImpl& m, const Far::TopologyRefiner& R, int 
 /// Roots every patch deeper than kExactIsolation in the exact patch of its depth-2 ancestor
 /// (LimitSurfaceImpl::root_of_patch) where that ancestor's face has one smooth extraordinary
 /// corner and nothing else irregular in its ring (gather_ring). Only for a surface whose end caps
-/// are all exact (its deep patches are then the exact surface too).
+/// are all exact (its deep patches are then the exact surface too). The ancestors are numbered
+/// by ptex face and depth-2 cell (at most 4 x 4 per ptex face), their rings gathered in parallel.
 void find_root_patches(LimitSurfaceImpl& m, const Far::TopologyRefiner& R) {
   const Far::PatchTable& pt = *m.patches;
   const int total = pt.GetNumPatchesTotal();
-  std::vector<int> level_first(static_cast<size_t>(R.GetNumLevels()), 0);
-  for (int l = 1; l < R.GetNumLevels(); ++l)
-    level_first[static_cast<size_t>(l)] =
-        level_first[static_cast<size_t>(l - 1)] + R.GetLevel(l - 1).GetNumVertices();
+  const std::vector<int> level_first = level_firsts(R);
   m.root_of_patch.assign(static_cast<size_t>(total), -1);
   m.rooted_handles.assign(static_cast<size_t>(total), {});
   m.root_patches.clear();
   m.root_params.clear();
-  std::map<std::tuple<int, int, int>, int> root_at;  // (ptex, u, v) at depth 2 -> root or -1
-  std::vector<int> ring;
-  int global = 0, vert = 0;
-  for (int a = 0; a < pt.GetNumPatchArrays(); ++a) {
-    const int ncv = pt.GetPatchArrayDescriptor(a).GetNumControlVertices();
-    for (int j = 0; j < pt.GetNumPatches(a); ++j, ++global, vert += ncv) {
+  constexpr int kCells = 1 << kExactIsolation;  // depth-2 cells per ptex face edge
+  // Per ptex face and depth-2 cell: its ancestor parameter's index in `ancestors`, or -1.
+  std::vector<int> cell_ancestor(m.ptex_to_face.size() * kCells * kCells, -1);
+  std::vector<Far::PatchParam> ancestors;
+  std::vector<int> patch_cell(static_cast<size_t>(total), -1);
+  int global = 0;
+  for (int a = 0; a < pt.GetNumPatchArrays(); ++a)
+    for (int j = 0; j < pt.GetNumPatches(a); ++j, ++global) {
       const Far::PatchParam param = pt.GetPatchParam(a, j);
       const int shift = param.GetDepth() - kExactIsolation;
       if (shift <= 0) continue;
-      const auto key =
-          std::make_tuple(param.GetFaceId(), param.GetU() >> shift, param.GetV() >> shift);
-      auto known = root_at.find(key);
-      if (known == root_at.end()) {
+      const int u = param.GetU() >> shift, v = param.GetV() >> shift;
+      const size_t cell =
+          (static_cast<size_t>(param.GetFaceId()) * kCells + static_cast<size_t>(v)) * kCells +
+          static_cast<size_t>(u);
+      if (cell_ancestor[cell] < 0) {
+        cell_ancestor[cell] = static_cast<int>(ancestors.size());
         Far::PatchParam ancestor;
-        ancestor.Set(param.GetFaceId(), static_cast<short>(std::get<1>(key)),
-                     static_cast<short>(std::get<2>(key)), kExactIsolation, param.NonQuadRoot(), 0,
-                     0, false);
-        int level = 0, face = -1, V[4], corner = -1, N = 0, missing = -1;
-        int root = -1;
-        if (patch_face(R, m, ancestor, level, face, V) &&
-            gather_ring(R.GetLevel(level), face, V, corner, N, missing, ring)) {
-          int step = -1;
-          for (size_t k = 0; k < m.ring_steps.size(); ++k)
-            if (m.ring_steps[k].valence == N && m.ring_steps[k].missing == missing)
-              step = static_cast<int>(k);
-          if (step < 0) {
-            step = static_cast<int>(m.ring_steps.size());
-            m.ring_steps.push_back(RingSubdivision::make(N, missing));
-          }
-          root = static_cast<int>(m.root_patches.size());
-          m.root_patches.push_back(
-              {N, corner, static_cast<int>(m.exact_points.size()), 0, step, 0});
-          m.root_params.push_back(ancestor);
-          for (const int v : ring)
-            m.exact_points.push_back(level_first[static_cast<size_t>(level)] + v);
-          m.max_patch_points = std::max(m.max_patch_points, 2 * N + 8);
-        }
-        known = root_at.emplace(key, root).first;
+        ancestor.Set(param.GetFaceId(), static_cast<short>(u), static_cast<short>(v),
+                     kExactIsolation, param.NonQuadRoot(), 0, 0, false);
+        ancestors.push_back(ancestor);
       }
-      if (known->second < 0) continue;
-      m.root_of_patch[static_cast<size_t>(global)] = known->second;
+      patch_cell[static_cast<size_t>(global)] = cell_ancestor[cell];
+    }
+  std::vector<FoundRing> rings(ancestors.size());
+  tbb::parallel_for(size_t(0), ancestors.size(), [&](size_t i) {
+    rings[i] = face_of(R, m, ancestors[i]);
+    if (rings[i].found) rings[i].gather(R);
+  });
+  std::vector<int> root_of_ancestor(ancestors.size(), -1);
+  for (size_t i = 0; i < ancestors.size(); ++i) {
+    const FoundRing& r = rings[i];
+    if (!r.found) continue;
+    root_of_ancestor[i] = static_cast<int>(m.root_patches.size());
+    m.root_patches.push_back({r.valence, r.corner, static_cast<int>(m.exact_points.size()), 0,
+                              ring_step(m, r.valence, r.missing), 0});
+    m.root_params.push_back(ancestors[i]);
+    for (const int v : r.ring)
+      m.exact_points.push_back(level_first[static_cast<size_t>(r.level)] + v);
+    m.max_patch_points = std::max(m.max_patch_points, 2 * r.valence + 8);
+  }
+  global = 0;
+  int vert = 0;
+  for (int a = 0; a < pt.GetNumPatchArrays(); ++a) {
+    const int ncv = pt.GetPatchArrayDescriptor(a).GetNumControlVertices();
+    for (int j = 0; j < pt.GetNumPatches(a); ++j, ++global, vert += ncv) {
+      const int anc = patch_cell[static_cast<size_t>(global)];
+      if (anc < 0 || root_of_ancestor[static_cast<size_t>(anc)] < 0) continue;
+      m.root_of_patch[static_cast<size_t>(global)] = root_of_ancestor[static_cast<size_t>(anc)];
       Far::PatchTable::PatchHandle& h = m.rooted_handles[static_cast<size_t>(global)];
       h.arrayIndex = a;
       h.patchIndex = global + total;
