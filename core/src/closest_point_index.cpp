@@ -147,6 +147,22 @@ void ClosestPointIndex::build_tiles() {
               T.sagitta[lane] = float(double(sagitta_[cell]) + 1e-4 * longest);
               ++lane;
             }
+        float lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+        for (int l = 0; l < lane; ++l) {
+          const unsigned* t = &tris_[3 * static_cast<size_t>(T.prim[l])];
+          const float grow = sagitta_[T.prim[l] / 2];
+          for (int k = 0; k < 3; ++k)
+            for (int c = 0; c < 3; ++c) {
+              const float x = verts_[3 * static_cast<size_t>(t[k]) + static_cast<size_t>(c)];
+              lo[c] = std::min(lo[c], x - grow);
+              hi[c] = std::max(hi[c], x + grow);
+            }
+        }
+        for (int c = 0; c < 3; ++c) {
+          const float pad = 1e-6f * (std::abs(lo[c]) + std::abs(hi[c])) + 1e-30f;
+          T.lower[c] = lo[c] - pad;
+          T.upper[c] = hi[c] + pad;
+        }
         // Padding: copies of the first triangle (the same candidate again changes nothing).
         for (int l = lane; l < detail::TriangleLanes::kLanes; ++l) {
           const unsigned* t = &tris_[3 * static_cast<size_t>(T.prim[0])];
@@ -285,7 +301,7 @@ SurfaceLocation ClosestPointIndex::location_of(const Candidate& c) const {
   return at;
 }
 
-/// Bounds of tile primID: its triangles grown by their sagittas (and a float's rounding).
+/// Bounds of tile primID (Tile::lower, Tile::upper).
 void ClosestPointIndex::tile_bounds(const RTCBoundsFunctionArguments* args) {
   const auto& self = *static_cast<const ClosestPointIndex*>(args->geometryUserPtr);
   RTCBounds& b = *args->bounds_o;
@@ -297,29 +313,12 @@ void ClosestPointIndex::tile_bounds(const RTCBoundsFunctionArguments* args) {
     return;
   }
   const Tile& T = self.tiles_[args->primID];
-  float lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
-  for (int l = 0; l < detail::TriangleLanes::kLanes; ++l) {
-    const unsigned cell = T.prim[l] / 2;
-    const unsigned* t = &self.tris_[3 * static_cast<size_t>(T.prim[l])];
-    const float grow = self.sagitta_[cell];
-    for (int k = 0; k < 3; ++k)
-      for (int c = 0; c < 3; ++c) {
-        const float x = self.verts_[3 * static_cast<size_t>(t[k]) + c];
-        lo[c] = std::min(lo[c], x - grow);
-        hi[c] = std::max(hi[c], x + grow);
-      }
-  }
-  for (int c = 0; c < 3; ++c) {
-    const float pad = 1e-6f * (std::abs(lo[c]) + std::abs(hi[c])) + 1e-30f;
-    lo[c] -= pad;
-    hi[c] += pad;
-  }
-  b.lower_x = lo[0];
-  b.lower_y = lo[1];
-  b.lower_z = lo[2];
-  b.upper_x = hi[0];
-  b.upper_y = hi[1];
-  b.upper_z = hi[2];
+  b.lower_x = T.lower[0];
+  b.lower_y = T.lower[1];
+  b.lower_z = T.lower[2];
+  b.upper_x = T.upper[0];
+  b.upper_y = T.upper[1];
+  b.upper_z = T.upper[2];
 }
 
 /// Query radius beyond which no cell can hold a candidate: best_upper and a float's rounding.

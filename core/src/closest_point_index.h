@@ -75,6 +75,9 @@ class ClosestPointIndex {
     /// Per lane: measured in double (closest_point_on_triangle) instead, its triangle too thin
     /// for the float test's rounding.
     unsigned char in_double[detail::TriangleLanes::kLanes];
+    /// Its triangles grown by their sagittas (and a float's rounding): the BVH's bounds, made in
+    /// build_tiles' parallel loop (Embree asks for them one primitive at a time).
+    float lower[3], upper[3];
   };
   struct ReleaseDevice {
     void operator()(RTCDevice d) const { rtcReleaseDevice(d); }
