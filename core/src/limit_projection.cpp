@@ -125,16 +125,21 @@ LocalMin newton_in_face(const LimitSurface& surface, const double* cp, const dou
   return m;
 }
 
-/// Whether minimum a is preferred over b: nearer, and between distances equal to what Newton
-/// resolves (a point on a ptex border is a minimum of both faces) the lower ptex face, so that
-/// the face a border vertex is bound to does not depend on the order the search visited them in.
-/// (The face matters: frames take their tangent from its parametrization.) Newton stops within
-/// 1e-7 of a face's parameter (the float location stored), where f is flat to second order: the
-/// same border point reached from two faces differs in f by up to a few 1e-12 of it
-/// (catmark_nonman_edges: 3.5e-12), hence 1e-9.
+/// Whether minimum a is preferred over b: nearer, and between distances equal to rounding (a
+/// point on a ptex border is a minimum of both faces) the lower ptex face, so that the face a
+/// border vertex is bound to does not depend on the order the search visited them in. (The
+/// face matters: frames take their tangent from its parametrization.) For the same point reached
+/// from two faces (within 1e-5 of its coordinates, the binding's accuracy), "equal" is what
+/// Newton resolves: where f is flat across a border (a skin vertex on a symmetry plane of the
+/// cage) it stops up to a few 1e-6 of a parameter short of it, and the two differ in f by up to
+/// a few 1e-11 of it (catmark_nonman_edges: 3.5e-12; vertices over the edges of the pentagon
+/// pyramid: 1.4e-11), hence 1e-9. Distinct points keep 1e-12.
 bool preferred(const LocalMin& a, const LocalMin& b) {
   if (!(b.f < INFINITY)) return a.f < b.f;  // nothing found yet
-  const double tie = 1e-9 * b.f + 1e-300;
+  const double scale =
+      std::max({std::abs(b.P[0]), std::abs(b.P[1]), std::abs(b.P[2])}) + std::sqrt(2 * b.f);
+  const bool same_point = std::sqrt(detail::distance_squared3(a.P, b.P)) <= 1e-5 * scale;
+  const double tie = (same_point ? 1e-9 : 1e-12) * b.f + 1e-300;
   if (a.f < b.f - tie) return true;
   return a.f <= b.f + tie && a.at.ptex_face < b.at.ptex_face;
 }
