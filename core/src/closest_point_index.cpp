@@ -347,7 +347,11 @@ void ClosestPointIndex::visit_tile(Query& q, unsigned tile) {
   constexpr int kL = detail::TriangleLanes::kLanes;
   float d2[kL], wa[kL], wb[kL], wc[kL];
   detail::closest_points_on_triangles(T.lanes, q.xf, d2, wa, wb, wc);
-  for (int l = 0; l < detail::TriangleLanes::kLanes; ++l) {
+  // The tile's triangles lie in one ptex face, of which a query keeps the nearest triangle: the
+  // lanes only tighten the bound, and the nearest one that can matter becomes the candidate.
+  int nearest = -1;
+  double nearest_d = INFINITY, nearest_sagitta = 0;
+  for (int l = 0; l < kL; ++l) {
     if (l > 0 && T.prim[l] == T.prim[0]) break;  // padding
     if (T.in_double[l] || !std::isfinite(d2[l])) {
       consider(q, T.prim[l]);
@@ -358,22 +362,28 @@ void ClosestPointIndex::visit_tile(Query& q, unsigned tile) {
     const double sagitta = double(T.sagitta[l]) + q.slack;
     const double reach = (q.best_upper + sagitta) * (1 + 1e-6);
     if (double(d2[l]) > reach * reach) continue;
-    Candidate cand;
-    cand.prim = static_cast<int>(T.prim[l]);
-    // On an edge or corner the weights off it are exactly 0, as closest_point_on_triangle's,
-    // and those on it sum to 1 in double: a start on a ptex border lies on it (Newton, which
-    // holds a parameter on its bound, stalls a float's rounding inside it).
-    cand.w[0] = wa[l];
-    cand.w[1] = wb[l];
-    cand.w[2] = wc[l];
-    if (wa[l] == 0)
-      cand.w[1] = 1.0 - cand.w[2];
-    else
-      cand.w[0] = 1.0 - cand.w[1] - cand.w[2];
-    cand.d = std::sqrt(double(d2[l]));
-    cand.sagitta = float((sagitta + 1e-6 * cand.d) * (1 + 1e-6));  // rounded up
-    keep(q, cand);
+    const double d = std::sqrt(double(d2[l]));
+    const double grown = (sagitta + 1e-6 * d) * (1 + 1e-6);  // rounded up
+    if (d - grown > q.best_upper) continue;
+    q.best_upper = std::min(q.best_upper, d + grown);
+    if (d < nearest_d) nearest = l, nearest_d = d, nearest_sagitta = grown;
   }
+  if (nearest < 0) return;
+  Candidate cand;
+  cand.prim = static_cast<int>(T.prim[nearest]);
+  // On an edge or corner the weights off it are exactly 0, as closest_point_on_triangle's, and
+  // those on it sum to 1 in double: a start on a ptex border lies on it (Newton, which holds a
+  // parameter on its bound, stalls a float's rounding inside it).
+  cand.w[0] = wa[nearest];
+  cand.w[1] = wb[nearest];
+  cand.w[2] = wc[nearest];
+  if (wa[nearest] == 0)
+    cand.w[1] = 1.0 - cand.w[2];
+  else
+    cand.w[0] = 1.0 - cand.w[1] - cand.w[2];
+  cand.d = nearest_d;
+  cand.sagitta = float(nearest_sagitta * (1 + 1e-6));
+  keep(q, cand);
 }
 
 /// Adds triangle `prim` to the query's candidates and bound, measured in double.
