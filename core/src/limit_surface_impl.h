@@ -135,11 +135,12 @@ struct LimitSurfaceImpl final : LimitSurface {
   int max_patch_points = 20;                ///< the most points a patch has (20: Gregory)
   /// Deep patches evaluated from the exact patch of their depth-2 ancestor instead (rooted): the
   /// same surface (every end cap of such a cage is exact, its other patches regular), from the
-  /// ancestor's ring of 2N + 8 level-2 points in place of 16 or 2N + 8 points refined up to 6
-  /// levels deeper. A deformer evaluates its sparse deep patches so (their vertices carry
-  /// weights over the cage either way): on the UV sphere, skin vertices at a pole or a triangle
-  /// centre otherwise made it factorize the stencils of every refined point there (number_points:
-  /// 9.4 of an 18.6 ms build at 40k). Empty where nothing is isolated deeper than 2.
+  /// ancestor's ring of 2N + 8 level-2 points in place of 16 or 2N + 8 points refined up to
+  /// kDeepIsolation - 2 levels deeper. A deformer evaluates its sparse deep patches so (their
+  /// vertices carry weights over the cage either way): on the UV sphere, skin vertices at a pole or
+  /// a triangle centre otherwise made it factorize the stencils of every refined point there
+  /// (number_points: 9.4 of an 18.6 ms build at 40k). Empty where nothing is isolated deeper
+  /// than 2.
   std::vector<int> root_of_patch;  ///< #patches: into root_patches, -1 for none
   std::vector<ExactPatch> root_patches;
   std::vector<Far::PatchParam> root_params;  ///< per root patch: its depth-2 ptex region
@@ -172,8 +173,9 @@ struct LimitSurfaceImpl final : LimitSurface {
            exact_of_patch[static_cast<size_t>(h.patchIndex)] < 0;
   }
 
-  /// The depth smooth extraordinary vertices were isolated to: options.smooth_level, or 2 when
-  /// all of them are evaluated exactly (limit_surface.cpp).
+  /// The depth smooth extraordinary vertices were isolated to: options.smooth_level; when all of
+  /// them are evaluated exactly, 2 up to valence 16, else at most kDeepIsolation (6)
+  /// (limit_surface.cpp).
   int smooth_isolation = 0;
   /// Whether OpenSubdiv built bilinear end caps (every one then an exact patch: their local
   /// points, the corners' limit points, are read by nothing) rather than Gregory ones.
