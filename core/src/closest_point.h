@@ -164,35 +164,21 @@ inline void closest_points_on_triangles(const TriangleLanes& T, const float p[3]
     // Inside, then the regions in reverse order of Ericson's tests, so that the first test that
     // holds there decides here too.
     const v4sf inv = one / (va + vb + vc);
-    v4sf s = vb * inv, t = vc * inv, r = one - s - t;
+    v4sf s = vb * inv, t = vc * inv, r = one - s - t;  // weights of b, c, a
+    // Where mask m holds, the closest point has weights (wa, wb, wc).
+    const auto region = [&](const auto& m, const v4sf& wa_, const v4sf& wb_, const v4sf& wc_) {
+      r = m ? wa_ : r;
+      s = m ? wb_ : s;
+      t = m ? wc_ : t;
+    };
     const v4sf e43 = d4 - d3, e56 = d5 - d6;
-    const v4sf on_bc = e43 / (e43 + e56);
-    auto m = (va <= zero) & (e43 >= zero) & (e56 >= zero);
-    r = m ? zero : r;
-    s = m ? one - on_bc : s;
-    t = m ? on_bc : t;
-    m = (vb <= zero) & (d2_ >= zero) & (d6 <= zero);
-    const v4sf on_ac = d2_ / (d2_ - d6);
-    r = m ? one - on_ac : r;
-    s = m ? zero : s;
-    t = m ? on_ac : t;
-    m = (d6 >= zero) & (d5 <= d6);
-    r = m ? zero : r;
-    s = m ? zero : s;
-    t = m ? one : t;
-    m = (vc <= zero) & (d1 >= zero) & (d3 <= zero);
-    const v4sf on_ab = d1 / (d1 - d3);
-    r = m ? one - on_ab : r;
-    s = m ? on_ab : s;
-    t = m ? zero : t;
-    m = (d3 >= zero) & (d4 <= d3);
-    r = m ? zero : r;
-    s = m ? one : s;
-    t = m ? zero : t;
-    m = (d1 <= zero) & (d2_ <= zero);
-    r = m ? one : r;
-    s = m ? zero : s;
-    t = m ? zero : t;
+    const v4sf on_bc = e43 / (e43 + e56), on_ac = d2_ / (d2_ - d6), on_ab = d1 / (d1 - d3);
+    region((va <= zero) & (e43 >= zero) & (e56 >= zero), zero, one - on_bc, on_bc);  // edge bc
+    region((vb <= zero) & (d2_ >= zero) & (d6 <= zero), one - on_ac, zero, on_ac);   // edge ac
+    region((d6 >= zero) & (d5 <= d6), zero, zero, one);                              // corner c
+    region((vc <= zero) & (d1 >= zero) & (d3 <= zero), one - on_ab, on_ab, zero);    // edge ab
+    region((d3 >= zero) & (d4 <= d3), zero, one, zero);                              // corner b
+    region((d1 <= zero) & (d2_ <= zero), one, zero, zero);                           // corner a
     const v4sf qx = s * ux + t * vx - px, qy = s * uy + t * vy - py, qz = s * uz + t * vz - pz;
     const v4sf dist2 = qx * qx + qy * qy + qz * qz;
     std::memcpy(d2 + h, &dist2, sizeof dist2);
