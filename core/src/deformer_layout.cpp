@@ -302,7 +302,11 @@ void DeformerState::build_stencil_weights() {
         for (int e = 0; e < cs.size; ++e) sc.cage.index(cs.vertex[e]);
         continue;
       }
-      const double* wq = &sc.W[q * kRow];
+      // The point's row in a local copy: the compiler then knows it does not alias the
+      // accumulator and vectorises the loop below (Clang, which builds the core inside Blender,
+      // left it scalar: 40 % of a Deformer build on the UV sphere at 40k, 16.4 against 11 ms).
+      double wq[kRow];
+      std::copy(&sc.W[q * kRow], &sc.W[q * kRow] + kRow, wq);
       for (int e = 0; e < cs.size; ++e) {
         const size_t j = static_cast<size_t>(sc.cage.index(cs.vertex[e]));
         if (sc.acc.size() < (j + 1) * kRow) sc.acc.resize((j + 1) * kRow, 0.0);
