@@ -113,65 +113,54 @@ void ClosestPointIndex::build_tiles() {
     for (int tj = 0; tj < tile_row_; ++tj)
       for (int ti = 0; ti < tile_row_; ++ti) {
         Tile& T = tiles_[(static_cast<size_t>(p) * tile_row_ + tj) * tile_row_ + ti];
+        float lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+        // Lane `lane` measures triangle `prim`; the tile's bounds grow by it.
+        auto set_lane = [&](int lane, unsigned prim) {
+          const unsigned cell = prim / 2;
+          const unsigned* t = &tris_[3 * static_cast<size_t>(prim)];
+          const float* a = &verts_[3 * static_cast<size_t>(t[0])];
+          const float* b = &verts_[3 * static_cast<size_t>(t[1])];
+          const float* c = &verts_[3 * static_cast<size_t>(t[2])];
+          T.lanes.set(lane, a, b, c);
+          T.prim[lane] = prim;
+          // The float test's rounding grows as 1 / sin^2 of the triangle's smallest angle (its
+          // barycentric weights divide by twice the area squared): where that passes 1000, or the
+          // corners are not finite, the lane is measured in double instead. Elsewhere the weights
+          // are off by at most about 1e-4 of the longest edge, which the lane's sagitta absorbs.
+          double e[3][3];
+          for (int m = 0; m < 3; ++m) {
+            e[0][m] = double(b[m]) - a[m];
+            e[1][m] = double(c[m]) - a[m];
+            e[2][m] = double(c[m]) - b[m];
+          }
+          double n[3];
+          detail::cross3(e[0], e[1], n);
+          const double l0 = detail::dot3(e[0], e[0]), l1 = detail::dot3(e[1], e[1]),
+                       l2 = detail::dot3(e[2], e[2]);
+          const double widest = std::max({l0 * l1, l0 * l2, l1 * l2});
+          const bool finite = std::isfinite(widest);
+          T.in_double[lane] = !finite || !(detail::dot3(n, n) > 1e-3 * widest);
+          const double longest = finite ? std::sqrt(std::max({l0, l1, l2})) : 0.0;
+          T.sagitta[lane] = float(double(sagitta_[cell]) + 1e-4 * longest);
+          const float grow = sagitta_[cell];
+          for (const float* x : {a, b, c})
+            for (int m = 0; m < 3; ++m) {
+              lo[m] = std::min(lo[m], x[m] - grow);
+              hi[m] = std::max(hi[m], x[m] + grow);
+            }
+        };
         int lane = 0;
         for (int j = 2 * tj; j < std::min(rate_, 2 * tj + 2); ++j)
           for (int i = 2 * ti; i < std::min(rate_, 2 * ti + 2); ++i)
-            for (int k = 0; k < 2; ++k) {
-              const unsigned cell = static_cast<unsigned>((p * rate_ + j) * rate_ + i);
-              const unsigned prim = 2 * cell + static_cast<unsigned>(k);
-              const unsigned* t = &tris_[3 * static_cast<size_t>(prim)];
-              const float* a = &verts_[3 * static_cast<size_t>(t[0])];
-              const float* b = &verts_[3 * static_cast<size_t>(t[1])];
-              const float* c = &verts_[3 * static_cast<size_t>(t[2])];
-              T.lanes.set(lane, a, b, c);
-              T.prim[lane] = prim;
-              // The float test's rounding grows as 1 / sin^2 of the triangle's smallest angle
-              // (its barycentric weights divide by twice the area squared): where that passes
-              // 1000, or the corners are not finite, the lane is measured in double instead.
-              // Elsewhere the weights are off by at most about 1e-4 of the longest edge, which
-              // the lane's sagitta absorbs.
-              double e[3][3];
-              for (int m = 0; m < 3; ++m) {
-                e[0][m] = double(b[m]) - a[m];
-                e[1][m] = double(c[m]) - a[m];
-                e[2][m] = double(c[m]) - b[m];
-              }
-              double n[3];
-              detail::cross3(e[0], e[1], n);
-              const double l0 = detail::dot3(e[0], e[0]), l1 = detail::dot3(e[1], e[1]),
-                           l2 = detail::dot3(e[2], e[2]);
-              const double widest = std::max({l0 * l1, l0 * l2, l1 * l2});
-              const bool finite = std::isfinite(widest);
-              T.in_double[lane] = !finite || !(detail::dot3(n, n) > 1e-3 * widest);
-              const double longest = finite ? std::sqrt(std::max({l0, l1, l2})) : 0.0;
-              T.sagitta[lane] = float(double(sagitta_[cell]) + 1e-4 * longest);
-              ++lane;
-            }
-        float lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
-        for (int l = 0; l < lane; ++l) {
-          const unsigned* t = &tris_[3 * static_cast<size_t>(T.prim[l])];
-          const float grow = sagitta_[T.prim[l] / 2];
-          for (int k = 0; k < 3; ++k)
-            for (int c = 0; c < 3; ++c) {
-              const float x = verts_[3 * static_cast<size_t>(t[k]) + static_cast<size_t>(c)];
-              lo[c] = std::min(lo[c], x - grow);
-              hi[c] = std::max(hi[c], x + grow);
-            }
-        }
-        for (int c = 0; c < 3; ++c) {
-          const float pad = 1e-6f * (std::abs(lo[c]) + std::abs(hi[c])) + 1e-30f;
-          T.lower[c] = lo[c] - pad;
-          T.upper[c] = hi[c] + pad;
-        }
-        // Padding: copies of the first triangle (the same candidate again changes nothing).
-        for (int l = lane; l < detail::TriangleLanes::kLanes; ++l) {
-          const unsigned* t = &tris_[3 * static_cast<size_t>(T.prim[0])];
-          T.lanes.set(l, &verts_[3 * static_cast<size_t>(t[0])],
-                      &verts_[3 * static_cast<size_t>(t[1])],
-                      &verts_[3 * static_cast<size_t>(t[2])]);
-          T.prim[l] = T.prim[0];
-          T.sagitta[l] = T.sagitta[0];
-          T.in_double[l] = T.in_double[0];
+            for (unsigned k = 0; k < 2; ++k)
+              set_lane(lane++, 2 * static_cast<unsigned>((p * rate_ + j) * rate_ + i) + k);
+        // Padding: copies of the first triangle (the same candidate again changes nothing, nor do
+        // the bounds).
+        for (int l = lane; l < detail::TriangleLanes::kLanes; ++l) set_lane(l, T.prim[0]);
+        for (int m = 0; m < 3; ++m) {
+          const float pad = 1e-6f * (std::abs(lo[m]) + std::abs(hi[m])) + 1e-30f;
+          T.lower[m] = lo[m] - pad;
+          T.upper[m] = hi[m] + pad;
         }
       }
   });

@@ -14,10 +14,8 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
-#include <map>
 #include <mutex>
 #include <string>
-#include <tuple>
 #include <vector>
 
 #include "limit_surface_impl.h"
@@ -793,9 +791,10 @@ void find_root_patches(LimitSurfaceImpl& m, const Far::TopologyRefiner& R) {
   std::vector<int> cell_ancestor(m.ptex_to_face.size() * kCells * kCells, -1);
   std::vector<Far::PatchParam> ancestors;
   std::vector<int> patch_cell(static_cast<size_t>(total), -1);
-  int global = 0;
-  for (int a = 0; a < pt.GetNumPatchArrays(); ++a)
-    for (int j = 0; j < pt.GetNumPatches(a); ++j, ++global) {
+  int global = 0, vert = 0;
+  for (int a = 0; a < pt.GetNumPatchArrays(); ++a) {
+    const int ncv = pt.GetPatchArrayDescriptor(a).GetNumControlVertices();
+    for (int j = 0; j < pt.GetNumPatches(a); ++j, ++global, vert += ncv) {
       const Far::PatchParam param = pt.GetPatchParam(a, j);
       const int shift = param.GetDepth() - kExactIsolation;
       if (shift <= 0) continue;
@@ -811,7 +810,13 @@ void find_root_patches(LimitSurfaceImpl& m, const Far::TopologyRefiner& R) {
         ancestors.push_back(ancestor);
       }
       patch_cell[static_cast<size_t>(global)] = cell_ancestor[cell];
+      // Read only where the patch has a root (root_of_patch below).
+      Far::PatchTable::PatchHandle& h = m.rooted_handles[static_cast<size_t>(global)];
+      h.arrayIndex = a;
+      h.patchIndex = global + total;
+      h.vertIndex = vert;
     }
+  }
   std::vector<FoundRing> rings(ancestors.size());
   tbb::parallel_for(size_t(0), ancestors.size(), [&](size_t i) {
     rings[i] = face_of(R, m, ancestors[i]);
@@ -829,20 +834,9 @@ void find_root_patches(LimitSurfaceImpl& m, const Far::TopologyRefiner& R) {
       m.exact_points.push_back(level_first[static_cast<size_t>(r.level)] + v);
     m.max_patch_points = std::max(m.max_patch_points, 2 * r.valence + 8);
   }
-  global = 0;
-  int vert = 0;
-  for (int a = 0; a < pt.GetNumPatchArrays(); ++a) {
-    const int ncv = pt.GetPatchArrayDescriptor(a).GetNumControlVertices();
-    for (int j = 0; j < pt.GetNumPatches(a); ++j, ++global, vert += ncv) {
-      const int anc = patch_cell[static_cast<size_t>(global)];
-      if (anc < 0 || root_of_ancestor[static_cast<size_t>(anc)] < 0) continue;
-      m.root_of_patch[static_cast<size_t>(global)] = root_of_ancestor[static_cast<size_t>(anc)];
-      Far::PatchTable::PatchHandle& h = m.rooted_handles[static_cast<size_t>(global)];
-      h.arrayIndex = a;
-      h.patchIndex = global + total;
-      h.vertIndex = vert;
-    }
-  }
+  for (size_t p = 0; p < patch_cell.size(); ++p)
+    if (patch_cell[p] >= 0)
+      m.root_of_patch[p] = root_of_ancestor[static_cast<size_t>(patch_cell[p])];
 }
 
 bool build_patches(LimitSurfaceImpl& m, int smooth_level, bool exact_end_caps);
@@ -1310,11 +1304,7 @@ void LimitSurface::evaluate(const double* cp, const SurfaceLocation& at, Surface
 
 const LimitSurfaceImpl::ExactPatch* LimitSurfaceImpl::exact_of(
     const Far::PatchTable::PatchHandle& h) const {
-  if (is_rooted(h)) {
-    const int total = patches->GetNumPatchesTotal();
-    return &root_patches[static_cast<size_t>(
-        root_of_patch[static_cast<size_t>(h.patchIndex - total)])];
-  }
+  if (is_rooted(h)) return &root_patches[static_cast<size_t>(root_index(h))];
   const int x = exact_of_patch[static_cast<size_t>(h.patchIndex)];
   return x >= 0 ? &exact_patches[static_cast<size_t>(x)] : nullptr;
 }
@@ -1348,10 +1338,7 @@ int LimitSurfaceImpl::basis(const Far::PatchTable::PatchHandle& h, double u, dou
   const ExactPatch& e = *exact;
   // A rooted handle is evaluated over its depth-2 ancestor's range.
   const Far::PatchParam param =
-      is_rooted(h) ? root_params[static_cast<size_t>(
-                         root_of_patch[static_cast<size_t>(h.patchIndex) -
-                                       static_cast<size_t>(patches->GetNumPatchesTotal())])]
-                   : patches->GetPatchParam(h);
+      is_rooted(h) ? root_params[static_cast<size_t>(root_index(h))] : patches->GetPatchParam(h);
   const int n = 2 * e.valence + 8;
   double s, t;
   corner_params(e.corner, param, u, v, s, t);

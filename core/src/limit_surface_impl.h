@@ -159,6 +159,10 @@ struct LimitSurfaceImpl final : LimitSurface {
   bool is_rooted(const Far::PatchTable::PatchHandle& h) const {
     return h.patchIndex >= patches->GetNumPatchesTotal();
   }
+  /// A rooted handle's root, into root_patches and root_params.
+  int root_index(const Far::PatchTable::PatchHandle& h) const {
+    return root_of_patch[static_cast<size_t>(h.patchIndex - patches->GetNumPatchesTotal())];
+  }
   /// The parameter range of h's patch (a rooted handle's: its deep patch's).
   Far::PatchParam patch_param(const Far::PatchTable::PatchHandle& h) const {
     Far::PatchTable::PatchHandle base = h;
