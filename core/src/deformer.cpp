@@ -85,6 +85,54 @@ void ptex_corners(const LimitSurface& surface, const std::vector<std::array<int3
   });
 }
 
+/// The surface a deformer of binding t reads: `given`, or its deeper copy
+/// (LimitSurfaceImpl::deeper) where t is dense beside a vertex above kShallowValence, so dense
+/// that a regular patch of the deeper copy there would hold kRootedBelow vertices or more (which
+/// find_patches evaluates from its own 16 points). Elsewhere the two give a deformer the same
+/// work: the deeper copy's sparse patches are evaluated from their depth-2 roots, the exact
+/// patches the given surface has. Under an exact patch of depth 2, the deeper copy's regular
+/// patches are its quarters away from the extraordinary corner, halved at each level (depths 3 to
+/// deeper_isolation), around an exact patch of that depth: each vertex is counted in the quarter
+/// it lies in.
+std::shared_ptr<const LimitSurface> surface_for(std::shared_ptr<const LimitSurface> given,
+                                                const BindTable& t) {
+  const LimitSurfaceImpl& S = surface_impl(*given);
+  if (S.deeper_isolation == 0) return given;
+  // The ptex faces holding an exact patch above kShallowValence: the only ones to look up.
+  std::vector<char> high(S.ptex_to_face.size(), 0);
+  const Far::PatchTable& pt = *S.patches;
+  for (int a = 0, global = 0; a < pt.GetNumPatchArrays(); ++a)
+    for (int j = 0; j < pt.GetNumPatches(a); ++j, ++global) {
+      const int e = S.exact_of_patch[static_cast<size_t>(global)];
+      if (e >= 0 && S.exact_patches[static_cast<size_t>(e)].valence > S.kShallowValence)
+        high[static_cast<size_t>(pt.GetPatchParam(a, j).GetFaceId())] = 1;
+    }
+  const int levels = S.deeper_isolation - S.smooth_isolation;  // of regular quarters
+  std::vector<int> count(S.exact_patches.size() * 3 * static_cast<size_t>(levels), 0);
+  for (const BoundLocation& l : t.locations()) {
+    if (l.ptex_face < 0 || !high[static_cast<size_t>(l.ptex_face)]) continue;
+    const Far::PatchTable::PatchHandle& h = S.find_patch(l.ptex_face, l.u, l.v);
+    const LimitSurfaceImpl::ExactPatch* e = S.exact_of(h);
+    if (!e || e->valence <= S.kShallowValence) continue;
+    double a = l.u, b = l.v;
+    S.patch_param(h).Normalize(a, b);
+    // Distances from the extraordinary corner along the patch's two parameters.
+    if (e->corner == 1 || e->corner == 2) a = 1 - a;
+    if (e->corner >= 2) b = 1 - b;
+    int k = 0;
+    while (k < levels && a < 0.5 && b < 0.5) a *= 2, b *= 2, ++k;
+    if (k == levels) continue;  // in the deepest exact patch: rooted either way
+    const size_t quarter = static_cast<size_t>((a >= 0.5 ? 1 : 0) + (b >= 0.5 ? 2 : 0) - 1);
+    const size_t e_index = static_cast<size_t>(e - S.exact_patches.data());
+    if (++count[(e_index * static_cast<size_t>(levels) + static_cast<size_t>(k)) * 3 + quarter] >=
+        kRootedBelow) {
+      std::shared_ptr<const LimitSurface> deeper = S.deeper();
+      return deeper ? deeper : given;
+    }
+  }
+  return given;
+}
+
 }  // namespace
 
 const float* CageState::quad(const LimitSurface& surface, const VertexSite& site,
@@ -183,7 +231,7 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table,
     throw Error(ErrorCode::TopologyMismatch,
                 "the limit surface was built with other options than the binding");
   check_same_topology(t.rest_cage().topology, surface->topology());
-  m.surface = std::move(surface);
+  m.surface = surface_for(std::move(surface), t);
   m.build(t);
   m.uniform_t = common_value(t.translation_weights());
   m.uniform_r = common_value(t.rotation_weights());
@@ -205,6 +253,7 @@ DeformerStats Deformer::stats() const {
   s.patches = m.patches.size();
   const LimitSurfaceImpl& S = surface_impl(*m.surface);
   for (const PatchInfo& pi : m.patches) s.rooted_patches += S.is_rooted(pi.handle) ? 1 : 0;
+  s.surface_depth = S.smooth_isolation;
   s.pose_points = m.pose_cvs.size();
   s.pose_weights = m.stencil_vertex.size() + m.refinement.source.size();
   s.refined_points = m.refinement.result.size();

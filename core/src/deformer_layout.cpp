@@ -682,7 +682,6 @@ void DeformerState::find_patches(const BindTable& t, std::vector<int>& vertex_pa
   // than so few vertices' weights). The deep points of the patches rooted are then never
   // factorized.
   if (!S.root_of_patch.empty()) {
-    constexpr int kRootedBelow = 8;
     std::vector<int> on(handles / 2, 0);
     for (size_t i = 0; i < n; ++i)
       if (handle[i]) ++on[static_cast<size_t>(handle[i]->patchIndex)];

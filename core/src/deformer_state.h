@@ -33,6 +33,11 @@ inline int pure_frame(float t, float r) {
   return 2 * static_cast<int>(r) + static_cast<int>(t);
 }
 
+/// A deep patch holding fewer skin vertices than this is evaluated from its depth-2 root
+/// (LimitSurfaceImpl::rooted, DeformerState::find_patches): its 16 points would cost more per pose
+/// than so few vertices' weights.
+constexpr int kRootedBelow = 8;
+
 /// Per-patch data the kernel needs, flattened out of Far::PatchTable.
 struct PatchInfo {
   Far::PatchTable::PatchHandle handle;

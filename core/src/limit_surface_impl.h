@@ -177,10 +177,26 @@ struct LimitSurfaceImpl final : LimitSurface {
            exact_of_patch[static_cast<size_t>(h.patchIndex)] < 0;
   }
 
-  /// The depth smooth extraordinary vertices were isolated to: options.smooth_level; when all of
-  /// them are evaluated exactly, 2 up to valence 16, else at most kDeepIsolation (6)
-  /// (limit_surface.cpp).
+  /// The depth smooth extraordinary vertices were isolated to: options.smooth_level, or 2 when all
+  /// of them are evaluated exactly (limit_surface.cpp).
   int smooth_isolation = 0;
+  /// The highest valence of an exact patch a deformer reads at depth 2 whatever its skin: a skin
+  /// vertex there carries weights over about 2N + 8 cage vertices, which near the valences 3 to 6
+  /// of the body, the car or the pawn cost 1.3 to 1.5 times a regular vertex per frame, but beside
+  /// a valence-64 pole 4.3 times (the UV sphere, BM_DeformPlacement). Deformers of skins dense
+  /// there read the deeper copy instead (deeper()).
+  static constexpr int kShallowValence = 16;
+  /// The depth of deeper(): kDeepIsolation (6, limit_surface.cpp) or the smooth level if
+  /// shallower, where this surface is isolated to 2 and has an exact patch above kShallowValence;
+  /// else 0 (no deeper copy).
+  int deeper_isolation = 0;
+  /// The same surface (the same topology, options and ptex faces, its limit the same to rounding)
+  /// isolated to deeper_isolation, with its sparse deep patches rooted: built on the first call
+  /// (thread-safe) and kept, so that every deformer of the affector that wants it shares it. Null
+  /// when there is none (deeper_isolation 0, or an end cap that does not qualify deeper).
+  std::shared_ptr<const LimitSurface> deeper() const;
+  mutable std::once_flag deeper_once;
+  mutable std::shared_ptr<const LimitSurface> deeper_surface;
   /// Whether OpenSubdiv built bilinear end caps (every one then an exact patch: their local
   /// points, the corners' limit points, are read by nothing) rather than Gregory ones.
   bool bilinear_end_caps = false;

@@ -590,36 +590,65 @@ TEST(Deformer, PointsRefinedPerPoseFollowThePosedLimitSurface) {
   EXPECT_LT(off_posed_limit(*s, posed, *t, out), 1e-5 * diag_of(cage));
 }
 
-// A cage isolated deeper than 2 (a 32-segment UV sphere: valence-32 poles) evaluates its sparse
-// deep patches from the exact patch of their depth-2 ancestor (DeformerStats::rooted_patches):
-// skin vertices exactly at the poles and the triangles' centres, and a few each in deep patches
-// around them. They sit on the posed limit surface as LimitSurface::evaluate gives it from
-// OpenSubdiv's deep patches (1e-5 of the diagonal: float rounding), give back the rest pose, move
-// rigidly with the cage, and deform bit-identically on 1, 2 and 8 threads.
-TEST(Deformer, SparseDeepPatchesFromTheirRootsFollowThePosedLimitSurface) {
-  const Cage cage = test::uv_sphere(32, 6);
-  auto s = LimitSurface::create(cage.topology);
-  std::vector<double> cp(3 * static_cast<size_t>(s->control_point_count()));
-  s->compute_control_points(cage.positions.data(), cp.data());
+/// Skin vertices on the limit surface of a UV sphere cage: at the poles and the triangles'
+/// centres, a few each in the patches of depths 3 to 8 around them, one in every quad face.
+std::vector<float> pole_and_centre_skin(const Cage& cage, const LimitSurface& s,
+                                        const std::vector<double>& cp) {
   std::vector<float> skin;
   for (int f = 0; f < cage.topology.face_count(); ++f) {
-    const int first = s->first_ptex_of_face(f);
+    const int first = s.first_ptex_of_face(f);
     if (cage.topology.face_sizes[static_cast<size_t>(f)] != 3) {
-      append_limit_point(*s, cp, {first, 0.3, 0.6}, skin);
+      append_limit_point(s, cp, {first, 0.3, 0.6}, skin);
       continue;
     }
     // Sub-quad 0 of a pole triangle has the pole at (0, 0); every sub-quad has the triangle's
     // centre at (1, 1). Depths 3 to 8 around both.
     for (int k = 0; k < 3; ++k) {
-      append_limit_point(*s, cp, {first + k, 1.0, 1.0}, skin);
-      append_limit_point(*s, cp, {first + k, 1.0 - 0.3 / (8 << k), 1.0 - 0.7 / (8 << k)}, skin);
+      append_limit_point(s, cp, {first + k, 1.0, 1.0}, skin);
+      append_limit_point(s, cp, {first + k, 1.0 - 0.3 / (8 << k), 1.0 - 0.7 / (8 << k)}, skin);
     }
-    append_limit_point(*s, cp, {first, 0.0, 0.0}, skin);
+    append_limit_point(s, cp, {first, 0.0, 0.0}, skin);
     for (int d = 3; d <= 8; ++d)
-      append_limit_point(*s, cp, {first, 0.6 / (1 << d), 0.2 / (1 << d)}, skin);
+      append_limit_point(s, cp, {first, 0.6 / (1 << d), 0.2 / (1 << d)}, skin);
   }
+  return skin;
+}
+
+/// Appends `count` limit points in one depth-3 patch beside the pole of the cage's first pole
+/// triangle (sub-quad 0 has the pole at (0, 0); the depth-2 exact patch there is [0, 1/2]^2).
+void append_pole_cluster(const LimitSurface& s, const std::vector<double>& cp, int first_triangle,
+                         int count, std::vector<float>& skin) {
+  for (int k = 0; k < count; ++k)
+    append_limit_point(s, cp,
+                       {s.first_ptex_of_face(first_triangle), 0.27 + 0.2 * (k % 4) / 4,
+                        0.02 + 0.2 * (k / 4) / double((count + 3) / 4)},
+                       skin);
+}
+
+int first_triangle(const Cage& cage) {
+  for (int f = 0; f < cage.topology.face_count(); ++f)
+    if (cage.topology.face_sizes[static_cast<size_t>(f)] == 3) return f;
+  return -1;
+}
+
+// A skin dense beside a vertex of valence above 16 (a 32-segment UV sphere: valence-32 poles) is
+// deformed from the surface's deeper copy (depth 6, DeformerStats::surface_depth), which evaluates
+// its sparse deep patches from the exact patch of their depth-2 ancestor
+// (DeformerStats::rooted_patches): skin vertices exactly at the poles and the triangles' centres,
+// a few each in deep patches around them, and a cluster of 12 in one patch beside a pole (what
+// makes the skin dense there). They sit on the posed limit surface as LimitSurface::evaluate gives
+// it from the depth-2 surface (1e-5 of the diagonal: float rounding), give back the rest pose,
+// move rigidly with the cage, and deform bit-identically on 1, 2 and 8 threads.
+TEST(Deformer, SparseDeepPatchesFromTheirRootsFollowThePosedLimitSurface) {
+  const Cage cage = test::uv_sphere(32, 6);
+  auto s = LimitSurface::create(cage.topology);
+  std::vector<double> cp(3 * static_cast<size_t>(s->control_point_count()));
+  s->compute_control_points(cage.positions.data(), cp.data());
+  std::vector<float> skin = pole_and_centre_skin(cage, *s, cp);
+  append_pole_cluster(*s, cp, first_triangle(cage), 12, skin);
   auto t = bind_with_limit_frames(cage, skin);
   const Deformer d(t, test::surface_of(*t));
+  ASSERT_EQ(d.stats().surface_depth, 6) << "the deeper copy is not read: the test misses the path";
   ASSERT_GT(d.stats().rooted_patches, 100u) << "no patch rooted: the test misses the path";
   EXPECT_LT(test::max_distance(deform(d, cage.positions), skin), kRestTolerance * diag_of(cage));
   std::mt19937 rng(12);
@@ -632,6 +661,46 @@ TEST(Deformer, SparseDeepPatchesFromTheirRootsFollowThePosedLimitSurface) {
   test::apply_rigid(moved_cage, R, T);
   test::apply_rigid(moved_skin, R, T);
   EXPECT_LT(test::max_distance(deform(d, moved_cage), moved_skin), 1e-5 * diag_of(cage));
+}
+
+// The deeper copy is read only where it pays (Deformer, surface_for): the same skin without the
+// cluster, sparse beside the poles, is deformed from the depth-2 surface it was bound to, as are
+// clusters of 7 (below kRootedBelow, deformer_state.h) and 8 beside a valence-16 pole (no deeper
+// copy); a cluster of 8 beside a valence-32 one takes the deeper copy. Both surfaces deform the
+// vertices they share to the same positions (1e-6 of the diagonal: float rounding), on the posed
+// limit surface (1e-5).
+TEST(Deformer, ReadsTheDeeperSurfaceOnlyForSkinsDenseBesideHighValencePoles) {
+  auto depth_of = [](const Cage& cage, int cluster, std::vector<float>* out = nullptr,
+                     std::vector<float>* skin_out = nullptr,
+                     const std::vector<float>* pose = nullptr) {
+    auto s = LimitSurface::create(cage.topology);
+    std::vector<double> cp(3 * static_cast<size_t>(s->control_point_count()));
+    s->compute_control_points(cage.positions.data(), cp.data());
+    std::vector<float> skin = pole_and_centre_skin(cage, *s, cp);
+    append_pole_cluster(*s, cp, first_triangle(cage), cluster, skin);
+    auto t = bind_with_limit_frames(cage, skin);
+    const Deformer d(t, s);
+    EXPECT_LT(test::max_distance(deform(d, cage.positions), skin), kRestTolerance * diag_of(cage));
+    if (pose) {
+      *out = deform(d, *pose);
+      *skin_out = skin;
+      EXPECT_LT(off_posed_limit(*s, *pose, *t, *out), 1e-5 * diag_of(cage));
+    }
+    return d.stats().surface_depth;
+  };
+  const Cage poles32 = test::uv_sphere(32, 6), poles16 = test::uv_sphere(16, 6);
+  std::mt19937 rng(21);
+  const std::vector<float> posed = jittered(poles32.positions, rng, 0.1f);
+  std::vector<float> sparse_out, dense_out, sparse_skin, dense_skin;
+  EXPECT_EQ(depth_of(poles32, 0, &sparse_out, &sparse_skin, &posed), 2);
+  EXPECT_EQ(depth_of(poles32, 7), 2);
+  EXPECT_EQ(depth_of(poles32, 8, &dense_out, &dense_skin, &posed), 6);
+  EXPECT_EQ(depth_of(poles16, 8), 2);
+  ASSERT_EQ(dense_out.size(), sparse_out.size() + 3 * 8);
+  double worst = 0;
+  for (size_t i = 0; i < sparse_out.size(); ++i)
+    worst = std::max(worst, double(std::abs(dense_out[i] - sparse_out[i])));
+  EXPECT_LT(worst, 1e-6 * diag_of(poles32));
 }
 
 // A skin of several blocks (DeformerStats::skin_blocks: patches, groups and patch points per

@@ -90,7 +90,8 @@ TEST(LimitSurface, ShallowSmoothIsolationStaysClose) {
 // limit masks, an independent path): within 1e-12 of the diagonal, where depth-2 Gregory patches
 // miss them by up to 1e-3. Valences 2 (a vertex in two quads that share both its edges, as in
 // Suzanne), 3 (cube, triangle centres), 5 (pyramid apex, pentagon centre) and 16 (the UV sphere's
-// poles; 24 at depth 8), and on open boundaries: a vertex in 3 and in 5 faces, corners of one face.
+// poles; 24 at depth 2 and in the deeper copy at depth 6), and on open boundaries: a vertex in 3
+// and in 5 faces, corners of one face.
 Cage cube_with_valence_two_vertex() {
   // The cube's top face (4 5 6 7) split by a vertex x at its centre, joined to 4 and 6 only.
   Cage c = test::cube();
@@ -137,79 +138,92 @@ TEST(LimitSurface, ExactAtSmoothExtraordinaryVertices) {
   for (const Cage& cage :
        {cube_with_valence_two_vertex(), test::cube(), test::pentagon_pyramid(),
         test::uv_sphere(16, 6), boundary_fan(3), boundary_fan(5), test::uv_sphere(24, 6)}) {
-    const auto surface = LimitSurface::create(cage.topology);
-    const LimitSurfaceImpl& impl = surface_impl(*surface);
-    // Valences above 16 go to depth 6 (limit_surface.cpp, kDeepIsolation: their patches, exact,
-    // that small): the 24-segment sphere's exact patches are tested at depth 6.
+    const auto shallow = LimitSurface::create(cage.topology);
+    // Every valence goes to depth 2; above 16 the deeper copy deformers of dense skins read
+    // (LimitSurfaceImpl::deeper, depth 6, its patches exact that small) passes the same test.
     std::vector<int> valence(static_cast<size_t>(cage.topology.vertex_count), 0);
     for (const int v : cage.topology.face_vertices) ++valence[static_cast<size_t>(v)];
-    EXPECT_EQ(impl.smooth_isolation,
-              *std::max_element(valence.begin(), valence.end()) <= 16 ? 2 : 6);
-    EXPECT_FALSE(impl.exact_patches.empty());
-    std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
-    surface->compute_control_points(cage.positions.data(), cp.data());
-
-    using Point3 = std::array<double, 3>;
-    const test::ExactLimitPoints exact(cage, 6);
-    std::vector<Point3> limit(exact.all().size() / 3);
-    for (size_t i = 0; i < limit.size(); ++i)
-      limit[i] = {exact.all()[3 * i], exact.all()[3 * i + 1], exact.all()[3 * i + 2]};
-    std::sort(limit.begin(), limit.end(),
-              [](const Point3& a, const Point3& b) { return a[0] < b[0]; });
-    const double diag = bounding_box_diagonal(cage.positions.data(), cage.positions.size() / 3);
-    const double window = 1e-9 * diag;
-    auto nearest = [&](const double x[3]) {
-      auto it = std::lower_bound(limit.begin(), limit.end(), x[0] - window,
-                                 [](const Point3& a, double v) { return a[0] < v; });
-      double best = std::numeric_limits<double>::infinity();
-      for (; it != limit.end() && (*it)[0] <= x[0] + window; ++it)
-        best = std::min(best, std::hypot((*it)[0] - x[0], (*it)[1] - x[1], (*it)[2] - x[2]));
-      return best;
-    };
-    // OpenSubdiv's limit mask at a vertex of valence 2 is not the limit of its own subdivision
-    // (Sdc's Catmark scheme gives valence 2 a mask of its own): there the surface is held to
-    // continuity instead, its point the limit of the ones approaching it.
-    std::vector<int> faces_at(static_cast<size_t>(cage.topology.vertex_count), 0);
-    for (const int v : cage.topology.face_vertices) ++faces_at[static_cast<size_t>(v)];
-    // Lattice points of level 6 in a ptex face: a quad's spacing 2^-6, an n-gon sub-face's 2^-5.
-    double worst = 0, worst_valence_two = 0;
-    size_t offset = 0;
-    for (int f = 0; f < cage.topology.face_count(); ++f) {
-      const int n = cage.topology.face_sizes[static_cast<size_t>(f)];
-      for (int sub = 0; sub < (n == 4 ? 1 : n); ++sub) {
-        const int p = surface->first_ptex_of_face(f) + sub;
-        const int steps = n == 4 ? 64 : 32;
-        for (int corner = 0; corner < 4; ++corner) {
-          // The cage vertex at this corner of the ptex face, or -1 (an n-gon's midpoints, centre).
-          const int vertex = n == 4        ? cage.topology.face_vertices[offset + size_t(corner)]
-                             : corner == 0 ? cage.topology.face_vertices[offset + size_t(sub)]
-                                           : -1;
-          const bool valence_two = vertex >= 0 && faces_at[static_cast<size_t>(vertex)] == 2;
-          for (int j = 0; j <= steps / 16; ++j)
-            for (int i = 0; i <= steps / 16; ++i) {
-              auto at = [&](double a, double b) {
-                SurfaceSample s;
-                surface->evaluate(
-                    cp.data(), {p, corner == 1 || corner == 2 ? 1 - a : a, corner >= 2 ? 1 - b : b},
-                    s);
-                return s;
-              };
-              const SurfaceSample s = at(double(i) / steps, double(j) / steps);
-              if (i == 0 && j == 0 && valence_two) {
-                const SurfaceSample near = at(1e-12, 1e-12);
-                worst_valence_two = std::max(
-                    worst_valence_two,
-                    std::hypot(s.P[0] - near.P[0], s.P[1] - near.P[1], s.P[2] - near.P[2]) / diag);
-                continue;
-              }
-              worst = std::max(worst, nearest(s.P) / diag);
-            }
-        }
-      }
-      offset += static_cast<size_t>(n);
+    const bool high = *std::max_element(valence.begin(), valence.end()) > 16;
+    EXPECT_EQ(surface_impl(*shallow).smooth_isolation, 2);
+    EXPECT_EQ(surface_impl(*shallow).deeper_isolation, high ? 6 : 0);
+    std::vector<std::shared_ptr<const LimitSurface>> surfaces{shallow};
+    if (high) {
+      ASSERT_TRUE(surface_impl(*shallow).deeper());
+      EXPECT_EQ(surface_impl(*shallow).deeper(), surface_impl(*shallow).deeper());  // kept
+      EXPECT_EQ(surface_impl(*surface_impl(*shallow).deeper()).smooth_isolation, 6);
+      surfaces.push_back(surface_impl(*shallow).deeper());
     }
-    EXPECT_LT(worst, 1e-12) << cage.topology.face_count() << " faces";
-    EXPECT_LT(worst_valence_two, 1e-10) << cage.topology.face_count() << " faces";
+    for (const auto& surface : surfaces) {
+      const LimitSurfaceImpl& impl = surface_impl(*surface);
+      EXPECT_FALSE(impl.exact_patches.empty());
+      std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
+      surface->compute_control_points(cage.positions.data(), cp.data());
+
+      using Point3 = std::array<double, 3>;
+      const test::ExactLimitPoints exact(cage, 6);
+      std::vector<Point3> limit(exact.all().size() / 3);
+      for (size_t i = 0; i < limit.size(); ++i)
+        limit[i] = {exact.all()[3 * i], exact.all()[3 * i + 1], exact.all()[3 * i + 2]};
+      std::sort(limit.begin(), limit.end(),
+                [](const Point3& a, const Point3& b) { return a[0] < b[0]; });
+      const double diag = bounding_box_diagonal(cage.positions.data(), cage.positions.size() / 3);
+      const double window = 1e-9 * diag;
+      auto nearest = [&](const double x[3]) {
+        auto it = std::lower_bound(limit.begin(), limit.end(), x[0] - window,
+                                   [](const Point3& a, double v) { return a[0] < v; });
+        double best = std::numeric_limits<double>::infinity();
+        for (; it != limit.end() && (*it)[0] <= x[0] + window; ++it)
+          best = std::min(best, std::hypot((*it)[0] - x[0], (*it)[1] - x[1], (*it)[2] - x[2]));
+        return best;
+      };
+      // OpenSubdiv's limit mask at a vertex of valence 2 is not the limit of its own subdivision
+      // (Sdc's Catmark scheme gives valence 2 a mask of its own): there the surface is held to
+      // continuity instead, its point the limit of the ones approaching it.
+      std::vector<int> faces_at(static_cast<size_t>(cage.topology.vertex_count), 0);
+      for (const int v : cage.topology.face_vertices) ++faces_at[static_cast<size_t>(v)];
+      // Lattice points of level 6 in a ptex face: a quad's spacing 2^-6, an n-gon sub-face's 2^-5.
+      double worst = 0, worst_valence_two = 0;
+      size_t offset = 0;
+      for (int f = 0; f < cage.topology.face_count(); ++f) {
+        const int n = cage.topology.face_sizes[static_cast<size_t>(f)];
+        for (int sub = 0; sub < (n == 4 ? 1 : n); ++sub) {
+          const int p = surface->first_ptex_of_face(f) + sub;
+          const int steps = n == 4 ? 64 : 32;
+          for (int corner = 0; corner < 4; ++corner) {
+            // The cage vertex at this corner of the ptex face, or -1 (an n-gon's midpoints,
+            // centre).
+            const int vertex = n == 4        ? cage.topology.face_vertices[offset + size_t(corner)]
+                               : corner == 0 ? cage.topology.face_vertices[offset + size_t(sub)]
+                                             : -1;
+            const bool valence_two = vertex >= 0 && faces_at[static_cast<size_t>(vertex)] == 2;
+            for (int j = 0; j <= steps / 16; ++j)
+              for (int i = 0; i <= steps / 16; ++i) {
+                auto at = [&](double a, double b) {
+                  SurfaceSample s;
+                  surface->evaluate(
+                      cp.data(),
+                      {p, corner == 1 || corner == 2 ? 1 - a : a, corner >= 2 ? 1 - b : b}, s);
+                  return s;
+                };
+                const SurfaceSample s = at(double(i) / steps, double(j) / steps);
+                if (i == 0 && j == 0 && valence_two) {
+                  const SurfaceSample near = at(1e-12, 1e-12);
+                  worst_valence_two = std::max(
+                      worst_valence_two,
+                      std::hypot(s.P[0] - near.P[0], s.P[1] - near.P[1], s.P[2] - near.P[2]) /
+                          diag);
+                  continue;
+                }
+                worst = std::max(worst, nearest(s.P) / diag);
+              }
+          }
+        }
+        offset += static_cast<size_t>(n);
+      }
+      EXPECT_LT(worst, 1e-12) << cage.topology.face_count() << " faces, depth "
+                              << impl.smooth_isolation;
+      EXPECT_LT(worst_valence_two, 1e-10) << cage.topology.face_count() << " faces";
+    }
   }
 }
 
@@ -636,17 +650,29 @@ TEST(LimitSurface, BilinearEndCapsOnlyWhereEveryEndCapIsExact) {
     EXPECT_EQ(e.exact, e.count) << name;
     EXPECT_EQ(e.bilinear, e.count) << name;
   }
-  // Valence 64 goes to depth 6 (per-frame cost beside the poles), or the smooth level when
-  // shallower; valence 8 goes shallow.
+  // Every valence goes to depth 2. Valence 64 has a deeper copy at depth 6 (per-frame cost
+  // beside the poles, for skins dense there), or the smooth level when shallower, with every end
+  // cap exact too; valence 16 has none.
   const auto poles64 = LimitSurface::create(test::uv_sphere(64, 32).topology);
   const auto poles16 = LimitSurface::create(test::uv_sphere(16, 8).topology);
-  EXPECT_EQ(surface_impl(*poles64).smooth_isolation, 6);
+  EXPECT_EQ(surface_impl(*poles64).smooth_isolation, 2);
+  ASSERT_TRUE(surface_impl(*poles64).deeper());
+  {
+    const LimitSurfaceImpl& deep = surface_impl(*surface_impl(*poles64).deeper());
+    const EndCaps e = end_caps(deep);
+    EXPECT_EQ(deep.smooth_isolation, 6);
+    EXPECT_TRUE(deep.bilinear_end_caps);
+    EXPECT_EQ(e.exact, e.count);
+    EXPECT_EQ(deep.ptex_to_face.size(), surface_impl(*poles64).ptex_to_face.size());
+    EXPECT_TRUE(deep.options == poles64->options());
+  }
   LimitSurfaceOptions shallower;
   shallower.smooth_level = 4;
-  EXPECT_EQ(surface_impl(*LimitSurface::create(test::uv_sphere(64, 32).topology, shallower))
-                .smooth_isolation,
-            4);
+  const auto poles64_at4 = LimitSurface::create(test::uv_sphere(64, 32).topology, shallower);
+  EXPECT_EQ(surface_impl(*poles64_at4).smooth_isolation, 2);
+  EXPECT_EQ(surface_impl(*surface_impl(*poles64_at4).deeper()).smooth_isolation, 4);
   EXPECT_EQ(surface_impl(*poles16).smooth_isolation, 2);
+  EXPECT_FALSE(surface_impl(*poles16).deeper());
   // The bow tie's apex is non-manifold: OpenSubdiv isolates it to depth 8 as a sharp feature and
   // no exact patch covers it, so the bilinear attempt is dropped for Gregory end caps at depth 2.
   {

@@ -73,6 +73,9 @@ struct DeformerStats {
   size_t patches = 0;           ///< surface patches holding bound vertices
   size_t rooted_patches = 0;    ///< of those, sparse deep patches evaluated from the exact patch
                                 ///< of their depth-2 ancestor (cages isolated deeper than 2)
+  int surface_depth = 0;        ///< how deep the surface it reads isolates smooth extraordinary
+                                ///< vertices: the given surface's, or its deeper copy's (6) when
+                                ///< the skin is dense beside one of valence above 16
   size_t pose_points = 0;       ///< patch control points computed per pose
   size_t pose_weights = 0;      ///< stencil and mask weights those points read per pose
   size_t refined_points = 0;    ///< of the pose points, those refined level by level through
@@ -90,7 +93,10 @@ class Deformer {
   /// Builds the runtime cache (rest frames, the patches and stencils the skin reads) of a table
   /// over its limit surface, which the caller creates (LimitSurface::create with the table's
   /// rest_cage().topology and surface_options()) or already has (the one the table was bound
-  /// to: nothing is built again). Throws ptf::Error.
+  /// to: nothing is built again). A skin dense beside a smooth extraordinary vertex of valence
+  /// above 16 is read from a deeper copy of the surface (isolated to depth 6, built on the first
+  /// such deformer and kept by the surface for the next: DeformerStats::surface_depth), the same
+  /// limit to rounding. Throws ptf::Error.
   ///   table    the binding, shared (the deformer keeps it); not null (else ErrorCode::EmptyMesh)
   ///   surface  the table's limit surface, shared; not null (EmptyMesh); one of another topology
   ///            or other options is refused (ErrorCode::TopologyMismatch)
