@@ -139,11 +139,22 @@ using LocalPointsFn = void (*)(const double* cp, const int32_t* points16, size_t
 /// they check it against rules::derivatives_define_plane at the thresholds.
 using PlaneFn = uint32_t (*)(const float Du[3][kLanes], const float Dv[3][kLanes]);
 
+/// acc[row[e] * 3 kLanes + m] += w[m] * weight[e] for m < 3 kLanes and e < n, in order: the
+/// weights of a stencil group's lanes over one patch point (w: P, Du, Dv per lane) carried to the
+/// support rows of the point's stencil entries (DeformerState::build_stencil_weights). Rows may
+/// repeat. The same sums in every build but for fused multiply-adds in the vector builds (within
+/// a rounding of the double, far below the float the weights are stored in); 3 kLanes doubles per
+/// entry are most of a Deformer build near high-valence vertices (the UV sphere at 40k: 1.2M
+/// entries), which the baseline build does two at a time.
+using StencilRowsFn = void (*)(const double* w, const double* weight, const int32_t* row, int n,
+                               double* acc);
+
 struct Kernel {
   DeformFn deform;
   FramesFn frames;
   PlaneFn planes;
   LocalPointsFn local_points;
+  StencilRowsFn stencil_rows;
   const char* isa;
 };
 

@@ -1091,8 +1091,20 @@ void local_points(const double* cp, const int32_t* points16, size_t s0, size_t s
   }
 }
 
+void stencil_rows(const double* w, const double* weight, const int32_t* row, int n, double* acc) {
+  constexpr size_t kRow = 3 * static_cast<size_t>(kLanes);
+  // A local copy: the compiler then knows the row cannot alias the accumulator (and vectorises).
+  double wl[kRow];
+  std::memcpy(wl, w, sizeof wl);
+  for (int e = 0; e < n; ++e) {
+    double* a = acc + static_cast<size_t>(row[e]) * kRow;
+    const double we = weight[e];
+    for (size_t m = 0; m < kRow; ++m) a[m] += wl[m] * we;
+  }
+}
+
 }  // namespace
 
-const Kernel kernel = {&deform, &frames, &planes, &local_points, PTF_KERNEL_ISA};
+const Kernel kernel = {&deform, &frames, &planes, &local_points, &stencil_rows, PTF_KERNEL_ISA};
 
 }  // namespace ptf::kernel::PTF_KERNEL_NS

@@ -261,10 +261,11 @@ void DeformerState::build_stencil_weights() {
   // applied once for all lanes: kLanes * 3 weights per stencil entry in one vectorisable loop,
   // where applying it lane by lane repeated the lookups up to kLanes times.
   struct Scratch {
-    SupportScratch cage;      ///< the group's support (cage vertices)
-    SupportScratch points;    ///< the group's patch points (compact numbering)
-    std::vector<double> acc;  ///< support index * kRow + component * kLanes + lane
-    std::vector<double> W;    ///< point index * kRow + component * kLanes + lane
+    SupportScratch cage;        ///< the group's support (cage vertices)
+    SupportScratch points;      ///< the group's patch points (compact numbering)
+    std::vector<double> acc;    ///< support index * kRow + component * kLanes + lane
+    std::vector<double> W;      ///< point index * kRow + component * kLanes + lane
+    std::vector<int32_t> rows;  ///< a point's stencil entries' support indices
     std::vector<int> order;
   };
   constexpr size_t kRow = 3 * static_cast<size_t>(kernel::kLanes);  // P, Du, Dv per lane
@@ -302,18 +303,15 @@ void DeformerState::build_stencil_weights() {
         for (int e = 0; e < cs.size; ++e) sc.cage.index(cs.vertex[e]);
         continue;
       }
-      // The point's row in a local copy: the compiler then knows it does not alias the
-      // accumulator and vectorises the loop below (Clang, which builds the core inside Blender,
-      // left it scalar: 40 % of a Deformer build on the UV sphere at 40k, 16.4 against 11 ms).
-      double wq[kRow];
-      std::copy(&sc.W[q * kRow], &sc.W[q * kRow] + kRow, wq);
-      for (int e = 0; e < cs.size; ++e) {
-        const size_t j = static_cast<size_t>(sc.cage.index(cs.vertex[e]));
-        if (sc.acc.size() < (j + 1) * kRow) sc.acc.resize((j + 1) * kRow, 0.0);
-        double* a = &sc.acc[j * kRow];
-        const double we = cs.weight[e];
-        for (size_t m = 0; m < kRow; ++m) a[m] += wq[m] * we;
-      }
+      // The entries' support rows first, then the kernel's vector build carries the point's
+      // row to them (kernel::StencilRowsFn: 1.7 ms of a 10.9 ms Deformer build on the UV sphere
+      // at 40k in doubles two at a time).
+      sc.rows.resize(static_cast<size_t>(cs.size));
+      for (int e = 0; e < cs.size; ++e)
+        sc.rows[static_cast<size_t>(e)] = sc.cage.index(cs.vertex[e]);
+      if (sc.acc.size() < sc.cage.vertices.size() * kRow)
+        sc.acc.resize(sc.cage.vertices.size() * kRow, 0.0);
+      kern->stencil_rows(&sc.W[q * kRow], cs.weight, sc.rows.data(), cs.size, sc.acc.data());
     }
   };
   const size_t ngroups = stencil_groups.size();

@@ -1,10 +1,13 @@
 // The vectorised deform kernel (core/src/deform_kernel.*) against an independent double-precision
 // computation of the memo's formula from the library's frame functions, the baseline kernel
 // against the x86-64-v3 one, and uniform weights against filled arrays.
+#include "deform_kernel.h"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <cstdlib>
+#include <limits>
 #include <memory>
 #include <random>
 #include <sstream>
@@ -361,6 +364,45 @@ TEST(DeformKernel, BaselineAndNativeKernelsAgree) {
     baseline->deform(in, c);
     EXPECT_LT(test::max_distance(a, c), 1e-6 * diag_of(cage)) << native.kernel_isa();
     EXPECT_LT(test::max_distance(b, c), 1e-6 * diag_of(cage)) << v3->kernel_isa();
+  }
+}
+
+// The stencil groups' accumulation (kernel::StencilRowsFn) in every build the CPU runs against
+// the sums in long double: 8 rows over 200 entries that repeat rows, within (terms + 1) ulps of the
+// sum of the terms' magnitudes (the bound of a sum in order; the vector builds fuse multiply-adds,
+// the baseline one does not); rows no entry names stay untouched.
+TEST(DeformKernel, StencilRowsMatchLongDoubleSums) {
+  constexpr size_t kRow = 3 * kernel::kLanes;
+  std::mt19937 rng(4);
+  std::uniform_real_distribution<double> weight(-1.0, 1.0);
+  std::uniform_int_distribution<int32_t> pick(0, 7);
+  std::vector<double> w(kRow), we(200), start(10 * kRow);
+  std::vector<int32_t> row(we.size());
+  for (double& x : w) x = weight(rng);
+  for (double& x : we) x = weight(rng);
+  for (double& x : start) x = weight(rng);
+  for (int32_t& r : row) r = pick(rng);
+  std::vector<long double> exact(start.begin(), start.end()), magnitude(start.size());
+  std::vector<int> terms(start.size(), 1);
+  for (size_t i = 0; i < start.size(); ++i) magnitude[i] = std::abs(start[i]);
+  for (size_t e = 0; e < we.size(); ++e)
+    for (size_t m = 0; m < kRow; ++m) {
+      const size_t i = static_cast<size_t>(row[e]) * kRow + m;
+      exact[i] += static_cast<long double>(w[m]) * we[e];
+      magnitude[i] += std::abs(static_cast<long double>(w[m]) * we[e]);
+      ++terms[i];
+    }
+  for (const char* isa : {"baseline", "x86-64-v3", "native"}) {
+    const ScopedEnv force("PTF_KERNEL", isa);
+    const kernel::Kernel& k = kernel::kernel_for_this_cpu();
+    std::vector<double> acc = start;
+    k.stencil_rows(w.data(), we.data(), row.data(), static_cast<int>(we.size()), acc.data());
+    for (size_t i = 0; i < acc.size(); ++i) {
+      EXPECT_LE(std::abs(static_cast<long double>(acc[i]) - exact[i]),
+                (terms[i] + 1) * std::numeric_limits<double>::epsilon() * magnitude[i])
+          << k.isa << " element " << i;
+      if (i >= 8 * kRow) EXPECT_EQ(acc[i], start[i]) << k.isa;
+    }
   }
 }
 
