@@ -14,6 +14,13 @@ using detail::dot3;
 /// How near a ptex corner (in both parameters) an iterate tries the corner (newton_in_face).
 constexpr double kCornerSnap = 1e-3;
 
+/// The largest Newton step (|du| + |dv|) newton_in_face takes without evaluating where it lands:
+/// Newton's error squares, so the point it reaches lies within about 1e-10 of a face of the
+/// minimum, far below the float (u, v) stored (6e-8), and P and f there follow from the sample
+/// it is computed from. On the UV sphere's 40k skin a third of the runs ended with such a step:
+/// 12 % of the bind's surface evaluations.
+constexpr double kUnevaluatedStep = 1e-5;
+
 /// Box-constrained Newton on one ptex face.
 LocalMin newton_in_face(const LimitSurface& surface, const double* cp, const double x[3],
                         SurfaceLocation at, int max_iterations) {
@@ -36,7 +43,8 @@ LocalMin newton_in_face(const LimitSurface& surface, const double* cp, const dou
     gv = dot3(s.Dv, d);
     double a = dot3(s.Du, s.Du), b = dot3(s.Du, s.Dv), c = dot3(s.Dv, s.Dv);
     const double ha = a + dot3(s.Duu, d), hb = b + dot3(s.Duv, d), hc = c + dot3(s.Dvv, d);
-    if (ha > 0 && ha * hc - hb * hb > 1e-12 * (a * c + 1e-300)) {
+    const bool newton = ha > 0 && ha * hc - hb * hb > 1e-12 * (a * c + 1e-300);
+    if (newton) {
       a = ha;
       b = hb;
       c = hc;
@@ -64,6 +72,19 @@ LocalMin newton_in_face(const LimitSurface& surface, const double* cp, const dou
     // A step below the stored float precision is not taken: quadratic convergence makes the
     // point it would reach indistinguishable, and it would cost an evaluation.
     if (std::abs(su) + std::abs(sv) < 1e-7) break;
+    // A small full Newton step inside the face: taken unevaluated (kUnevaluatedStep), its point
+    // and f from the quadratic model. Inside by a margin, so that no bound is reached and the
+    // minimum stays interior (no exit edge).
+    if (newton && !fix_u && !fix_v && std::abs(su) + std::abs(sv) < kUnevaluatedStep) {
+      const double nu = at.u + su, nv = at.v + sv;
+      if (nu > 1e-6 && nu < 1 - 1e-6 && nv > 1e-6 && nv < 1 - 1e-6) {
+        f += gu * su + gv * sv + 0.5 * (a * su * su + 2 * b * su * sv + c * sv * sv);
+        for (int k = 0; k < 3; ++k) s.P[k] += s.Du[k] * su + s.Dv[k] * sv;
+        at.u = nu;
+        at.v = nv;
+        break;
+      }
+    }
     double t = 1.0;
     bool improved = false;
     SurfaceSample s2;
