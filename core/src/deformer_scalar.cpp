@@ -74,17 +74,14 @@ inline bool limit_rotation_by(const DeformerState& m, const VertexSite& site, co
   return rules::rotation_from_derivatives(Du2, Dv2, R, min_sin2);
 }
 
-/// Whether a frame from derivative weights wDu, wDv (#count, up to a common factor) over points x
-/// (#count by 3, relative to point 0) is well conditioned: rounding the points by a relative
-/// epsilon turns it by at most about kRestMaxConditioning epsilon. With gu = sum |wDu_k| |x_k| the
-/// size Du has before its terms cancel (likewise gv), that bound is
-/// (gu / |Du| + gv / |Dv|) / sin(Du, Dv). Relative sizes and an angle only: a rotation, a
-/// translation or a scaling of the cage leaves the verdict unchanged, where absolute thresholds on
-/// |Du| would pass a derivative that is nothing but rounding (a fold of faces back to back).
+/// The derivatives from weights wDu, wDv (#count, up to a common factor) over points x (#count by
+/// 3, relative to point 0) into du, dv, and the sizes gu = sum |wDu_k| |x_k| and gv (likewise)
+/// they have before their terms cancel.
 ///   lengths  |x_k| for each k, or null (computed here)
-inline bool well_conditioned(const double* wDu, const double* wDv, const double* x, int count,
-                             const double* lengths = nullptr) {
-  double du[3] = {0, 0, 0}, dv[3] = {0, 0, 0}, gu = 0, gv = 0;
+inline void derivative_sums(const double* wDu, const double* wDv, const double* x, int count,
+                            const double* lengths, double du[3], double dv[3], double& gu,
+                            double& gv) {
+  du[0] = du[1] = du[2] = dv[0] = dv[1] = dv[2] = gu = gv = 0;
   for (int k = 1; k < count; ++k) {
     const double* d = x + 3 * static_cast<size_t>(k);
     const double len = lengths ? lengths[k] : std::sqrt(detail::dot3(d, d));
@@ -92,6 +89,15 @@ inline bool well_conditioned(const double* wDu, const double* wDv, const double*
     gu += std::abs(wDu[k]) * len;
     gv += std::abs(wDv[k]) * len;
   }
+}
+
+/// Whether a frame from derivatives du, dv of sizes gu, gv before cancelling (derivative_sums) is
+/// well conditioned: rounding the points by a relative epsilon turns it by at most about
+/// kRestMaxConditioning epsilon. That bound is (gu / |du| + gv / |dv|) / sin(du, dv). Relative
+/// sizes and an angle only: a rotation, a translation or a scaling of the cage leaves the verdict
+/// unchanged, where absolute thresholds on |Du| would pass a derivative that is nothing but
+/// rounding (a fold of faces back to back).
+inline bool well_conditioned(const double du[3], const double dv[3], double gu, double gv) {
   double N[3];
   detail::cross3(du, dv, N);
   const double lu = std::sqrt(detail::dot3(du, du)), lv = std::sqrt(detail::dot3(dv, dv));
@@ -100,28 +106,19 @@ inline bool well_conditioned(const double* wDu, const double* wDv, const double*
 }
 
 /// The rest verdicts on the limit frame of `site` by rule `rule`: whether it defines a plane with
-/// the rest margin (kRestMinSin2, on the derivatives a pose computes: the float tensor product of
-/// a regular patch for kDirect, the exact basis otherwise) and whether it is well conditioned (on a
-/// regular patch from its B-spline bases over the pose's local points, relative to point 0; else
-/// from the exact basis). The exact basis is evaluated at most once for both.
+/// the rest margin (kRestMinSin2) and whether it is well conditioned, on a regular patch from its
+/// B-spline bases in double over the pose's local points (relative to point 0), else from the
+/// exact basis (evaluated once for both). A pose computes a regular patch's derivatives as a float
+/// tensor product, which differs from these by a rounding: far inside the hundredfold margin of
+/// kRestMinSin2 over the pose's kMinSin2.
 inline void rest_rule_verdict(const DeformerState& m, const VertexSite& site, int rule,
                               const CageState& rest, bool& plane, bool& conditioned) {
   const VertexSite at = rule == kDirect ? site : rule_site(m, site, rule);
   const int slot = m.regular_slot[at.patch];
-  float P[3], Du[3], Dv[3], R[3][3];
-  DeformerState::ExactBasis b;
-  if (rule == kDirect && slot >= 0) {
-    m.eval_limit(at, rest, P, Du, Dv);
-  } else {
-    m.exact_basis(at, rest, b);
-    b.evaluate(P, Du, Dv);
-  }
-  plane = rules::rotation_from_derivatives(Du, Dv, R, kRestMinSin2);
-  conditioned = false;
-  if (!plane) return;
   double wDu[kMaxExactPoints], wDv[kMaxExactPoints], x[kMaxExactPoints * 3];
   int count = 16;
   const double* lengths = nullptr;
+  double scale = 1;  // ptex parameter per patch parameter of wDu, wDv
   if (slot >= 0) {
     if (!rest.local_lengths.empty()) lengths = &rest.local_lengths[16 * static_cast<size_t>(slot)];
     const PatchInfo& pi = m.patches[at.patch];
@@ -136,14 +133,24 @@ inline void rest_rule_verdict(const DeformerState& m, const VertexSite& site, in
       wDv[k] = bs[k % 4] * dt[k / 4];
       for (int c = 0; c < 3; ++c) x[3 * k + c] = local[4 * k + c];
     }
+    scale = double(pi.scale);
   } else {
+    DeformerState::ExactBasis b;
+    m.exact_basis(at, rest, b);
     count = b.count;
     for (int k = 0; k < count; ++k) {
       wDu[k] = b.wDu[k], wDv[k] = b.wDv[k];
       for (int c = 0; c < 3; ++c) x[3 * k + c] = b.x[3 * k + c] - b.x[c];
     }
   }
-  conditioned = well_conditioned(wDu, wDv, x, count, lengths);
+  double du[3], dv[3], gu, gv;
+  derivative_sums(wDu, wDv, x, count, lengths, du, dv, gu, gv);
+  double Du[3], Dv[3], N[3];
+  for (int c = 0; c < 3; ++c) Du[c] = scale * du[c], Dv[c] = scale * dv[c];
+  detail::cross3(Du, Dv, N);
+  plane = rules::derivatives_define_plane(detail::dot3(Du, Du), detail::dot3(Dv, Dv),
+                                          detail::dot3(N, N), double(kRestMinSin2));
+  conditioned = plane && well_conditioned(du, dv, gu, gv);
 }
 
 }  // namespace
