@@ -110,9 +110,19 @@ const Far::StencilTableReal<double>* checked_local_points(const Far::PatchTable&
 
 const ControlStencils& LimitSurfaceImpl::all_stencils() const {
   std::call_once(all_once, [&] {
-    std::vector<int> every(static_cast<size_t>(refined_vertices + local_points));
+    // With bilinear end caps nothing reads the local points (every end cap is exact, evaluated
+    // from its ring): their stencils stay empty. They are the caps' corner limit points, each over
+    // the 2N + 1 points around a corner of valence N, which near a valence-64 pole reach ~130
+    // cage vertices apiece: on the UV sphere isolated to depth 2, most of the table's build.
+    const int factorized = bilinear_end_caps ? refined_vertices : refined_vertices + local_points;
+    std::vector<int> every(static_cast<size_t>(factorized));
     for (size_t i = 0; i < every.size(); ++i) every[i] = static_cast<int>(i);
     every_point = factorize(every);
+    for (int p = factorized; p < refined_vertices + local_points; ++p) {
+      every_point.block.push_back(0);
+      every_point.offset.push_back(0);
+      every_point.size.push_back(0);
+    }
     all_ready.store(true, std::memory_order_release);
   });
   return every_point;

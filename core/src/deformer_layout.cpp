@@ -863,8 +863,10 @@ ControlStencils DeformerState::number_points() {
   // build takes 9 ms with its own points against 20 ms for the full table, at 40k (37 %) 19
   // against 25 ms. The first bind of an affector is what a rigger waits for.
   const LimitSurfaceImpl& S = surface_impl(*surface);
-  if (S.has_all_stencils() || 4 * points.size() >= 3 * (static_cast<size_t>(S.refined_vertices) +
-                                                        static_cast<size_t>(S.local_points)))
+  // (Local points count only where the full table factorizes them: LimitSurfaceImpl::all_stencils.)
+  const size_t table_points = static_cast<size_t>(S.refined_vertices) +
+                              (S.bilinear_end_caps ? 0 : static_cast<size_t>(S.local_points));
+  if (S.has_all_stencils() || 4 * points.size() >= 3 * table_points)
     shared_stencils = &S.all_stencils();
   if (shared_stencils) return {};
   ControlStencils closure = S.factorize_closure(points);

@@ -98,7 +98,8 @@ struct LimitSurfaceImpl final : LimitSurface {
   /// Entries of p's mask (0 for a cage vertex).
   int mask_size(int p) const;
   /// The stencils of every control point (indexed as in the patch table), factorized on first use
-  /// and then kept: what deformers of dense skins share.
+  /// and then kept: what deformers of dense skins share. With bilinear end caps the local points'
+  /// stencils are empty (nothing reads them).
   const ControlStencils& all_stencils() const;
   /// Whether all_stencils() has been built (by a deformer of a dense skin): later deformers of
   /// the affector share it for free.

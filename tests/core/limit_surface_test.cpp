@@ -607,6 +607,45 @@ TEST(LimitSurface, ControlPointsMatchOpenSubdivStencilTables) {
   }
 }
 
+// The full stencil table deformers of dense skins share (LimitSurfaceImpl::all_stencils) gives
+// every control point the patches may read as compute_control_points does (1e-12 of the
+// diagonal): refined vertices and, with Gregory end caps, the local points; with bilinear end caps
+// (every one exact, its local points read by nothing) those are left empty.
+TEST(LimitSurface, FullStencilTableReproducesTheControlPoints) {
+  for (const Cage& cage :
+       {test::uv_sphere(32, 8), test::creased_cube(), creased_triangle_torus()}) {
+    auto surface = LimitSurface::create(cage.topology);
+    const LimitSurfaceImpl& impl = surface_impl(*surface);
+    std::vector<double> cp(3 * static_cast<size_t>(surface->control_point_count()));
+    surface->compute_control_points(cage.positions.data(), cp.data());
+    const ControlStencils& all = impl.all_stencils();
+    ASSERT_TRUE(impl.has_all_stencils());
+    ASSERT_EQ(all.count(), impl.refined_vertices + impl.local_points);
+    const double tol =
+        1e-12 * bounding_box_diagonal(cage.positions.data(), cage.positions.size() / 3);
+    double worst = 0;
+    for (int p = 0; p < all.count(); ++p) {
+      const ControlStencils::Stencil st = all[p];
+      if (p >= impl.refined_vertices && impl.bilinear_end_caps) {
+        EXPECT_EQ(st.size, 0) << "local point " << p;
+        continue;
+      }
+      ASSERT_GT(st.size, 0) << p;
+      for (int c = 0; c < 3; ++c) {
+        double x = 0;
+        for (int e = 0; e < st.size; ++e)
+          x += st.weight[e] *
+               double(
+                   cage.positions[3 * static_cast<size_t>(st.vertex[e]) + static_cast<size_t>(c)]);
+        worst =
+            std::max(worst, std::abs(x - cp[3 * static_cast<size_t>(p) + static_cast<size_t>(c)]));
+      }
+    }
+    EXPECT_LT(worst, tol) << cage.topology.face_count() << " faces";
+    EXPECT_EQ(impl.bilinear_end_caps, cage.topology.edge_sharpness.empty());
+  }
+}
+
 /// The end caps OpenSubdiv built for a surface: how many, and how many of them are evaluated
 /// exactly (exact_patch.h) rather than by OpenSubdiv's own patch.
 struct EndCaps {
