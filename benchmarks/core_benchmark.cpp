@@ -282,6 +282,7 @@ void BM_DeformPlacement(benchmark::State& state, const ptf::Cage* cage, bool nea
   const ptf::DeformerStats st = d.stats();
   state.counters["stencil_share"] = double(st.stencil_vertices) / double(st.bound_vertices);
   state.counters["runtime_bytes_per_vertex"] = double(st.runtime_bytes) / double(st.bound_vertices);
+  state.counters["surface_depth"] = st.surface_depth;  // 6: the surface's deeper copy
 }
 
 /// A benchmark cage and how its skins are made.
