@@ -37,6 +37,10 @@ struct Deformer::Impl : DeformerState {
   /// The table's default weights when every vertex has the same (a frame type bound for the whole
   /// skin, the modifier's usual case): deforms then splat them instead of gathering #N of each.
   std::optional<float> uniform_t, uniform_r;
+  /// The surface the deformer was given, kept alive when it reads its deeper copy: a host's
+  /// LimitSurfaceCache then hands the next deformer of the affector the same surface, whose
+  /// deeper copy it shares, instead of building both again.
+  std::shared_ptr<const LimitSurface> given_surface;
 };
 
 namespace {
@@ -231,7 +235,8 @@ Deformer::Deformer(std::shared_ptr<const BindTable> table,
     throw Error(ErrorCode::TopologyMismatch,
                 "the limit surface was built with other options than the binding");
   check_same_topology(t.rest_cage().topology, surface->topology());
-  m.surface = surface_for(std::move(surface), t);
+  m.surface = surface_for(surface, t);
+  if (m.surface != surface) m.given_surface = std::move(surface);
   m.build(t);
   m.uniform_t = common_value(t.translation_weights());
   m.uniform_r = common_value(t.rotation_weights());

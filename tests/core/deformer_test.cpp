@@ -668,7 +668,8 @@ TEST(Deformer, SparseDeepPatchesFromTheirRootsFollowThePosedLimitSurface) {
 // clusters of 7 (below kRootedBelow, deformer_state.h) and 8 beside a valence-16 pole (no deeper
 // copy); a cluster of 8 beside a valence-32 one takes the deeper copy. Both surfaces deform the
 // vertices they share to the same positions (1e-6 of the diagonal: float rounding), on the posed
-// limit surface (1e-5).
+// limit surface (1e-5). A deformer on the deeper copy keeps the surface it was given alive (a
+// host's LimitSurfaceCache still holds it, and with it the deeper copy, for the next deformer).
 TEST(Deformer, ReadsTheDeeperSurfaceOnlyForSkinsDenseBesideHighValencePoles) {
   auto depth_of = [](const Cage& cage, int cluster, std::vector<float>* out = nullptr,
                      std::vector<float>* skin_out = nullptr,
@@ -697,6 +698,20 @@ TEST(Deformer, ReadsTheDeeperSurfaceOnlyForSkinsDenseBesideHighValencePoles) {
   EXPECT_EQ(depth_of(poles32, 8, &dense_out, &dense_skin, &posed), 6);
   EXPECT_EQ(depth_of(poles16, 8), 2);
   ASSERT_EQ(dense_out.size(), sparse_out.size() + 3 * 8);
+  // A deformer on the deeper copy keeps the surface it was given alive, so a host's cache hands
+  // the next deformer of the affector that surface (and its deeper copy) again.
+  {
+    LimitSurfaceCache cache;
+    auto s = cache.get(poles32.topology);
+    std::vector<double> cp(3 * static_cast<size_t>(s->control_point_count()));
+    s->compute_control_points(poles32.positions.data(), cp.data());
+    std::vector<float> skin = pole_and_centre_skin(poles32, *s, cp);
+    append_pole_cluster(*s, cp, first_triangle(poles32), 8, skin);
+    auto t = bind_with_limit_frames(poles32, skin);
+    const Deformer d(t, std::move(s));
+    ASSERT_EQ(d.stats().surface_depth, 6);
+    EXPECT_EQ(cache.live_count(), 1u);
+  }
   double worst = 0;
   for (size_t i = 0; i < sparse_out.size(); ++i)
     worst = std::max(worst, double(std::abs(dense_out[i] - sparse_out[i])));
