@@ -277,17 +277,12 @@ int sharp_level(const CageTopology& t, const LimitSurfaceOptions& options) {
 /// cap there has one extraordinary corner, which exact_patch.h evaluates.
 constexpr int kExactIsolation = 2;
 
-/// The highest valence whose exact patches a deformer reads at depth 2 whatever its skin
-/// (LimitSurfaceImpl::kShallowValence, limit_surface_impl.h): above it, a skin dense beside such a
-/// vertex gets the surface's deeper copy.
-constexpr int kShallowValence = LimitSurfaceImpl::kShallowValence;
-
-/// How deep the deeper copy of a cage above kShallowValence is isolated (or the smooth level, if
-/// shallower; LimitSurfaceImpl::deeper): deep enough that a skin dense near a valence-64 pole
-/// reads small regular patches (BM_DeformPlacement, UV sphere, a vertex within 1/8 of a face of an
-/// extraordinary vertex against one on a regular patch: 1.30 times at depth 8, 1.28 at 6, 1.62 at
-/// 5, 4.6 at 4), where each level deeper added a sixth of the refined points (UV sphere: 30,672
-/// control points at 6, 43,220 at 8; its surface built in 25 % less time).
+/// How deep the deeper copy of a cage above LimitSurfaceImpl::kShallowValence is isolated (or the
+/// smooth level, if shallower; LimitSurfaceImpl::deeper): deep enough that a skin dense near a
+/// valence-64 pole reads small regular patches (BM_DeformPlacement, UV sphere, a vertex within 1/8
+/// of a face of an extraordinary vertex against one on a regular patch: 1.30 times at depth 8, 1.28
+/// at 6, 1.62 at 5, 4.6 at 4), where each level deeper added a sixth of the refined points (UV
+/// sphere: 30,672 control points at 6, 43,220 at 8; its surface built in 25 % less time).
 constexpr int kDeepIsolation = 6;
 
 /// Whether every smooth irregular feature of a cage (what OpenSubdiv isolates only to the
@@ -850,19 +845,20 @@ std::shared_ptr<const LimitSurface> build(const CageTopology& topology,
   // where the exact patches go: Gregory end caps would cost their 20 local points' stencils, most
   // of the patch table's build (body 3.5 against 0.5 ms, UV sphere at depth 8 10.3 against 4.2),
   // and go unused. It is isolated around them only as deep as separates them (the bind needs no
-  // more); above kShallowValence a deeper copy waits for the deformers that need it (deeper()).
-  // Isolating the UV sphere to depth 6 at once took 4.9 of its 35.7 ms bind of a 40k skin, 2.3 at
-  // depth 2: OpenSubdiv isolates every smooth extraordinary vertex to one depth, and its 128
-  // triangle centres (valence 3) were three quarters of the refined points. Should an end cap not
-  // qualify after all (a non-manifold vertex, which OpenSubdiv isolates as a sharp feature), it is
-  // built again with Gregory end caps (at depth 2 if it was shallow, else at the smooth level),
-  // and then at the smooth level should a shallow Gregory end cap not qualify either.
+  // more); above LimitSurfaceImpl::kShallowValence a deeper copy waits for the deformers that need
+  // it (deeper()). Isolating the UV sphere to depth 6 at once took 4.9 of its 35.7 ms bind of a 40k
+  // skin, 2.3 at depth 2: OpenSubdiv isolates every smooth extraordinary vertex to one depth, and
+  // its 128 triangle centres (valence 3) were three quarters of the refined points. Should an end
+  // cap not qualify after all (a non-manifold vertex, which OpenSubdiv isolates as a sharp
+  // feature), it is built again with Gregory end caps (at depth 2 if it was shallow, else at the
+  // smooth level), and then at the smooth level should a shallow Gregory end cap not qualify
+  // either.
   const int valence = has_dart(topology) ? -1 : smooth_features_valence(topology);
   const bool exact_caps = valence >= 0 && valence <= kMaxExactValence;
   const bool shallow = exact_caps && options.smooth_level > kExactIsolation;
   const int level = shallow ? kExactIsolation : options.smooth_level;
   if (exact_caps && build_patches(m, level, true)) {
-    if (shallow && valence > kShallowValence)
+    if (shallow && valence > LimitSurfaceImpl::kShallowValence)
       m.deeper_isolation = std::min(options.smooth_level, kDeepIsolation);
     return surface;
   }
